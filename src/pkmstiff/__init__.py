@@ -1,0 +1,41 @@
+"""pkmstiff: stiffness analysis of parallel and serial manipulators by the virtual joint method.
+
+Quick start::
+
+    import pkmstiff
+    robot = pkmstiff.load("examples/orthoglide_3puu.yaml")
+    posture = robot.posture([0.0, 0.0, 0.0])          # inverse kinematics, rotation vector default 0
+    result = robot.stiffness(posture)                  # bordered system of eq. (9), summed over chains
+    result.stiffness, result.compliance                # (6, 6) each, world frame at the tool point
+
+Every function is batched: pass positions of shape (..., 3) to get results of shape (..., 6, 6).
+"""
+
+from .errors import (
+    ChainRigidityError,
+    ConvergenceError,
+    ModelError,
+    PkmstiffError,
+    RobotFileError,
+    SingularStiffnessError,
+    UnreachablePoseError,
+)
+from .model import Chain, ChainBuilder, Robot
+from .robotfile import load, robot_from_dict
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "load",
+    "robot_from_dict",
+    "Robot",
+    "Chain",
+    "ChainBuilder",
+    "PkmstiffError",
+    "ModelError",
+    "RobotFileError",
+    "ChainRigidityError",
+    "ConvergenceError",
+    "UnreachablePoseError",
+    "SingularStiffnessError",
+]

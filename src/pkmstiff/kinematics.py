@@ -1,0 +1,137 @@
+"""Batched forward kinematics and analytic geometric Jacobians of chains.
+
+All functions take the chain's variable values ``x`` of shape (N, n_vars) (a leading batch axis of
+postures) and work in the world (base) frame. Twists are (linear velocity of the tool point, angular
+velocity); the Jacobian column of a variable is the twist of the tool frame per unit rate of that
+variable, computed from the joint screws (never by finite differences).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Chain
+from .transforms import rotvec_from_matrix
+
+__all__ = ["ChainFrames", "forward", "op_jacobian", "jacobian", "pose_error"]
+
+# For rotation about local axis a (3, 4, 5): the two other columns (i, j) with
+# R E = [.., c R_i + s R_j, .., -s R_i + c R_j, ..].
+_ROT_COLUMNS = {3: (1, 2), 4: (2, 0), 5: (0, 1)}
+
+
+@dataclass(frozen=True)
+class ChainFrames:
+    """Forward kinematics of a chain for a batch of N variable vectors.
+
+    rotation : (N, 3, 3), position : (N, 3)  -- the tool frame in the world frame.
+    op_origin : (N, n_ops, 3)  -- origin of the frame in which each elementary op acts (world).
+    op_axis : (N, n_ops, 3)    -- unit direction of each op's axis (world).
+    """
+
+    rotation: np.ndarray
+    position: np.ndarray
+    op_origin: np.ndarray
+    op_axis: np.ndarray
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """Tool frames as homogeneous transforms (N, 4, 4)."""
+        N = len(self.position)
+        T = np.zeros((N, 4, 4))
+        T[:, :3, :3] = self.rotation
+        T[:, :3, 3] = self.position
+        T[:, 3, 3] = 1.0
+        return T
+
+
+def _as_batch(chain: Chain, x) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        x = x[None, :]
+    if x.ndim != 2 or x.shape[1] != chain.n_vars:
+        raise ValueError(f"chain {chain.name!r}: expected variables of shape (N, {chain.n_vars}), "
+                         f"got {x.shape}")
+    return x
+
+
+def forward(chain: Chain, x) -> ChainFrames:
+    """Forward kinematics T = C_0 E_1(s_1) C_1 ... E_n(s_n) C_n with op values s = P x.
+
+    Parameters
+    ----------
+    chain : Chain
+    x : array_like (N, n_vars) or (n_vars,)
+
+    Returns
+    -------
+    ChainFrames
+    """
+    x = _as_batch(chain, x)
+    N = x.shape[0]
+    s = x @ chain.incidence.T
+    C = chain.constants
+    R = np.broadcast_to(C[0, :3, :3], (N, 3, 3)).copy()
+    p = np.broadcast_to(C[0, :3, 3], (N, 3)).copy()
+    n_ops = chain.n_ops
+    origins = np.empty((N, n_ops, 3))
+    axes = np.empty((N, n_ops, 3))
+    identity = np.eye(4)
+    for k, a in enumerate(chain.op_axes):
+        origins[:, k] = p
+        axes[:, k] = R[:, :, a % 3]
+        value = s[:, k]
+        if a < 3:
+            p = p + R[:, :, a] * value[:, None]
+        else:
+            i, j = _ROT_COLUMNS[a]
+            c, sn = np.cos(value)[:, None], np.sin(value)[:, None]
+            Ri, Rj = R[:, :, i].copy(), R[:, :, j]
+            R[:, :, i] = c * Ri + sn * Rj
+            R[:, :, j] = -sn * Ri + c * Rj
+        Ck = C[k + 1]
+        if not np.array_equal(Ck, identity):
+            p = p + R @ Ck[:3, 3]
+            R = R @ Ck[:3, :3]
+    return ChainFrames(R, p, origins, axes)
+
+
+def op_jacobian(chain: Chain, frames: ChainFrames) -> np.ndarray:
+    """Geometric Jacobian with respect to the op values s: (N, 6, n_ops), world frame, tool point.
+
+    A translation op contributes the twist (a, 0), a rotation op (a x (p_tool - o), a), with a the
+    op's world axis and o the origin of its frame.
+    """
+    a = frames.op_axis
+    r = frames.position[:, None, :] - frames.op_origin
+    prism = chain.op_prismatic
+    J = np.zeros((a.shape[0], 6, a.shape[1]))
+    lin = np.where(prism[None, :, None], a, np.cross(a, r))
+    J[:, :3, :] = np.swapaxes(lin, 1, 2)
+    J[:, 3:, :] = np.swapaxes(np.where(prism[None, :, None], 0.0, a), 1, 2)
+    return J
+
+
+def jacobian(chain: Chain, x) -> tuple[ChainFrames, np.ndarray]:
+    """Forward kinematics and geometric Jacobian with respect to all chain variables.
+
+    Returns
+    -------
+    frames : ChainFrames
+    J : ndarray (N, 6, n_vars)
+        Column v is the tool-frame twist (world frame, tool point) per unit rate of variable v.
+        ``J[:, :, chain.theta]`` is the paper's J_theta, ``J[:, :, chain.passive]`` its J_q.
+    """
+    frames = forward(chain, x)
+    return frames, op_jacobian(chain, frames) @ chain.incidence
+
+
+def pose_error(frames: ChainFrames, position, rotation_matrix) -> np.ndarray:
+    """Twist-like error (N, 6) that takes the chain's tool frame to a target pose (world frame):
+    ``(p_target - p, log(R_target R^T))``, the rotation part as a rotation vector."""
+    e = np.empty((len(frames.position), 6))
+    e[:, :3] = position - frames.position
+    e[:, 3:] = rotvec_from_matrix(rotation_matrix @ np.swapaxes(frames.rotation, 1, 2))
+    return e

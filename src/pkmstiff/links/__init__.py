@@ -1,0 +1,1 @@
+"""Link stiffness models: sections, beams (more in later versions)."""

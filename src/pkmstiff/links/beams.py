@@ -1,0 +1,50 @@
+"""Beam models of link compliance: 6x6 tip compliance of a straight cantilever beam.
+
+The beam runs along local +x from its clamped root to its tip; the compliance is expressed in the
+tip frame (axes parallel to the root frame) for twists (translation, rotation) and wrenches
+(force, moment) at the tip, order tx ty tz rx ry rz -- the frame and order of a 6-dof virtual spring
+placed at the tip.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .sections import Section
+
+__all__ = ["euler_bernoulli_compliance", "shear_modulus"]
+
+
+def shear_modulus(E: float, nu: float) -> float:
+    """G = E / (2 (1 + nu)) for an isotropic material (-1 < nu < 0.5)."""
+    if not -1.0 < nu < 0.5:
+        raise ValueError(f"Poisson's ratio nu must lie in (-1, 0.5), got {nu!r}")
+    return E / (2.0 * (1.0 + nu))
+
+
+def euler_bernoulli_compliance(length: float, E: float, G: float, section: Section) -> np.ndarray:
+    """Euler-Bernoulli tip compliance (6, 6) of a cantilever of given length along local x.
+
+    Non-zero terms (L length, A, Iy, Iz, J of the section)::
+
+        C[tx,tx] = L/(E A)           C[rx,rx] = L/(G J)
+        C[ty,ty] = L^3/(3 E Iz)      C[rz,rz] = L/(E Iz)      C[ty,rz] = +L^2/(2 E Iz)
+        C[tz,tz] = L^3/(3 E Iy)      C[ry,ry] = L/(E Iy)      C[tz,ry] = -L^2/(2 E Iy)
+
+    The signs follow from the rotation that a tip force produces: a force along +y turns the tip
+    about +z, a force along +z turns it about -y.
+    """
+    for name, v in (("length", length), ("E", E), ("G", G)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"beam {name} must be a positive number, got {v!r}")
+    L = float(length)
+    C = np.zeros((6, 6))
+    C[0, 0] = L / (E * section.A)
+    C[1, 1] = L**3 / (3 * E * section.Iz)
+    C[2, 2] = L**3 / (3 * E * section.Iy)
+    C[3, 3] = L / (G * section.J)
+    C[4, 4] = L / (E * section.Iy)
+    C[5, 5] = L / (E * section.Iz)
+    C[1, 5] = C[5, 1] = L**2 / (2 * E * section.Iz)
+    C[2, 4] = C[4, 2] = -(L**2) / (2 * E * section.Iy)
+    return C

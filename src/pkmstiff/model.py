@@ -1,0 +1,341 @@
+"""Immutable description of a manipulator for the virtual joint method (VJM).
+
+A :class:`Chain` is the serial product of the paper's eq. (1), from the base to the common tool point::
+
+    T = C_0 E_1(s_1) C_1 E_2(s_2) ... E_n(s_n) C_n
+
+where the ``C_k`` are constant transforms and each ``E_k`` is an *elementary op*: a translation along or
+a rotation about one local axis (tx ty tz rx ry rz). The op values are linear in the chain's scalar
+*variables* x: ``s = P x`` with a constant incidence matrix ``P`` (n_ops, n_vars). Most ops own one
+variable; an actuated joint's op carries two, the actuated coordinate and its virtual spring
+(``V_a(q0 + theta0)``), and a parallelogram's two rotations carry one passive variable with
+coefficients +1 and -1. Variables have one of three roles:
+
+``actuated``  the actuated coordinate q_a, locked in stiffness analysis (found by inverse kinematics);
+``passive``   a passive joint coordinate q (found by IK, free in stiffness analysis);
+``spring``    a virtual spring coordinate theta (zero in the rigid model), with stiffness K_theta.
+
+The per-posture state (variable values) lives in :class:`pkmstiff.posture.Posture`, never here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ModelError
+from .transforms import AXES, is_prismatic
+
+__all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "Robot"]
+
+ROLES = ("actuated", "passive", "spring")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar variable of a chain.
+
+    role : ``"actuated"``, ``"passive"`` or ``"spring"``.
+    label : human-readable name, e.g. ``"actuator tx"``, ``"passive rz"``, ``"foot.ry"``.
+    element : index of the element (in the chain's ``elements`` list) that defines it.
+    prismatic : True if it moves along an axis (length unit), False for a rotation (rad).
+    """
+
+    role: str
+    label: str
+    element: int
+    prismatic: bool
+
+
+@dataclass(frozen=True, eq=False)
+class SpringBlock:
+    """A virtual spring: its variables (indices into the chain's theta vector) and stiffness matrix.
+
+    stiffness : (k, k) symmetric positive definite, k = 1 (actuator or 1-dof spring) or 6
+        (6-dof spring, order Tx Ty Tz Rx Ry Rz in the spring's local frame).
+    """
+
+    name: str
+    kind: str  # "actuator", "spring1" or "spring"
+    theta: tuple
+    stiffness: np.ndarray
+    element: int
+
+
+@dataclass(frozen=True)
+class ElementInfo:
+    """What an element of the description was, for reports: its kind, a label and its variables."""
+
+    kind: str
+    label: str
+    variables: tuple
+
+
+@dataclass(frozen=True, eq=False)
+class Chain:
+    """A serial kinematic chain with virtual springs, from the base to the tool point.
+
+    Attributes
+    ----------
+    name : str
+    constants : ndarray (n_ops + 1, 4, 4)
+        The constant transforms C_0 .. C_n (base transform folded into C_0, tool into C_n).
+    op_axes : ndarray of int (n_ops,)
+        Axis 0..5 (tx..rz) of each elementary op.
+    incidence : ndarray (n_ops, n_vars)
+        P with op values ``s = P x``.
+    variables : tuple of Variable (n_vars)
+    initial : ndarray (n_vars,)
+        IK starting values (0 for springs).
+    springs : tuple of SpringBlock
+    elements : tuple of ElementInfo
+    """
+
+    name: str
+    constants: np.ndarray
+    op_axes: np.ndarray
+    incidence: np.ndarray
+    variables: tuple
+    initial: np.ndarray
+    springs: tuple
+    elements: tuple = ()
+    actuated: np.ndarray = field(init=False, repr=False)
+    passive: np.ndarray = field(init=False, repr=False)
+    theta: np.ndarray = field(init=False, repr=False)
+    spring_stiffness: np.ndarray = field(init=False, repr=False)
+    spring_compliance: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        roles = [v.role for v in self.variables]
+        set_ = object.__setattr__
+        set_(self, "actuated", np.array([i for i, r in enumerate(roles) if r == "actuated"], dtype=int))
+        set_(self, "passive", np.array([i for i, r in enumerate(roles) if r == "passive"], dtype=int))
+        set_(self, "theta", np.array([i for i, r in enumerate(roles) if r == "spring"], dtype=int))
+        m = len(self.theta)
+        K = np.zeros((m, m))
+        C = np.zeros((m, m))
+        for block in self.springs:
+            idx = np.array(block.theta)
+            K[np.ix_(idx, idx)] = block.stiffness
+            C[np.ix_(idx, idx)] = _spd_inverse(block.stiffness)
+        set_(self, "spring_stiffness", K)
+        set_(self, "spring_compliance", C)
+        for arr in (self.constants, self.op_axes, self.incidence, self.initial, K, C):
+            arr.setflags(write=False)
+
+    @property
+    def n_vars(self) -> int:
+        return len(self.variables)
+
+    @property
+    def n_ops(self) -> int:
+        return len(self.op_axes)
+
+    @property
+    def op_prismatic(self) -> np.ndarray:
+        """(n_ops,) bool: True for translation ops."""
+        return self.op_axes < 3
+
+    @property
+    def var_prismatic(self) -> np.ndarray:
+        """(n_vars,) bool: True for variables measured in length units."""
+        return np.array([v.prismatic for v in self.variables], dtype=bool)
+
+    @property
+    def ik_unknowns(self) -> np.ndarray:
+        """Indices of the variables found by inverse kinematics: actuated then passive, in chain order."""
+        return np.sort(np.concatenate([self.actuated, self.passive]))
+
+    def length_scale(self) -> float:
+        """Sum of the constant translations' lengths: a size of the chain, for scaling (length unit)."""
+        return float(np.linalg.norm(self.constants[:, :3, 3], axis=1).sum())
+
+
+def _spd_inverse(K: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite matrix via Cholesky, symmetrized."""
+    L = np.linalg.cholesky(K)
+    Linv = np.linalg.solve(L, np.eye(len(K)))
+    C = Linv.T @ Linv
+    return 0.5 * (C + C.T)
+
+
+class ChainBuilder:
+    """Build a :class:`Chain` element by element, in the order from the base to the tool point.
+
+    Every method returns the builder, so a chain reads like the paper's eq. (1)::
+
+        chain = (ChainBuilder("x").actuator("tx", stiffness=4000.0)
+                 .fixed(T_foot).spring("foot", K_foot).passive(["rz", "ry"])
+                 .fixed(T_leg).spring("leg", K_leg).passive(["ry", "rz"]).build())
+    """
+
+    def __init__(self, name: str, base=None):
+        self.name = name
+        self._constants = [np.eye(4) if base is None else np.array(base, dtype=float)]
+        self._axes = []
+        self._columns = []  # per op: {var: coefficient}
+        self._variables = []
+        self._initial = []
+        self._springs = []
+        self._elements = []
+        self._n_theta = 0
+
+    # -- low level --------------------------------------------------------------------------------
+    def _new_var(self, role, label, prismatic, initial=0.0):
+        self._variables.append(Variable(role, label, len(self._elements), bool(prismatic)))
+        self._initial.append(float(initial))
+        return len(self._variables) - 1
+
+    def _op(self, axis: int, coefficients: dict):
+        self._axes.append(int(axis))
+        self._columns.append(dict(coefficients))
+        self._constants.append(np.eye(4))
+
+    def _theta_of(self, var):
+        return sum(1 for v in self._variables[:var] if v.role == "spring")
+
+    def _element(self, kind, label, variables):
+        self._elements.append(ElementInfo(kind, label, tuple(variables)))
+        return self
+
+    # -- elements ---------------------------------------------------------------------------------
+    def fixed(self, T) -> "ChainBuilder":
+        """Append a constant transform (4x4)."""
+        self._constants[-1] = self._constants[-1] @ np.asarray(T, dtype=float)
+        return self._element("fixed", "fixed", ())
+
+    def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None):
+        """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad)."""
+        a = AXES.index(axis)
+        label = name or f"actuator {axis}"
+        q = self._new_var("actuated", label, is_prismatic(a), initial)
+        th = self._new_var("spring", f"{label} spring", is_prismatic(a))
+        self._op(a, {q: 1.0, th: 1.0})
+        self._springs.append(SpringBlock(label, "actuator", (self._theta_of(th),),
+                                         np.array([[float(stiffness)]]), len(self._elements)))
+        return self._element("actuator", label, (q, th))
+
+    def passive(self, axes, initial=None, name: str | None = None):
+        """Passive joint(s): one elementary axis or a list (U = two rotations, S = three)."""
+        axes = [axes] if isinstance(axes, str) else list(axes)
+        initial = [0.0] * len(axes) if initial is None else list(np.atleast_1d(initial))
+        made = []
+        for ax, q0 in zip(axes, initial):
+            a = AXES.index(ax)
+            v = self._new_var("passive", f"{name or 'passive'} {ax}", is_prismatic(a), q0)
+            self._op(a, {v: 1.0})
+            made.append(v)
+        return self._element("passive", name or "passive " + "".join(axes), made)
+
+    def spring(self, name: str, stiffness) -> "ChainBuilder":
+        """6-dof virtual spring V_s = Tx Ty Tz Rx Ry Rz with a 6x6 SPD stiffness in its local frame."""
+        made = []
+        for a, ax in enumerate(AXES):
+            v = self._new_var("spring", f"{name}.{ax}", is_prismatic(a))
+            self._op(a, {v: 1.0})
+            made.append(v)
+        theta = tuple(self._theta_of(v) for v in made)
+        self._springs.append(SpringBlock(name, "spring", theta, np.array(stiffness, dtype=float),
+                                         len(self._elements)))
+        return self._element("spring", name, made)
+
+    def spring1(self, axis: str, stiffness: float, name: str | None = None) -> "ChainBuilder":
+        """1-dof virtual spring along/about one local axis."""
+        a = AXES.index(axis)
+        label = name or f"spring1 {axis}"
+        v = self._new_var("spring", label, is_prismatic(a))
+        self._op(a, {v: 1.0})
+        self._springs.append(SpringBlock(label, "spring1", (self._theta_of(v),),
+                                         np.array([[float(stiffness)]]), len(self._elements)))
+        return self._element("spring1", label, (v,))
+
+    def coupled(self, ops, initial: float = 0.0, name: str = "passive", role: str = "passive"):
+        """One passive variable driving several ops: ``ops`` is a list of (axis, coefficient) or
+        constant 4x4 transforms, in order (used by the parallelogram, q3 = -q1)."""
+        v = self._new_var(role, name, all(is_prismatic(AXES.index(o[0])) for o in ops
+                                          if not isinstance(o, np.ndarray)), initial)
+        for o in ops:
+            if isinstance(o, np.ndarray):
+                self._constants[-1] = self._constants[-1] @ o
+            else:
+                self._op(AXES.index(o[0]), {v: float(o[1])})
+        return self._element("coupled", name, (v,))
+
+    def build(self, tool=None) -> Chain:
+        """Finish the chain; ``tool`` is an optional constant transform after the last element."""
+        constants = [c.copy() for c in self._constants]
+        if tool is not None:
+            constants[-1] = constants[-1] @ np.asarray(tool, dtype=float)
+        n_ops, n_vars = len(self._axes), len(self._variables)
+        P = np.zeros((n_ops, n_vars))
+        for k, col in enumerate(self._columns):
+            for v, c in col.items():
+                P[k, v] = c
+        return Chain(
+            name=self.name,
+            constants=np.array(constants).reshape(n_ops + 1, 4, 4),
+            op_axes=np.array(self._axes, dtype=int),
+            incidence=P,
+            variables=tuple(self._variables),
+            initial=np.array(self._initial, dtype=float),
+            springs=tuple(self._springs),
+            elements=tuple(self._elements),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A manipulator: one or more chains ending at one common tool point (a serial arm is one chain).
+
+    Use :func:`pkmstiff.load` to read one from a ``pkmstiff/1`` file, or build chains with
+    :class:`ChainBuilder`. The methods are thin conveniences over the free functions of
+    :mod:`pkmstiff.posture` and :mod:`pkmstiff.stiffness`.
+
+    Attributes
+    ----------
+    name : str
+    chains : tuple of Chain
+    units : dict, e.g. ``{"length": "mm", "force": "N"}`` (informative)
+    source : str or None, the file it was read from
+    """
+
+    name: str
+    chains: tuple
+    units: dict = field(default_factory=lambda: {"length": "mm", "force": "N"})
+    source: str | None = None
+
+    def __post_init__(self):
+        if not self.chains:
+            raise ModelError("a robot needs at least one chain", file=self.source)
+        names = [c.name for c in self.chains]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ModelError(f"chain names must be unique; repeated: {', '.join(sorted(dup))}",
+                             file=self.source)
+
+    @property
+    def length_scale(self) -> float:
+        """A characteristic length of the robot (file length unit), used to weigh rotations against
+        translations in rank decisions and solver tolerances: the largest chain size, at least 1."""
+        return max([1.0] + [c.length_scale() for c in self.chains])
+
+    def chain(self, name: str) -> Chain:
+        for c in self.chains:
+            if c.name == name:
+                return c
+        raise KeyError(f"no chain named {name!r}; chains: {', '.join(c.name for c in self.chains)}")
+
+    # -- pipeline conveniences --------------------------------------------------------------------
+    def posture(self, position, rotation=None, **options):
+        """Inverse kinematics: see :func:`pkmstiff.posture.solve_posture`."""
+        from .posture import solve_posture
+
+        return solve_posture(self, position, rotation, **options)
+
+    def stiffness(self, posture, **options):
+        """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
+        from .stiffness import manipulator_stiffness
+
+        return manipulator_stiffness(self, posture, **options)
+

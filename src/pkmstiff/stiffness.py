@@ -1,0 +1,272 @@
+"""Unloaded Cartesian stiffness by the bordered system of the paper's eq. (9).
+
+For each chain at its posture (q, theta = 0)::
+
+    [ S      J_q ] [ F  ]   [ dt ]
+    [ J_q^T  0   ] [ dq ] = [ 0  ],      S = J_theta K_theta^-1 J_theta^T,
+
+and the chain stiffness K_i is the upper-left 6x6 block of the inverse, found by a batched linear
+solve with the right-hand side [I_6; 0]. The manipulator stiffness is K = sum_i K_i.
+
+Numerics. Rotations are weighed against translations with the robot length scale L (twists
+(v, L w), wrenches (f, m / L)) so every rank decision is unit-free. J_q is replaced by an orthonormal
+basis of its range (from its SVD): the 6x6 block is unchanged, the system is better conditioned, and at
+chain-singular postures (dependent passive joints, rank J_q < n) the dependent columns drop out exactly
+instead of making the bordered matrix singular.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ChainRigidityError, SingularStiffnessError
+from .kinematics import jacobian
+from .transforms import AXES
+
+__all__ = [
+    "ChainStiffness",
+    "StiffnessResult",
+    "chain_stiffness",
+    "assert_chain_spans",
+    "manipulator_stiffness",
+    "describe_twist",
+]
+
+#: relative singular-value tolerance for the rank of scaled Jacobians
+RANK_TOL = 1e-9
+#: eigenvalue tolerance of the summed constraint projectors (manipulator rank)
+MOBILITY_TOL = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class ChainStiffness:
+    """One chain's contribution.
+
+    stiffness : (N, 6, 6) world frame at the tool point, (force, moment) per (translation, rotation).
+    passive_rank : (N,) rank of J_q (less than n_passive at a chain-singular posture).
+    constraint : (N, 6, 6) projector onto the chain's constraint wrenches in scaled coordinates
+        (the complement of range J_q), used for the manipulator rank.
+    """
+
+    name: str
+    stiffness: np.ndarray
+    passive_rank: np.ndarray
+    constraint: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class StiffnessResult:
+    """Cartesian stiffness of a manipulator for a batch of postures.
+
+    Arrays have the posture's ``batch_shape`` in front (nothing for a single pose).
+
+    Attributes
+    ----------
+    stiffness : (..., 6, 6)
+        K with w = K t: w = (force at the tool point, moment), t = (translation, rotation), world frame.
+    rank : (...,) int
+        Rank of K (6 except at manipulator singularities).
+    singular : (...,) bool
+    unconstrained : dict {flat posture index: (k, 6) array}
+        Unit twist directions (translation, rotation) along which K has no stiffness, for singular
+        postures only.
+    chains : tuple of ChainStiffness (flat batch axis N)
+    """
+
+    stiffness: np.ndarray
+    rank: np.ndarray
+    singular: np.ndarray
+    unconstrained: dict
+    chains: tuple
+    batch_shape: tuple
+    _compliance: np.ndarray
+
+    @property
+    def compliance(self) -> np.ndarray:
+        """C = K^-1 (..., 6, 6). Raises :class:`SingularStiffnessError` where K is singular; use
+        :meth:`compliance_masked` for a batch with singular postures."""
+        if np.any(self.singular):
+            flat = np.nonzero(np.ravel(self.singular))[0]
+            i = int(flat[0])
+            dirs = self.unconstrained[i]
+            raise SingularStiffnessError(
+                f"stiffness matrix is singular at {len(flat)} posture(s) (first: flat index {i}, "
+                f"rank {int(np.ravel(self.rank)[i])}); unconstrained twist directions: "
+                + "; ".join(describe_twist(d) for d in dirs),
+                rank=np.ravel(self.rank)[flat], directions=[self.unconstrained[j] for j in flat],
+                indices=flat)
+        return self._compliance
+
+    def compliance_masked(self) -> np.ma.MaskedArray:
+        """Compliance as a masked array, masked at singular postures."""
+        mask = np.broadcast_to(self.singular[..., None, None], self._compliance.shape)
+        return np.ma.MaskedArray(self._compliance, mask=mask)
+
+    @property
+    def translational_compliance(self) -> np.ndarray:
+        """Upper-left 3x3 block of the compliance (length/force), the paper's k_tran."""
+        return self.compliance[..., :3, :3]
+
+    @property
+    def rotational_compliance(self) -> np.ndarray:
+        """Lower-right 3x3 block of the compliance (rad/(force length)), the paper's k_rot."""
+        return self.compliance[..., 3:, 3:]
+
+
+def _twist_scale(L: float) -> np.ndarray:
+    return np.array([1.0, 1.0, 1.0, L, L, L])
+
+
+def describe_twist(t, digits: int = 3) -> str:
+    """A unit twist direction as text, e.g. ``'rz'`` or ``'0.707 tx + 0.707 ty'``."""
+    t = np.asarray(t, dtype=float)
+    t = t / (np.abs(t).max() or 1.0)
+    k = np.argmax(np.abs(t))
+    t = t * np.sign(t[k])
+    terms = [(c, AXES[i]) for i, c in enumerate(t) if abs(c) > 10 ** -digits]
+    if len(terms) == 1:
+        return terms[0][1]
+    return " + ".join(f"{c:.{digits}g} {name}" for c, name in terms).replace("+ -", "- ")
+
+
+def _null_directions(G_eig, G_vec, scale, tol):
+    """Unit twist directions (k, 6) spanning the eigenvectors of small eigenvalues, unscaled."""
+    dirs = G_vec[:, G_eig <= tol].T / scale
+    return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+def _check_spans(chain, Jfull_s, scale, robot_source):
+    """Raise ChainRigidityError where springs and passive joints miss a twist direction."""
+    G = Jfull_s @ np.swapaxes(Jfull_s, 1, 2)
+    eig, vec = np.linalg.eigh(G)
+    top = np.maximum(eig[:, -1], 1e-300)
+    deficient = eig[:, 0] <= (RANK_TOL ** 2) * top
+    if deficient.any():
+        i = int(np.nonzero(deficient)[0][0])
+        dirs = _null_directions(eig[i], vec[i], scale, (RANK_TOL ** 2) * top[i])
+        raise ChainRigidityError(
+            "its virtual springs and passive joints span only "
+            f"{6 - len(dirs)} of 6 twist directions at posture index {i}, so it would be rigid along: "
+            + "; ".join(describe_twist(d) for d in dirs)
+            + ". Add a virtual spring (or passive joint) for the missing direction(s).",
+            missing=dirs, file=robot_source, chain=chain.name)
+
+
+def assert_chain_spans(chain, x, length_scale: float, *, source: str | None = None) -> None:
+    """Raise :class:`ChainRigidityError` if, at any of the postures x (N, n_vars), the chain's virtual
+    springs and passive joints together do not span all six twist directions."""
+    _, J = jacobian(chain, x)
+    scale = _twist_scale(length_scale)
+    col = np.where(chain.var_prismatic, 1.0, 1.0 / length_scale)
+    Js = J * scale[:, None] * col
+    _check_spans(chain, Js[:, :, np.concatenate([chain.theta, chain.passive])], scale, source)
+
+
+def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
+                    source: str | None = None) -> ChainStiffness:
+    """Stiffness of one chain at N postures by the bordered system (eq. 9).
+
+    Parameters
+    ----------
+    chain : Chain
+    x : (N, n_vars) chain variables (actuated and passive from IK, springs usually zero).
+    length_scale : float
+        L weighing rotations against translations (length unit).
+    check : bool
+        Verify that springs and passive joints span all six twist directions (ChainRigidityError).
+
+    Returns
+    -------
+    ChainStiffness with stiffness (N, 6, 6) in the world frame at the tool point.
+    """
+    frames, J = jacobian(chain, x)
+    N = J.shape[0]
+    L = float(length_scale)
+    scale = _twist_scale(L)
+    col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
+    Js = J * scale[:, None] * col  # scaled Jacobian, O(1) entries
+    th, qp = chain.theta, chain.passive
+    if check:
+        _check_spans(chain, Js[:, :, np.concatenate([th, qp])], scale, source)
+    # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T)
+    C = chain.spring_compliance / np.outer(col[th], col[th])
+    Jt = Js[:, :, th]
+    S = Jt @ C @ np.swapaxes(Jt, 1, 2)
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    n = len(qp)
+    eye6 = np.broadcast_to(np.eye(6), (N, 6, 6))
+    if n == 0:
+        Ks = np.linalg.solve(S, eye6)
+        rank = np.zeros(N, dtype=int)
+        projector = eye6.copy()
+    else:
+        U, sv, _ = np.linalg.svd(Js[:, :, qp], full_matrices=True)
+        nb = min(n, 6)
+        keep = sv[:, :nb] > RANK_TOL * np.maximum(sv[:, :1], 1.0)
+        rank = keep.sum(axis=1)
+        Ub = U[:, :, :nb] * keep[:, None, :]
+        A = np.zeros((N, 6 + nb, 6 + nb))
+        A[:, :6, :6] = S
+        A[:, :6, 6:] = Ub
+        A[:, 6:, :6] = np.swapaxes(Ub, 1, 2)
+        A[:, 6 + np.arange(nb), 6 + np.arange(nb)] = ~keep
+        rhs = np.zeros((N, 6 + nb, 6))
+        rhs[:, :6, :] = np.eye(6)
+        Ks = np.linalg.solve(A, rhs)[:, :6, :]
+        projector = eye6 - Ub @ np.swapaxes(Ub, 1, 2)
+    Ks = 0.5 * (Ks + np.swapaxes(Ks, 1, 2))
+    K = Ks * np.outer(scale, scale)
+    return ChainStiffness(chain.name, K, rank, projector)
+
+
+def manipulator_stiffness(robot, posture, *, check: bool = True) -> StiffnessResult:
+    """Cartesian stiffness K = sum_i K_i of the manipulator at every posture of a batch.
+
+    Parameters
+    ----------
+    robot : Robot
+    posture : Posture (from :meth:`Robot.posture`)
+    check : bool
+        Check that every chain's springs and passive joints span all six twist directions.
+
+    Returns
+    -------
+    StiffnessResult
+        Singular postures (rank < 6) are reported in ``rank``, ``singular`` and ``unconstrained``;
+        their compliance is not defined (``compliance`` raises, ``compliance_masked`` masks them).
+    """
+    if not np.all(posture.reachable):
+        n_bad = int(np.sum(~posture.reachable))
+        raise SingularStiffnessError(
+            f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
+            "the reachable ones before computing stiffness", indices=np.nonzero(~posture.reachable)[0])
+    L = robot.length_scale
+    scale = _twist_scale(L)
+    chains = tuple(chain_stiffness(c, x, L, check=check, source=robot.source)
+                   for c, x in zip(robot.chains, posture.variables))
+    K = sum(c.stiffness for c in chains)
+    K = 0.5 * (K + np.swapaxes(K, 1, 2))
+    eig, vec = np.linalg.eigh(sum(c.constraint for c in chains))
+    rank = (eig > MOBILITY_TOL).sum(axis=1)
+    singular = rank < 6
+    unconstrained = {int(i): _null_directions(eig[i], vec[i], scale, MOBILITY_TOL)
+                     for i in np.nonzero(singular)[0]}
+    compliance = np.zeros_like(K)
+    regular = ~singular
+    if regular.any():
+        Ks = K[regular] / np.outer(scale, scale)
+        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
+        Cs = 0.5 * (Cs + np.swapaxes(Cs, 1, 2))
+        compliance[regular] = Cs / np.outer(scale, scale)
+    shape = posture.batch_shape
+    return StiffnessResult(
+        stiffness=K.reshape(shape + (6, 6)),
+        rank=rank.reshape(shape),
+        singular=singular.reshape(shape),
+        unconstrained=unconstrained,
+        chains=chains,
+        batch_shape=shape,
+        _compliance=compliance.reshape(shape + (6, 6)),
+    )
