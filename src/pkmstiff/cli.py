@@ -13,9 +13,20 @@ import sys
 import numpy as np
 
 from . import __version__
-from .errors import ConvergenceError, PkmstiffError
+from .errors import ConvergenceError, PkmstiffError, SingularStiffnessError
 
 __all__ = ["main", "build_parser"]
+
+
+def _finite(text: str) -> float:
+    """argparse type: a finite float (nan and inf are refused with a usage error)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,11 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Inverse kinematics, then the unloaded Cartesian stiffness "
                                    "(bordered system, eq. 9) at one platform pose.")
     a.add_argument("robot", help="robot file (format pkmstiff/1)")
-    a.add_argument("--at", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"),
+    a.add_argument("--at", nargs=3, type=_finite, required=True, metavar=("X", "Y", "Z"),
                    help="tool point position in the world frame (robot file length unit)")
-    a.add_argument("--rotation", nargs=3, type=float, default=(0.0, 0.0, 0.0),
+    a.add_argument("--rotation", nargs=3, type=_finite, default=(0.0, 0.0, 0.0),
                    metavar=("RX", "RY", "RZ"),
                    help="platform orientation as a rotation vector in rad (default 0 0 0)")
+    load = a.add_mutually_exclusive_group()
+    load.add_argument("--displacement", nargs=6, type=_finite, metavar=("DX", "DY", "DZ", "RX", "RY", "RZ"),
+                      help="loaded mode, prescribed platform displacement (length unit; rotation "
+                           "vector in rad, applied in the world frame)")
+    load.add_argument("--wrench", nargs=6, type=_finite, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
+                      help="loaded mode, prescribed external wrench at the tool point (world frame)")
+    a.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
+                   help="equilibrium solver of the loaded mode (default newton; fixed-point is the "
+                        "paper's eq. 14-15 scheme)")
+    a.add_argument("--steps", type=int, default=None,
+                   help="load steps of the loaded mode (default 1 for a displacement, 5 for a wrench)")
     a.add_argument("--json", action="store_true", help="print the result as JSON")
     a.set_defaults(run=_analyze)
     return parser
@@ -103,16 +125,105 @@ def _print_analysis(robot, posture, result, out):
         print(f"  {lt:36s}{lr}", file=out)
 
 
+def _loaded_json(robot, loaded) -> dict:
+    try:
+        compliance = loaded.compliance.tolist()
+    except SingularStiffnessError:
+        compliance = None
+    out = {
+        "displacement": loaded.displacement.tolist(),
+        "wrench": loaded.wrench.tolist(),
+        "stiffness": loaded.stiffness.tolist(),
+        "compliance": compliance,
+        "stable": bool(loaded.stable),
+        "method": loaded.method,
+        "iterations": int(loaded.iterations),
+        "residual": float(loaded.residual),
+        "min_eigenvalue": float(loaded.min_eigenvalue),
+        "weakest_direction": loaded.weakest_direction.tolist(),
+        "chains": [
+            {"name": c.name,
+             "wrench": c.wrench[0].tolist(),
+             "passive": c.passive[0].tolist(),
+             "springs": c.springs[0].tolist(),
+             "iterations": int(c.iterations[0])}
+            for c in loaded.chains
+        ],
+    }
+    if loaded.curve is not None:
+        out["curve"] = [{"load_factor": s.load_factor, "wrench": s.wrench.tolist(),
+                         "displacement": s.displacement.tolist(), "stable": bool(s.stable)}
+                        for s in loaded.curve]
+    return out
+
+
+def _relative_change(before, after):
+    """Element-wise after / before - 1 as text; '-' where before is round-off small."""
+    small = np.abs(before) < 1e-9 * np.abs(before).max()
+    rel = np.where(small, 0.0, after / np.where(small, 1.0, before) - 1.0)
+    return ["  ".join("       -" if z else f"{100 * v:+7.2f}%" for v, z in zip(r, zs))
+            for r, zs in zip(rel, small)]
+
+
+def _print_loaded(robot, result, loaded, out):
+    L, F = robot.units["length"], robot.units["force"]
+    d, W = loaded.displacement, loaded.wrench
+    print(f"\nLoaded mode ({loaded.method}, {int(loaded.iterations)} iterations, residual "
+          f"{float(loaded.residual):.2g}):", file=out)
+    print(f"  displacement  ({', '.join(f'{v:.6g}' for v in d[:3])}) {L}, "
+          f"rotation ({', '.join(f'{v:.6g}' for v in d[3:])}) rad", file=out)
+    print(f"  wrench        F = ({', '.join(f'{v:.6g}' for v in W[:3])}) {F}, "
+          f"M = ({', '.join(f'{v:.6g}' for v in W[3:])}) {F} {L}", file=out)
+    for c in loaded.chains:
+        w = c.wrench[0]
+        print(f"    chain {c.name}: F = ({', '.join(f'{v:.5g}' for v in w[:3])}), "
+              f"M = ({', '.join(f'{v:.5g}' for v in w[3:])}), {int(c.iterations[0])} iterations",
+              file=out)
+    if not bool(loaded.stable):
+        from .stiffness import describe_twist
+
+        print(f"  WARNING: the loaded equilibrium is unstable (smallest eigenvalue "
+              f"{float(loaded.min_eigenvalue):.4g} along {describe_twist(loaded.weakest_direction)})",
+              file=out)
+    try:
+        C1 = loaded.compliance
+    except SingularStiffnessError as exc:
+        print(f"  {exc}", file=out)
+        return
+    C0 = result.compliance
+    blocks = [(f"k_tran x 1e4 [{L}/{F}]", slice(0, 3), 1e4), (f"k_rot x 1e7 [rad/({F} {L})]",
+                                                              slice(3, 6), 1e7)]
+    for title, b, scale in blocks:
+        print(f"\n  {title}\n  {'unloaded':32s}{'loaded':32s}relative change", file=out)
+        rows = zip(_matrix_lines(C0[b, b], scale, 8, 3), _matrix_lines(C1[b, b], scale, 8, 3),
+                   _relative_change(C0[b, b], C1[b, b]))
+        for u, ld, r in rows:
+            print(f"  {u:32s}{ld:32s}{r}", file=out)
+
+
 def _analyze(args, out):
     from .robotfile import load
 
     robot = load(args.robot)
     posture, result = _analysis(robot, args.at, args.rotation)
+    loaded = None
+    if args.displacement is not None or args.wrench is not None:
+        if result.singular.any():
+            raise SingularStiffnessError("the loaded mode needs a non-singular unloaded posture: "
+                                         f"the stiffness has rank {int(result.rank)}")
+        steps = args.steps or (1 if args.displacement is not None else 5)
+        loaded = robot.loaded(posture, displacement=args.displacement, wrench=args.wrench,
+                              steps=steps, method=args.method)
     if args.json:
-        json.dump(_analysis_json(robot, posture, result), out, indent=2)
+        doc = _analysis_json(robot, posture, result)
+        if loaded is not None:
+            doc["loaded"] = _loaded_json(robot, loaded)
+        json.dump(doc, out, indent=2, allow_nan=False)
         print(file=out)
     else:
         _print_analysis(robot, posture, result, out)
+        if loaded is not None:
+            _print_loaded(robot, result, loaded, out)
     return 0
 
 

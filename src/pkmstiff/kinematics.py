@@ -135,3 +135,46 @@ def pose_error(frames: ChainFrames, position, rotation_matrix) -> np.ndarray:
     e[:, :3] = position - frames.position
     e[:, 3:] = rotvec_from_matrix(rotation_matrix @ np.swapaxes(frames.rotation, 1, 2))
     return e
+
+
+def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
+    """Derivative of the generalized forces J^T W with respect to the chain variables, W fixed in
+    the world frame (the paper's eq. 20 blocks, all at once).
+
+    Parameters
+    ----------
+    chain : Chain
+    frames : ChainFrames at the chain variables x (from :func:`forward`)
+    wrench : (N, 6) wrench W = (force at the tool point, moment), world frame.
+
+    Returns
+    -------
+    H : ndarray (N, n_vars, n_vars), ``H[:, a, b] = d (J_a . W) / d x_b``.
+        ``H[:, theta][:, :, theta]`` is H_theta_theta, ``H[:, theta][:, :, passive]`` H_theta_q, etc.
+        Not symmetric in general when W has a moment.
+
+    Notes
+    -----
+    With op twists xi_k = (l_k, w_k) at the tool point (l_k = w_k x (p - o_k) for a rotation,
+    the axis for a translation), an op j before op k rotates column k rigidly, and any op j at or
+    after k only moves the tool point::
+
+        d xi_k / d s_j = (w_j x l_k, w_j x w_k)   for j < k
+        d xi_k / d s_j = (w_k x l_j, 0)           for j >= k
+
+    so ``d(xi_k . W)/d s_j = w_j . (l_k x f + w_k x m)`` (j < k) and ``l_j . (f x w_k)`` (j >= k).
+    The op-space matrix G becomes ``H = P^T G P`` with the incidence matrix P.
+    """
+    Jops = op_jacobian(chain, frames)
+    lin, ang = np.swapaxes(Jops[:, :3, :], 1, 2), np.swapaxes(Jops[:, 3:, :], 1, 2)  # (N, n_ops, 3)
+    W = np.asarray(wrench, dtype=float)
+    f, m = W[:, None, :3], W[:, None, 3:]
+    u = np.cross(lin, f) + np.cross(ang, m)  # (N, n_ops, 3)
+    w = np.cross(f, ang)
+    before = np.einsum("nki,nji->nkj", u, ang)  # valid where j < k
+    after = np.einsum("nki,nji->nkj", w, lin)   # valid where j >= k
+    n = chain.n_ops
+    lower = np.tril(np.ones((n, n), dtype=bool), k=-1)
+    G = np.where(lower, before, after)
+    P = chain.incidence
+    return P.T @ G @ P

@@ -339,3 +339,8 @@ class Robot:
 
         return manipulator_stiffness(self, posture, **options)
 
+    def loaded(self, posture, *, displacement=None, wrench=None, **options):
+        """Loaded equilibrium and loaded stiffness: see :func:`pkmstiff.loaded.solve_loaded`."""
+        from .loaded import solve_loaded
+
+        return solve_loaded(self, posture, displacement=displacement, wrench=wrench, **options)

@@ -107,9 +107,9 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
                  dtype=float)
     x[:, chain.theta] = 0.0
 
-    def evaluate(xv):
+    def evaluate(xv, sel=slice(None)):
         frames, J = jacobian(chain, xv)
-        e = pose_error(frames, position, rotation_matrix) * rows
+        e = pose_error(frames, position[sel], rotation_matrix[sel]) * rows
         Js = J[:, :, unknown] * rows[:, None] * cols[unknown]
         return e, Js
 
@@ -133,7 +133,7 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
         step = np.linalg.solve(A, g[..., None])[..., 0]
         trial = x[idx].copy()
         trial[:, unknown] += step * cols[unknown]
-        e_t, Js_t = evaluate(trial)
+        e_t, Js_t = evaluate(trial, idx)
         cost_t = np.einsum("ni,ni->n", e_t, e_t)
         better = cost_t < cost[idx]
         acc = idx[better]

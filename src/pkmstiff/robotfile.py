@@ -7,13 +7,14 @@ the element index (0-based, as in the ``elements:`` list) and the key.
 
 from __future__ import annotations
 
+import difflib
 import re
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from .errors import ModelError, RobotFileError
+from .errors import ChainRigidityError, RobotFileError
 from .links import sections as sec
 from .links.beams import euler_bernoulli_compliance, shear_modulus
 from .model import ChainBuilder, Robot
@@ -38,7 +39,35 @@ SECTIONS = {
     "rectangle": (sec.rectangle, ("width", "height")),
     "custom": (sec.custom, ("A", "Iy", "Iz", "J")),
 }
-_ANGLE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)\s*$")
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_ANGLE = re.compile(rf"^\s*({_NUMBER})\s*(deg|rad)\s*$")
+# PyYAML follows YAML 1.1, where 7e4 and 2.1e5 (no dot, or no exponent sign) are strings, not numbers
+_FLOAT = re.compile(rf"^\s*{_NUMBER}\s*$")
+
+
+class _Loader(yaml.SafeLoader):
+    """The safe loader (no tags that build Python objects) that also rejects repeated keys, which
+    plain YAML silently resolves by keeping the last one."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # keys merged in with <<: *anchor may be overridden; only explicit keys count
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            first = seen.setdefault(key, key_node)
+        except TypeError:
+            continue  # unhashable key: construct_mapping reports it
+        if first is not key_node:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"key {key!r} appears twice (first at line {first.start_mark.line + 1})",
+                key_node.start_mark)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
 class _Where:
@@ -59,6 +88,8 @@ class _Where:
 
 # -- scalars and matrices -------------------------------------------------------------------------
 def _number(value, where: _Where, *, positive=False, angle=False) -> float:
+    if isinstance(value, str) and _FLOAT.match(value):
+        value = float(value)  # e.g. 7e4, which YAML 1.1 reads as a string
     if isinstance(value, str) and angle:
         m = _ANGLE.match(value)
         if not m:
@@ -80,8 +111,12 @@ def _matrix(value, shape, where: _Where) -> np.ndarray:
     rows = value if isinstance(value, list) else None
     if rows is None or len(rows) != shape[0] or any(not isinstance(r, list) or len(r) != shape[1]
                                                      for r in rows):
-        got = (f"{len(rows)} rows of lengths {[len(r) if isinstance(r, list) else '-' for r in rows]}"
-               if rows is not None else type(value).__name__)
+        if rows is None:
+            got = type(value).__name__
+        elif not all(isinstance(r, list) for r in rows):
+            got = f"a list of {len(rows)} items that are not all rows (lists of numbers)"
+        else:
+            got = f"{len(rows)} rows of lengths {[len(r) for r in rows]}"
         raise where.error(f"expected a {shape[0]}x{shape[1]} matrix (list of {shape[0]} rows of "
                           f"{shape[1]} numbers), got {got}")
     return np.array([[_number(v, where) for v in r] for r in rows])
@@ -116,10 +151,16 @@ def _mapping(value, where: _Where, what: str) -> dict:
 
 
 def _known_keys(data: dict, allowed, where: _Where, what: str):
-    unknown = [k for k in data if k not in allowed]
+    unknown = [str(k) for k in data if k not in allowed]
     if unknown:
-        raise where.at(key=str(unknown[0])).error(
-            f"unknown key in {what}; allowed keys: {', '.join(sorted(allowed))}")
+        key = f"{where.key}.{unknown[0]}" if where.key else unknown[0]
+        names = []
+        for k in unknown:
+            close = difflib.get_close_matches(k, sorted(allowed), n=1)
+            names.append(f"{k!r} (did you mean {close[0]!r}?)" if close else repr(k))
+        s = "s" if len(unknown) > 1 else ""
+        raise where.at(key=key).error(
+            f"unknown key{s} {', '.join(names)} in {what}; allowed keys: {', '.join(sorted(allowed))}")
 
 
 # -- transforms -----------------------------------------------------------------------------------
@@ -142,10 +183,17 @@ def parse_transform(value, where: _Where | None = None) -> np.ndarray:
     if op == "matrix":
         T = _matrix(arg, (4, 4), where)
         R = T[:3, :3]
-        if (not np.allclose(T[3], [0, 0, 0, 1], atol=1e-12)
-                or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) <= 0):
-            raise where.error("matrix must be a rigid transform: orthonormal rotation with "
-                              "determinant +1 and last row [0, 0, 0, 1]")
+        problem = None
+        if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-12):
+            problem = f"its last row is {T[3].tolist()}, not [0, 0, 0, 1]"
+        elif not np.allclose(R.T @ R, np.eye(3), atol=1e-9):
+            problem = ("its upper-left 3x3 block is not orthonormal (max |R^T R - I| = "
+                       f"{np.abs(R.T @ R - np.eye(3)).max():.3g}; write rotations to at least 9 digits)")
+        elif np.linalg.det(R) <= 0:
+            problem = "its rotation block has determinant -1 (a reflection)"
+        if problem:
+            raise where.error("matrix must be a rigid transform (orthonormal rotation with "
+                              f"determinant +1 and last row [0, 0, 0, 1]): {problem}")
         return T
     if op not in AXES:
         raise where.error(f"unknown transform {op!r}; expected one of {', '.join(AXES)} or matrix")
@@ -295,7 +343,8 @@ def _chain(data, springs, where: _Where):
     data = _mapping(data, where, "a chain")
     name = data.get("name")
     if not isinstance(name, str) or not name:
-        raise where.at(key="name").error("every chain needs a name (a non-empty string)")
+        got = "it has none" if name is None else f"got {name!r}"
+        raise where.at(key="name").error(f"every chain needs a name (a non-empty string); {got}")
     w = where.at(chain=name)
     _known_keys(data, CHAIN_KEYS, w, "a chain")
     elements = data.get("elements")
@@ -312,17 +361,26 @@ def _chain(data, springs, where: _Where):
 
 def _check_structure(chain, length_scale, where: _Where):
     """Reject a chain whose springs and passive joints miss a twist direction at a generic
-    configuration (so at every configuration); directions are reported at the initial values."""
-    from .stiffness import assert_chain_spans
+    configuration (so at every configuration); directions are reported at the initial values
+    where the rank there is the generic one."""
+    from .stiffness import describe_twist, span_rank
 
     rng = np.random.default_rng(12345)
-    x = np.tile(chain.initial, (2, 1))
+    x = np.tile(chain.initial, (2, 1))  # [initial values, a generic configuration near them]
     x[1, chain.ik_unknowns] += rng.uniform(-0.7, 0.7, len(chain.ik_unknowns))
-    try:
-        assert_chain_spans(chain, x[1:], length_scale, source=where.file)
-    except ModelError:
-        assert_chain_spans(chain, x[:1], length_scale, source=where.file)
-        raise
+    rank, missing = span_rank(chain, x, length_scale)
+    if rank[1] >= 6:
+        return
+    at = 0 if rank[0] == rank[1] else 1
+    dirs = missing(at)
+    place = "the elements' initial values" if at == 0 else "a configuration near them"
+    raise ChainRigidityError(
+        f"its virtual springs and passive joints span only {int(rank[1])} of 6 twist directions "
+        "at every configuration, so the chain would be rigid along: "
+        + "; ".join(describe_twist(d) for d in dirs)
+        + f" (twists at the tool point, world frame, at {place}). Add a virtual spring "
+        "(spring, spring1) or passive joint for the missing direction(s).",
+        missing=dirs, file=where.file, chain=chain.name)
 
 
 def robot_from_dict(data, source=None) -> Robot:
@@ -330,9 +388,12 @@ def robot_from_dict(data, source=None) -> Robot:
     where = _Where(source)
     data = _mapping(data, where, "the robot file")
     _known_keys(data, TOP_KEYS, where, "the robot file")
-    fmt = data.get("format")
+    if "format" not in data:
+        raise where.at(key="format").error(f"missing; a robot file starts with 'format: {FORMAT}'")
+    fmt = data["format"]
     if fmt != FORMAT:
-        raise where.at(key="format").error(f"expected format: {FORMAT}, got {fmt!r}")
+        raise where.at(key="format").error(f"expected format: {FORMAT}, got {fmt!r} "
+                                           "(this version of pkmstiff reads only that format)")
     name = data.get("name", Path(source).stem if source else "robot")
     if not isinstance(name, str):
         raise where.at(key="name").error(f"name must be a string, got {name!r}")
@@ -349,6 +410,12 @@ def robot_from_dict(data, source=None) -> Robot:
         raise where.at(key="chains").error("the robot file needs a non-empty list of chains")
     chains = tuple(_chain(c, springs, _Where(source, chain=f"chains[{i}]"))
                    for i, c in enumerate(chains_data))
+    names = [c.name for c in chains]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            raise _Where(source, chain=n, key="name").error(
+                f"chain names must be unique; chains[{names.index(n)}] and chains[{i}] are both "
+                f"named {n!r}")
     robot = Robot(name=name, chains=chains, units=units, source=source)
     for chain in chains:
         _check_structure(chain, robot.length_scale, _Where(source, chain=chain.name))
@@ -369,11 +436,17 @@ def load(path) -> Robot:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise RobotFileError(f"cannot read robot file: {exc.strerror or exc}", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise RobotFileError(f"cannot read robot file: not UTF-8 text (byte {exc.start}); a robot "
+                             "file is a YAML text file", file=str(path)) from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # a safe loader: nothing in the file is executed
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise RobotFileError(f"invalid YAML{at}: {problem}", file=str(path)) from None
+    if data is None:
+        raise RobotFileError(f"the file is empty; a robot file starts with 'format: {FORMAT}'",
+                             file=str(path))
     return robot_from_dict(data, source=str(path))

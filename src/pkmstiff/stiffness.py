@@ -30,6 +30,7 @@ __all__ = [
     "StiffnessResult",
     "chain_stiffness",
     "assert_chain_spans",
+    "span_rank",
     "manipulator_stiffness",
     "describe_twist",
 ]
@@ -131,37 +132,67 @@ def describe_twist(t, digits: int = 3) -> str:
     return " + ".join(f"{c:.{digits}g} {name}" for c, name in terms).replace("+ -", "- ")
 
 
-def _null_directions(G_eig, G_vec, scale, tol):
-    """Unit twist directions (k, 6) spanning the eigenvectors of small eigenvalues, unscaled."""
-    dirs = G_vec[:, G_eig <= tol].T / scale
+def _directions(B, scale):
+    """Unit twist directions (k, 6) from a basis B (k, 6) of a subspace in scaled coordinates.
+
+    A basis from an eigen- or singular-vector solver is arbitrary, and after unscaling its members
+    can all look alike (e.g. three vectors ~ tz for the space tz, rx, ry). The basis is therefore put
+    in reduced row-echelon form first (pivots by QR with column pivoting, in axis order), so an
+    axis-aligned subspace reads as pure axes.
+    """
+    B = np.asarray(B, dtype=float)
+    k = len(B)
+    if k > 1:
+        from scipy.linalg import qr
+
+        piv = np.sort(qr(B, pivoting=True, mode="r")[1][:k])
+        B = np.linalg.solve(B[:, piv], B)
+        B[np.abs(B) < 1e-12] = 0.0
+    dirs = B / scale
     return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
 
 
-def _check_spans(chain, Jfull_s, scale, robot_source):
-    """Raise ChainRigidityError where springs and passive joints miss a twist direction."""
-    G = Jfull_s @ np.swapaxes(Jfull_s, 1, 2)
-    eig, vec = np.linalg.eigh(G)
-    top = np.maximum(eig[:, -1], 1e-300)
-    deficient = eig[:, 0] <= (RANK_TOL ** 2) * top
-    if deficient.any():
-        i = int(np.nonzero(deficient)[0][0])
-        dirs = _null_directions(eig[i], vec[i], scale, (RANK_TOL ** 2) * top[i])
-        raise ChainRigidityError(
-            "its virtual springs and passive joints span only "
-            f"{6 - len(dirs)} of 6 twist directions at posture index {i}, so it would be rigid along: "
-            + "; ".join(describe_twist(d) for d in dirs)
-            + ". Add a virtual spring (or passive joint) for the missing direction(s).",
-            missing=dirs, file=robot_source, chain=chain.name)
+def _null_directions(G_eig, G_vec, scale, tol):
+    """Unit twist directions (k, 6) spanning the eigenvectors of small eigenvalues, unscaled."""
+    return _directions(G_vec[:, G_eig <= tol].T, scale)
 
 
-def assert_chain_spans(chain, x, length_scale: float, *, source: str | None = None) -> None:
-    """Raise :class:`ChainRigidityError` if, at any of the postures x (N, n_vars), the chain's virtual
-    springs and passive joints together do not span all six twist directions."""
-    _, J = jacobian(chain, x)
+def span_rank(chain, x, length_scale: float, J=None):
+    """How many twist directions the chain's springs and passive joints span at postures x.
+
+    Returns
+    -------
+    rank : (N,) int, the rank of the scaled [J_theta, J_q] (relative singular-value tolerance
+        ``RANK_TOL``; at a generic configuration a missing direction shows as a round-off-sized
+        singular value, not an exact 0).
+    missing : callable i -> (6 - rank[i], 6) unit twist directions not spanned at posture i.
+    J : optional (N, 6, n_vars) Jacobian at x, if already computed.
+    """
+    if J is None:
+        _, J = jacobian(chain, x)
     scale = _twist_scale(length_scale)
     col = np.where(chain.var_prismatic, 1.0, 1.0 / length_scale)
-    Js = J * scale[:, None] * col
-    _check_spans(chain, Js[:, :, np.concatenate([chain.theta, chain.passive])], scale, source)
+    Js = (J * scale[:, None] * col)[:, :, np.concatenate([chain.theta, chain.passive])]
+    U, sv, _ = np.linalg.svd(Js, full_matrices=True)
+    rank = (sv > RANK_TOL * np.maximum(sv[:, :1], 1e-300)).sum(axis=1)
+    return rank, lambda i: _directions(U[i][:, rank[i]:].T, scale)
+
+
+def assert_chain_spans(chain, x, length_scale: float, *, source: str | None = None,
+                       J=None) -> None:
+    """Raise :class:`ChainRigidityError` if, at any of the postures x (N, n_vars), the chain's virtual
+    springs and passive joints together do not span all six twist directions."""
+    rank, missing = span_rank(chain, x, length_scale, J)
+    if np.all(rank >= 6):
+        return
+    i = int(np.nonzero(rank < 6)[0][0])
+    dirs = missing(i)
+    where = f" at posture index {i}" if len(rank) > 1 else ""
+    raise ChainRigidityError(
+        f"its virtual springs and passive joints span only {int(rank[i])} of 6 twist directions"
+        f"{where}, so the chain would be rigid along: " + "; ".join(describe_twist(d) for d in dirs)
+        + " (twists at the tool point, world frame). Add a virtual spring (spring, spring1) or a "
+        "passive joint for the missing direction(s).", missing=dirs, file=source, chain=chain.name)
 
 
 def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
@@ -189,7 +220,7 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
     Js = J * scale[:, None] * col  # scaled Jacobian, O(1) entries
     th, qp = chain.theta, chain.passive
     if check:
-        _check_spans(chain, Js[:, :, np.concatenate([th, qp])], scale, source)
+        assert_chain_spans(chain, x, L, source=source, J=J)
     # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T)
     C = chain.spring_compliance / np.outer(col[th], col[th])
     Jt = Js[:, :, th]

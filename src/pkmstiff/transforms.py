@@ -93,14 +93,14 @@ def skew(v) -> np.ndarray:
 def matrix_from_rotvec(rotvec) -> np.ndarray:
     """Rotation matrices ``exp([r]x)``, shape (..., 3, 3), from rotation vectors (..., 3)."""
     rotvec = np.asarray(rotvec, dtype=float)
-    flat = rotvec.reshape(-1, 3)
+    flat = np.array(rotvec.reshape(-1, 3))  # a copy: scipy rejects read-only (e.g. broadcast) views
     return Rotation.from_rotvec(flat).as_matrix().reshape(rotvec.shape[:-1] + (3, 3))
 
 
 def rotvec_from_matrix(R) -> np.ndarray:
     """Rotation vectors (..., 3) of rotation matrices (..., 3, 3) (angle in [0, pi])."""
     R = np.asarray(R, dtype=float)
-    flat = R.reshape(-1, 3, 3)
+    flat = np.array(R.reshape(-1, 3, 3))  # a copy: scipy rejects read-only (e.g. broadcast) views
     return Rotation.from_matrix(flat).as_rotvec().reshape(R.shape[:-2] + (3,))
 
 

@@ -12,7 +12,10 @@ import numpy as np
 
 from .sections import Section
 
-__all__ = ["euler_bernoulli_compliance", "shear_modulus"]
+__all__ = ["euler_bernoulli_compliance", "timoshenko_compliance", "beam_compliance", "shear_modulus",
+           "BEAM_MODELS"]
+
+BEAM_MODELS = ("euler-bernoulli", "timoshenko")
 
 
 def shear_modulus(E: float, nu: float) -> float:
@@ -48,3 +51,45 @@ def euler_bernoulli_compliance(length: float, E: float, G: float, section: Secti
     C[1, 5] = C[5, 1] = L**2 / (2 * E * section.Iz)
     C[2, 4] = C[4, 2] = -(L**2) / (2 * E * section.Iy)
     return C
+
+
+def timoshenko_compliance(length: float, E: float, G: float, section: Section) -> np.ndarray:
+    """Timoshenko (shear-deformable) tip compliance (6, 6) of a cantilever along local x.
+
+    The Euler-Bernoulli terms plus the shear deflection under a tip force::
+
+        C[ty,ty] += L / (ky G A),     C[tz,tz] += L / (kz G A)
+
+    with the section's shear coefficients for nu = E/(2G) - 1. The tip rotations (and so the
+    coupling terms) are those of Euler-Bernoulli: shear does not turn the cross-sections of a
+    cantilever loaded at its tip.
+    """
+    C = euler_bernoulli_compliance(length, E, G, section)
+    ky, kz = section.shear_coefficients(E / (2.0 * G) - 1.0)
+    C[1, 1] += length / (ky * G * section.A)
+    C[2, 2] += length / (kz * G * section.A)
+    return C
+
+
+def beam_compliance(length: float, E: float, G: float, section: Section, *,
+                    model: str = "euler-bernoulli", rotation: float = 0.0) -> np.ndarray:
+    """Tip compliance (6, 6) of a straight cantilever along local x, in the tip frame.
+
+    Parameters
+    ----------
+    length, E, G : beam length, Young's and shear moduli (file units).
+    section : Section, with its axes y', z' turned by ``rotation`` (rad) about the beam axis from
+        the beam's local y, z.
+    model : ``"euler-bernoulli"`` or ``"timoshenko"``.
+    """
+    if model not in BEAM_MODELS:
+        raise ValueError(f"unknown beam model {model!r}; expected one of {', '.join(BEAM_MODELS)}")
+    C = (euler_bernoulli_compliance if model == "euler-bernoulli" else timoshenko_compliance)(
+        length, E, G, section)
+    if rotation:
+        c, s = np.cos(rotation), np.sin(rotation)
+        R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        T = np.zeros((6, 6))
+        T[:3, :3] = T[3:, 3:] = R
+        C = T @ C @ T.T
+    return 0.5 * (C + C.T)

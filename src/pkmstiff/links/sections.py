@@ -1,33 +1,63 @@
-"""Cross-section properties of beams: area, second moments and torsion constant.
+"""Cross-section properties of beams: area, second moments, torsion constant, shear coefficients.
 
 Sections lie in the beam's local y-z plane (the beam axis is local x). ``Iy`` is the second moment
-about local y (resisting bending in the x-z plane), ``Iz`` about local z (bending in x-y), ``J`` the
-torsion constant (Saint-Venant), all in the robot file's length unit.
+about local y (resisting bending in the x-z plane, deflection along z), ``Iz`` about local z
+(bending in x-y, deflection along y), ``J`` the torsion constant (Saint-Venant), all in the robot
+file's length unit. Shear coefficients ``ky``, ``kz`` (Timoshenko) give the shear areas ``ky A``
+(shear force along y) and ``kz A`` (along z); most depend on Poisson's ratio (Cowper, 1966), so a
+section carries a function of nu.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-__all__ = ["Section", "circle", "tube", "rectangle", "custom", "rectangle_torsion_constant"]
+__all__ = [
+    "Section",
+    "circle",
+    "tube",
+    "rectangle",
+    "rectangular_tube",
+    "i_section",
+    "custom",
+    "rectangle_torsion_constant",
+]
+
+
+def _nu_free(ky, kz):
+    return lambda nu: (ky, kz)
 
 
 @dataclass(frozen=True)
 class Section:
-    """Section properties: A (length^2), Iy, Iz, J (length^4)."""
+    """Section properties: A (length^2), Iy, Iz, J (length^4) and shear coefficients.
+
+    shear : callable nu -> (ky, kz), the Timoshenko shear coefficients for Poisson's ratio nu.
+    name : what the section is, for reports.
+    """
 
     A: float
     Iy: float
     Iz: float
     J: float
+    shear: Callable = field(default=_nu_free(5.0 / 6.0, 5.0 / 6.0), compare=False, repr=False)
+    name: str = "custom"
 
     def __post_init__(self):
         for name in ("A", "Iy", "Iz", "J"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"section property {name} must be a positive number, got {value!r}")
+
+    def shear_coefficients(self, nu: float) -> tuple:
+        """(ky, kz) for Poisson's ratio nu."""
+        ky, kz = self.shear(nu)
+        if not (0 < ky <= 1.5 and 0 < kz <= 1.5):
+            raise ValueError(f"shear coefficients must lie in (0, 1.5], got ({ky}, {kz})")
+        return float(ky), float(kz)
 
 
 def _positive(**values):
@@ -37,21 +67,33 @@ def _positive(**values):
 
 
 def circle(diameter: float) -> Section:
-    """Solid circle of the given diameter: A = pi d^2/4, Iy = Iz = pi d^4/64, J = pi d^4/32."""
+    """Solid circle: A = pi d^2/4, Iy = Iz = pi d^4/64, J = pi d^4/32; k = 6(1+nu)/(7+6nu)."""
     _positive(diameter=diameter)
     d = float(diameter)
     I = np.pi * d**4 / 64
-    return Section(np.pi * d**2 / 4, I, I, 2 * I)
+
+    def shear(nu):
+        k = 6 * (1 + nu) / (7 + 6 * nu)
+        return k, k
+
+    return Section(np.pi * d**2 / 4, I, I, 2 * I, shear, f"circle d={d:g}")
 
 
 def tube(outer: float, inner: float) -> Section:
-    """Circular tube with outer and inner diameters (inner < outer)."""
+    """Circular tube with outer and inner diameters (0 <= inner < outer); Cowper's shear coefficient
+    k = 6(1+nu)(1+m^2)^2 / ((7+6nu)(1+m^2)^2 + (20+12nu) m^2), m = inner/outer."""
     _positive(outer=outer)
     if not (isinstance(inner, (int, float)) and 0 <= inner < outer):
         raise ValueError(f"tube inner diameter must satisfy 0 <= inner < outer = {outer}, got {inner!r}")
     D, d = float(outer), float(inner)
     I = np.pi * (D**4 - d**4) / 64
-    return Section(np.pi * (D**2 - d**2) / 4, I, I, 2 * I)
+    m2 = (d / D) ** 2
+
+    def shear(nu):
+        k = 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
+        return k, k
+
+    return Section(np.pi * (D**2 - d**2) / 4, I, I, 2 * I, shear, f"tube {D:g}/{d:g}")
 
 
 def rectangle_torsion_constant(a: float, b: float) -> float:
@@ -66,14 +108,57 @@ def rectangle_torsion_constant(a: float, b: float) -> float:
 def rectangle(width: float, height: float) -> Section:
     """Solid rectangle, ``width`` along local y and ``height`` along local z.
 
-    Iz = height width^3 / 12 (bending in x-y), Iy = width height^3 / 12 (bending in x-z).
+    Iz = height width^3 / 12 (bending in x-y), Iy = width height^3 / 12 (bending in x-z),
+    k = 10(1+nu)/(12+11nu) (Cowper).
     """
     _positive(width=width, height=height)
     w, h = float(width), float(height)
-    return Section(w * h, w * h**3 / 12, h * w**3 / 12, rectangle_torsion_constant(w, h))
+
+    def shear(nu):
+        k = 10 * (1 + nu) / (12 + 11 * nu)
+        return k, k
+
+    return Section(w * h, w * h**3 / 12, h * w**3 / 12, rectangle_torsion_constant(w, h), shear,
+                   f"rectangle {w:g}x{h:g}")
 
 
-def custom(A: float, Iy: float, Iz: float, J: float) -> Section:
-    """User-given section properties."""
-    _positive(A=A, Iy=Iy, Iz=Iz, J=J)
-    return Section(float(A), float(Iy), float(Iz), float(J))
+def rectangular_tube(width: float, height: float, thickness: float) -> Section:
+    """Thin-walled rectangular tube: outer ``width`` (local y) x ``height`` (local z), uniform wall
+    ``thickness``. Bredt's torsion constant J = 2 t (w-t)^2 (h-t)^2 / (w + h - 2t); shear areas of
+    the walls parallel to each shear force (2 h t for a force along z, 2 w t along y)."""
+    _positive(width=width, height=height, thickness=thickness)
+    w, h, t = float(width), float(height), float(thickness)
+    if 2 * t >= min(w, h):
+        raise ValueError(f"wall thickness {t:g} must be less than half the smaller side {min(w, h):g}")
+    wi, hi = w - 2 * t, h - 2 * t
+    A = w * h - wi * hi
+    Iy = (w * h**3 - wi * hi**3) / 12
+    Iz = (h * w**3 - hi * wi**3) / 12
+    J = 2 * t * (w - t) ** 2 * (h - t) ** 2 / (w + h - 2 * t)
+    ky, kz = min(1.0, 2 * w * t / A), min(1.0, 2 * h * t / A)
+    return Section(A, Iy, Iz, J, _nu_free(ky, kz), f"rectangular tube {w:g}x{h:g}x{t:g}")
+
+
+def i_section(width: float, height: float, flange: float, web: float) -> Section:
+    """I-section (H-beam): flanges of ``width`` (along local y) and thickness ``flange``, total
+    ``height`` (along local z), web thickness ``web``. Strong axis is local y (Iy > Iz for a usual
+    profile). Open thin-walled torsion J = (2 b tf^3 + (h - tf) tw^3) / 3; shear area of the web
+    (h - 2 tf) tw for forces along z, 5/6 of the flanges' 2 b tf along y."""
+    _positive(width=width, height=height, flange=flange, web=web)
+    b, h, tf, tw = float(width), float(height), float(flange), float(web)
+    if 2 * tf >= h or tw >= b:
+        raise ValueError("i_section needs 2 * flange < height and web < width")
+    hw = h - 2 * tf
+    A = 2 * b * tf + hw * tw
+    Iy = (b * h**3 - (b - tw) * hw**3) / 12
+    Iz = (2 * tf * b**3 + hw * tw**3) / 12
+    J = (2 * b * tf**3 + (h - tf) * tw**3) / 3
+    ky, kz = min(1.0, 5.0 / 6.0 * 2 * b * tf / A), min(1.0, hw * tw / A)
+    return Section(A, Iy, Iz, J, _nu_free(ky, kz), f"I {b:g}x{h:g}x{tf:g}x{tw:g}")
+
+
+def custom(A: float, Iy: float, Iz: float, J: float, ky: float = 5.0 / 6.0,
+           kz: float = 5.0 / 6.0) -> Section:
+    """User-given section properties and shear coefficients (default 5/6)."""
+    _positive(A=A, Iy=Iy, Iz=Iz, J=J, ky=ky, kz=kz)
+    return Section(float(A), float(Iy), float(Iz), float(J), _nu_free(float(ky), float(kz)))

@@ -1,0 +1,587 @@
+"""Loaded mode: static equilibrium under an external load and the loaded stiffness (paper eq. 11-21).
+
+Per chain, with the actuated coordinates locked at their unloaded values, the equilibrium for a
+prescribed platform pose t (the paper's "dual problem", eq. 11) is (q, theta, W) with::
+
+    t = f(q, theta),    J_theta^T W = K_theta theta,    J_q^T W = 0,
+
+W the wrench applied to the chain at the tool point (force, moment; world frame). Two solvers:
+
+``"newton"`` (default)  full Newton-Raphson on all three equations, the statics linearised with the
+                        load Hessians H = d(J^T W)/dx (the enhancement the paper proposes);
+``"fixed-point"``       the paper's scheme (eq. 14-15): the kinematics linearised, the statics
+                        solved with the Jacobians of the previous iterate.
+
+The loaded stiffness of a chain (eq. 21) is the 6x6 block of the inverse of::
+
+    [ J_th k J_th^T            J_q + J_th k H_thq      ]         k = (K_theta - H_thth)^-1
+    [ J_q^T + H_qth k J_th^T   H_qq + H_qth k H_thq    ]
+
+and K^F = sum_i K_i^F maps a small further twist (dp', phi') of the loaded platform (new pose
+(p + dp', exp([phi']x) R)) to the increment of the total wrench. For a prescribed external wrench
+(the direct problem) the platform pose is found by Newton's method on the sum of the chain wrenches,
+whose exact tangent is K^F, with load stepping.
+
+Numerics: like the unloaded code, everything is solved in scaled coordinates (rotations times the
+robot length scale L), so tolerances are in length and force units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConvergenceError, SingularStiffnessError
+from .kinematics import jacobian, load_hessian, pose_error
+from .transforms import matrix_from_rotvec, rotvec_from_matrix
+
+__all__ = [
+    "ChainEquilibrium",
+    "LoadStep",
+    "LoadedResult",
+    "InstabilityError",
+    "chain_equilibrium",
+    "chain_loaded_stiffness",
+    "chain_internal_stability",
+    "solve_loaded",
+]
+
+METHODS = ("newton", "fixed-point")
+
+
+class InstabilityError(ConvergenceError):
+    """The loaded equilibrium lost stability (buckling, snap-through) during load stepping.
+
+    Attributes: ``step`` (1-based load step), ``load_factor``, ``eigenvalue`` (smallest eigenvalue of
+    the symmetric part of the scaled tangent stiffness), ``direction`` (its twist direction),
+    ``curve`` (the force-deflection curve up to and including the unstable step), ``indices``.
+    """
+
+    def __init__(self, message, *, step, load_factor, eigenvalue, direction, curve, indices):
+        self.step, self.load_factor = step, load_factor
+        self.eigenvalue, self.direction, self.curve = eigenvalue, direction, curve
+        super().__init__(message, indices=indices)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainEquilibrium:
+    """One chain at its loaded equilibrium, batched (N postures).
+
+    variables : (N, n_vars) all chain variables (actuated locked, passive q, springs theta).
+    wrench : (N, 6) wrench applied to the chain at the tool point (world frame).
+    stiffness : (N, 6, 6) the chain's loaded stiffness K_i^F.
+    iterations : (N,) iterations of the last equilibrium solve.
+    residual : (N,) final scaled residual (max of pose error in length units and static residual
+        in force units).
+    """
+
+    chain: object
+    variables: np.ndarray
+    wrench: np.ndarray
+    stiffness: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return self.chain.name
+
+    @property
+    def passive(self) -> np.ndarray:
+        """(N, n_passive) passive joint coordinates at the equilibrium."""
+        return self.variables[:, self.chain.passive]
+
+    @property
+    def springs(self) -> np.ndarray:
+        """(N, m) virtual spring deflections theta (chain order: actuator springs and 6-dof springs)."""
+        return self.variables[:, self.chain.theta]
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """A point of the force-deflection curve: load factor, total wrench (..., 6), displacement (..., 6),
+    and whether the equilibrium there is stable."""
+
+    load_factor: float
+    wrench: np.ndarray
+    displacement: np.ndarray
+    stable: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LoadedResult:
+    """Loaded equilibrium and loaded stiffness for a batch of postures.
+
+    Arrays have the posture's batch shape in front.
+
+    Attributes
+    ----------
+    displacement : (..., 6) platform displacement (dp, phi) from the unloaded pose, phi a rotation
+        vector applied in the world frame: R = exp([phi]x) R0.
+    wrench : (..., 6) total external wrench on the platform, the sum of the chain wrenches.
+    stiffness : (..., 6, 6) loaded stiffness K^F (not symmetric in general under moments).
+    stable : (...,) bool: K^F positive definite (its symmetric part, scaled) and every chain
+        internally stable (its energy Hessian with the tool frame held is positive definite);
+        together these make the equilibrium stable under the applied (dead) load.
+    min_eigenvalue : (...,) smallest eigenvalue of the symmetric part of the scaled K^F (force/length).
+    weakest_direction : (..., 6) its unit twist direction.
+    method : str
+    chains : tuple of ChainEquilibrium (flat batch axis)
+    iterations : (...,) largest number of iterations over the chains (last solve)
+    residual : (...,) largest final residual over the chains
+    curve : list of LoadStep (prescribed wrench) or None (prescribed displacement)
+    """
+
+    displacement: np.ndarray
+    wrench: np.ndarray
+    stiffness: np.ndarray
+    stable: np.ndarray
+    min_eigenvalue: np.ndarray
+    weakest_direction: np.ndarray
+    method: str
+    chains: tuple
+    iterations: np.ndarray
+    residual: np.ndarray
+    curve: list | None
+    batch_shape: tuple
+    length_scale: float
+    serial_compliance: np.ndarray | None = None
+
+    @property
+    def compliance(self) -> np.ndarray:
+        """(K^F)^-1 (..., 6, 6); SingularStiffnessError where K^F is singular.
+
+        For a serial robot (one chain without passive joints) it is computed directly as
+        J_theta (K_theta - H_theta_theta)^-1 J_theta^T, which keeps full accuracy even when some
+        springs are many orders of magnitude stiffer than others."""
+        if self.serial_compliance is not None:
+            return self.serial_compliance
+        D = _twist_scale(self.length_scale)
+        Ks = self.stiffness.reshape(-1, 6, 6) / np.outer(D, D)
+        sv = np.linalg.svd(Ks, compute_uv=False)
+        bad = sv[:, -1] <= 1e-15 * sv[:, 0]
+        if bad.any():
+            raise SingularStiffnessError(
+                f"the loaded stiffness matrix is singular at {int(bad.sum())} posture(s) (first: flat "
+                f"index {int(np.nonzero(bad)[0][0])}); the equilibrium is at a stability limit",
+                indices=np.nonzero(bad)[0])
+        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
+        return (Cs / np.outer(D, D)).reshape(self.stiffness.shape)
+
+
+def _twist_scale(L):
+    return np.array([1.0, 1.0, 1.0, L, L, L])
+
+
+class _Scaled:
+    """Scalings of one chain: twist rows D, variable columns col (1 for lengths, 1/L for angles)."""
+
+    def __init__(self, chain, L):
+        self.L = float(L)
+        self.D = _twist_scale(L)
+        self.col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
+        self.free = np.sort(np.concatenate([chain.passive, chain.theta])).astype(int)
+        nf = len(self.free)
+        K = np.zeros((chain.n_vars, chain.n_vars))
+        K[np.ix_(chain.theta, chain.theta)] = chain.spring_stiffness
+        self.K_free = K[np.ix_(self.free, self.free)]
+        cf = self.col[self.free]
+        self.K_free_s = self.K_free * np.outer(cf, cf)
+        self.k_ref = float(np.max(np.diag(self.K_free_s), initial=1.0))
+        self.nf = nf
+
+
+def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
+    """Scaled pose error (N, 6), scaled static residual (N, nf), frames and J."""
+    frames, J = jacobian(chain, x)
+    e = pose_error(frames, target_p, target_R) * sc.D
+    Jf = J[:, :, sc.free]
+    r = np.einsum("nia,ni->na", Jf, W) - x[:, sc.free] @ sc.K_free.T
+    return e, r * sc.col[sc.free], frames, J
+
+
+def _tolerances(sc: _Scaled, W, tol):
+    tol_len = tol * sc.L
+    Ws = W / sc.D
+    tol_force = tol * np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol_len)
+    return tol_len, tol_force
+
+
+def _solve(M, rhs):
+    """Batched solve, falling back to least squares for (numerically) singular systems."""
+    vector = rhs.ndim == M.ndim - 1
+    b = rhs[..., None] if vector else rhs
+    try:
+        z = np.linalg.solve(M, b)
+    except np.linalg.LinAlgError:
+        z = np.linalg.pinv(M) @ b
+    return z[..., 0] if vector else z
+
+
+def _newton_step(chain, sc, x, W, e, r, frames, J):
+    H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free]
+    cf = sc.col[sc.free]
+    N, nf = len(x), sc.nf
+    Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
+    M = np.zeros((N, nf + 6, nf + 6))
+    M[:, :6, :nf] = Jfs
+    M[:, 6:, :nf] = H * np.outer(cf, cf) - sc.K_free_s
+    M[:, 6:, nf:] = np.swapaxes(Jfs, 1, 2)
+    dz = _solve(M, np.concatenate([e, -r], axis=1))
+    x = x.copy()
+    x[:, sc.free] += dz[:, :nf] * cf
+    return x, W + dz[:, nf:] * sc.D
+
+
+def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
+    th, qp = chain.theta, chain.passive
+    col = sc.col
+    Jts = J[:, :, th] * sc.D[:, None] * col[th]
+    Jqs = J[:, :, qp] * sc.D[:, None] * col[qp]
+    Cs = chain.spring_compliance / np.outer(col[th], col[th])
+    S = Jts @ Cs @ np.swapaxes(Jts, 1, 2)
+    N, n = len(x), len(qp)
+    A = np.zeros((N, 6 + n, 6 + n))
+    A[:, :6, :6] = S
+    A[:, :6, 6:] = Jqs
+    A[:, 6:, :6] = np.swapaxes(Jqs, 1, 2)
+    theta_s = x[:, th] / col[th]
+    rhs = np.zeros((N, 6 + n))
+    rhs[:, :6] = e + np.einsum("nij,nj->ni", Jts, theta_s)
+    z = _solve(A, rhs)
+    Ws = z[:, :6]
+    x = x.copy()
+    x[:, qp] += z[:, 6:] * col[qp]
+    x[:, th] = np.einsum("ij,nkj,nk->ni", Cs, Jts, Ws) * col[th]
+    return x, Ws * sc.D
+
+
+def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale, *,
+                      wrench0=None, method="newton", tol=1e-10, max_iter=None):
+    """Equilibrium of one chain whose tool frame is held at target poses (the dual problem, eq. 11).
+
+    Parameters
+    ----------
+    chain : Chain
+    x0 : (N, n_vars) starting variables; the actuated ones stay locked at these values.
+    target_position : (N, 3), target_rotation : (N, 3, 3) tool poses, world frame.
+    length_scale : float
+    wrench0 : (N, 6) starting wrench (default zero).
+    method : "newton" or "fixed-point"
+    tol : relative tolerance: pose error <= tol * L (length units), static residual <= tol times the
+        wrench size (force units).
+    max_iter : iteration limit (default 50 for Newton, 500 for the fixed-point scheme).
+
+    Returns
+    -------
+    x : (N, n_vars), W : (N, 6), iterations : (N,), residual : (N,), converged : (N,) bool
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
+    step = _newton_step if method == "newton" else _fixed_point_step
+    sc = _Scaled(chain, length_scale)
+    x = np.array(x0, dtype=float)
+    N = len(x)
+    W = np.zeros((N, 6)) if wrench0 is None else np.array(wrench0, dtype=float)
+    iterations = np.zeros(N, dtype=int)
+    residual = np.full(N, np.inf)
+    converged = np.zeros(N, dtype=bool)
+    active = np.arange(N)
+    for it in range(max_iter + 1):
+        xa, Wa = x[active], W[active]
+        e, r, frames, J = _residuals(chain, sc, xa, Wa, target_position[active], target_rotation[active])
+        tol_len, tol_force = _tolerances(sc, Wa, tol)
+        pose_res = np.linalg.norm(e, axis=1)
+        stat_res = np.linalg.norm(r, axis=1)
+        finite = np.isfinite(pose_res) & np.isfinite(stat_res)
+        residual[active] = np.where(finite, np.maximum(pose_res, stat_res), np.inf)
+        done = finite & (pose_res <= tol_len) & (stat_res <= tol_force)
+        converged[active[done]] = True
+        iterations[active] = it
+        keep = ~done & finite
+        if not keep.any() or it == max_iter:
+            break
+        active = active[keep]
+        x[active], W[active] = step(chain, sc, xa[keep], Wa[keep], e[keep], r[keep],
+                                    _subset(frames, keep), J[keep])
+    return x, W, iterations, residual, converged
+
+
+def _subset(frames, mask):
+    from .kinematics import ChainFrames
+
+    return ChainFrames(frames.rotation[mask], frames.position[mask], frames.op_origin[mask],
+                       frames.op_axis[mask])
+
+
+def chain_loaded_stiffness(chain, x, W, length_scale) -> np.ndarray:
+    """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21).
+
+    With W = 0 this is the unloaded stiffness of eq. (9).
+    """
+    sc = _Scaled(chain, length_scale)
+    frames, J = jacobian(chain, x)
+    H = load_hessian(chain, frames, W)
+    col, D = sc.col, sc.D
+    th, qp = chain.theta, chain.passive
+    Hs = H * np.outer(col, col)
+    Jt = J[:, :, th] * D[:, None] * col[th]
+    Jq = J[:, :, qp] * D[:, None] * col[qp]
+    Kt = chain.spring_stiffness * np.outer(col[th], col[th])
+    A = Kt - Hs[:, th][:, :, th]                      # (K_theta - H_thth), scaled
+    H_tq, H_qt, H_qq = Hs[:, th][:, :, qp], Hs[:, qp][:, :, th], Hs[:, qp][:, :, qp]
+    kJ = _solve(A, np.swapaxes(Jt, 1, 2))             # k Jt^T   (m, 6)
+    kH = _solve(A, H_tq)                              # k H_thq  (m, n)
+    N, n = len(x), len(qp)
+    B = np.zeros((N, 6 + n, 6 + n))
+    B[:, :6, :6] = Jt @ kJ
+    B[:, :6, 6:] = Jq + Jt @ kH
+    B[:, 6:, :6] = np.swapaxes(Jq, 1, 2) + H_qt @ kJ
+    B[:, 6:, 6:] = H_qq + H_qt @ kH
+    rhs = np.zeros((N, 6 + n, 6))
+    rhs[:, :6] = np.eye(6)
+    Ks = _solve(B, rhs)[:, :6]
+    return Ks * np.outer(D, D)
+
+
+def chain_loaded_compliance(chain, x, W, length_scale) -> np.ndarray:
+    """Loaded compliance (N, 6, 6) of a chain without passive joints:
+    J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F."""
+    if len(chain.passive):
+        raise ValueError(f"chain {chain.name!r} has passive joints: its stiffness is singular")
+    sc = _Scaled(chain, length_scale)
+    frames, J = jacobian(chain, x)
+    th, col, D = chain.theta, sc.col, sc.D
+    H = load_hessian(chain, frames, W)[:, th][:, :, th] * np.outer(col[th], col[th])
+    Jt = J[:, :, th] * D[:, None] * col[th]
+    A = chain.spring_stiffness * np.outer(col[th], col[th]) - H
+    Cs = Jt @ _solve(A, np.swapaxes(Jt, 1, 2))
+    return Cs / np.outer(D, D)
+
+
+def chain_internal_stability(chain, x, W, length_scale) -> np.ndarray:
+    """Smallest eigenvalue (N,) of the chain's energy Hessian with its tool frame held fixed.
+
+    The symmetric part of ``Z^T (K - H) Z`` over the free variables (passive and springs, scaled),
+    Z a basis of the motions that leave the tool frame in place (null space of J); positive for
+    an internally stable equilibrium, +inf where the chain has no such motions.
+    """
+    sc = _Scaled(chain, length_scale)
+    frames, J = jacobian(chain, x)
+    cf = sc.col[sc.free]
+    Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
+    if sc.nf <= 6:
+        return np.full(len(x), np.inf)
+    _, _, Vt = np.linalg.svd(Jfs, full_matrices=True)
+    Z = np.swapaxes(Vt[:, 6:, :], 1, 2)  # (N, nf, nf - 6); J generically has rank 6 here
+    H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
+    M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
+    return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+
+
+def _stability(K, L):
+    """Smallest eigenvalue of the symmetric part of the scaled K and its unit twist direction."""
+    D = _twist_scale(L)
+    Ks = K / np.outer(D, D)
+    eig, vec = np.linalg.eigh(0.5 * (Ks + np.swapaxes(Ks, 1, 2)))
+    direction = vec[:, :, 0] / D
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    stable = eig[:, 0] > 0.0
+    return stable, eig[:, 0], direction
+
+
+def _equilibria(robot, states, p, R, method, tol, max_iter):
+    """Solve every chain's dual problem at platform poses (p, R), warm-started from states."""
+    out = []
+    for chain, (x, W) in zip(robot.chains, states):
+        x, W, it, res, ok = chain_equilibrium(chain, x, p, R, robot.length_scale, wrench0=W,
+                                              method=method, tol=tol, max_iter=max_iter)
+        out.append((x, W, it, res, ok))
+    return out
+
+
+def _raise_unconverged(robot, solved, method, what):
+    for chain, (_, _, it, res, ok) in zip(robot.chains, solved):
+        if not ok.all():
+            i = int(np.nonzero(~ok)[0][0])
+            raise ConvergenceError(
+                f"chain {chain.name!r}: the {method} equilibrium solver did not converge {what} "
+                f"(posture index {i}): residual {res[i]:.4g} after {int(it[i])} iterations; "
+                f"{int((~ok).sum())} posture(s) failed. Try more load steps or the other method.",
+                iterations=int(it[i]), residual=res[~ok], indices=np.nonzero(~ok)[0], chain=chain.name)
+
+
+def _package(robot, posture, solved, p, R, method, curve):
+    L = robot.length_scale
+    chains = []
+    for chain, (x, W, it, res, _) in zip(robot.chains, solved):
+        K = chain_loaded_stiffness(chain, x, W, L)
+        chains.append(ChainEquilibrium(chain, x, W, K, it, res))
+    K = sum(c.stiffness for c in chains)
+    W = sum(c.wrench for c in chains)
+    stable, lam, direction = _stability(K, L)
+    for c in chains:
+        stable &= chain_internal_stability(c.chain, c.variables, c.wrench, L) > 0.0
+    R0 = matrix_from_rotvec(posture.rotation)
+    disp = np.concatenate([p - posture.position,
+                           rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
+    shape = posture.batch_shape
+    serial = None
+    if len(chains) == 1 and len(chains[0].chain.passive) == 0:
+        serial = chain_loaded_compliance(chains[0].chain, chains[0].variables, chains[0].wrench, L)
+        serial = serial.reshape(shape + (6, 6))
+    it = np.max([c.iterations for c in chains], axis=0)
+    res = np.max([c.residual for c in chains], axis=0)
+    return LoadedResult(disp.reshape(shape + (6,)), W.reshape(shape + (6,)),
+                        K.reshape(shape + (6, 6)), stable.reshape(shape), lam.reshape(shape),
+                        direction.reshape(shape + (6,)), method, tuple(chains),
+                        it.reshape(shape), res.reshape(shape), curve, shape, L, serial)
+
+
+def _flat6(value, N, name):
+    value = np.asarray(value, dtype=float)
+    if value.shape[-1:] != (6,):
+        raise ValueError(f"expected {name} of shape (6,) or (..., 6), got {value.shape}")
+    if not np.isfinite(value).all():
+        raise ValueError(f"{name} must be finite")
+    return np.broadcast_to(value.reshape(-1, 6) if value.ndim > 1 else value, (N, 6)).copy()
+
+
+def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, method="newton",
+                 tol=1e-10, max_iter=None, on_unstable="raise"):
+    """Loaded equilibrium and loaded stiffness K^F at every posture of a batch.
+
+    Exactly one of ``displacement`` (the dual problem, eq. 11) or ``wrench`` (the direct problem).
+
+    Parameters
+    ----------
+    robot : Robot
+    posture : Posture, the unloaded postures (actuators are locked at their coordinates).
+    displacement : (6,) or (..., 6), optional
+        Platform displacement (dx, dy, dz, phi_x, phi_y, phi_z): new pose (p0 + dp, exp([phi]x) R0).
+    wrench : (6,) or (..., 6), optional
+        External wrench (force at the tool point, moment; world frame) applied to the platform.
+    steps : int
+        Load steps (continuation) for a prescribed wrench, or displacement steps for a prescribed
+        displacement (each step warm-starts the next).
+    method : "newton" (default) or "fixed-point" (the paper's eq. 14-15 scheme)
+    tol : relative tolerance of the equilibrium solves.
+    max_iter : iteration limit per solve.
+    on_unstable : "raise" (default) or "mark"
+        For a prescribed wrench: what to do when an equilibrium along the load path is unstable
+        (K^F not positive definite): raise :class:`InstabilityError` at the first unstable step, or
+        carry on and mark ``stable`` False. With a prescribed displacement the equilibrium is
+        always returned and ``stable`` tells.
+
+    Returns
+    -------
+    LoadedResult
+    """
+    if (displacement is None) == (wrench is None):
+        raise ValueError("give exactly one of displacement or wrench")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if on_unstable not in ("raise", "mark"):
+        raise ValueError(f"on_unstable must be 'raise' or 'mark', got {on_unstable!r}")
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be a positive integer, got {steps}")
+    if not np.all(posture.reachable):
+        raise SingularStiffnessError("some postures of the batch are unreachable; select the "
+                                     "reachable ones first", indices=np.nonzero(~posture.reachable)[0])
+    N = len(posture)
+    p0 = posture.position
+    R0 = matrix_from_rotvec(posture.rotation)
+    states = [(x.copy(), np.zeros((N, 6))) for x in posture.variables]
+    if displacement is not None:
+        d = _flat6(displacement, N, "displacement")
+        for k in range(1, steps + 1):
+            s = k / steps
+            p, R = p0 + s * d[:, :3], matrix_from_rotvec(s * d[:, 3:]) @ R0
+            solved = _equilibria(robot, states, p, R, method, tol, max_iter)
+            _raise_unconverged(robot, solved, method, f"at displacement step {k} of {steps}")
+            states = [(x, W) for x, W, *_ in solved]
+        return _package(robot, posture, solved, p, R, method, None)
+    return _solve_wrench(robot, posture, _flat6(wrench, N, "wrench"), steps, method, tol, max_iter,
+                         on_unstable, states, p0, R0)
+
+
+def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0):
+    L = robot.length_scale
+    D = _twist_scale(L)
+    p, R = p0.copy(), R0.copy()
+    solved = [(x, W, np.zeros(len(p0), int), np.zeros(len(p0)), np.ones(len(p0), bool))
+              for x, W in states]
+    curve = []
+    lam_done, increment, halvings = 0.0, 1.0 / steps, 0
+    step_no = 0
+    while lam_done < 1.0 - 1e-15:
+        lam = min(1.0, lam_done + increment)
+        trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D)
+        if trial is None:
+            halvings += 1
+            if halvings > 12:
+                raise ConvergenceError(
+                    f"load stepping stalled at load factor {lam_done:.6g}: the platform equilibrium "
+                    f"for the next increment did not converge even with the increment reduced to "
+                    f"{increment:.3g}", iterations=halvings)
+            increment /= 2.0
+            continue
+        solved, p, R = trial
+        lam_done = lam
+        step_no += 1
+        result = _package(robot, posture, solved, p, R, method, None)
+        stable = np.ravel(result.stable)
+        curve.append(LoadStep(lam, result.wrench.copy(), result.displacement.copy(), result.stable))
+        if not stable.all() and on_unstable == "raise":
+            i = int(np.nonzero(~stable)[0][0])
+            eig = float(np.ravel(result.min_eigenvalue)[i])
+            direction = result.weakest_direction.reshape(-1, 6)[i]
+            from .stiffness import describe_twist
+
+            raise InstabilityError(
+                f"the loaded equilibrium is unstable at load step {step_no} (load factor {lam:.6g}, "
+                f"posture index {i}): the tangent stiffness is not positive definite, smallest "
+                f"eigenvalue {eig:.4g} (scaled, force/length) along {describe_twist(direction)}; "
+                "the structure buckles or snaps through before the full load",
+                step=step_no, load_factor=lam, eigenvalue=eig, direction=direction, curve=curve,
+                indices=np.nonzero(~stable)[0])
+    return LoadedResult(result.displacement, result.wrench, result.stiffness, result.stable,
+                        result.min_eigenvalue, result.weakest_direction, method, result.chains,
+                        result.iterations, result.residual, curve, result.batch_shape, L,
+                        result.serial_compliance)
+
+
+def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, max_outer=30):
+    """Newton on the platform pose until the chain wrenches sum to ``target``; None on failure.
+
+    Converged when the wrench error is below ``tol`` relative to the load, or when the pose
+    correction falls below the pose resolution ``tol * L`` (very stiff structures, where a pose
+    error at round-off level is already a sizeable force); then the iterate with the smallest
+    wrench error is returned."""
+    L = robot.length_scale
+    best, best_err = None, np.inf
+    for _ in range(max_outer):
+        W = sum(s[1] for s in solved)
+        rs = (target - W) / D
+        err = np.abs(rs).max(axis=1)
+        size = np.maximum(np.abs(target / D).max(axis=1), np.abs(W / D).max(axis=1))
+        if err.max() < best_err:
+            best, best_err = (solved, p, R), err.max()
+        if np.all(err <= tol * size):
+            return solved, p, R
+        K = sum(chain_loaded_stiffness(c, s[0], s[1], L) for c, s in zip(robot.chains, solved))
+        dts = _solve(K / np.outer(D, D), rs)
+        if not np.isfinite(dts).all():
+            return None
+        if np.all(np.abs(dts).max(axis=1) <= tol * L):
+            return best  # the correction is below the pose resolution
+        dt = dts / D
+        p = p + dt[:, :3]
+        R = matrix_from_rotvec(dt[:, 3:]) @ R
+        solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter)
+        if not all(s[4].all() for s in solved):
+            return None
+    return None

@@ -1,0 +1,212 @@
+"""Inverse kinematics (posture.py): round trips checked with an independent matrix-product FK,
+closed-form leg lengths of the 6-UPS, batch shapes, and the unreachable-pose error."""
+
+import numpy as np
+import pytest
+
+import pkmstiff
+from pkmstiff import UnreachablePoseError
+from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.posture import check_round_trip, solve_posture
+from pkmstiff.transforms import matrix_from_rotvec
+
+from helpers import (EXAMPLES, fk_reference, gosselin_stiffness, random_rigid, random_spring_stiffness,
+                     rotation_log, ups_geometry)
+
+
+@pytest.fixture(scope="module")
+def orthoglide():
+    return pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+
+
+@pytest.fixture(scope="module")
+def hexapod():
+    return pkmstiff.load(EXAMPLES / "gough_stewart_6ups.yaml")
+
+
+def assert_fk_reaches(robot, posture, atol_rel=1e-9):
+    """Every chain's tool frame, computed here as a product of matrices, is the requested pose."""
+    L = robot.length_scale
+    R = matrix_from_rotvec(posture.rotation)
+    for chain, x in zip(robot.chains, posture.variables):
+        T = fk_reference(chain, x)
+        np.testing.assert_allclose(T[:, :3, 3], posture.position, atol=atol_rel * L)
+        np.testing.assert_allclose(rotation_log(R @ np.swapaxes(T[:, :3, :3], 1, 2)), 0.0,
+                                   atol=atol_rel)
+
+
+def test_orthoglide_round_trip_random_positions(orthoglide):
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-100, 100, (40, 3))
+    post = orthoglide.posture(p)
+    assert post.reachable.all()
+    tol = 1e-10 * orthoglide.length_scale
+    assert np.all(post.residual <= tol)
+    assert np.all(check_round_trip(post) <= tol)
+    assert_fk_reaches(orthoglide, post)
+    # springs are at zero in the rigid model, revolute values wrapped to (-pi, pi]
+    for chain, x in zip(orthoglide.chains, post.variables):
+        np.testing.assert_array_equal(x[:, chain.theta], 0.0)
+        rev = x[:, ~chain.var_prismatic]
+        assert np.all((rev > -np.pi) & (rev <= np.pi))
+
+
+def test_orthoglide_actuator_positions_closed_form(orthoglide):
+    """At a platform point p the x-chain's U-U leg joins the carriage (q, 0, 0) (foot and base
+    offsets cancel) to the platform joint p - 30 e_x with a leg of 310.25 mm:
+    q = p_x - 30 - sqrt(310.25^2 - p_y^2 - p_z^2) on the branch of the neutral posture."""
+    rng = np.random.default_rng(4)
+    p = rng.uniform(-100, 100, (10, 3))
+    post = orthoglide.posture(p)
+    qx = post.actuated("x")[:, 0]
+    np.testing.assert_allclose(qx, p[:, 0] - 30 - np.sqrt(310.25**2 - p[:, 1]**2 - p[:, 2]**2),
+                               rtol=1e-10)
+    # the y and z chains are the x chain after the cyclic map x -> y -> z -> x
+    np.testing.assert_allclose(post.actuated("y")[:, 0],
+                               p[:, 1] - 30 - np.sqrt(310.25**2 - p[:, 2]**2 - p[:, 0]**2), rtol=1e-10)
+    np.testing.assert_allclose(post.actuated(2)[:, 0],
+                               p[:, 2] - 30 - np.sqrt(310.25**2 - p[:, 0]**2 - p[:, 1]**2), rtol=1e-10)
+
+
+def test_hexapod_round_trip_and_leg_lengths(hexapod):
+    """6-UPS: the actuated coordinate of leg i is |p + R a_i - b_i| (closed-form IK)."""
+    rng = np.random.default_rng(2)
+    n = 30
+    p = np.array([0, 0, 700.0]) + rng.uniform(-80, 80, (n, 3))
+    r = rng.uniform(-0.2, 0.2, (n, 3))
+    post = hexapod.posture(p, r)
+    assert np.all(check_round_trip(post) <= 1e-10 * hexapod.length_scale)
+    assert_fk_reaches(hexapod, post)
+    b, a = np.array([ups_geometry(c) for c in hexapod.chains]).transpose(1, 0, 2)
+    for i in range(n):
+        _, _, lengths = gosselin_stiffness(b, a, np.ones(6), p[i], matrix_from_rotvec(r[i]))
+        got = np.array([post.actuated(c.name)[i, 0] for c in hexapod.chains])
+        np.testing.assert_allclose(got, lengths, rtol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_general_chain_ik_round_trip(seed):
+    """A random chain with six single-axis joints (actuated and passive, generic axes) and springs:
+    take a pose from the reference FK at random joint values, solve from nearby starting values."""
+    rng = np.random.default_rng(seed)
+    x0 = rng.uniform(-1.0, 1.0, 6)
+    start = x0 + rng.uniform(-0.15, 0.15, 6)
+    b = ChainBuilder("g", base=random_rigid(rng))
+    for k in range(6):
+        axis = str(rng.choice(["tx", "ty", "tz", "rx", "ry", "rz"]))
+        if k % 2:
+            b.passive(axis, initial=start[k])
+        else:
+            b.actuator(axis, stiffness=1.0, initial=start[k])
+        if k == 2:
+            b.spring("s", random_spring_stiffness(rng))
+        b.fixed(random_rigid(rng))
+    chain = b.build()
+    x = np.zeros(chain.n_vars)
+    x[chain.ik_unknowns] = x0
+    T = fk_reference(chain, x)[0]
+    robot = Robot("g", (chain,))
+    post = robot.posture(T[:3, 3], rotation_log(T[:3, :3]))
+    assert post.reachable.all()
+    assert check_round_trip(post)[0] <= 1e-10 * robot.length_scale
+    assert_fk_reaches(robot, post)
+
+
+@pytest.mark.parametrize("shape", [(), (4,), (2, 3)])
+def test_batch_shapes_and_single_equals_batch_element(orthoglide, shape):
+    rng = np.random.default_rng(len(shape))
+    p = rng.uniform(-80, 80, shape + (3,))
+    post = orthoglide.posture(p)
+    assert post.batch_shape == shape
+    assert len(post) == int(np.prod(shape))
+    assert post.actuated("x").shape == shape + (1,)
+    assert post.passive("y").shape == shape + (4,)
+    res = orthoglide.stiffness(post)
+    assert res.stiffness.shape == shape + (6, 6)
+    assert res.compliance.shape == shape + (6, 6)
+    assert res.rank.shape == shape and res.singular.shape == shape
+    idx = tuple(s - 1 for s in shape)   # the last element of the batch
+    single = orthoglide.posture(p[idx])
+    assert single.batch_shape == ()
+    np.testing.assert_allclose(post.actuated("z")[idx], single.actuated("z"), rtol=1e-10)
+    np.testing.assert_allclose(post.passive("x")[idx], single.passive("x"), atol=1e-10)
+    res1 = orthoglide.stiffness(single)
+    np.testing.assert_allclose(res.stiffness[idx], res1.stiffness, rtol=1e-9,
+                               atol=1e-9 * np.abs(res1.stiffness).max())
+    np.testing.assert_allclose(res.compliance[idx], res1.compliance, rtol=1e-9,
+                               atol=1e-9 * np.abs(res1.compliance).max())
+
+
+def test_rotation_broadcasts_against_positions(hexapod):
+    p = np.array([[0, 0, 700.0], [20, 10, 690.0]])
+    r = np.array([0.05, 0.0, -0.1])
+    post = hexapod.posture(p, r)
+    assert post.batch_shape == (2,)
+    np.testing.assert_allclose(post.rotation, np.broadcast_to(r, (2, 3)))
+    one = hexapod.posture(p[1], r)
+    np.testing.assert_allclose(post.actuated("leg3")[1], one.actuated("leg3"), rtol=1e-10)
+
+
+def test_initial_values_option(hexapod):
+    p0, p1 = np.array([0, 0, 700.0]), np.array([3.0, -2.0, 702.0])
+    near = hexapod.posture(p0)
+    warm = hexapod.posture(p1, initial={c.name: x[0] for c, x in zip(hexapod.chains, near.variables)})
+    cold = hexapod.posture(p1)
+    assert np.all(warm.iterations <= cold.iterations)
+    for xa, xb in zip(warm.variables, cold.variables):
+        np.testing.assert_allclose(xa, xb, atol=1e-8)
+
+
+def test_unreachable_position_names_chain_and_residual(orthoglide):
+    """(2000, 0, 0): the x chain slides its carriage there, but the y and z legs (310.25 mm) cannot
+    span 2000 mm from their rails; the y chain is tried first."""
+    with pytest.raises(UnreachablePoseError) as exc:
+        orthoglide.posture([2000.0, 0.0, 0.0])
+    err = exc.value
+    assert err.chain == "y"
+    msg = str(err)
+    assert "chain 'y'" in msg and "cannot reach" in msg and "residual" in msg
+    assert "(2000, 0, 0)" in msg
+    tol = 1e-10 * orthoglide.length_scale
+    assert np.all(err.residual > tol)
+    assert f"{err.residual[0]:.4g}" in msg
+    assert isinstance(err, pkmstiff.ConvergenceError)
+
+
+def test_unreachable_rotation(orthoglide):
+    """The Orthoglide is a translational robot: a generic platform rotation is out of reach."""
+    with pytest.raises(UnreachablePoseError) as exc:
+        orthoglide.posture([0.0, 0.0, 0.0], [0.1, -0.2, 0.05])
+    assert exc.value.chain in ("x", "y", "z")
+    assert f"chain '{exc.value.chain}'" in str(exc.value)
+
+
+def test_mark_unreachable(orthoglide):
+    p = np.array([[0.0, 0, 0], [2000.0, 0, 0], [10.0, 20, 30]])
+    post = orthoglide.posture(p, on_unreachable="mark")
+    np.testing.assert_array_equal(post.reachable, [True, False, True])
+    tol = 1e-10 * orthoglide.length_scale
+    assert post.residual[1, 1] > tol and post.residual[1, 2] > tol
+    assert np.all(post.residual[[0, 2]] <= tol)
+    assert all(np.isfinite(x).all() for x in post.variables)
+    good = orthoglide.posture(p[[0, 2]])
+    for xa, xb in zip(post.variables, good.variables):
+        np.testing.assert_allclose(xa[[0, 2]], xb, atol=1e-9)
+
+
+def test_bad_arguments(orthoglide):
+    with pytest.raises(ValueError, match="on_unreachable"):
+        orthoglide.posture([0, 0, 0], on_unreachable="ignore")
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 3\)"):
+        orthoglide.posture([0, 0])
+    with pytest.raises(ValueError, match="rotation"):
+        orthoglide.posture([0, 0, 0], [0, 0])
+    with pytest.raises(ValueError, match="finite"):
+        orthoglide.posture([0, np.nan, 0])
+
+
+def test_solve_posture_is_the_robot_method(orthoglide):
+    a = solve_posture(orthoglide, [5.0, -5.0, 10.0])
+    b = orthoglide.posture([5.0, -5.0, 10.0])
+    for xa, xb in zip(a.variables, b.variables):
+        np.testing.assert_array_equal(xa, xb)
