@@ -58,7 +58,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="load steps of the loaded mode (default 1 for a displacement, 5 for a wrench)")
     a.add_argument("--json", action="store_true", help="print the result as JSON")
     a.set_defaults(run=_analyze)
+    for register in _command_modules():
+        register(sub)
     return parser
+
+
+def _command_modules():
+    """``register(subparsers)`` functions of the commands that live in their own modules (each
+    imports its heavy dependencies only when run)."""
+    from . import cli_fea, cli_identify
+
+    return [cli_fea.register, cli_identify.register]
 
 
 def _matrix_lines(M, scale=1.0, width=10, digits=4):

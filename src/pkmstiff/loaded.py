@@ -175,21 +175,42 @@ def _twist_scale(L):
 
 
 class _Scaled:
-    """Scalings of one chain: twist rows D, variable columns col (1 for lengths, 1/L for angles)."""
+    """Scalings of one chain: twist rows D, variable columns col (1 for lengths, 1/L for angles),
+    and the spring stiffness over the free variables (passive and theta), per posture.
 
-    def __init__(self, chain, L):
+    ``K_theta`` is (N, m, m) or (1, m, m) (broadcast over the batch); for a posture-dependent
+    spring it is the value at the unloaded posture, held constant during the loaded solve."""
+
+    def __init__(self, chain, L, K_theta=None):
         self.L = float(L)
         self.D = _twist_scale(L)
         self.col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
         self.free = np.sort(np.concatenate([chain.passive, chain.theta])).astype(int)
-        nf = len(self.free)
-        K = np.zeros((chain.n_vars, chain.n_vars))
-        K[np.ix_(chain.theta, chain.theta)] = chain.spring_stiffness
-        self.K_free = K[np.ix_(self.free, self.free)]
+        self.nf = nf = len(self.free)
+        Kt = chain.spring_stiffness[None] if K_theta is None else np.asarray(K_theta)
+        self.K_theta = Kt
+        pos = np.searchsorted(self.free, chain.theta)
+        K = np.zeros((len(Kt), nf, nf))
+        K[:, pos[:, None], pos[None, :]] = Kt
+        self.K_free = K
         cf = self.col[self.free]
-        self.K_free_s = self.K_free * np.outer(cf, cf)
-        self.k_ref = float(np.max(np.diag(self.K_free_s), initial=1.0))
-        self.nf = nf
+        self.K_free_s = K * np.outer(cf, cf)
+        diag = np.diagonal(self.K_free_s, axis1=1, axis2=2)
+        self.k_ref = np.max(diag, axis=1, initial=1.0)
+        self._ct = self.col[chain.theta]
+
+    @property
+    def K_theta_s(self):
+        return self.K_theta * np.outer(self._ct, self._ct)
+
+    def subset(self, idx) -> "_Scaled":
+        if len(self.K_free) == 1:
+            return self
+        out = object.__new__(_Scaled)
+        out.__dict__.update(self.__dict__)
+        out.K_theta, out.K_free, out.K_free_s = self.K_theta[idx], self.K_free[idx], self.K_free_s[idx]
+        out.k_ref = self.k_ref[idx]
+        return out
 
 
 def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
@@ -197,7 +218,7 @@ def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
     frames, J = jacobian(chain, x)
     e = pose_error(frames, target_p, target_R) * sc.D
     Jf = J[:, :, sc.free]
-    r = np.einsum("nia,ni->na", Jf, W) - x[:, sc.free] @ sc.K_free.T
+    r = np.einsum("nia,ni->na", Jf, W) - np.einsum("nab,nb->na", sc.K_free, x[:, sc.free])
     return e, r * sc.col[sc.free], frames, J
 
 
@@ -239,7 +260,7 @@ def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
     col = sc.col
     Jts = J[:, :, th] * sc.D[:, None] * col[th]
     Jqs = J[:, :, qp] * sc.D[:, None] * col[qp]
-    Cs = chain.spring_compliance / np.outer(col[th], col[th])
+    Cs = np.linalg.inv(sc.K_theta_s)
     S = Jts @ Cs @ np.swapaxes(Jts, 1, 2)
     N, n = len(x), len(qp)
     A = np.zeros((N, 6 + n, 6 + n))
@@ -253,12 +274,12 @@ def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
     Ws = z[:, :6]
     x = x.copy()
     x[:, qp] += z[:, 6:] * col[qp]
-    x[:, th] = np.einsum("ij,nkj,nk->ni", Cs, Jts, Ws) * col[th]
+    x[:, th] = np.einsum("nij,nkj,nk->ni", np.broadcast_to(Cs, (N,) + Cs.shape[1:]), Jts, Ws) * col[th]
     return x, Ws * sc.D
 
 
 def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale, *,
-                      wrench0=None, method="newton", tol=1e-10, max_iter=None):
+                      wrench0=None, method="newton", tol=1e-10, max_iter=None, spring_stiffness=None):
     """Equilibrium of one chain whose tool frame is held at target poses (the dual problem, eq. 11).
 
     Parameters
@@ -272,6 +293,8 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     tol : relative tolerance: pose error <= tol * L (length units), static residual <= tol times the
         wrench size (force units).
     max_iter : iteration limit (default 50 for Newton, 500 for the fixed-point scheme).
+    spring_stiffness : (N, m, m) K_theta to use (default ``chain.spring_matrices(x0)``: a
+        posture-dependent spring is evaluated at the starting, normally unloaded, posture).
 
     Returns
     -------
@@ -281,8 +304,10 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
     step = _newton_step if method == "newton" else _fixed_point_step
-    sc = _Scaled(chain, length_scale)
     x = np.array(x0, dtype=float)
+    if spring_stiffness is None and chain.posture_dependent:
+        spring_stiffness = chain.spring_matrices(x)[0]
+    sc_all = _Scaled(chain, length_scale, spring_stiffness)
     N = len(x)
     W = np.zeros((N, 6)) if wrench0 is None else np.array(wrench0, dtype=float)
     iterations = np.zeros(N, dtype=int)
@@ -291,6 +316,7 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     active = np.arange(N)
     for it in range(max_iter + 1):
         xa, Wa = x[active], W[active]
+        sc = sc_all.subset(active)
         e, r, frames, J = _residuals(chain, sc, xa, Wa, target_position[active], target_rotation[active])
         tol_len, tol_force = _tolerances(sc, Wa, tol)
         pose_res = np.linalg.norm(e, axis=1)
@@ -304,7 +330,7 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
         if not keep.any() or it == max_iter:
             break
         active = active[keep]
-        x[active], W[active] = step(chain, sc, xa[keep], Wa[keep], e[keep], r[keep],
+        x[active], W[active] = step(chain, sc.subset(keep), xa[keep], Wa[keep], e[keep], r[keep],
                                     _subset(frames, keep), J[keep])
     return x, W, iterations, residual, converged
 
@@ -316,12 +342,13 @@ def _subset(frames, mask):
                        frames.op_axis[mask])
 
 
-def chain_loaded_stiffness(chain, x, W, length_scale) -> np.ndarray:
+def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
     """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21).
 
-    With W = 0 this is the unloaded stiffness of eq. (9).
+    With W = 0 this is the unloaded stiffness of eq. (9). ``spring_stiffness`` (N, m, m): K_theta to
+    use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
-    sc = _Scaled(chain, length_scale)
+    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     frames, J = jacobian(chain, x)
     H = load_hessian(chain, frames, W)
     col, D = sc.col, sc.D
@@ -329,8 +356,7 @@ def chain_loaded_stiffness(chain, x, W, length_scale) -> np.ndarray:
     Hs = H * np.outer(col, col)
     Jt = J[:, :, th] * D[:, None] * col[th]
     Jq = J[:, :, qp] * D[:, None] * col[qp]
-    Kt = chain.spring_stiffness * np.outer(col[th], col[th])
-    A = Kt - Hs[:, th][:, :, th]                      # (K_theta - H_thth), scaled
+    A = sc.K_theta_s - Hs[:, th][:, :, th]            # (K_theta - H_thth), scaled
     H_tq, H_qt, H_qq = Hs[:, th][:, :, qp], Hs[:, qp][:, :, th], Hs[:, qp][:, :, qp]
     kJ = _solve(A, np.swapaxes(Jt, 1, 2))             # k Jt^T   (m, 6)
     kH = _solve(A, H_tq)                              # k H_thq  (m, n)
@@ -346,29 +372,29 @@ def chain_loaded_stiffness(chain, x, W, length_scale) -> np.ndarray:
     return Ks * np.outer(D, D)
 
 
-def chain_loaded_compliance(chain, x, W, length_scale) -> np.ndarray:
+def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
     """Loaded compliance (N, 6, 6) of a chain without passive joints:
     J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F."""
     if len(chain.passive):
         raise ValueError(f"chain {chain.name!r} has passive joints: its stiffness is singular")
-    sc = _Scaled(chain, length_scale)
+    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     frames, J = jacobian(chain, x)
     th, col, D = chain.theta, sc.col, sc.D
     H = load_hessian(chain, frames, W)[:, th][:, :, th] * np.outer(col[th], col[th])
     Jt = J[:, :, th] * D[:, None] * col[th]
-    A = chain.spring_stiffness * np.outer(col[th], col[th]) - H
+    A = sc.K_theta_s - H
     Cs = Jt @ _solve(A, np.swapaxes(Jt, 1, 2))
     return Cs / np.outer(D, D)
 
 
-def chain_internal_stability(chain, x, W, length_scale) -> np.ndarray:
+def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
     """Smallest eigenvalue (N,) of the chain's energy Hessian with its tool frame held fixed.
 
     The symmetric part of ``Z^T (K - H) Z`` over the free variables (passive and springs, scaled),
     Z a basis of the motions that leave the tool frame in place (null space of J); positive for
     an internally stable equilibrium, +inf where the chain has no such motions.
     """
-    sc = _Scaled(chain, length_scale)
+    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     frames, J = jacobian(chain, x)
     cf = sc.col[sc.free]
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
@@ -379,6 +405,12 @@ def chain_internal_stability(chain, x, W, length_scale) -> np.ndarray:
     H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+
+
+def _k_theta(chain, x, spring_stiffness):
+    if spring_stiffness is not None:
+        return spring_stiffness
+    return chain.spring_matrices(x)[0] if chain.posture_dependent else None
 
 
 def _stability(K, L):
@@ -392,12 +424,19 @@ def _stability(K, L):
     return stable, eig[:, 0], direction
 
 
-def _equilibria(robot, states, p, R, method, tol, max_iter):
+def _unloaded_springs(robot, posture):
+    """K_theta per chain at the unloaded posture (None for constant springs)."""
+    return [c.spring_matrices(x)[0] if c.posture_dependent else None
+            for c, x in zip(robot.chains, posture.variables)]
+
+
+def _equilibria(robot, states, p, R, method, tol, max_iter, springs):
     """Solve every chain's dual problem at platform poses (p, R), warm-started from states."""
     out = []
-    for chain, (x, W) in zip(robot.chains, states):
+    for chain, (x, W), Kt in zip(robot.chains, states, springs):
         x, W, it, res, ok = chain_equilibrium(chain, x, p, R, robot.length_scale, wrench0=W,
-                                              method=method, tol=tol, max_iter=max_iter)
+                                              method=method, tol=tol, max_iter=max_iter,
+                                              spring_stiffness=Kt)
         out.append((x, W, it, res, ok))
     return out
 
@@ -413,24 +452,25 @@ def _raise_unconverged(robot, solved, method, what):
                 iterations=int(it[i]), residual=res[~ok], indices=np.nonzero(~ok)[0], chain=chain.name)
 
 
-def _package(robot, posture, solved, p, R, method, curve):
+def _package(robot, posture, solved, p, R, method, curve, springs):
     L = robot.length_scale
     chains = []
-    for chain, (x, W, it, res, _) in zip(robot.chains, solved):
-        K = chain_loaded_stiffness(chain, x, W, L)
+    for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
+        K = chain_loaded_stiffness(chain, x, W, L, Kt)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K = sum(c.stiffness for c in chains)
     W = sum(c.wrench for c in chains)
     stable, lam, direction = _stability(K, L)
-    for c in chains:
-        stable &= chain_internal_stability(c.chain, c.variables, c.wrench, L) > 0.0
+    for c, Kt in zip(chains, springs):
+        stable &= chain_internal_stability(c.chain, c.variables, c.wrench, L, Kt) > 0.0
     R0 = matrix_from_rotvec(posture.rotation)
     disp = np.concatenate([p - posture.position,
                            rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
     shape = posture.batch_shape
     serial = None
     if len(chains) == 1 and len(chains[0].chain.passive) == 0:
-        serial = chain_loaded_compliance(chains[0].chain, chains[0].variables, chains[0].wrench, L)
+        serial = chain_loaded_compliance(chains[0].chain, chains[0].variables, chains[0].wrench, L,
+                                         springs[0])
         serial = serial.reshape(shape + (6, 6))
     it = np.max([c.iterations for c in chains], axis=0)
     res = np.max([c.residual for c in chains], axis=0)
@@ -495,20 +535,22 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     p0 = posture.position
     R0 = matrix_from_rotvec(posture.rotation)
     states = [(x.copy(), np.zeros((N, 6))) for x in posture.variables]
+    springs = _unloaded_springs(robot, posture)
     if displacement is not None:
         d = _flat6(displacement, N, "displacement")
         for k in range(1, steps + 1):
             s = k / steps
             p, R = p0 + s * d[:, :3], matrix_from_rotvec(s * d[:, 3:]) @ R0
-            solved = _equilibria(robot, states, p, R, method, tol, max_iter)
+            solved = _equilibria(robot, states, p, R, method, tol, max_iter, springs)
             _raise_unconverged(robot, solved, method, f"at displacement step {k} of {steps}")
             states = [(x, W) for x, W, *_ in solved]
-        return _package(robot, posture, solved, p, R, method, None)
+        return _package(robot, posture, solved, p, R, method, None, springs)
     return _solve_wrench(robot, posture, _flat6(wrench, N, "wrench"), steps, method, tol, max_iter,
-                         on_unstable, states, p0, R0)
+                         on_unstable, states, p0, R0, springs)
 
 
-def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0):
+def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,
+                  springs):
     L = robot.length_scale
     D = _twist_scale(L)
     p, R = p0.copy(), R0.copy()
@@ -519,7 +561,7 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
     step_no = 0
     while lam_done < 1.0 - 1e-15:
         lam = min(1.0, lam_done + increment)
-        trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D)
+        trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D, springs)
         if trial is None:
             halvings += 1
             if halvings > 12:
@@ -532,7 +574,7 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
         solved, p, R = trial
         lam_done = lam
         step_no += 1
-        result = _package(robot, posture, solved, p, R, method, None)
+        result = _package(robot, posture, solved, p, R, method, None, springs)
         stable = np.ravel(result.stable)
         curve.append(LoadStep(lam, result.wrench.copy(), result.displacement.copy(), result.stable))
         if not stable.all() and on_unstable == "raise":
@@ -554,7 +596,7 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
                         result.serial_compliance)
 
 
-def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, max_outer=30):
+def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30):
     """Newton on the platform pose until the chain wrenches sum to ``target``; None on failure.
 
     Converged when the wrench error is below ``tol`` relative to the load, or when the pose
@@ -572,7 +614,8 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, max_
             best, best_err = (solved, p, R), err.max()
         if np.all(err <= tol * size):
             return solved, p, R
-        K = sum(chain_loaded_stiffness(c, s[0], s[1], L) for c, s in zip(robot.chains, solved))
+        K = sum(chain_loaded_stiffness(c, s[0], s[1], L, Kt)
+                for c, s, Kt in zip(robot.chains, solved, springs))
         dts = _solve(K / np.outer(D, D), rs)
         if not np.isfinite(dts).all():
             return None
@@ -581,7 +624,8 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, max_
         dt = dts / D
         p = p + dt[:, :3]
         R = matrix_from_rotvec(dt[:, 3:]) @ R
-        solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter)
+        solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter,
+                             springs)
         if not all(s[4].all() for s in solved):
             return None
     return None

@@ -57,10 +57,14 @@ class SpringBlock:
     """
 
     name: str
-    kind: str  # "actuator", "spring1" or "spring"
+    kind: str  # "actuator", "spring1", "spring" or "parallelogram"
     theta: tuple
     stiffness: np.ndarray
     element: int
+    #: for a posture-dependent spring: the variable it depends on and a function
+    #: values (N,) -> stiffness (N, k, k); ``stiffness`` then holds its value at the initial value.
+    depends_on: int | None = None
+    stiffness_fn: object = None
 
 
 @dataclass(frozen=True)
@@ -123,6 +127,32 @@ class Chain:
         set_(self, "spring_compliance", C)
         for arr in (self.constants, self.op_axes, self.incidence, self.initial, K, C):
             arr.setflags(write=False)
+
+    @property
+    def posture_dependent(self) -> bool:
+        """True if some spring stiffness depends on the posture (e.g. a parallelogram)."""
+        return any(b.depends_on is not None for b in self.springs)
+
+    def spring_matrices(self, x) -> tuple:
+        """K_theta and its inverse at postures x (N, n_vars): two arrays (N, m, m).
+
+        Constant springs are broadcast (no copy); a posture-dependent spring is evaluated at its
+        variable's value in x (for the loaded mode: the unloaded posture, held constant)."""
+        x = np.atleast_2d(x)
+        N, m = len(x), len(self.theta)
+        if not self.posture_dependent:
+            return (np.broadcast_to(self.spring_stiffness, (N, m, m)),
+                    np.broadcast_to(self.spring_compliance, (N, m, m)))
+        K = np.array(np.broadcast_to(self.spring_stiffness, (N, m, m)))
+        C = np.array(np.broadcast_to(self.spring_compliance, (N, m, m)))
+        for block in self.springs:
+            if block.depends_on is None:
+                continue
+            idx = np.array(block.theta)
+            Kb = block.stiffness_fn(x[:, block.depends_on])
+            K[:, idx[:, None], idx[None, :]] = Kb
+            C[:, idx[:, None], idx[None, :]] = np.linalg.inv(Kb)
+        return K, C
 
     @property
     def n_vars(self) -> int:
@@ -261,6 +291,37 @@ class ChainBuilder:
             else:
                 self._op(AXES.index(o[0]), {v: float(o[1])})
         return self._element("coupled", name, (v,))
+
+    def parallelogram(self, axis: str, length: float, width: float, bar_stiffness, *,
+                      initial: float = 0.0, free_stiffness=None, name: str = "parallelogram"):
+        """Parallelogram (paper eq. 22): passive q with R_axis(q) Tx(length) R_axis(-q), then a 6-dof
+        spring whose stiffness comes from the two bars (see :mod:`pkmstiff.links.parallelogram`),
+        evaluated at the posture's q."""
+        from .links.parallelogram import PARALLELOGRAM_AXES, parallelogram_stiffness
+        from .transforms import elementary
+
+        if axis not in PARALLELOGRAM_AXES:
+            raise ModelError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
+                             f"got {axis!r}", chain=self.name, element=len(self._elements))
+        bar = np.array(bar_stiffness, dtype=float)
+
+        def stiffness(q):
+            return parallelogram_stiffness(axis, length, width, bar, q, free_stiffness)
+
+        element = len(self._elements)
+        q = self._new_var("passive", f"{name} {axis}", False, initial)
+        self._op(AXES.index(axis), {q: 1.0})
+        self._constants[-1] = self._constants[-1] @ elementary(0, float(length))
+        self._op(AXES.index(axis), {q: -1.0})
+        made = [q]
+        for a, ax in enumerate(AXES):
+            v = self._new_var("spring", f"{name}.{ax}", is_prismatic(a))
+            self._op(a, {v: 1.0})
+            made.append(v)
+        theta = tuple(self._theta_of(v) for v in made[1:])
+        self._springs.append(SpringBlock(name, "parallelogram", theta, stiffness(initial)[0],
+                                         element, depends_on=q, stiffness_fn=stiffness))
+        return self._element("parallelogram", name, made)
 
     def build(self, tool=None) -> Chain:
         """Finish the chain; ``tool`` is an optional constant transform after the last element."""

@@ -16,7 +16,8 @@ import yaml
 
 from .errors import ChainRigidityError, RobotFileError
 from .links import sections as sec
-from .links.beams import euler_bernoulli_compliance, shear_modulus
+from .links.beams import BEAM_MODELS, beam_compliance, shear_modulus
+from .links.multibeam import BeamSegment, multibeam_compliance
 from .model import ChainBuilder, Robot
 from .transforms import AXES, elementary
 
@@ -32,13 +33,19 @@ ELEMENT_KINDS = {
     "spring": (set(), set()),
     "spring1": ({"stiffness"}, {"name"}),
     "passive": (set(), {"initial", "name"}),
+    "parallelogram": (set(), {"initial", "name"}),
 }
+PARALLELOGRAM_KEYS = {"axis", "length", "width", "bar", "free_stiffness"}
 SECTIONS = {
-    "circle": (sec.circle, ("diameter",)),
-    "tube": (sec.tube, ("outer", "inner")),
-    "rectangle": (sec.rectangle, ("width", "height")),
-    "custom": (sec.custom, ("A", "Iy", "Iz", "J")),
+    # kind: (factory, required parameters, optional parameters)
+    "circle": (sec.circle, ("diameter",), ()),
+    "tube": (sec.tube, ("outer", "inner"), ()),
+    "rectangle": (sec.rectangle, ("width", "height"), ()),
+    "rectangular_tube": (sec.rectangular_tube, ("width", "height", "thickness"), ()),
+    "i_section": (sec.i_section, ("width", "height", "flange", "web"), ()),
+    "custom": (sec.custom, ("A", "Iy", "Iz", "J"), ("ky", "kz")),
 }
+BEAM_KEYS = {"length", "material", "section", "model", "rotation"}
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _ANGLE = re.compile(rf"^\s*({_NUMBER})\s*(deg|rad)\s*$")
 # PyYAML follows YAML 1.1, where 7e4 and 2.1e5 (no dot, or no exponent sign) are strings, not numbers
@@ -233,13 +240,14 @@ def _section(data, where: _Where) -> sec.Section:
     w = where.at(key=f"{where.key}.{kind}")
     if kind not in SECTIONS:
         raise w.error(f"unknown section {kind!r}; expected one of {', '.join(SECTIONS)}")
-    factory, names = SECTIONS[kind]
+    factory, names, optional = SECTIONS[kind]
     params = _mapping(params, w, f"section {kind}")
-    _known_keys(params, set(names), w, f"section {kind}")
+    _known_keys(params, set(names) | set(optional), w, f"section {kind}")
     missing = [n for n in names if n not in params]
     if missing:
         raise w.error(f"section {kind} needs {', '.join(names)}; missing {', '.join(missing)}")
-    values = {n: _number(params[n], w.at(key=f"{w.key}.{n}")) for n in names}
+    values = {n: _number(params[n], w.at(key=f"{w.key}.{n}")) for n in list(names) + list(optional)
+              if n in params}
     try:
         return factory(**values)
     except ValueError as exc:
@@ -247,8 +255,9 @@ def _section(data, where: _Where) -> sec.Section:
 
 
 def _beam(data, materials, where: _Where) -> np.ndarray:
+    """Tip compliance (6x6) of a ``beam`` spring."""
     data = _mapping(data, where, "beam")
-    _known_keys(data, {"length", "material", "section"}, where, "beam")
+    _known_keys(data, BEAM_KEYS, where, "beam")
     for k in ("length", "material", "section"):
         if k not in data:
             raise where.error(f"beam needs length, material and section; missing {k}")
@@ -259,26 +268,93 @@ def _beam(data, materials, where: _Where) -> np.ndarray:
             f"unknown material {mat!r}; defined materials: {', '.join(materials) or '(none)'}")
     E, G = materials[mat]
     section = _section(data["section"], where.at(key=f"{where.key}.section"))
-    return euler_bernoulli_compliance(length, E, G, section)
+    model = data.get("model", "euler-bernoulli")
+    if model not in BEAM_MODELS:
+        raise where.at(key=f"{where.key}.model").error(
+            f"unknown beam model {model!r}; expected one of {', '.join(BEAM_MODELS)}")
+    rotation = _number(data.get("rotation", 0.0), where.at(key=f"{where.key}.rotation"), angle=True)
+    try:
+        return beam_compliance(length, E, G, section, model=model, rotation=rotation)
+    except ValueError as exc:
+        raise where.error(str(exc)) from None
+
+
+def _multibeam(data, materials, where: _Where) -> np.ndarray:
+    """Compliance (6x6, link end frame) of a ``multibeam`` spring: a list of ``{beam: ...}`` and
+    ``{fixed: TRANSFORM}`` items from the link's root to its end (paper section 4.2)."""
+    if not isinstance(data, list) or not data:
+        raise where.error("multibeam is a non-empty list of {beam: {...}} and {fixed: TRANSFORM} "
+                          "items, from the link's root to its end")
+    segments, before = [], np.eye(4)
+    for i, item in enumerate(data):
+        wi = where.at(key=f"{where.key}[{i}]")
+        if not isinstance(item, dict) or len(item) != 1 or next(iter(item)) not in ("beam", "fixed"):
+            raise wi.error("each multibeam item is {beam: {...}} or {fixed: TRANSFORM}")
+        (kind, value), = item.items()
+        if kind == "fixed":
+            before = before @ parse_transform(value, wi.at(key=f"{wi.key}.fixed"))
+            continue
+        wb = wi.at(key=f"{wi.key}.beam")
+        C = _beam(value, materials, wb)
+        segments.append(BeamSegment(_number(value["length"], wb, positive=True), C, before))
+        before = np.eye(4)
+    if not segments:
+        raise where.error("multibeam needs at least one beam")
+    return multibeam_compliance(segments, after=before)[0]
+
+
+SPRING_KINDS = ("stiffness", "compliance", "beam", "multibeam", "file")
+
+
+def _spring_file(value, where: _Where) -> np.ndarray:
+    """A 6x6 stiffness from a JSON file (e.g. written by ``pkmstiff link-fea --output``): its
+    ``stiffness`` key, or the inverse of its ``compliance``. Relative paths are relative to the
+    robot file's folder."""
+    import json
+
+    if not isinstance(value, str):
+        raise where.error(f"file must be a path (string), got {value!r}")
+    base = Path(where.file).parent if where.file else Path.cwd()
+    path = (base / value) if not Path(value).is_absolute() else Path(value)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise where.error(f"cannot read spring file {str(path)!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise where.error(f"spring file {str(path)!r} is not valid JSON: {exc}") from None
+    if not isinstance(doc, dict) or not ({"stiffness", "compliance"} & set(doc)):
+        raise where.error(f"spring file {str(path)!r} needs a 'stiffness' or 'compliance' 6x6 matrix")
+    kind = "stiffness" if "stiffness" in doc else "compliance"
+    M = _spd(_matrix(doc[kind], (6, 6), where), where, f"{kind} matrix of {str(path)!r}")
+    return M if kind == "stiffness" else np.linalg.inv(M)
+
+
+def _spring(name, s, materials, where: _Where) -> np.ndarray:
+    s = _mapping(s, where, f"spring {name!r}")
+    _known_keys(s, set(SPRING_KINDS) | {"scale"}, where, f"spring {name!r}")
+    kinds = [k for k in s if k in SPRING_KINDS]
+    if len(kinds) != 1:
+        raise where.error(f"a spring is given by exactly one of {', '.join(SPRING_KINDS)}; "
+                          f"found {', '.join(kinds) or 'none'}")
+    kind, value = kinds[0], s[kinds[0]]
+    wk = where.at(key=f"{where.key}.{kind}")
+    if kind == "beam":
+        K = np.linalg.inv(_beam(value, materials, wk))
+    elif kind == "multibeam":
+        K = np.linalg.inv(_multibeam(value, materials, wk))
+    elif kind == "file":
+        K = _spring_file(value, wk)
+    else:
+        M = _spd(_matrix(value, (6, 6), wk), wk, f"{kind} matrix")
+        K = M if kind == "stiffness" else np.linalg.inv(M)
+    if "scale" in s:
+        K = K * _number(s["scale"], where.at(key=f"{where.key}.scale"), positive=True)
+    return 0.5 * (K + K.T)
 
 
 def _springs(data, materials, where: _Where) -> dict:
-    out = {}
-    for name, s in _mapping(data, where, "springs").items():
-        w = where.at(key=f"springs.{name}")
-        s = _mapping(s, w, f"spring {name!r}")
-        _known_keys(s, {"stiffness", "compliance", "beam"}, w, f"spring {name!r}")
-        if len(s) != 1:
-            raise w.error("a spring is given by exactly one of stiffness, compliance or beam")
-        (kind, value), = s.items()
-        wk = w.at(key=f"springs.{name}.{kind}")
-        if kind == "beam":
-            K = np.linalg.inv(_beam(value, materials, wk))
-        else:
-            M = _spd(_matrix(value, (6, 6), wk), wk, f"{kind} matrix")
-            K = M if kind == "stiffness" else np.linalg.inv(M)
-        out[name] = 0.5 * (K + K.T)
-    return out
+    return {name: _spring(name, s, materials, where.at(key=f"springs.{name}"))
+            for name, s in _mapping(data, where, "springs").items()}
 
 
 # -- chains ---------------------------------------------------------------------------------------
@@ -337,6 +413,34 @@ def _element(builder: ChainBuilder, data, springs, where: _Where):
                 f"initial needs one value per passive axis ({len(axes)}), got {len(init)}")
         q0 = [_number(v, where.at(key="initial"), angle=a[0] == "r") for v, a in zip(init, axes)]
         builder.passive(axes, initial=q0, name=name)
+    elif kind == "parallelogram":
+        _parallelogram(builder, value, data, springs, name, where, wk)
+
+
+def _parallelogram(builder, value, data, springs, name, where, wk):
+    from .links.parallelogram import PARALLELOGRAM_AXES
+
+    value = _mapping(value, wk, "parallelogram")
+    _known_keys(value, PARALLELOGRAM_KEYS, wk, "parallelogram")
+    for k in ("axis", "length", "width", "bar"):
+        if k not in value:
+            raise wk.error(f"parallelogram needs axis, length, width and bar; missing {k}")
+    axis = value["axis"]
+    if axis not in PARALLELOGRAM_AXES:
+        raise wk.at(key="parallelogram.axis").error(
+            f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, got {axis!r}")
+    bar = value["bar"]
+    if not isinstance(bar, str) or bar not in springs:
+        raise wk.at(key="parallelogram.bar").error(
+            f"unknown spring {bar!r}; defined springs: {', '.join(springs) or '(none)'}")
+    length = _number(value["length"], wk.at(key="parallelogram.length"), positive=True)
+    width = _number(value["width"], wk.at(key="parallelogram.width"), positive=True)
+    free = value.get("free_stiffness")
+    if free is not None:
+        free = _number(free, wk.at(key="parallelogram.free_stiffness"), positive=True)
+    q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=True)
+    builder.parallelogram(axis, length, width, springs[bar], initial=q0, free_stiffness=free,
+                          name=name or "parallelogram")
 
 
 def _chain(data, springs, where: _Where):

@@ -222,7 +222,7 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
     if check:
         assert_chain_spans(chain, x, L, source=source, J=J)
     # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T)
-    C = chain.spring_compliance / np.outer(col[th], col[th])
+    C = chain.spring_matrices(x)[1] / np.outer(col[th], col[th])
     Jt = Js[:, :, th]
     S = Jt @ C @ np.swapaxes(Jt, 1, 2)
     S = 0.5 * (S + np.swapaxes(S, 1, 2))
