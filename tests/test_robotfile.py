@@ -225,7 +225,7 @@ def test_unknown_spring_key(tmp_path):
     doc = base()
     doc["springs"]["joint"]["damping"] = 1.0
     bad(tmp_path, doc, "unknown key 'damping' in spring 'joint'; allowed keys: beam, compliance, "
-                       "stiffness", key="springs.joint.damping")
+                       "file, multibeam, scale, stiffness", key="springs.joint.damping")
 
 
 def test_unknown_beam_key(tmp_path):
@@ -241,7 +241,7 @@ def test_unknown_section_key_and_kind(tmp_path):
     bad(tmp_path, doc, "unknown key 'radius' in section circle; allowed keys: diameter",
         key="springs.link.beam.section.circle.radius")
     doc["springs"]["link"]["beam"]["section"] = {"hexagon": {"width": 6}}
-    bad(tmp_path, doc, "unknown section 'hexagon'; expected one of circle, tube, rectangle, custom",
+    bad(tmp_path, doc, "unknown section 'hexagon'; expected one of circle, tube, rectangle, rectangular_tube, i_section, custom",
         key="springs.link.beam.section.hexagon")
 
 
@@ -353,7 +353,7 @@ def test_bad_beam_values(tmp_path):
     doc["springs"]["link"]["beam"]["section"] = {"circle": {"diameter": -3}}
     bad(tmp_path, doc, "diameter must be a positive number", key="springs.link.beam.section.circle")
     doc["springs"]["link"]["beam"]["section"] = {"circle": {"diameter": 3}, "tube": {}}
-    bad(tmp_path, doc, "section must be one of circle, tube, rectangle, custom",
+    bad(tmp_path, doc, "section must be one of circle, tube, rectangle, rectangular_tube, i_section, custom",
         key="springs.link.beam.section")
 
 
@@ -428,7 +428,7 @@ def test_wrong_transform_matrix_shape(tmp_path):
 def test_spring_needs_exactly_one_definition(tmp_path):
     doc = base()
     doc["springs"]["joint"]["compliance"] = diag6(1, 1, 1, 1, 1, 1)
-    bad(tmp_path, doc, "a spring is given by exactly one of stiffness, compliance or beam",
+    bad(tmp_path, doc, "a spring is given by exactly one of stiffness, compliance, beam, multibeam, file",
         key="springs.joint")
     doc["springs"]["joint"] = {}
     bad(tmp_path, doc, "a spring is given by exactly one of", key="springs.joint")
@@ -673,7 +673,7 @@ def test_element_with_no_kind(tmp_path):
     doc = base()
     elements(doc).insert(2, {"stiffness": 5.0})
     bad(tmp_path, doc, r"an element needs exactly one of the keys actuator, fixed, spring, spring1, "
-                       r"passive, found none \(unknown keys: stiffness\)", chain="left", element=2)
+                       r"passive, parallelogram, found none \(unknown keys: stiffness\)", chain="left", element=2)
     doc = base()
     elements(doc).append({})
     bad(tmp_path, doc, "found none", chain="left", element=7)
