@@ -456,7 +456,8 @@ def test_planar_hexapod_batch_with_a_singular_posture(hexapod):
     masked = res.compliance_masked()
     assert masked.mask[1].all() and not masked.mask[0].any()
     regular = hexapod.stiffness(hexapod.posture([0, 0, 700.0]))
-    np.testing.assert_allclose(masked[0].data, regular.compliance, rtol=1e-12)
+    np.testing.assert_allclose(masked[0].data, regular.compliance, rtol=1e-12,
+                               atol=1e-12 * np.abs(regular.compliance).max())
 
 
 def test_unreachable_postures_are_refused(orthoglide):

@@ -66,9 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _command_modules():
     """``register(subparsers)`` functions of the commands that live in their own modules (each
     imports its heavy dependencies only when run)."""
-    from . import cli_fea, cli_identify
+    from importlib import import_module
 
-    return [cli_fea.register, cli_identify.register]
+    names = ("cli_fea", "cli_identify", "cli_map", "cli_sweep", "cli_report")
+    return [import_module(f".{name}", __package__).register for name in names]
 
 
 def _matrix_lines(M, scale=1.0, width=10, digits=4):

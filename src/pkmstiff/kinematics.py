@@ -178,3 +178,61 @@ def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
     G = np.where(lower, before, after)
     P = chain.incidence
     return P.T @ G @ P
+
+
+# -- batch-last ("structure of arrays") kernels ----------------------------------------------------
+# The hot paths work on arrays with the batch axis LAST, so that every elementary operation is one
+# numpy call on contiguous vectors of postures (no per-matrix loop inside LAPACK/gufuncs).
+
+def jacobian_t(chain: Chain, xT: np.ndarray) -> np.ndarray:
+    """Geometric Jacobian with the batch axis last: (6, n_vars, N) for variables xT (n_vars, N).
+
+    Same twists as :func:`jacobian` (world frame, tool point). Ops whose values are all zero in the
+    batch (e.g. the virtual springs of the rigid model) are skipped in the forward pass: they
+    change no frame.
+    """
+    xT = np.asarray(xT, dtype=float)
+    s = chain.incidence @ xT
+    C = chain.constants
+    n = xT.shape[1]
+    R = [[np.full(n, C[0, i, j]) for j in range(3)] for i in range(3)]
+    p = [np.full(n, C[0, i, 3]) for i in range(3)]
+    origins, axes = [], []
+    for k, a in enumerate(chain.op_axes):
+        origins.append(p)
+        axes.append([R[0][a % 3], R[1][a % 3], R[2][a % 3]])
+        v = s[k]
+        if v.any():
+            if a < 3:
+                p = [p[i] + R[i][a] * v for i in range(3)]
+            else:
+                ci, cj = _ROT_COLUMNS[a]
+                c, sn = np.cos(v), np.sin(v)
+                for i in range(3):
+                    Ri, Rj = R[i][ci], R[i][cj]
+                    R[i] = list(R[i])
+                    R[i][ci], R[i][cj] = c * Ri + sn * Rj, c * Rj - sn * Ri
+        R, p = _times_constant(R, p, C[k + 1])
+    J = np.zeros((6, chain.n_ops, n))
+    for k, a in enumerate(chain.op_axes):
+        ax = axes[k]
+        if a < 3:
+            J[0, k], J[1, k], J[2, k] = ax
+        else:
+            r = [p[i] - origins[k][i] for i in range(3)]
+            J[0, k] = ax[1] * r[2] - ax[2] * r[1]
+            J[1, k] = ax[2] * r[0] - ax[0] * r[2]
+            J[2, k] = ax[0] * r[1] - ax[1] * r[0]
+            J[3, k], J[4, k], J[5, k] = ax
+    return np.matmul(chain.incidence.T, J)
+
+
+def _times_constant(R, p, Ck):
+    """(R, p) composed with a constant transform Ck on the right, skipping zero entries."""
+    t, Rc = Ck[:3, 3], Ck[:3, :3]
+    if t.any():
+        p = [p[i] + sum(R[i][m] * t[m] for m in range(3) if t[m] != 0.0) for i in range(3)]
+    if not np.array_equal(Rc, np.eye(3)):
+        R = [[sum(R[i][m] * Rc[m, j] for m in range(3) if Rc[m, j] != 0.0) for j in range(3)]
+             for i in range(3)]
+    return R, p

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ChainRigidityError, SingularStiffnessError
-from .kinematics import jacobian
+from .kinematics import jacobian, jacobian_t
 from .transforms import AXES
 
 __all__ = [
@@ -48,7 +48,8 @@ class ChainStiffness:
     stiffness : (N, 6, 6) world frame at the tool point, (force, moment) per (translation, rotation).
     passive_rank : (N,) rank of J_q (less than n_passive at a chain-singular posture).
     constraint : (N, 6, 6) projector onto the chain's constraint wrenches in scaled coordinates
-        (the complement of range J_q), used for the manipulator rank.
+        (the complement of range J_q), used for the manipulator rank; None where the fast path of
+        :func:`manipulator_stiffness` computed the stiffness.
     """
 
     name: str
@@ -252,7 +253,68 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
     return ChainStiffness(chain.name, K, rank, projector)
 
 
-def manipulator_stiffness(robot, posture, *, check: bool = True) -> StiffnessResult:
+#: pivot ratio below which the fast (Cholesky) path hands a posture to the robust (SVD) path
+FAST_PIVOT_TOL = 1e-9
+
+
+def chain_stiffness_fast(chain, xT, length_scale: float):
+    """Chain stiffness by block elimination of the bordered system, batch axis last.
+
+    The bordered system of eq. (9) keeps its solution F when ``mu J_q J_q^T`` is added to S (the
+    constraint J_q^T F = 0 annihilates it), and S' = S + mu J_q J_q^T is positive definite exactly
+    when springs and passive joints span all six twist directions. Eliminating dq then gives::
+
+        K = S'^-1 - S'^-1 J_q (J_q^T S'^-1 J_q)^-1 J_q^T S'^-1
+
+    computed with unrolled Cholesky factorizations on (k, k, N) arrays (:mod:`pkmstiff._soa`).
+
+    Parameters
+    ----------
+    chain : Chain
+    xT : (n_vars, N) chain variables, batch last.
+    length_scale : float
+
+    Returns
+    -------
+    Ks : (6, 6, N) chain stiffness in scaled coordinates (wrench (f, m/L) per twist (v, L w)).
+    ok : (N,) bool, False where a pivot was too small (rigid direction, dependent passive joints,
+        or a very ill-conditioned chain): those postures need :func:`chain_stiffness`.
+    """
+    from . import _soa
+
+    L = float(length_scale)
+    scale = _twist_scale(L)
+    col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
+    J = jacobian_t(chain, xT) * scale[:, None, None] * col[None, :, None]
+    th, qp = chain.theta, chain.passive
+    Jt = J[:, th]
+    if chain.posture_dependent:
+        C = chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th])
+        A = np.einsum("ikn,nkl->iln", Jt, C)
+        S = _soa.matmul_nt(A, Jt)
+    else:
+        Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
+        A = np.einsum("ikn,kl->iln", Jt, Lc)
+        S = _soa.matmul_nt(A, A)
+    if len(qp) == 0:
+        Ls, ratio = _soa.cholesky(S)
+        return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL
+    Jq = np.ascontiguousarray(J[:, qp])
+    G = _soa.matmul_nt(Jq, Jq)
+    trace_S = np.einsum("iin->n", S)
+    mu = trace_S / np.maximum(np.einsum("iin->n", G), 1e-300)
+    Ls, ratio = _soa.cholesky(S + mu * G)
+    X = _soa.cho_solve(Ls, Jq)                                  # S'^-1 J_q      (6, n, N)
+    M = np.einsum("kin,kjn->ijn", Jq, X)                        # J_q^T S'^-1 J_q (n, n, N)
+    Lm, ratio_m = _soa.cholesky(M)
+    Y = _soa.cho_solve(Lm, np.ascontiguousarray(np.swapaxes(X, 0, 1)))
+    K = _soa.spd_inverse(Ls) - _soa.matmul(X, Y)
+    K = 0.5 * (K + np.swapaxes(K, 0, 1))
+    ok = (ratio > FAST_PIVOT_TOL) & (ratio_m > FAST_PIVOT_TOL) & np.isfinite(K).all(axis=(0, 1))
+    return K, ok
+
+
+def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 4096) -> StiffnessResult:
     """Cartesian stiffness K = sum_i K_i of the manipulator at every posture of a batch.
 
     Parameters
@@ -260,37 +322,71 @@ def manipulator_stiffness(robot, posture, *, check: bool = True) -> StiffnessRes
     robot : Robot
     posture : Posture (from :meth:`Robot.posture`)
     check : bool
-        Check that every chain's springs and passive joints span all six twist directions.
+        Check that every chain's springs and passive joints span all six twist directions
+        (postures where they do not raise :class:`ChainRigidityError`).
+    chunk : int
+        Postures evaluated at once (memory is about 20 kB per posture and chain).
 
     Returns
     -------
     StiffnessResult
         Singular postures (rank < 6) are reported in ``rank``, ``singular`` and ``unconstrained``;
         their compliance is not defined (``compliance`` raises, ``compliance_masked`` masks them).
+
+    Notes
+    -----
+    Regular postures take the fast path (:func:`chain_stiffness_fast`, Cholesky on batch-last
+    arrays); any posture where a pivot is small -- a chain-singular posture, a manipulator
+    singularity, a rigid direction, or springs many orders of magnitude apart -- is recomputed by
+    the robust bordered solve (:func:`chain_stiffness`, SVD of J_q) and its rank decided from the
+    chains' constraint wrenches.
     """
     if not np.all(posture.reachable):
         n_bad = int(np.sum(~posture.reachable))
         raise SingularStiffnessError(
             f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
             "the reachable ones before computing stiffness", indices=np.nonzero(~posture.reachable)[0])
+    from . import _soa
+
     L = robot.length_scale
     scale = _twist_scale(L)
-    chains = tuple(chain_stiffness(c, x, L, check=check, source=robot.source)
-                   for c, x in zip(robot.chains, posture.variables))
-    K = sum(c.stiffness for c in chains)
+    outer = np.outer(scale, scale)
+    N = len(posture)
+    n_chain = len(robot.chains)
+    K_chain = np.empty((n_chain, N, 6, 6))
+    passive_rank = np.empty((n_chain, N), dtype=int)
+    K = np.empty((N, 6, 6))
+    compliance = np.zeros((N, 6, 6))
+    rank = np.full(N, 6, dtype=int)
+    unconstrained = {}
+    for start in range(0, N, chunk):
+        sl = slice(start, min(N, start + chunk))
+        n = sl.stop - sl.start
+        Ks_sum = np.zeros((6, 6, n))
+        slow = np.zeros(n, dtype=bool)
+        fast = []
+        for c, x in zip(robot.chains, posture.variables):
+            Ks, ok = chain_stiffness_fast(c, np.ascontiguousarray(x[sl].T), L)
+            fast.append(Ks)
+            slow |= ~ok
+            Ks_sum += Ks
+        Lk, ratio = _soa.cholesky(Ks_sum)
+        slow |= ~(ratio > FAST_PIVOT_TOL)
+        C_fast = _soa.spd_inverse(Lk)
+        for i, Ks in enumerate(fast):
+            K_chain[i, sl] = np.moveaxis(Ks, -1, 0) * outer
+            passive_rank[i, sl] = len(robot.chains[i].passive)
+        K[sl] = np.moveaxis(Ks_sum, -1, 0) * outer
+        compliance[sl] = np.moveaxis(C_fast, -1, 0) / outer
+        if slow.any():
+            idx = np.arange(sl.start, sl.stop)[slow]
+            _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank,
+                    unconstrained)
     K = 0.5 * (K + np.swapaxes(K, 1, 2))
-    eig, vec = np.linalg.eigh(sum(c.constraint for c in chains))
-    rank = (eig > MOBILITY_TOL).sum(axis=1)
     singular = rank < 6
-    unconstrained = {int(i): _null_directions(eig[i], vec[i], scale, MOBILITY_TOL)
-                     for i in np.nonzero(singular)[0]}
-    compliance = np.zeros_like(K)
-    regular = ~singular
-    if regular.any():
-        Ks = K[regular] / np.outer(scale, scale)
-        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
-        Cs = 0.5 * (Cs + np.swapaxes(Cs, 1, 2))
-        compliance[regular] = Cs / np.outer(scale, scale)
+    compliance[singular] = 0.0
+    chains = tuple(ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
+                   for i, c in enumerate(robot.chains))
     shape = posture.batch_shape
     return StiffnessResult(
         stiffness=K.reshape(shape + (6, 6)),
@@ -301,3 +397,26 @@ def manipulator_stiffness(robot, posture, *, check: bool = True) -> StiffnessRes
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )
+
+
+def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):
+    """The robust path for postures idx: bordered solves with SVD, geometric rank, LU compliance."""
+    L = robot.length_scale
+    scale = _twist_scale(L)
+    results = [chain_stiffness(c, x[idx], L, check=check, source=robot.source)
+               for c, x in zip(robot.chains, posture.variables)]
+    for i, cs in enumerate(results):
+        K_chain[i, idx] = cs.stiffness
+        passive_rank[i, idx] = cs.passive_rank
+    Ksum = sum(cs.stiffness for cs in results)
+    K[idx] = Ksum
+    eig, vec = np.linalg.eigh(sum(cs.constraint for cs in results))
+    r = (eig > MOBILITY_TOL).sum(axis=1)
+    rank[idx] = r
+    for j in np.nonzero(r < 6)[0]:
+        unconstrained[int(idx[j])] = _null_directions(eig[j], vec[j], scale, MOBILITY_TOL)
+    regular = r == 6
+    if regular.any():
+        Ks = Ksum[regular] / np.outer(scale, scale)
+        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
+        compliance[idx[regular]] = 0.5 * (Cs + np.swapaxes(Cs, 1, 2)) / np.outer(scale, scale)

@@ -1,0 +1,5 @@
+"""The ``pkmstiff report`` command."""
+
+
+def register(subparsers) -> None:
+    """Add the ``report`` subcommand (not yet available)."""

@@ -1,0 +1,5 @@
+"""The ``pkmstiff sweep`` command."""
+
+
+def register(subparsers) -> None:
+    """Add the ``sweep`` subcommand (not yet available)."""
