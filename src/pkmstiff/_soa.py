@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cholesky", "cho_solve", "spd_inverse", "matmul", "matmul_nt"]
+__all__ = ["cholesky", "cho_solve", "spd_inverse", "matmul", "matmul_nt", "complement_basis"]
 
 
 def cholesky(A: np.ndarray):
@@ -19,16 +19,18 @@ def cholesky(A: np.ndarray):
     Returns
     -------
     L : (k, k, N) lower triangular with A = L L^T (garbage where a pivot failed).
-    ratio : (N,) smallest ratio pivot^2 / A_jj over the columns: about 1 for a well-conditioned
-        matrix, <= 0 where A is not positive definite, tiny where it is nearly singular.
+    ratio : (N,) smallest pivot^2 over the largest diagonal entry of A: of the order of the
+        inverse condition number; <= 0 where A is not positive definite, tiny where it is nearly
+        singular (relative to the largest diagonal, so that round-off-sized rows count as zero).
     """
     k, _, n = A.shape
     L = np.zeros_like(A)
     ratio = np.full(n, np.inf)
+    top = np.max(np.einsum("iin->in", A), axis=0)
+    top = np.where(top > 0, top, 1.0)
     for j in range(k):
         d = A[j, j] - (L[j, :j] ** 2).sum(axis=0) if j else A[j, j].copy()
-        scale = np.where(A[j, j] > 0, A[j, j], 1.0)
-        ratio = np.minimum(ratio, d / scale)
+        ratio = np.minimum(ratio, d / top)
         root = np.sqrt(np.where(d > 0, d, 1.0))
         L[j, j] = root
         for i in range(j + 1, k):
@@ -67,3 +69,39 @@ def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def matmul_nt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """(i, k, N) x (j, k, N)^T -> (i, j, N)."""
     return np.einsum("ikn,jkn->ijn", A, B)
+
+
+def complement_basis(A: np.ndarray):
+    """Orthonormal basis of the orthogonal complement of the column space of A (m, n, N), n < m.
+
+    Householder QR without pivoting: the last m - n columns of Q.
+
+    Returns
+    -------
+    Nc : (m, m - n, N) orthonormal columns, orthogonal to every column of A.
+    ratio : (N,) smallest |R_kk| / (norm of column k of A, at least 1): tiny where the columns of A
+        are (nearly) dependent, so that the complement is larger than m - n.
+    """
+    m, n, N = A.shape
+    A = np.array(A, dtype=float)
+    norms = np.maximum(np.sqrt((A ** 2).sum(axis=0)), 1.0)  # (n, N)
+    ratio = np.full(N, np.inf)
+    reflectors = []
+    for k in range(n):
+        x = A[k:, k]
+        nx = np.sqrt((x ** 2).sum(axis=0))
+        ratio = np.minimum(ratio, nx / norms[k])
+        alpha = np.where(x[0] >= 0, -nx, nx)
+        v = x.copy()
+        v[0] = v[0] - alpha
+        vv = (v ** 2).sum(axis=0)
+        beta = np.where(vv > 0, 2.0 / np.where(vv > 0, vv, 1.0), 0.0)
+        for j in range(k + 1, n):
+            A[k:, j] -= v * (beta * (v * A[k:, j]).sum(axis=0))
+        reflectors.append((k, v, beta))
+    Q = np.zeros((m, m - n, N))
+    for j in range(m - n):
+        Q[n + j, j] = 1.0
+    for k, v, beta in reversed(reflectors):
+        Q[k:] -= v[:, None, :] * (beta * np.einsum("in,ijn->jn", v, Q[k:]))[None]
+    return Q, ratio

@@ -213,26 +213,68 @@ def jacobian_t(chain: Chain, xT: np.ndarray) -> np.ndarray:
                     R[i] = list(R[i])
                     R[i][ci], R[i][cj] = c * Ri + sn * Rj, c * Rj - sn * Ri
         R, p = _times_constant(R, p, C[k + 1])
-    J = np.zeros((6, chain.n_ops, n))
+    J = np.empty((6, chain.n_ops, n))
     for k, a in enumerate(chain.op_axes):
         ax = axes[k]
         if a < 3:
             J[0, k], J[1, k], J[2, k] = ax
+            J[3:, k] = 0.0
         else:
             r = [p[i] - origins[k][i] for i in range(3)]
             J[0, k] = ax[1] * r[2] - ax[2] * r[1]
             J[1, k] = ax[2] * r[0] - ax[0] * r[2]
             J[2, k] = ax[0] * r[1] - ax[1] * r[0]
             J[3, k], J[4, k], J[5, k] = ax
-    return np.matmul(chain.incidence.T, J)
+    return _op_to_var_columns(chain, J)
+
+
+def _op_to_var_columns(chain: Chain, J: np.ndarray) -> np.ndarray:
+    """J_vars = J_ops P for batch-last arrays (6, n_ops, N), as a gather plus the few extra terms
+    of variables that drive several ops (exact: coefficients are applied as in P)."""
+    P = chain.incidence
+    first = np.argmax(P != 0, axis=0)
+    out = J[:, first] * P[first, np.arange(P.shape[1])][None, :, None]
+    for k, v in zip(*np.nonzero(P)):
+        if k != first[v]:
+            out[:, v] += P[k, v] * J[:, k]
+    return out
 
 
 def _times_constant(R, p, Ck):
-    """(R, p) composed with a constant transform Ck on the right, skipping zero entries."""
-    t, Rc = Ck[:3, 3], Ck[:3, :3]
-    if t.any():
-        p = [p[i] + sum(R[i][m] * t[m] for m in range(3) if t[m] != 0.0) for i in range(3)]
-    if not np.array_equal(Rc, np.eye(3)):
-        R = [[sum(R[i][m] * Rc[m, j] for m in range(3) if Rc[m, j] != 0.0) for j in range(3)]
-             for i in range(3)]
+    """(R, p) composed with a constant transform Ck on the right, skipping zero and unit entries."""
+    plan = _constant_plan(Ck)
+    if plan is None:
+        return R, p
+    t_terms, r_terms = plan
+    if t_terms:
+        p = [p[i] + _combine(R[i], t_terms) for i in range(3)]
+    if r_terms is not None:
+        R = [[_combine(R[i], r_terms[j]) for j in range(3)] for i in range(3)]
     return R, p
+
+
+def _combine(row, terms):
+    """sum_m row[m] * c_m over the (m, c_m) terms, with c = +-1 applied without multiplying."""
+    out = None
+    for m, c in terms:
+        v = row[m] if c == 1.0 else (-row[m] if c == -1.0 else row[m] * c)
+        out = v if out is None else out + v
+    return out
+
+
+_PLANS: dict = {}
+
+
+def _constant_plan(Ck):
+    key = Ck.tobytes()
+    plan = _PLANS.get(key, False)
+    if plan is False:
+        t, Rc = Ck[:3, 3], Ck[:3, :3]
+        t_terms = [(m, float(t[m])) for m in range(3) if t[m] != 0.0]
+        r_terms = None
+        if not np.array_equal(Rc, np.eye(3)):
+            r_terms = [[(m, float(Rc[m, j])) for m in range(3) if Rc[m, j] != 0.0] for j in range(3)]
+        plan = None if not t_terms and r_terms is None else (t_terms, r_terms)
+        if len(_PLANS) < 100000:
+            _PLANS[key] = plan
+    return plan

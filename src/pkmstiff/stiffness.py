@@ -258,15 +258,19 @@ FAST_PIVOT_TOL = 1e-9
 
 
 def chain_stiffness_fast(chain, xT, length_scale: float):
-    """Chain stiffness by block elimination of the bordered system, batch axis last.
+    """Chain stiffness by the null-space elimination of the bordered system, batch axis last.
 
-    The bordered system of eq. (9) keeps its solution F when ``mu J_q J_q^T`` is added to S (the
-    constraint J_q^T F = 0 annihilates it), and S' = S + mu J_q J_q^T is positive definite exactly
-    when springs and passive joints span all six twist directions. Eliminating dq then gives::
+    The second block row of eq. (9), J_q^T F = 0, says that the chain's wrench lies in the
+    constraint space spanned by the columns of N (an orthonormal basis of the complement of
+    range J_q, from a Householder QR of J_q). Writing F = N f, the first row projected on N gives
+    N^T S N f = N^T dt, so the bordered system's 6x6 block is::
 
-        K = S'^-1 - S'^-1 J_q (J_q^T S'^-1 J_q)^-1 J_q^T S'^-1
+        K = N (N^T S N)^-1 N^T,        S = J_theta K_theta^-1 J_theta^T,
 
-    computed with unrolled Cholesky factorizations on (k, k, N) arrays (:mod:`pkmstiff._soa`).
+    and N^T S N is positive definite exactly when springs and passive joints span all six twist
+    directions. Computed with unrolled Householder and Cholesky steps on (k, k, N) arrays
+    (:mod:`pkmstiff._soa`); S itself is never formed (N^T S N = (N^T A)(N^T A)^T with
+    A = J_theta chol(K_theta^-1)).
 
     Parameters
     ----------
@@ -299,18 +303,15 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     if len(qp) == 0:
         Ls, ratio = _soa.cholesky(S)
         return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL
-    Jq = np.ascontiguousarray(J[:, qp])
-    G = _soa.matmul_nt(Jq, Jq)
-    trace_S = np.einsum("iin->n", S)
-    mu = trace_S / np.maximum(np.einsum("iin->n", G), 1e-300)
-    Ls, ratio = _soa.cholesky(S + mu * G)
-    X = _soa.cho_solve(Ls, Jq)                                  # S'^-1 J_q      (6, n, N)
-    M = np.einsum("kin,kjn->ijn", Jq, X)                        # J_q^T S'^-1 J_q (n, n, N)
-    Lm, ratio_m = _soa.cholesky(M)
-    Y = _soa.cho_solve(Lm, np.ascontiguousarray(np.swapaxes(X, 0, 1)))
-    K = _soa.spd_inverse(Ls) - _soa.matmul(X, Y)
+    if len(qp) >= 6:
+        return np.zeros((6, 6, J.shape[2])), np.ones(J.shape[2], dtype=bool)
+    Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
+    B = np.einsum("ikn,ijn->kjn", Nc, A)                        # N^T A
+    W = _soa.matmul_nt(B, B)                                    # N^T S N, (6-n, 6-n, N)
+    Lw, ratio = _soa.cholesky(W)
+    K = np.einsum("ikn,kln,jln->ijn", Nc, _soa.spd_inverse(Lw), Nc)
     K = 0.5 * (K + np.swapaxes(K, 0, 1))
-    ok = (ratio > FAST_PIVOT_TOL) & (ratio_m > FAST_PIVOT_TOL) & np.isfinite(K).all(axis=(0, 1))
+    ok = (ratio > FAST_PIVOT_TOL) & (ratio_q > 1e-6) & np.isfinite(K).all(axis=(0, 1))
     return K, ok
 
 

@@ -1,0 +1,116 @@
+"""The fast (null-space / Cholesky, batch-last) path of the unloaded stiffness against the robust
+bordered solve of eq. (9) (SVD of J_q), and the hand-over between them."""
+
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given
+
+import pkmstiff
+from helpers import HYPOTHESIS, random_chains, spanning_chains
+from pkmstiff import _soa
+from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.stiffness import chain_stiffness, chain_stiffness_fast
+from pkmstiff.transforms import elementary
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def scaled(K, L):
+    D = np.array([1, 1, 1, L, L, L.__float__()])
+    return K / np.outer(D, D)
+
+
+@HYPOTHESIS
+@given(spanning_chains())
+def test_fast_equals_bordered_on_random_chains(case):
+    chain, x, _ = case
+    L = 2.0
+    Ks, ok = chain_stiffness_fast(chain, x[:, None], L)
+    K_ref = scaled(chain_stiffness(chain, x[None], L).stiffness[0], L)
+    if ok[0]:
+        assert np.abs(Ks[:, :, 0] - K_ref).max() <= 1e-8 * max(1.0, np.abs(K_ref).max())
+
+
+@HYPOTHESIS
+@given(random_chains())
+def test_fast_path_never_returns_garbage_silently(case):
+    """Whatever the chain, where the fast path says ok it agrees with the robust solve."""
+    chain, x = case
+    L = 1.5
+    Ks, ok = chain_stiffness_fast(chain, x[:, None], L)
+    if not ok[0]:
+        return
+    try:
+        K_ref = chain_stiffness(chain, x[None], L, check=True).stiffness[0]
+    except pkmstiff.ChainRigidityError:
+        raise AssertionError("fast path accepted a chain that does not span all twists")
+    assert np.abs(Ks[:, :, 0] - scaled(K_ref, L)).max() <= 1e-7 * max(1.0, np.abs(scaled(K_ref, L)).max())
+
+
+def test_chain_singular_posture_is_handed_to_the_robust_path():
+    """Two collinear passive revolute axes: J_q loses rank, the fast path declines, and the
+    manipulator result equals the one with the redundant joint removed."""
+    K6 = np.diag([1e4, 2e4, 3e4, 1e7, 2e7, 3e7])
+
+    def robot(extra):
+        b = ChainBuilder("c").spring("s", K6).fixed(elementary(0, 100.0)).passive("rz")
+        if extra:
+            b.passive("rz")  # collinear with the first: dependent
+        return Robot("r", (b.fixed(elementary(0, 50.0)).build(),))
+
+    r2, r1 = robot(True), robot(False)
+    x2 = np.zeros((1, r2.chains[0].n_vars))
+    _, ok = chain_stiffness_fast(r2.chains[0], x2.T, r2.length_scale)
+    assert not ok[0]
+    p2 = r2.posture([150.0, 0, 0])
+    p1 = r1.posture([150.0, 0, 0])
+    K2, K1 = r2.stiffness(p2).stiffness, r1.stiffness(p1).stiffness
+    assert np.allclose(K2, K1, rtol=1e-9, atol=1e-9 * np.abs(K1).max())
+
+
+def test_orthoglide_batch_fast_and_robust_agree():
+    robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+    rng = np.random.default_rng(4)
+    posture = robot.posture(rng.uniform(-70, 120, (50, 3)))
+    L = robot.length_scale
+    for chain, x in zip(robot.chains, posture.variables):
+        Ks, ok = chain_stiffness_fast(chain, np.ascontiguousarray(x.T), L)
+        assert ok.all()
+        K_ref = chain_stiffness(chain, x, L).stiffness
+        ref = np.stack([scaled(k, L) for k in K_ref], axis=-1)
+        assert np.abs(Ks - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_chunk_size_does_not_change_a_bit():
+    robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+    rng = np.random.default_rng(5)
+    posture = robot.posture(rng.uniform(-70, 120, (37, 3)))
+    a = robot.stiffness(posture, chunk=5)
+    b = robot.stiffness(posture, chunk=1000)
+    assert np.array_equal(a.stiffness, b.stiffness)
+    assert np.array_equal(a.compliance, b.compliance)
+
+
+def test_soa_linear_algebra_against_numpy():
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(7, 6, 6))
+    A = M @ np.swapaxes(M, 1, 2) + 0.1 * np.eye(6)
+    At = np.moveaxis(A, 0, -1).copy()
+    Lc, ratio = _soa.cholesky(At)
+    assert np.allclose(np.moveaxis(Lc, -1, 0), np.linalg.cholesky(A))
+    assert (ratio > 0).all()
+    assert np.allclose(np.moveaxis(_soa.spd_inverse(Lc), -1, 0), np.linalg.inv(A))
+    B = rng.normal(size=(6, 3, 7))
+    X = _soa.cho_solve(Lc, B)
+    assert np.allclose(np.einsum("nij,jrn->irn", A, X), B)
+    J = rng.normal(size=(6, 4, 7))
+    Nc, rq = _soa.complement_basis(J)
+    assert Nc.shape == (6, 2, 7) and (rq > 1e-3).all()
+    assert np.allclose(np.einsum("ikn,ijn->kjn", Nc, J), 0.0, atol=1e-12)
+    assert np.allclose(np.einsum("ikn,iln->kln", Nc, Nc), np.eye(2)[:, :, None], atol=1e-12)
+    # a singular matrix is flagged
+    S = At.copy()
+    S[:, 0, :] = S[:, 1, :]
+    S[0, :, :] = S[1, :, :]
+    assert (_soa.cholesky(S)[1] < 1e-9).all()
