@@ -303,8 +303,8 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     if len(qp) == 0:
         Ls, ratio = _soa.cholesky(S)
         return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL
-    if len(qp) >= 6:
-        return np.zeros((6, 6, J.shape[2])), np.ones(J.shape[2], dtype=bool)
+    if len(qp) >= 6:  # no constraint wrench unless the passive joints are dependent: robust path
+        return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
     Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
     B = np.einsum("ikn,ijn->kjn", Nc, A)                        # N^T A
     W = _soa.matmul_nt(B, B)                                    # N^T S N, (6-n, 6-n, N)
