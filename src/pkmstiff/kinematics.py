@@ -184,12 +184,12 @@ def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
 # The hot paths work on arrays with the batch axis LAST, so that every elementary operation is one
 # numpy call on contiguous vectors of postures (no per-matrix loop inside LAPACK/gufuncs).
 
-def jacobian_t(chain: Chain, xT: np.ndarray) -> np.ndarray:
+def jacobian_t(chain: Chain, xT: np.ndarray, *, with_pose: bool = False):
     """Geometric Jacobian with the batch axis last: (6, n_vars, N) for variables xT (n_vars, N).
 
     Same twists as :func:`jacobian` (world frame, tool point). Ops whose values are all zero in the
     batch (e.g. the virtual springs of the rigid model) are skipped in the forward pass: they
-    change no frame.
+    change no frame. With ``with_pose`` also the tool frames: rotation (3, 3, N), position (3, N).
     """
     xT = np.asarray(xT, dtype=float)
     s = chain.incidence @ xT
@@ -225,7 +225,28 @@ def jacobian_t(chain: Chain, xT: np.ndarray) -> np.ndarray:
             J[1, k] = ax[2] * r[0] - ax[0] * r[2]
             J[2, k] = ax[0] * r[1] - ax[1] * r[0]
             J[3, k], J[4, k], J[5, k] = ax
-    return _op_to_var_columns(chain, J)
+    J = _op_to_var_columns(chain, J)
+    if with_pose:
+        return J, np.array([[R[i][j] for j in range(3)] for i in range(3)]), np.array(p)
+    return J
+
+
+def rotvec_t(M: np.ndarray) -> np.ndarray:
+    """Rotation vectors (3, N) of rotation matrices M (3, 3, N), batch last.
+
+    From the skew part and the trace (angle = atan2(|skew|, (tr - 1)/2)); angles within 1e-3 of pi,
+    where that form loses accuracy, go through scipy's quaternion route."""
+    v = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    s = np.sqrt((v ** 2).sum(axis=0))
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    angle = np.arctan2(s, c)
+    small = s < 1e-8
+    factor = np.where(small, 1.0 + angle ** 2 / 6.0, angle / np.where(small, 1.0, s))
+    out = v * factor
+    near_pi = c < -1.0 + 5e-7
+    if near_pi.any():
+        out[:, near_pi] = rotvec_from_matrix(np.moveaxis(M[:, :, near_pi], -1, 0)).T
+    return out
 
 
 def _op_to_var_columns(chain: Chain, J: np.ndarray) -> np.ndarray:

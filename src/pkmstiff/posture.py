@@ -98,48 +98,59 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     residual : (N,) final residual (length units).
     iterations : int
     """
+    from . import _soa
+    from .kinematics import jacobian_t, rotvec_t
+
     N = len(position)
     L = float(length_scale)
     tol = 1e-10 * L if tol is None else float(tol)
     rows, cols = _weights(chain, L)
     unknown = chain.ik_unknowns
-    x = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
-                 dtype=float)
-    x[:, chain.theta] = 0.0
+    n_u = len(unknown)
+    xT = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
+                  dtype=float).T.copy()
+    xT[chain.theta] = 0.0
+    pT = np.ascontiguousarray(position.T)
+    RT = np.ascontiguousarray(np.moveaxis(rotation_matrix, 0, -1))
+    cu = cols[unknown][:, None]
 
-    def evaluate(xv, sel=slice(None)):
-        frames, J = jacobian(chain, xv)
-        e = pose_error(frames, position[sel], rotation_matrix[sel]) * rows
-        Js = J[:, :, unknown] * rows[:, None] * cols[unknown]
-        return e, Js
+    def evaluate(xv, sel):
+        """Scaled pose error (6, n) and scaled Jacobian of the unknowns (6, n_u, n)."""
+        J, R, p = jacobian_t(chain, xv, with_pose=True)
+        e = np.empty((6, xv.shape[1]))
+        e[:3] = pT[:, sel] - p
+        e[3:] = rotvec_t(np.einsum("ikn,jkn->ijn", RT[:, :, sel], R))
+        return e * rows[:, None], J[:, unknown] * rows[:, None, None] * cu[None]
 
-    e, Js = evaluate(x)
-    cost = np.einsum("ni,ni->n", e, e)
+    e, Js = evaluate(xT, slice(None))
+    cost = (e ** 2).sum(axis=0)
     lam = np.full(N, 1e-3)
     iterations = 0
-    n_u = len(unknown)
-    while iterations < max_iter:
+    while iterations < max_iter and n_u:
         active = (np.sqrt(cost) > tol) & (lam < 1e12)
-        if not active.any() or n_u == 0:
+        if not active.any():
             break
         iterations += 1
         idx = np.nonzero(active)[0]
-        Ja, ea = Js[idx], e[idx]
-        A = np.swapaxes(Ja, 1, 2) @ Ja
-        g = np.einsum("nij,ni->nj", Ja, ea)
-        diag = np.einsum("nii->ni", A)
-        floor = 1e-6 * diag.max(axis=1, keepdims=True) + 1e-300
-        A[:, range(n_u), range(n_u)] += lam[idx, None] * (diag + floor)
-        step = np.linalg.solve(A, g[..., None])[..., 0]
-        trial = x[idx].copy()
-        trial[:, unknown] += step * cols[unknown]
+        Ja, ea = Js[:, :, idx], e[:, idx]
+        A = np.einsum("kin,kjn->ijn", Ja, Ja)
+        g = np.einsum("kin,kn->in", Ja, ea)
+        diag = np.einsum("iin->in", A)
+        floor = 1e-6 * diag.max(axis=0) + 1e-300
+        A[np.arange(n_u), np.arange(n_u)] += lam[idx] * (diag + floor)
+        Lc, _ = _soa.cholesky(A)
+        step = _soa.cho_solve(Lc, g[:, None, :])[:, 0, :]
+        trial = xT[:, idx]
+        trial[unknown] += step * cu
         e_t, Js_t = evaluate(trial, idx)
-        cost_t = np.einsum("ni,ni->n", e_t, e_t)
+        cost_t = (e_t ** 2).sum(axis=0)
         better = cost_t < cost[idx]
         acc = idx[better]
-        x[acc], e[acc], Js[acc], cost[acc] = trial[better], e_t[better], Js_t[better], cost_t[better]
+        xT[:, acc], e[:, acc], Js[:, :, acc] = trial[:, better], e_t[:, better], Js_t[:, :, better]
+        cost[acc] = cost_t[better]
         lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
         lam[idx[~better]] *= 4.0
+    x = xT.T.copy()
     revolute = ~chain.var_prismatic
     x[:, revolute] = np.mod(x[:, revolute] + np.pi, 2 * np.pi) - np.pi
     return x, np.sqrt(cost), iterations
