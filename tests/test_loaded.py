@@ -339,3 +339,19 @@ def test_paper_experiment_respects_cyclic_symmetry(orthoglide, point):
     K = result.stiffness
     assert np.allclose(P @ K @ P.T, K, rtol=1e-8, atol=1e-8 * np.abs(K).max())
     assert bool(result.stable)
+
+
+def test_serial_direct_problem_newton_and_fixed_point_agree():
+    robot = planar_2r(3.0e6, 1.5e6, 250.0, 180.0, 0.4, 0.9)
+    tip = robot.chains[0]
+    frames = forward(tip, tip.initial)
+    posture = robot.posture(frames.position[0], rotvec_from_matrix(frames.rotation)[0])
+    W = [-1500.0, 800.0, 0, 0, 0, 0]
+    a = robot.loaded(posture, wrench=W, steps=2)
+    b = robot.loaded(posture, wrench=W, steps=2, method="fixed-point")
+    assert np.allclose(a.displacement, b.displacement, rtol=0, atol=1e-6)  # 93 mm, 0.38 rad here
+    assert np.allclose(a.wrench, W, rtol=0, atol=1e-9)  # a serial robot carries the load exactly
+    # and the displacement is consistent with the dual problem: prescribing it gives the wrench back
+    back = robot.loaded(posture, displacement=a.displacement)
+    D = np.array([1, 1, 1, 430.0, 430.0, 430.0])
+    assert np.abs((back.wrench - W) / D).max() <= 1e-5 * np.abs(np.array(W) / D).max()

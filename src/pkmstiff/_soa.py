@@ -13,8 +13,11 @@ import numpy as np
 __all__ = ["cholesky", "cho_solve", "spd_inverse", "matmul", "matmul_nt", "complement_basis"]
 
 
-def cholesky(A: np.ndarray):
+def cholesky(A: np.ndarray, reference=None):
     """Cholesky factors of symmetric (k, k, N) matrices, without pivoting.
+
+    ``reference`` (N,), optional: a scale that the pivots are compared with, when the largest
+    diagonal entry of A is not a safe one (e.g. a projected matrix that may be all round-off).
 
     Returns
     -------
@@ -27,6 +30,8 @@ def cholesky(A: np.ndarray):
     L = np.zeros_like(A)
     ratio = np.full(n, np.inf)
     top = np.max(np.einsum("iin->in", A), axis=0)
+    if reference is not None:
+        top = np.maximum(top, reference)
     top = np.where(top > 0, top, 1.0)
     for j in range(k):
         d = A[j, j] - (L[j, :j] ** 2).sum(axis=0) if j else A[j, j].copy()

@@ -171,8 +171,8 @@ def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
     f, m = W[:, None, :3], W[:, None, 3:]
     u = np.cross(lin, f) + np.cross(ang, m)  # (N, n_ops, 3)
     w = np.cross(f, ang)
-    before = np.einsum("nki,nji->nkj", u, ang)  # valid where j < k
-    after = np.einsum("nki,nji->nkj", w, lin)   # valid where j >= k
+    before = u @ np.swapaxes(ang, 1, 2)  # valid where j < k
+    after = w @ np.swapaxes(lin, 1, 2)   # valid where j >= k
     n = chain.n_ops
     lower = np.tril(np.ones((n, n), dtype=bool), k=-1)
     G = np.where(lower, before, after)

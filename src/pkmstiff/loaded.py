@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConvergenceError, SingularStiffnessError
-from .kinematics import jacobian, load_hessian, pose_error
+from .kinematics import forward, jacobian, load_hessian, pose_error
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
 __all__ = [
@@ -279,7 +279,8 @@ def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
 
 
 def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale, *,
-                      wrench0=None, method="newton", tol=1e-10, max_iter=None, spring_stiffness=None):
+                      wrench0=None, method="newton", tol=1e-10, max_iter=None, spring_stiffness=None,
+                      min_iter=0):
     """Equilibrium of one chain whose tool frame is held at target poses (the dual problem, eq. 11).
 
     Parameters
@@ -295,6 +296,8 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     max_iter : iteration limit (default 50 for Newton, 500 for the fixed-point scheme).
     spring_stiffness : (N, m, m) K_theta to use (default ``chain.spring_matrices(x0)``: a
         posture-dependent spring is evaluated at the starting, normally unloaded, posture).
+    min_iter : iterations made even if the start already meets the tolerance (a warm start after
+        a tiny pose change still updates the wrench to the new pose).
 
     Returns
     -------
@@ -323,7 +326,7 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
         stat_res = np.linalg.norm(r, axis=1)
         finite = np.isfinite(pose_res) & np.isfinite(stat_res)
         residual[active] = np.where(finite, np.maximum(pose_res, stat_res), np.inf)
-        done = finite & (pose_res <= tol_len) & (stat_res <= tol_force)
+        done = finite & (pose_res <= tol_len) & (stat_res <= tol_force) & (it >= min_iter)
         converged[active[done]] = True
         iterations[active] = it
         keep = ~done & finite
@@ -400,8 +403,8 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None) -
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
     if sc.nf <= 6:
         return np.full(len(x), np.inf)
-    _, _, Vt = np.linalg.svd(Jfs, full_matrices=True)
-    Z = np.swapaxes(Vt[:, 6:, :], 1, 2)  # (N, nf, nf - 6); J generically has rank 6 here
+    Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
+    Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
     H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
@@ -424,19 +427,24 @@ def _stability(K, L):
     return stable, eig[:, 0], direction
 
 
+def _is_serial(robot) -> bool:
+    """One chain without passive joints: its compliance is computed without inverting K^F."""
+    return len(robot.chains) == 1 and len(robot.chains[0].passive) == 0
+
+
 def _unloaded_springs(robot, posture):
     """K_theta per chain at the unloaded posture (None for constant springs)."""
     return [c.spring_matrices(x)[0] if c.posture_dependent else None
             for c, x in zip(robot.chains, posture.variables)]
 
 
-def _equilibria(robot, states, p, R, method, tol, max_iter, springs):
+def _equilibria(robot, states, p, R, method, tol, max_iter, springs, min_iter=0):
     """Solve every chain's dual problem at platform poses (p, R), warm-started from states."""
     out = []
     for chain, (x, W), Kt in zip(robot.chains, states, springs):
         x, W, it, res, ok = chain_equilibrium(chain, x, p, R, robot.length_scale, wrench0=W,
                                               method=method, tol=tol, max_iter=max_iter,
-                                              spring_stiffness=Kt)
+                                              spring_stiffness=Kt, min_iter=min_iter)
         out.append((x, W, it, res, ok))
     return out
 
@@ -468,7 +476,7 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
                            rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
     shape = posture.batch_shape
     serial = None
-    if len(chains) == 1 and len(chains[0].chain.passive) == 0:
+    if _is_serial(robot):
         serial = chain_loaded_compliance(chains[0].chain, chains[0].variables, chains[0].wrench, L,
                                          springs[0])
         serial = serial.reshape(shape + (6, 6))
@@ -561,7 +569,11 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
     step_no = 0
     while lam_done < 1.0 - 1e-15:
         lam = min(1.0, lam_done + increment)
-        trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D, springs)
+        if _is_serial(robot):
+            trial = _serial_equilibrium(robot, solved, lam * wrench, method, tol, max_iter, springs)
+        else:
+            trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D,
+                                     springs)
         if trial is None:
             halvings += 1
             if halvings > 12:
@@ -596,6 +608,42 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
                         result.serial_compliance)
 
 
+def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
+    """Prescribed wrench on a serial robot (one chain, no passive joints): the tool pose is free,
+    so the equilibrium is K_theta theta = J_theta(theta)^T W alone, solved for theta by Newton
+    (tangent K_theta - H_theta_theta) or by the fixed point theta = K_theta^-1 J_theta^T W.
+    Returns (solved, p, R) or None if it does not converge."""
+    chain, Kt = robot.chains[0], springs[0]
+    sc = _Scaled(chain, robot.length_scale, _k_theta(chain, solved[0][0], Kt))
+    th, col = chain.theta, sc.col
+    x = solved[0][0].copy()
+    N = len(x)
+    W = np.broadcast_to(wrench, (N, 6))
+    Ws = W / sc.D
+    max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
+    size = np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol * sc.L)
+    Kts = np.broadcast_to(sc.K_theta_s, (N,) + sc.K_theta_s.shape[1:])
+    for it in range(max_iter + 1):
+        frames, J = jacobian(chain, x)
+        Jt = J[:, :, th] * sc.D[:, None] * col[th]
+        theta_s = x[:, th] / col[th]
+        r = np.einsum("nij,ni->nj", Jt, Ws) - np.einsum("nij,nj->ni", Kts, theta_s)
+        res = np.abs(r).max(axis=1)
+        if not np.isfinite(res).all():
+            return None
+        if np.all(res <= tol * size) and it > 0:
+            frames = forward(chain, x)
+            out = [(x, W.copy(), np.full(N, it), res, np.ones(N, bool))]
+            return out, frames.position, frames.rotation
+        if method == "newton":
+            H = load_hessian(chain, frames, W)[:, th][:, :, th] * np.outer(col[th], col[th])
+            dtheta = _solve(Kts - H, r)
+            x[:, th] += dtheta * col[th]
+        else:
+            x[:, th] = _solve(Kts, np.einsum("nij,ni->nj", Jt, Ws)) * col[th]
+    return None
+
+
 def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30):
     """Newton on the platform pose until the chain wrenches sum to ``target``; None on failure.
 
@@ -604,28 +652,33 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
     error at round-off level is already a sizeable force); then the iterate with the smallest
     wrench error is returned."""
     L = robot.length_scale
-    best, best_err = None, np.inf
+    best, best_err, resolved = None, np.inf, False
     for _ in range(max_outer):
         W = sum(s[1] for s in solved)
         rs = (target - W) / D
         err = np.abs(rs).max(axis=1)
         size = np.maximum(np.abs(target / D).max(axis=1), np.abs(W / D).max(axis=1))
-        if err.max() < best_err:
-            best, best_err = (solved, p, R), err.max()
         if np.all(err <= tol * size):
             return solved, p, R
-        K = sum(chain_loaded_stiffness(c, s[0], s[1], L, Kt)
-                for c, s, Kt in zip(robot.chains, solved, springs))
-        dts = _solve(K / np.outer(D, D), rs)
+        if resolved and not err.max() < 0.5 * best_err:
+            return best  # pose corrections at round-off level no longer reduce the wrench error
+        if err.max() < best_err:
+            best, best_err = (solved, p, R), err.max()
+        if _is_serial(robot):  # the compliance directly: accurate for widely spread stiffnesses
+            C = chain_loaded_compliance(robot.chains[0], solved[0][0], solved[0][1], L, springs[0])
+            dts = np.einsum("nij,nj->ni", C * np.outer(D, D), rs)
+        else:
+            K = sum(chain_loaded_stiffness(c, s[0], s[1], L, Kt)
+                    for c, s, Kt in zip(robot.chains, solved, springs))
+            dts = _solve(K / np.outer(D, D), rs)
         if not np.isfinite(dts).all():
             return None
-        if np.all(np.abs(dts).max(axis=1) <= tol * L):
-            return best  # the correction is below the pose resolution
+        resolved = np.all(np.abs(dts).max(axis=1) <= tol * L)
         dt = dts / D
         p = p + dt[:, :3]
         R = matrix_from_rotvec(dt[:, 3:]) @ R
         solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter,
-                             springs)
+                             springs, min_iter=1)
         if not all(s[4].all() for s in solved):
             return None
     return None

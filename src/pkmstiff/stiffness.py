@@ -308,7 +308,7 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
     B = np.einsum("ikn,ijn->kjn", Nc, A)                        # N^T A
     W = _soa.matmul_nt(B, B)                                    # N^T S N, (6-n, 6-n, N)
-    Lw, ratio = _soa.cholesky(W)
+    Lw, ratio = _soa.cholesky(W, reference=(A ** 2).sum(axis=(0, 1)))  # vs trace S
     K = np.einsum("ikn,kln,jln->ijn", Nc, _soa.spd_inverse(Lw), Nc)
     K = 0.5 * (K + np.swapaxes(K, 0, 1))
     ok = (ratio > FAST_PIVOT_TOL) & (ratio_q > 1e-6) & np.isfinite(K).all(axis=(0, 1))
