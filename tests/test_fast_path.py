@@ -4,6 +4,7 @@ bordered solve of eq. (9) (SVD of J_q), and the hand-over between them."""
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given
 
 import pkmstiff
@@ -69,8 +70,10 @@ def test_chain_singular_posture_is_handed_to_the_robust_path():
     assert np.allclose(K2, K1, rtol=1e-9, atol=1e-9 * np.abs(K1).max())
 
 
-def test_orthoglide_batch_fast_and_robust_agree():
-    robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+@pytest.mark.parametrize("example", ["orthoglide_3puu.yaml", "orthoglide_3prpar.yaml"])
+def test_orthoglide_batch_fast_and_robust_agree(example):
+    """3-PRPaR: posture-dependent (parallelogram) springs through the fast path too."""
+    robot = pkmstiff.load(EXAMPLES / example)
     rng = np.random.default_rng(4)
     posture = robot.posture(rng.uniform(-70, 120, (50, 3)))
     L = robot.length_scale

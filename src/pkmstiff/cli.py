@@ -68,7 +68,7 @@ def _command_modules():
     imports its heavy dependencies only when run)."""
     from importlib import import_module
 
-    names = ("cli_fea", "cli_identify", "cli_map", "cli_sweep", "cli_report")
+    names = ("cli_fea", "cli_identify", "cli_map", "cli_sweep", "cli_report", "cli_paper")
     return [import_module(f".{name}", __package__).register for name in names]
 
 

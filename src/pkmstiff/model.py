@@ -303,7 +303,15 @@ class ChainBuilder:
         if axis not in PARALLELOGRAM_AXES:
             raise ModelError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
                              f"got {axis!r}", chain=self.name, element=len(self._elements))
+        where = dict(chain=self.name, element=len(self._elements))
+        for what, v in (("length", length), ("width", width), ("free_stiffness", free_stiffness)):
+            if (v is not None or what != "free_stiffness") and not (np.isfinite(v) and v > 0):
+                raise ModelError(f"parallelogram {what} must be a positive number, got {v!r}", **where)
         bar = np.array(bar_stiffness, dtype=float)
+        if bar.shape != (6, 6):
+            raise ModelError(f"parallelogram bar stiffness must be 6x6, got shape {bar.shape}", **where)
+        if np.abs(bar - bar.T).max() > 1e-9 * np.abs(bar).max() or np.linalg.eigvalsh(bar)[0] <= 0:
+            raise ModelError("parallelogram bar stiffness must be symmetric positive definite", **where)
 
         def stiffness(q):
             return parallelogram_stiffness(axis, length, width, bar, q, free_stiffness)

@@ -292,14 +292,14 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     J = jacobian_t(chain, xT) * scale[:, None, None] * col[None, :, None]
     th, qp = chain.theta, chain.passive
     Jt = J[:, th]
+    # A = J_theta chol(K_theta^-1), so that S = A A^T
     if chain.posture_dependent:
-        C = chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th])
-        A = np.einsum("ikn,nkl->iln", Jt, C)
-        S = _soa.matmul_nt(A, Jt)
+        Lc = np.linalg.cholesky(chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th]))
+        A = np.einsum("ikn,nkl->iln", Jt, Lc)
     else:
         Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
         A = np.einsum("ikn,kl->iln", Jt, Lc)
-        S = _soa.matmul_nt(A, A)
+    S = _soa.matmul_nt(A, A)
     if len(qp) == 0:
         Ls, ratio = _soa.cholesky(S)
         return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL

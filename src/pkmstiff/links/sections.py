@@ -161,4 +161,6 @@ def custom(A: float, Iy: float, Iz: float, J: float, ky: float = 5.0 / 6.0,
            kz: float = 5.0 / 6.0) -> Section:
     """User-given section properties and shear coefficients (default 5/6)."""
     _positive(A=A, Iy=Iy, Iz=Iz, J=J, ky=ky, kz=kz)
+    if ky > 1.5 or kz > 1.5:
+        raise ValueError(f"shear coefficients must lie in (0, 1.5], got ky={ky!r}, kz={kz!r}")
     return Section(float(A), float(Iy), float(Iz), float(J), _nu_free(float(ky), float(kz)))
