@@ -1,5 +1,163 @@
-"""The ``pkmstiff identify`` commands (stiffness parameter identification)."""
+"""The ``pkmstiff identify`` and ``pkmstiff fit-actuator`` commands (stiffness identification).
+
+``identify ROBOT MEASUREMENTS --param PATH ...`` fits numbers of a robot file to measured
+compliances or displacements (:func:`pkmstiff.identify.identify`); ``fit-actuator DATA.csv`` fits an
+actuator's stiffness to static load experiments (:func:`pkmstiff.identify.fit_actuator_stiffness`).
+Both print a text report or, with ``--json``, one JSON object; see ``docs/identification.md``.
+The heavy modules are imported only when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def _confidence(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"confidence must lie strictly between 0 and 1, got {text}")
+    return value
+
+
+def _bound(text: str):
+    """A bound: a number, or 'none' / '-' / 'inf' / '-inf' for no bound."""
+    if text.strip().lower() in ("none", "-", "inf", "+inf", "-inf"):
+        return None
+    return _finite(text)
 
 
 def register(subparsers) -> None:
-    """Add the identification subcommands (not yet available)."""
+    """Add the ``identify`` and ``fit-actuator`` subcommands to the ``pkmstiff`` parser."""
+    p = subparsers.add_parser(
+        "identify", help="fit stiffness parameters of a robot file to measurements",
+        description="Fit selected numbers of a robot file (actuator stiffness, spring scale "
+                    "factors, section dimensions, ...) to measured Cartesian compliances or "
+                    "(wrench, displacement) pairs by nonlinear least squares, and report the "
+                    "fitted values with standard errors, confidence intervals, identifiability "
+                    "and the residual at each measurement. See docs/identification.md.")
+    p.add_argument("robot", help="robot file (format pkmstiff/1)")
+    p.add_argument("measurements", help="measurements file (YAML, see docs/identification.md)")
+    p.add_argument("--param", "-p", action="append", required=True, metavar="PATH",
+                   help="a number of the robot file to fit, by its path, e.g. springs.leg.scale, "
+                        "chains[0].elements[0].stiffness, springs.leg.beam.section.circle.diameter "
+                        "(repeat for several; PATH1,PATH2 ties several paths to one value)")
+    p.add_argument("--bound", nargs=3, action="append", default=[], metavar=("PARAM", "LO", "HI"),
+                   help="bounds of a parameter (its PATH as given to --param); 'none' for no bound")
+    p.add_argument("--initial", nargs=2, action="append", default=[], metavar=("PARAM", "VALUE"),
+                   help="start a parameter at VALUE instead of the file's value")
+    p.add_argument("--linear", action="append", default=[], metavar="PARAM",
+                   help="fit this parameter itself rather than its logarithm (for values that may "
+                        "be zero or negative, e.g. an off-diagonal matrix entry)")
+    p.add_argument("--confidence", type=_confidence, default=0.95,
+                   help="level of the confidence intervals (default 0.95)")
+    p.add_argument("--max-evaluations", type=int, default=None, metavar="N",
+                   help="limit of model evaluations of the optimizer")
+    p.add_argument("-o", "--output", metavar="FITTED.yaml",
+                   help="write the fitted robot file here")
+    p.add_argument("--plot", metavar="FILE", help="write a residual plot (needs pkmstiff[plot])")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(run=_identify)
+
+    f = subparsers.add_parser(
+        "fit-actuator", help="actuator stiffness from static load experiments (CSV)",
+        description="Fit deflection = c * load + offset by linear regression (paper section 4.1) "
+                    "and report the stiffness k = 1/c with its standard error, confidence interval, "
+                    "residuals and R^2. The CSV file has a header with the columns load and "
+                    "deflection (other columns are ignored), or no header and exactly those two "
+                    "columns.")
+    f.add_argument("data", help="CSV file of (load, deflection) pairs")
+    f.add_argument("--no-intercept", action="store_true",
+                   help="fit a line through the origin (no offset)")
+    f.add_argument("--load-column", default="load", metavar="NAME",
+                   help="name of the load column (default load)")
+    f.add_argument("--deflection-column", default="deflection", metavar="NAME",
+                   help="name of the deflection column (default deflection)")
+    f.add_argument("--confidence", type=_confidence, default=0.95,
+                   help="level of the confidence intervals (default 0.95)")
+    f.add_argument("--plot", metavar="FILE", help="write a residual plot (needs pkmstiff[plot])")
+    f.add_argument("--json", action="store_true", help="print the result as JSON")
+    f.set_defaults(run=_fit_actuator)
+
+
+def _identify(args, out) -> int:
+    from .errors import ModelError
+    from .identify import _as_parameter, identify, plot_residuals
+
+    params = [_as_parameter(spec) for spec in args.param]
+    names = {}
+    for i, par in enumerate(params):
+        for key in (par.label, *par.paths):
+            names.setdefault(key, i)
+
+    def which(key, option):
+        if key not in names:
+            raise ModelError(f"{option} {key}: not a parameter; give it as one of the --param "
+                             f"values ({', '.join(p.label for p in params)})", key=key)
+        return names[key]
+
+    for key in args.linear:
+        i = which(key, "--linear")
+        par = params[i]
+        params[i] = dataclasses.replace(par, log=False)
+    bounds = {}
+    for key, lo, hi in args.bound:
+        i = which(key, "--bound")
+        try:
+            bounds[params[i].label] = (_bound(lo), _bound(hi))
+        except argparse.ArgumentTypeError as exc:
+            raise ModelError(f"--bound {key}: {exc}", key=key) from None
+    initial = {}
+    for key, value in args.initial:
+        i = which(key, "--initial")
+        try:
+            initial[params[i].label] = _finite(value)
+        except argparse.ArgumentTypeError as exc:
+            raise ModelError(f"--initial {key}: {exc}", key=key) from None
+    result = identify(args.robot, params, args.measurements, bounds=bounds or None,
+                      initial=initial or None, confidence=args.confidence,
+                      max_nfev=args.max_evaluations)
+    written = str(result.write(args.output)) if args.output else None
+    plotted = str(plot_residuals(result, args.plot)) if args.plot else None
+    if args.json:
+        doc = {"robot": result.robot.name, "units": dict(result.robot.units), **result.to_dict(),
+               "output": written, "plot": plotted}
+        json.dump(doc, out, indent=2, allow_nan=False)
+        print(file=out)
+    else:
+        print(result.summary(), file=out)
+        if written:
+            print(f"\nwrote the fitted robot file {written}", file=out)
+        if plotted:
+            print(f"wrote the residual plot {plotted}", file=out)
+    return 0
+
+
+def _fit_actuator(args, out) -> int:
+    from .identify import fit_actuator_stiffness, plot_residuals, read_load_csv
+
+    loads, deflections = read_load_csv(args.data, load_column=args.load_column,
+                                       deflection_column=args.deflection_column)
+    fit = fit_actuator_stiffness(loads, deflections, intercept=not args.no_intercept,
+                                 confidence=args.confidence)
+    plotted = str(plot_residuals(fit, args.plot)) if args.plot else None
+    if args.json:
+        json.dump({**fit.to_dict(), "plot": plotted}, out, indent=2, allow_nan=False)
+        print(file=out)
+    else:
+        print(fit.summary(), file=out)
+        if plotted:
+            print(f"wrote the residual plot {plotted}", file=out)
+    return 0
