@@ -89,10 +89,15 @@ def test_chunk_size_does_not_change_a_bit():
     robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
     rng = np.random.default_rng(5)
     posture = robot.posture(rng.uniform(-70, 120, (37, 3)))
-    a = robot.stiffness(posture, chunk=5)
     b = robot.stiffness(posture, chunk=1000)
-    assert np.array_equal(a.stiffness, b.stiffness)
-    assert np.array_equal(a.compliance, b.compliance)
+    for chunk in (1, 2, 5):
+        a = robot.stiffness(posture, chunk=chunk)
+        assert np.array_equal(a.stiffness, b.stiffness)
+        assert np.array_equal(a.compliance, b.compliance)
+    # the inverse kinematics too: a batch of one gives the bits of the same pose in a batch
+    points = posture.position
+    one = np.concatenate([robot.posture(p[None]).variables[0] for p in points[:6]])
+    assert np.array_equal(one, posture.variables[0][:6])
 
 
 def test_soa_linear_algebra_against_numpy():

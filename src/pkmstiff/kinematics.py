@@ -137,14 +137,15 @@ def pose_error(frames: ChainFrames, position, rotation_matrix) -> np.ndarray:
     return e
 
 
-def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
+def load_hessian(chain: Chain, frames, wrench) -> np.ndarray:
     """Derivative of the generalized forces J^T W with respect to the chain variables, W fixed in
     the world frame (the paper's eq. 20 blocks, all at once).
 
     Parameters
     ----------
     chain : Chain
-    frames : ChainFrames at the chain variables x (from :func:`forward`)
+    frames : ChainFrames at the chain variables x (from :func:`forward`), or the op Jacobian
+        (N, 6, n_ops) there (from :func:`jacobian_fast`)
     wrench : (N, 6) wrench W = (force at the tool point, moment), world frame.
 
     Returns
@@ -165,7 +166,7 @@ def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
     so ``d(xi_k . W)/d s_j = w_j . (l_k x f + w_k x m)`` (j < k) and ``l_j . (f x w_k)`` (j >= k).
     The op-space matrix G becomes ``H = P^T G P`` with the incidence matrix P.
     """
-    Jops = op_jacobian(chain, frames)
+    Jops = frames if isinstance(frames, np.ndarray) else op_jacobian(chain, frames)
     lin, ang = np.swapaxes(Jops[:, :3, :], 1, 2), np.swapaxes(Jops[:, 3:, :], 1, 2)  # (N, n_ops, 3)
     W = np.asarray(wrench, dtype=float)
     f, m = W[:, None, :3], W[:, None, 3:]
@@ -184,12 +185,13 @@ def load_hessian(chain: Chain, frames: ChainFrames, wrench) -> np.ndarray:
 # The hot paths work on arrays with the batch axis LAST, so that every elementary operation is one
 # numpy call on contiguous vectors of postures (no per-matrix loop inside LAPACK/gufuncs).
 
-def jacobian_t(chain: Chain, xT: np.ndarray, *, with_pose: bool = False):
+def jacobian_t(chain: Chain, xT: np.ndarray, *, with_pose: bool = False, with_ops: bool = False):
     """Geometric Jacobian with the batch axis last: (6, n_vars, N) for variables xT (n_vars, N).
 
     Same twists as :func:`jacobian` (world frame, tool point). Ops whose values are all zero in the
     batch (e.g. the virtual springs of the rigid model) are skipped in the forward pass: they
-    change no frame. With ``with_pose`` also the tool frames: rotation (3, 3, N), position (3, N).
+    change no frame. With ``with_pose`` also the tool frames: rotation (3, 3, N), position (3, N);
+    with ``with_ops`` also the op-space Jacobian (6, n_ops, N) (last in the returned tuple).
     """
     xT = np.asarray(xT, dtype=float)
     s = chain.incidence @ xT
@@ -225,10 +227,22 @@ def jacobian_t(chain: Chain, xT: np.ndarray, *, with_pose: bool = False):
             J[1, k] = ax[2] * r[0] - ax[0] * r[2]
             J[2, k] = ax[0] * r[1] - ax[1] * r[0]
             J[3, k], J[4, k], J[5, k] = ax
-    J = _op_to_var_columns(chain, J)
+    Jv = _op_to_var_columns(chain, J)
+    out = (Jv,)
     if with_pose:
-        return J, np.array([[R[i][j] for j in range(3)] for i in range(3)]), np.array(p)
-    return J
+        out += (np.array([[R[i][j] for j in range(3)] for i in range(3)]), np.array(p))
+    if with_ops:
+        out += (J,)
+    return out if len(out) > 1 else Jv
+
+
+def jacobian_fast(chain: Chain, x):
+    """:func:`jacobian` by the batch-last kernel: tool rotation (N, 3, 3), position (N, 3),
+    J (N, 6, n_vars) and the op Jacobian (N, 6, n_ops) (for :func:`load_hessian`)."""
+    J, R, p, Jops = jacobian_t(chain, np.ascontiguousarray(np.atleast_2d(x).T), with_pose=True,
+                               with_ops=True)
+    return (np.moveaxis(R, -1, 0), np.ascontiguousarray(p.T), np.moveaxis(J, -1, 0),
+            np.moveaxis(Jops, -1, 0))
 
 
 def rotvec_t(M: np.ndarray) -> np.ndarray:
@@ -237,7 +251,7 @@ def rotvec_t(M: np.ndarray) -> np.ndarray:
     From the skew part and the trace (angle = atan2(|skew|, (tr - 1)/2)); angles within 1e-3 of pi,
     where that form loses accuracy, go through scipy's quaternion route."""
     v = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
-    s = np.sqrt((v ** 2).sum(axis=0))
+    s = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
     angle = np.arctan2(s, c)
     small = s < 1e-8

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConvergenceError, SingularStiffnessError
-from .kinematics import forward, jacobian, load_hessian, pose_error
+from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
 __all__ = [
@@ -214,12 +214,15 @@ class _Scaled:
 
 
 def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
-    """Scaled pose error (N, 6), scaled static residual (N, nf), frames and J."""
-    frames, J = jacobian(chain, x)
-    e = pose_error(frames, target_p, target_R) * sc.D
+    """Scaled pose error (N, 6), scaled static residual (N, nf), op Jacobian and J."""
+    R, p, J, Jops = jacobian_fast(chain, x)
+    e = np.empty((len(x), 6))
+    e[:, :3] = target_p - p
+    e[:, 3:] = rotvec_t(np.einsum("nik,njk->ijn", target_R, R)).T
+    e *= sc.D
     Jf = J[:, :, sc.free]
     r = np.einsum("nia,ni->na", Jf, W) - np.einsum("nab,nb->na", sc.K_free, x[:, sc.free])
-    return e, r * sc.col[sc.free], frames, J
+    return e, r * sc.col[sc.free], Jops, J
 
 
 def _tolerances(sc: _Scaled, W, tol):
@@ -334,15 +337,8 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
             break
         active = active[keep]
         x[active], W[active] = step(chain, sc.subset(keep), xa[keep], Wa[keep], e[keep], r[keep],
-                                    _subset(frames, keep), J[keep])
+                                    frames[keep], J[keep])
     return x, W, iterations, residual, converged
-
-
-def _subset(frames, mask):
-    from .kinematics import ChainFrames
-
-    return ChainFrames(frames.rotation[mask], frames.position[mask], frames.op_origin[mask],
-                       frames.op_axis[mask])
 
 
 def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
@@ -352,8 +348,8 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None) -> 
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    frames, J = jacobian(chain, x)
-    H = load_hessian(chain, frames, W)
+    _, _, J, Jops = jacobian_fast(chain, x)
+    H = load_hessian(chain, Jops, W)
     col, D = sc.col, sc.D
     th, qp = chain.theta, chain.passive
     Hs = H * np.outer(col, col)
@@ -381,9 +377,9 @@ def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) ->
     if len(chain.passive):
         raise ValueError(f"chain {chain.name!r} has passive joints: its stiffness is singular")
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    frames, J = jacobian(chain, x)
+    _, _, J, Jops = jacobian_fast(chain, x)
     th, col, D = chain.theta, sc.col, sc.D
-    H = load_hessian(chain, frames, W)[:, th][:, :, th] * np.outer(col[th], col[th])
+    H = load_hessian(chain, Jops, W)[:, th][:, :, th] * np.outer(col[th], col[th])
     Jt = J[:, :, th] * D[:, None] * col[th]
     A = sc.K_theta_s - H
     Cs = Jt @ _solve(A, np.swapaxes(Jt, 1, 2))
@@ -398,14 +394,14 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None) -
     an internally stable equilibrium, +inf where the chain has no such motions.
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    frames, J = jacobian(chain, x)
+    _, _, J, Jops = jacobian_fast(chain, x)
     cf = sc.col[sc.free]
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
     if sc.nf <= 6:
         return np.full(len(x), np.inf)
     Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
     Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
-    H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
+    H = load_hessian(chain, Jops, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
 

@@ -119,11 +119,11 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
         J, R, p = jacobian_t(chain, xv, with_pose=True)
         e = np.empty((6, xv.shape[1]))
         e[:3] = pT[:, sel] - p
-        e[3:] = rotvec_t(np.einsum("ikn,jkn->ijn", RT[:, :, sel], R))
+        e[3:] = rotvec_t(_soa.matmul_nt(RT[:, :, sel], R))
         return e * rows[:, None], J[:, unknown] * rows[:, None, None] * cu[None]
 
     e, Js = evaluate(xT, slice(None))
-    cost = (e ** 2).sum(axis=0)
+    cost = _soa._sum0(e ** 2)
     lam = np.full(N, 1e-3)
     iterations = 0
     while iterations < max_iter and n_u:
@@ -133,9 +133,9 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
         iterations += 1
         idx = np.nonzero(active)[0]
         Ja, ea = Js[:, :, idx], e[:, idx]
-        A = np.einsum("kin,kjn->ijn", Ja, Ja)
-        g = np.einsum("kin,kn->in", Ja, ea)
-        diag = np.einsum("iin->in", A)
+        A = _soa.matmul_tn(Ja, Ja)
+        g = _soa._sum0(Ja * ea[:, None])
+        diag = A[np.arange(n_u), np.arange(n_u)]
         floor = 1e-6 * diag.max(axis=0) + 1e-300
         A[np.arange(n_u), np.arange(n_u)] += lam[idx] * (diag + floor)
         Lc, _ = _soa.cholesky(A)
@@ -143,7 +143,7 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
         trial = xT[:, idx]
         trial[unknown] += step * cu
         e_t, Js_t = evaluate(trial, idx)
-        cost_t = (e_t ** 2).sum(axis=0)
+        cost_t = _soa._sum0(e_t ** 2)
         better = cost_t < cost[idx]
         acc = idx[better]
         xT[:, acc], e[:, acc], Js[:, :, acc] = trial[:, better], e_t[:, better], Js_t[:, :, better]

@@ -295,10 +295,10 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     # A = J_theta chol(K_theta^-1), so that S = A A^T
     if chain.posture_dependent:
         Lc = np.linalg.cholesky(chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th]))
-        A = np.einsum("ikn,nkl->iln", Jt, Lc)
+        A = _soa.matmul(Jt, np.ascontiguousarray(np.moveaxis(Lc, 0, -1)))
     else:
         Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
-        A = np.einsum("ikn,kl->iln", Jt, Lc)
+        A = _soa.matmul_const(Jt, Lc)
     S = _soa.matmul_nt(A, A)
     if len(qp) == 0:
         Ls, ratio = _soa.cholesky(S)
@@ -306,10 +306,10 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     if len(qp) >= 6:  # no constraint wrench unless the passive joints are dependent: robust path
         return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
     Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
-    B = np.einsum("ikn,ijn->kjn", Nc, A)                        # N^T A
+    B = _soa.matmul_tn(Nc, A)                                   # N^T A
     W = _soa.matmul_nt(B, B)                                    # N^T S N, (6-n, 6-n, N)
-    Lw, ratio = _soa.cholesky(W, reference=(A ** 2).sum(axis=(0, 1)))  # vs trace S
-    K = np.einsum("ikn,kln,jln->ijn", Nc, _soa.spd_inverse(Lw), Nc)
+    Lw, ratio = _soa.cholesky(W, reference=_soa._sum0(_soa._sum0(A ** 2)))  # vs trace S
+    K = _soa.matmul_nt(_soa.matmul(Nc, _soa.spd_inverse(Lw)), Nc)
     K = 0.5 * (K + np.swapaxes(K, 0, 1))
     ok = (ratio > FAST_PIVOT_TOL) & (ratio_q > 1e-6) & np.isfinite(K).all(axis=(0, 1))
     return K, ok
