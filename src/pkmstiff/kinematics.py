@@ -177,8 +177,24 @@ def load_hessian(chain: Chain, frames, wrench) -> np.ndarray:
     n = chain.n_ops
     lower = np.tril(np.ones((n, n), dtype=bool), k=-1)
     G = np.where(lower, before, after)
+    return _ops_to_vars(chain, _ops_to_vars(chain, G, 1), 2)
+
+
+def _ops_to_vars(chain: Chain, M: np.ndarray, axis: int) -> np.ndarray:
+    """M contracted with the incidence matrix P along ``axis`` (an op axis becomes a variable
+    axis): a gather of each variable's first op plus the few extra terms of variables that drive
+    several ops -- the same numbers as the matrix product, without its cost."""
     P = chain.incidence
-    return P.T @ G @ P
+    first = np.argmax(P != 0, axis=0)
+    shape = [1] * M.ndim
+    shape[axis] = P.shape[1]
+    out = np.take(M, first, axis=axis) * P[first, np.arange(P.shape[1])].reshape(shape)
+    for k, v in zip(*np.nonzero(P)):
+        if k != first[v]:
+            index = [slice(None)] * M.ndim
+            index[axis] = v
+            out[tuple(index)] += P[k, v] * np.take(M, k, axis=axis)
+    return out
 
 
 # -- batch-last ("structure of arrays") kernels ----------------------------------------------------

@@ -244,7 +244,10 @@ def _solve(M, rhs):
 
 
 def _newton_step(chain, sc, x, W, e, r, frames, J):
-    H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free]
+    if W.any():
+        H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free]
+    else:  # no load yet (the first step from the unloaded posture): no geometric stiffness
+        H = np.zeros((len(x), sc.nf, sc.nf))
     cf = sc.col[sc.free]
     N, nf = len(x), sc.nf
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
@@ -341,15 +344,21 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     return x, W, iterations, residual, converged
 
 
-def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
+def _terms(chain, x, W):
+    """Geometric Jacobian (N, 6, n_vars) and load Hessian (N, n_vars, n_vars) at (x, W)."""
+    _, _, J, Jops = jacobian_fast(chain, x)
+    return J, load_hessian(chain, Jops, W)
+
+
+def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
+                           terms=None) -> np.ndarray:
     """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21).
 
     With W = 0 this is the unloaded stiffness of eq. (9). ``spring_stiffness`` (N, m, m): K_theta to
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    _, _, J, Jops = jacobian_fast(chain, x)
-    H = load_hessian(chain, Jops, W)
+    J, H = terms or _terms(chain, x, W)
     col, D = sc.col, sc.D
     th, qp = chain.theta, chain.passive
     Hs = H * np.outer(col, col)
@@ -386,7 +395,8 @@ def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) ->
     return Cs / np.outer(D, D)
 
 
-def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
+def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *,
+                             terms=None) -> np.ndarray:
     """Smallest eigenvalue (N,) of the chain's energy Hessian with its tool frame held fixed.
 
     The symmetric part of ``Z^T (K - H) Z`` over the free variables (passive and springs, scaled),
@@ -394,14 +404,14 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None) -
     an internally stable equilibrium, +inf where the chain has no such motions.
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    _, _, J, Jops = jacobian_fast(chain, x)
+    J, H = terms or _terms(chain, x, W)
     cf = sc.col[sc.free]
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
     if sc.nf <= 6:
         return np.full(len(x), np.inf)
     Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
     Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
-    H = load_hessian(chain, Jops, W)[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
+    H = H[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
 
@@ -458,15 +468,17 @@ def _raise_unconverged(robot, solved, method, what):
 
 def _package(robot, posture, solved, p, R, method, curve, springs):
     L = robot.length_scale
-    chains = []
+    chains, internal = [], []
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
-        K = chain_loaded_stiffness(chain, x, W, L, Kt)
+        terms = _terms(chain, x, W)
+        K = chain_loaded_stiffness(chain, x, W, L, Kt, terms=terms)
+        internal.append(chain_internal_stability(chain, x, W, L, Kt, terms=terms))
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K = sum(c.stiffness for c in chains)
     W = sum(c.wrench for c in chains)
     stable, lam, direction = _stability(K, L)
-    for c, Kt in zip(chains, springs):
-        stable &= chain_internal_stability(c.chain, c.variables, c.wrench, L, Kt) > 0.0
+    for lam_internal in internal:
+        stable &= lam_internal > 0.0
     R0 = matrix_from_rotvec(posture.rotation)
     disp = np.concatenate([p - posture.position,
                            rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
