@@ -1392,29 +1392,10 @@ def _jsonable(obj):
 
 
 def _read_robot_dict(path):
-    """The parsed YAML of a robot file, with the robot file reader's loader (duplicate keys are
-    errors, nothing is executed). YAML aliases stay shared objects."""
-    from .errors import RobotFileError
-    from .robotfile import _Loader
+    """The parsed YAML of a robot file (see :func:`pkmstiff.robotfile.read_robot_dict`)."""
+    from .robotfile import read_robot_dict
 
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotFileError(f"cannot read robot file: {exc.strerror or exc}", file=str(path)) from None
-    except UnicodeDecodeError:
-        raise RobotFileError("cannot read robot file: not UTF-8 text", file=str(path)) from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise RobotFileError(f"invalid YAML{at}: {getattr(exc, 'problem', None) or exc}",
-                             file=str(path)) from None
-    if not isinstance(data, dict):
-        raise RobotFileError("a robot file is a YAML mapping starting with 'format: pkmstiff/1'",
-                             file=str(path))
-    return data
+    return read_robot_dict(path)
 
 
 def _geometry_key(robot):

@@ -21,7 +21,7 @@ from .links.multibeam import BeamSegment, multibeam_compliance
 from .model import ChainBuilder, Robot
 from .transforms import AXES, elementary
 
-__all__ = ["load", "robot_from_dict", "parse_transform", "FORMAT"]
+__all__ = ["load", "robot_from_dict", "read_robot_dict", "read_yaml", "parse_transform", "FORMAT"]
 
 FORMAT = "pkmstiff/1"
 TOP_KEYS = {"format", "name", "description", "units", "materials", "springs", "chains"}
@@ -526,6 +526,40 @@ def robot_from_dict(data, source=None) -> Robot:
     return robot
 
 
+def read_yaml(path, what: str = "robot file", error=RobotFileError):
+    """The parsed YAML of a file, with the robot-file reader's safe loader (nothing in the file is
+    executed, repeated keys are errors); YAML aliases stay shared objects. ``error`` is the
+    exception type raised (with the file named) when the file cannot be read or parsed."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"cannot read {what}: {exc.strerror or exc}", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise error(f"cannot read {what}: not UTF-8 text (byte {exc.start}); a {what} is a YAML "
+                    "text file", file=str(path)) from None
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise error(f"invalid YAML{at}: {problem}", file=str(path)) from None
+
+
+def read_robot_dict(path) -> dict:
+    """The parsed contents of a robot file (a dict, aliases shared), for editing before
+    :func:`robot_from_dict` (identification, sweeps)."""
+    data = read_yaml(path)
+    if data is None:
+        raise RobotFileError(f"the file is empty; a robot file starts with 'format: {FORMAT}'",
+                             file=str(path))
+    if not isinstance(data, dict):
+        raise RobotFileError(f"a robot file is a YAML mapping starting with 'format: {FORMAT}'",
+                             file=str(path))
+    return data
+
+
 def load(path) -> Robot:
     """Read a robot file (format ``pkmstiff/1``) and return the :class:`Robot`.
 
@@ -535,21 +569,7 @@ def load(path) -> Robot:
         If the file cannot be read or does not describe a valid robot; the message names the
         file, chain, element index and key.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotFileError(f"cannot read robot file: {exc.strerror or exc}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise RobotFileError(f"cannot read robot file: not UTF-8 text (byte {exc.start}); a robot "
-                             "file is a YAML text file", file=str(path)) from None
-    try:
-        data = yaml.load(text, Loader=_Loader)  # a safe loader: nothing in the file is executed
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise RobotFileError(f"invalid YAML{at}: {problem}", file=str(path)) from None
+    data = read_yaml(path)
     if data is None:
         raise RobotFileError(f"the file is empty; a robot file starts with 'format: {FORMAT}'",
                              file=str(path))

@@ -419,22 +419,9 @@ def _known_keys(data, allowed, file, key, what):
 
 
 def _read_yaml(path: Path, what: str, error):
-    from .robotfile import _Loader  # the safe loader that also rejects repeated keys
+    from .robotfile import read_yaml  # the safe loader that also rejects repeated keys
 
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(f"cannot read {what}: {exc.strerror or exc}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise error(f"cannot read {what}: not UTF-8 text (byte {exc.start})", file=str(path)) from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise error(f"invalid YAML{at}: {getattr(exc, 'problem', None) or exc}",
-                    file=str(path)) from None
-    return data
+    return read_yaml(path, what, error)
 
 
 def _values(spec, file, key) -> tuple:
