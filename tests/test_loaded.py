@@ -355,3 +355,17 @@ def test_serial_direct_problem_newton_and_fixed_point_agree():
     back = robot.loaded(posture, displacement=a.displacement)
     D = np.array([1, 1, 1, 430.0, 430.0, 430.0])
     assert np.abs((back.wrench - W) / D).max() <= 1e-5 * np.abs(np.array(W) / D).max()
+
+
+def test_batch_composition_does_not_change_a_bit(orthoglide):
+    """Each posture's loaded result is computed on its own: the same bits alone or in a batch."""
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-70, 120, (5, 3))
+    posture = orthoglide.posture(points)
+    W = [3000.0, -1000.0, 2000.0, 0.0, 5e4, 0.0]
+    for kwargs in ({"wrench": W, "steps": 2}, {"displacement": PAPER_DT}):
+        batch = orthoglide.loaded(posture, **kwargs)
+        for i, p in enumerate(points):
+            alone = orthoglide.loaded(orthoglide.posture(p), **kwargs)
+            assert np.array_equal(batch.displacement[i], alone.displacement)
+            assert np.array_equal(batch.stiffness[i], alone.stiffness)

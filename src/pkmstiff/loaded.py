@@ -218,10 +218,10 @@ def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
     R, p, J, Jops = jacobian_fast(chain, x)
     e = np.empty((len(x), 6))
     e[:, :3] = target_p - p
-    e[:, 3:] = rotvec_t(np.einsum("nik,njk->ijn", target_R, R)).T
+    e[:, 3:] = rotvec_t(np.moveaxis(target_R @ np.swapaxes(R, 1, 2), 0, -1)).T
     e *= sc.D
     Jf = J[:, :, sc.free]
-    r = np.einsum("nia,ni->na", Jf, W) - np.einsum("nab,nb->na", sc.K_free, x[:, sc.free])
+    r = _mv(np.swapaxes(Jf, 1, 2), W) - _mv(sc.K_free, x[:, sc.free])
     return e, r * sc.col[sc.free], Jops, J
 
 
@@ -230,6 +230,12 @@ def _tolerances(sc: _Scaled, W, tol):
     Ws = W / sc.D
     tol_force = tol * np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol_len)
     return tol_len, tol_force
+
+
+def _mv(M, v):
+    """Batched matrix-vector product (N|1, a, b) x (N, b) -> (N, a), each row reduced on its own
+    (einsum and broadcast matmul choose loop orders, and so roundings, by the batch size)."""
+    return np.sum(M * v[:, None, :], axis=-1)
 
 
 def _solve(M, rhs):
@@ -275,12 +281,12 @@ def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
     A[:, 6:, :6] = np.swapaxes(Jqs, 1, 2)
     theta_s = x[:, th] / col[th]
     rhs = np.zeros((N, 6 + n))
-    rhs[:, :6] = e + np.einsum("nij,nj->ni", Jts, theta_s)
+    rhs[:, :6] = e + _mv(Jts, theta_s)
     z = _solve(A, rhs)
     Ws = z[:, :6]
     x = x.copy()
     x[:, qp] += z[:, 6:] * col[qp]
-    x[:, th] = np.einsum("nij,nkj,nk->ni", np.broadcast_to(Cs, (N,) + Cs.shape[1:]), Jts, Ws) * col[th]
+    x[:, th] = _mv(Cs, _mv(np.swapaxes(Jts, 1, 2), Ws)) * col[th]
     return x, Ws * sc.D
 
 
@@ -635,7 +641,7 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
         frames, J = jacobian(chain, x)
         Jt = J[:, :, th] * sc.D[:, None] * col[th]
         theta_s = x[:, th] / col[th]
-        r = np.einsum("nij,ni->nj", Jt, Ws) - np.einsum("nij,nj->ni", Kts, theta_s)
+        r = _mv(np.swapaxes(Jt, 1, 2), Ws) - _mv(Kts, theta_s)
         res = np.abs(r).max(axis=1)
         if not np.isfinite(res).all():
             return None
@@ -648,45 +654,67 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
             dtheta = _solve(Kts - H, r)
             x[:, th] += dtheta * col[th]
         else:
-            x[:, th] = _solve(Kts, np.einsum("nij,ni->nj", Jt, Ws)) * col[th]
+            x[:, th] = _solve(Kts, _mv(np.swapaxes(Jt, 1, 2), Ws)) * col[th]
     return None
 
 
 def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30):
     """Newton on the platform pose until the chain wrenches sum to ``target``; None on failure.
 
-    Converged when the wrench error is below ``tol`` relative to the load, or when the pose
-    correction falls below the pose resolution ``tol * L`` (very stiff structures, where a pose
-    error at round-off level is already a sizeable force); then the iterate with the smallest
-    wrench error is returned."""
+    Each posture iterates on its own (its own convergence test), so that a posture's result does
+    not depend on the others in the batch. A posture has converged when its wrench error is below
+    ``tol`` relative to the load, or, once the pose correction has fallen below the pose resolution
+    ``tol * L`` (very stiff structures, where a pose error at round-off level is already a sizeable
+    force), when a further correction no longer halves the error; then its iterate with the
+    smallest wrench error is kept."""
     L = robot.length_scale
-    best, best_err, resolved = None, np.inf, False
+    N = len(p)
+    xs = [s[0].copy() for s in solved]
+    Ws = [s[1].copy() for s in solved]
+    its = [s[2].copy() for s in solved]
+    res = [s[3].copy() for s in solved]
+    p, R = p.copy(), R.copy()
+    best = {"x": [x.copy() for x in xs], "W": [W.copy() for W in Ws], "p": p.copy(), "R": R.copy()}
+    best_err = np.full(N, np.inf)
+    resolved = np.zeros(N, dtype=bool)
+    active = np.arange(N)
     for _ in range(max_outer):
-        W = sum(s[1] for s in solved)
-        rs = (target - W) / D
+        W = sum(Wc[active] for Wc in Ws)
+        rs = (target[active] - W) / D
         err = np.abs(rs).max(axis=1)
-        size = np.maximum(np.abs(target / D).max(axis=1), np.abs(W / D).max(axis=1))
-        if np.all(err <= tol * size):
-            return solved, p, R
-        if resolved and not err.max() < 0.5 * best_err:
-            return best  # pose corrections at round-off level no longer reduce the wrench error
-        if err.max() < best_err:
-            best, best_err = (solved, p, R), err.max()
-        if _is_serial(robot):  # the compliance directly: accurate for widely spread stiffnesses
-            C = chain_loaded_compliance(robot.chains[0], solved[0][0], solved[0][1], L, springs[0])
-            dts = np.einsum("nij,nj->ni", C * np.outer(D, D), rs)
-        else:
-            K = sum(chain_loaded_stiffness(c, s[0], s[1], L, Kt)
-                    for c, s, Kt in zip(robot.chains, solved, springs))
-            dts = _solve(K / np.outer(D, D), rs)
+        size = np.maximum(np.abs(target[active] / D).max(axis=1), np.abs(W / D).max(axis=1))
+        converged = err <= tol * size
+        stalled = ~converged & resolved[active] & ~(err < 0.5 * best_err[active])
+        better = ~converged & ~stalled & (err < best_err[active])
+        if better.any():
+            b = active[better]
+            for k in range(len(xs)):
+                best["x"][k][b], best["W"][k][b] = xs[k][b], Ws[k][b]
+            best["p"][b], best["R"][b] = p[b], R[b]
+            best_err[b] = err[better]
+        if stalled.any():
+            b = active[stalled]
+            for k in range(len(xs)):
+                xs[k][b], Ws[k][b] = best["x"][k][b], best["W"][k][b]
+            p[b], R[b] = best["p"][b], best["R"][b]
+        keep = ~(converged | stalled)
+        active, rs = active[keep], rs[keep]
+        if not active.size:
+            return [(x, W, it, r, np.ones(N, dtype=bool)) for x, W, it, r in zip(xs, Ws, its, res)], p, R
+        sub_springs = [None if Kt is None else Kt[active] for Kt in springs]
+        K = sum(chain_loaded_stiffness(c, x[active], W[active], L, Kt)
+                for c, x, W, Kt in zip(robot.chains, xs, Ws, sub_springs))
+        dts = _solve(K / np.outer(D, D), rs)
         if not np.isfinite(dts).all():
             return None
-        resolved = np.all(np.abs(dts).max(axis=1) <= tol * L)
+        resolved[active] = np.abs(dts).max(axis=1) <= tol * L
         dt = dts / D
-        p = p + dt[:, :3]
-        R = matrix_from_rotvec(dt[:, 3:]) @ R
-        solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter,
-                             springs, min_iter=1)
-        if not all(s[4].all() for s in solved):
+        p[active] = p[active] + dt[:, :3]
+        R[active] = matrix_from_rotvec(dt[:, 3:]) @ R[active]
+        out = _equilibria(robot, [(x[active], W[active]) for x, W in zip(xs, Ws)], p[active],
+                          R[active], method, tol, max_iter, sub_springs, min_iter=1)
+        if not all(o[4].all() for o in out):
             return None
+        for k, o in enumerate(out):
+            xs[k][active], Ws[k][active], its[k][active], res[k][active] = o[0], o[1], o[2], o[3]
     return None
