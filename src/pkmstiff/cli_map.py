@@ -1,5 +1,244 @@
-"""The ``pkmstiff map`` command."""
+"""The ``pkmstiff map`` command: a workspace stiffness map (library: :mod:`pkmstiff.maps`), its
+summary table, files (.npz, .csv) and plots (:mod:`pkmstiff.plots`, needs matplotlib)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+__all__ = ["register"]
+
+EPILOG = """\
+examples:
+  pkmstiff map examples/orthoglide_3puu.yaml --box -73.65 126.35 -73.65 126.35 -73.65 126.35 --n 21 -o map.npz
+  pkmstiff map examples/orthoglide_3puu.yaml --plane z=0 --extent -300 300 -300 300 --n 61 \\
+      --plot cmap.png --index c_tran_max
+  pkmstiff map examples/orthoglide_3puu.yaml --plane z=0 --extent -200 200 -200 200 \\
+      --compare examples/orthoglide_3prpar.yaml --plot compare.png --index c_rx
+  pkmstiff map ROBOT --points points.csv --wrench 0 0 -100 0 0 0 --loaded --csv map.csv
+
+Indices (see docs/maps.md): c_tx c_ty c_tz c_rx c_ry c_rz c_tran_max c_rot_max k_tran_min
+k_tran_cond; with --wrench: defl_t defl_r; with --loaded: loaded_defl_t loaded_defl_r
+loaded_c_tx .. loaded_c_rz loaded_min_eig.  Ctrl-C stops a long run cleanly: the points done so
+far are summarized and written (the rest marked not evaluated) and the exit status is 130.
+"""
 
 
 def register(subparsers) -> None:
-    """Add the ``map`` subcommand (not yet available)."""
+    """Add the ``map`` subcommand."""
+    from .cli import _finite
+
+    p = subparsers.add_parser(
+        "map", help="workspace stiffness map over a box, a plane or a list of points",
+        description="Inverse kinematics, Cartesian stiffness and compliance, stiffness indices "
+                    "and (with --wrench) deflections at every point of a grid or a list; "
+                    "unreachable and singular points are marked and excluded from the statistics.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("robot", help="robot file (format pkmstiff/1)")
+    where = p.add_argument_group("points (one of --box, --plane, --points; --plane may take its "
+                                 "extent from --box)")
+    where.add_argument("--box", nargs=6, type=_finite, metavar=("X0", "X1", "Y0", "Y1", "Z0", "Z1"),
+                       help="box bounds, world frame, robot length unit")
+    where.add_argument("--plane", metavar="AXIS=VALUE",
+                       help="an axis-aligned plane, e.g. z=0 (with --extent, or --box for the "
+                            "in-plane ranges; default +-robot length scale around the origin)")
+    where.add_argument("--extent", nargs=4, type=_finite, metavar=("A0", "A1", "B0", "B1"),
+                       help="in-plane ranges of --plane, world-axis order (z=c: x then y; y=c: x "
+                            "then z; x=c: y then z)")
+    where.add_argument("--points", metavar="FILE",
+                       help="points file: .npy, or .csv/.txt with columns x y z [rx ry rz] "
+                            "(header optional)")
+    where.add_argument("--n", nargs="+", type=int, default=[21], metavar="N",
+                       help="points per axis: one number, or one per axis (default 21)")
+    ev = p.add_argument_group("evaluation")
+    ev.add_argument("--rotation", nargs=3, type=_finite, default=None, metavar=("RX", "RY", "RZ"),
+                    help="platform orientation as a rotation vector in rad (default 0 0 0, or the "
+                         "points file's rx ry rz)")
+    ev.add_argument("--wrench", nargs=6, type=_finite, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
+                    help="external wrench at the tool point (world frame): linear deflection C w")
+    ev.add_argument("--loaded", action="store_true",
+                    help="also the loaded equilibrium under --wrench (slower)")
+    ev.add_argument("--steps", type=int, default=5, help="load steps of --loaded (default 5)")
+    ev.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
+                    help="equilibrium solver of --loaded (default newton)")
+    ev.add_argument("--chunk", type=int, default=None,
+                    help="points evaluated at once (default: pkmstiff.maps.DEFAULT_CHUNK)")
+    ev.add_argument("--store", choices=("indices", "compliance", "all"), default="compliance",
+                    help="per-point 6x6 matrices to keep: none, the compliance and stiffness "
+                         "(default), or also the loaded ones")
+    ev.add_argument("--float32", action="store_true",
+                    help="store indices and matrices as float32 (half the memory)")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    out = p.add_argument_group("output")
+    out.add_argument("-o", "--output", metavar="OUT.npz", help="write the map as .npz")
+    out.add_argument("--csv", metavar="OUT.csv", help="write one CSV row per point")
+    out.add_argument("--csv-matrices", action="store_true",
+                     help="include the kept 6x6 matrices in the CSV (36 columns each)")
+    out.add_argument("--plot", metavar="OUT.png",
+                     help="plot an index (.png/.svg/.pdf): colour map on a plane, 3D scatter for a "
+                          "box or points, side by side with --compare")
+    out.add_argument("--index", default=None,
+                     help="index to plot (default c_tran_max, or c_rx with --compare)")
+    scale = out.add_mutually_exclusive_group()
+    scale.add_argument("--log", dest="log", action="store_const", const=True, default=None,
+                       help="log colour scale (default: automatic)")
+    scale.add_argument("--linear", dest="log", action="store_const", const=False,
+                       help="linear colour scale")
+    out.add_argument("--compare", metavar="ROBOT2",
+                     help="a second robot file evaluated at the same points: both summaries, "
+                          "the ratios, and a side-by-side plot")
+    p.set_defaults(run=run)
+
+
+def _points(args, robot):
+    from .errors import PkmstiffError
+    from .maps import box_grid, load_points, plane_grid
+
+    chosen = [o for o in ("box", "plane", "points") if getattr(args, o) is not None]
+    if args.extent is not None and args.plane is None:
+        raise PkmstiffError("--extent goes with --plane")
+    if not chosen:
+        raise PkmstiffError("say where to evaluate: --box X0 X1 Y0 Y1 Z0 Z1, --plane AXIS=VALUE or "
+                            "--points FILE")
+    if args.points is not None and len(chosen) > 1:
+        raise PkmstiffError("--points cannot be combined with --box or --plane")
+    if args.points is not None:
+        return load_points(args.points)
+    if args.plane is not None:
+        if args.extent is not None and args.box is not None:
+            raise PkmstiffError("give the plane's extent by --extent or by --box, not both")
+        if len(args.n) not in (1, 2):
+            raise PkmstiffError("--n takes one number or two (per in-plane axis) with --plane")
+        extent = args.extent or args.box
+        if extent is None:
+            s = robot.length_scale
+            extent = (-s, s, -s, s)
+        return plane_grid(args.plane, extent, args.n)
+    if len(args.n) not in (1, 3):
+        raise PkmstiffError("--n takes one number or three (nx ny nz) with --box")
+    return box_grid(*args.box, args.n)
+
+
+def _write(action, path, what):
+    from .errors import PkmstiffError
+
+    try:
+        action(path)
+    except OSError as exc:
+        raise PkmstiffError(f"cannot write {what} {path}: {exc.strerror or exc}") from None
+
+
+def _second(path: str) -> str:
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}.compare{p.suffix}"))
+
+
+def _compare_table(a, b) -> str:
+    import numpy as np
+
+    from .maps import index_ratio
+
+    lines = [f"Comparison A = {a.robot_name}, B = {b.robot_name} (points valid in both)",
+             f"  {'index':14s}  {'mean A':>11s}  {'mean B':>11s}  {'median A/B':>11s}  "
+             f"{'min A/B':>9s}  {'max A/B':>9s}"]
+    sa, sb = a.statistics(), b.statistics()
+    for name in a.indices:
+        if name not in b.indices:
+            continue
+        r = index_ratio(a, b, name)
+        ok = np.isfinite(r)
+        med, lo, hi = ((float(np.median(r[ok])), float(r[ok].min()), float(r[ok].max()))
+                       if ok.any() else (float("nan"),) * 3)
+        lines.append(f"  {name:14s}  {sa[name].mean:11.4g}  {sb[name].mean:11.4g}  {med:11.4g}  "
+                     f"{lo:9.3g}  {hi:9.3g}")
+    return "\n".join(lines)
+
+
+def run(args, out) -> int:
+    import numpy as np
+
+    from .errors import PkmstiffError
+    from .maps import INDEX_INFO, MATRICES, ProgressBar, _index_names, stiffness_map
+    from .robotfile import load
+
+    robot = load(args.robot)
+    robot_b = load(args.compare) if args.compare else None
+    if args.loaded and args.wrench is None:
+        raise PkmstiffError("--loaded needs --wrench FX FY FZ MX MY MZ")
+    if args.steps < 1:
+        raise PkmstiffError(f"--steps must be a positive integer, got {args.steps}")
+    if args.output is not None and not args.output.lower().endswith(".npz"):
+        raise PkmstiffError(f"-o/--output writes a .npz file; got {args.output!r} (use --csv for CSV)")
+    if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise PkmstiffError(f"--plot writes .png, .svg or .pdf; got {args.plot!r}")
+    points = _points(args, robot)
+    index = args.index or ("c_rx" if robot_b is not None else "c_tran_max")
+    available = _index_names(args.wrench, args.loaded)[0]
+    if index not in available:
+        raise PkmstiffError(f"no index {index!r} in this map; indices: {', '.join(available)}"
+                            + (" (add --wrench / --loaded for the deflection indices)"
+                               if index in INDEX_INFO else ""))
+    if args.plot is not None:
+        from .plots import require_matplotlib
+
+        require_matplotlib()  # fail before a long computation
+        if robot_b is not None and points.kind == "points":
+            raise PkmstiffError("the comparison plot needs a plane or box grid (--plane or --box)")
+    matrices = {"indices": (), "compliance": ("compliance", "stiffness"),
+                "all": MATRICES if args.loaded else ("compliance", "stiffness")}[args.store]
+    options = dict(rotation=args.rotation, wrench=args.wrench, loaded=args.loaded,
+                   matrices=matrices, dtype="float32" if args.float32 else "float64",
+                   loaded_options={"steps": args.steps, "method": args.method})
+    if args.chunk is not None:
+        if args.chunk < 1:
+            raise PkmstiffError(f"--chunk must be a positive integer, got {args.chunk}")
+        options["chunk"] = args.chunk
+
+    def evaluate(r):
+        bar = None if args.no_progress else ProgressBar(label=f"map {r.name}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return stiffness_map(r, points, progress=bar, **options)
+
+    maps = [evaluate(robot)]
+    if robot_b is not None and not maps[0].interrupted:
+        maps.append(evaluate(robot_b))
+    for k, m in enumerate(maps):
+        if k:
+            print(file=out)
+        print(m.summary(), file=out)
+    if len(maps) == 2:
+        print(file=out)
+        print(_compare_table(*maps), file=out)
+    for k, m in enumerate(maps):
+        if args.output is not None:
+            path = args.output if k == 0 else _second(args.output)
+            _write(m.save, path, "map")
+            print(f"wrote {path}", file=out)
+        if args.csv is not None:
+            path = args.csv if k == 0 else _second(args.csv)
+            _write(lambda p, m=m: m.to_csv(p, matrices=args.csv_matrices), path, "CSV")
+            print(f"wrote {path}", file=out)
+    if args.plot is not None:
+        from . import plots
+
+        if len(maps) == 2:
+            fig = lambda p: plots.plot_compare(maps[0], maps[1], index, log=args.log, path=p)  # noqa
+        elif maps[0].kind == "plane":
+            fig = lambda p: plots.plot_plane(maps[0], index, log=args.log, path=p)  # noqa
+        else:
+            fig = lambda p: plots.plot_scatter3d(maps[0], index, log=args.log, path=p)  # noqa
+        if np.any(maps[0].evaluated):
+            _write(fig, args.plot, "plot")
+            print(f"wrote {args.plot}", file=out)
+    if any(m.interrupted for m in maps) or len(maps) < (2 if robot_b is not None else 1):
+        for m in maps:
+            if m.interrupted:
+                print(f"interrupted: {m.robot_name}: {int(m.evaluated.sum())} of {len(m)} points "
+                      "evaluated", file=sys.stderr)
+        if len(maps) == 1 and robot_b is not None:
+            print("interrupted: the comparison robot was not evaluated", file=sys.stderr)
+        return 130
+    return 0

@@ -1,5 +1,94 @@
-"""The ``pkmstiff report`` command."""
+"""The ``pkmstiff report`` command: a self-contained HTML stiffness report (see :mod:`pkmstiff.report`)."""
+
+from __future__ import annotations
 
 
 def register(subparsers) -> None:
-    """Add the ``report`` subcommand (not yet available)."""
+    """Add the ``report`` subcommand."""
+    from .cli import _finite
+
+    p = subparsers.add_parser(
+        "report", help="self-contained HTML report: model, compliance tables, loaded mode, maps",
+        description="Write one self-contained HTML page (no network needed to view it) with the model "
+                    "summary, the compliance tables at characteristic points, unloaded and loaded "
+                    "(as in the paper's Tables 1-3), workspace maps and, with two robot files, a "
+                    "side-by-side comparison.")
+    p.add_argument("robot", help="robot file (format pkmstiff/1)")
+    p.add_argument("robot2", nargs="?", default=None, help="second robot file, to compare with")
+    p.add_argument("-o", "--output", default="report.html", help="HTML file to write (default report.html)")
+    p.add_argument("--point", nargs=3, type=_finite, action="append", metavar=("X", "Y", "Z"),
+                   help="a characteristic point (tool point position, length unit of the file); "
+                        "repeat for several, labelled Q0, Q1, ... (default: the Orthoglide's "
+                        "Q0 = 0, Q1 = -73.65, Q2 = 126.35 on x = y = z when reachable, else points "
+                        "found in the workspace)")
+    p.add_argument("--points", metavar="FILE",
+                   help="characteristic points from a text file: one point per line, 'X Y Z' or "
+                        "'LABEL X Y Z' (commas or spaces; # starts a comment)")
+    p.add_argument("--displacement", nargs=6, type=_finite, metavar=("DX", "DY", "DZ", "RX", "RY", "RZ"),
+                   default=[0.5, 0.5, 0.5, 0.0, 0.0, 0.0],
+                   help="prescribed platform displacement of the loaded mode (default 0.5 0.5 0.5 0 0 0)")
+    p.add_argument("--no-loaded", action="store_true", help="leave the loaded mode out")
+    p.add_argument("--no-maps", action="store_true", help="leave the workspace maps out (faster)")
+    p.add_argument("--map-n", type=int, default=31, metavar="N",
+                   help="grid points per side of the workspace maps (default 31)")
+    p.add_argument("--digits", type=int, default=3, help="significant digits in the tables (default 3)")
+    p.add_argument("--title", help="page title (default from the robot names)")
+    p.set_defaults(run=_run)
+
+
+def _read_points(path):
+    from .errors import PkmstiffError
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.readlines()
+    except OSError as exc:
+        raise PkmstiffError(f"{path}: cannot read points file: {exc.strerror or exc}") from None
+    points = []
+    for n, line in enumerate(lines, 1):
+        text = line.split("#", 1)[0].replace(",", " ").split()
+        if not text:
+            continue
+        label = None
+        if len(text) == 4:
+            label, text = text[0], text[1:]
+        if len(text) != 3:
+            raise PkmstiffError(f"{path}, line {n}: expected 'X Y Z' or 'LABEL X Y Z', got {line.strip()!r}")
+        try:
+            xyz = [float(v) for v in text]
+        except ValueError:
+            raise PkmstiffError(f"{path}, line {n}: not a number in {line.strip()!r}") from None
+        points.append((label or f"Q{len(points)}", xyz))
+    if not points:
+        raise PkmstiffError(f"{path}: no points in the file")
+    return points
+
+
+def _run(args, out):
+    from .errors import PkmstiffError
+    from .report import write_report
+
+    if args.map_n < 3:
+        raise PkmstiffError(f"--map-n must be at least 3, got {args.map_n}")
+    points = None
+    if args.points is not None:
+        points = _read_points(args.points)
+    if args.point:
+        points = list(points or [])
+        used = {label for label, _ in points}
+        k = 0
+        for p in args.point:  # labelled Q0, Q1, ..., skipping the labels of a --points file
+            while f"Q{k}" in used:
+                k += 1
+            used.add(f"Q{k}")
+            points.append((f"Q{k}", p))
+    robots = [args.robot] + ([args.robot2] if args.robot2 else [])
+    path = write_report(args.output, robots, points=points,
+                        displacement=None if args.no_loaded else args.displacement,
+                        maps=not args.no_maps, map_n=args.map_n, digits=args.digits, title=args.title)
+    size = path.stat().st_size
+    print(f"wrote {path} ({size / 1024:.0f} kB)", file=out)
+    return 0
+
+
+__all__ = ["register"]

@@ -1,0 +1,1208 @@
+"""Workspace stiffness maps: the stiffness model evaluated at many platform poses, chunk by chunk.
+
+A map is built in two steps: a *point set* (:func:`box_grid`, :func:`plane_grid`, :func:`load_points`,
+or any ``(..., 3)`` array of tool-point positions), then :func:`stiffness_map`, which at every point
+
+1. solves the inverse kinematics (:func:`pkmstiff.posture.solve_posture` with
+   ``on_unreachable="mark"``): points no chain configuration reaches are marked *unreachable*;
+2. computes the unloaded Cartesian stiffness K and compliance C = K^-1
+   (:func:`pkmstiff.stiffness.manipulator_stiffness`): points where K is singular (rank < 6) are
+   marked *singular*;
+3. derives scalar indices (compliance along the axes, worst deflection direction, smallest
+   translational stiffness eigenvalue and its condition number, ...), and, for a given external
+   wrench, the linear deflection C w and optionally (``loaded=True``) the loaded equilibrium
+   displacement (:func:`pkmstiff.loaded.solve_loaded`): points whose loaded equilibrium is unstable or
+   was not found are marked too.
+
+Nothing is dropped: the :class:`StiffnessMap` keeps one entry per input point, in input order, with
+boolean masks and a status code per point. Index values of points where an index is not defined
+are NaN *in the stored arrays only*; every statistic (:meth:`StiffnessMap.statistics`) is taken over
+the valid points by mask, so invalid points never poison a min/mean/max.
+
+Frames and units: positions, twists and wrenches are in the world frame at the tool point, in the
+robot file's units (``robot.units``, e.g. mm and N); rotations are rotation vectors in rad.
+Index definitions and units: :data:`INDEX_INFO` and ``docs/maps.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConvergenceError, PkmstiffError
+
+__all__ = [
+    "PointSet",
+    "box_grid",
+    "plane_grid",
+    "parse_plane",
+    "load_points",
+    "as_point_set",
+    "stiffness_map",
+    "StiffnessMap",
+    "IndexStatistics",
+    "ProgressBar",
+    "load_map",
+    "index_ratio",
+    "storage_per_point",
+    "INDEX_INFO",
+    "STATUS",
+    "MATRICES",
+    "DEFAULT_CHUNK",
+]
+
+#: points evaluated at once by default (working memory about 7 kB per point for the 3-PUU)
+DEFAULT_CHUNK = 1024
+
+#: status codes of :attr:`StiffnessMap.status`, in order of precedence
+OK, NOT_EVALUATED, UNREACHABLE, SINGULAR, UNSTABLE, LOADED_FAILED = range(6)
+STATUS = {
+    OK: "ok",
+    NOT_EVALUATED: "not evaluated",
+    UNREACHABLE: "unreachable",
+    SINGULAR: "singular",
+    UNSTABLE: "loaded unstable",
+    LOADED_FAILED: "loaded failed",
+}
+
+#: 6x6 matrices a map can keep per point (``matrices=`` of :func:`stiffness_map`)
+MATRICES = ("compliance", "stiffness", "loaded_compliance", "loaded_stiffness")
+
+# name: (group, unit template, description). Groups: "unloaded" (valid where evaluated, reachable,
+# not singular), "wrench" (the same, and needs a wrench), "loaded" (also a stable loaded equilibrium).
+# Unit templates use {L} (length), {F} (force).
+INDEX_INFO = {
+    "c_tx": ("unloaded", "{L}/{F}", "translational compliance along x: C[0,0]"),
+    "c_ty": ("unloaded", "{L}/{F}", "translational compliance along y: C[1,1]"),
+    "c_tz": ("unloaded", "{L}/{F}", "translational compliance along z: C[2,2]"),
+    "c_rx": ("unloaded", "rad/({F} {L})", "rotational compliance about x: C[3,3]"),
+    "c_ry": ("unloaded", "rad/({F} {L})", "rotational compliance about y: C[4,4]"),
+    "c_rz": ("unloaded", "rad/({F} {L})", "rotational compliance about z: C[5,5]"),
+    "c_tran_max": ("unloaded", "{L}/{F}",
+                   "largest eigenvalue of the translational compliance block C[:3,:3]: the largest "
+                   "deflection per unit force (moments zero), along c_tran_max_dir"),
+    "c_rot_max": ("unloaded", "rad/({F} {L})",
+                  "largest eigenvalue of the rotational compliance block C[3:,3:]"),
+    "k_tran_min": ("unloaded", "{F}/{L}",
+                   "smallest eigenvalue of the translational stiffness block K[:3,:3] (rotations "
+                   "held fixed)"),
+    "k_tran_cond": ("unloaded", "1",
+                    "condition number of K[:3,:3]: largest over smallest eigenvalue"),
+    "defl_t": ("wrench", "{L}", "translational deflection |(C w)[:3]| under the wrench w"),
+    "defl_r": ("wrench", "rad", "rotational deflection |(C w)[3:]| under the wrench w"),
+    "loaded_defl_t": ("loaded", "{L}",
+                      "translational displacement at the loaded equilibrium under w"),
+    "loaded_defl_r": ("loaded", "rad", "rotation angle at the loaded equilibrium under w"),
+    "loaded_c_tx": ("loaded", "{L}/{F}", "loaded compliance (K^F)^-1 [0,0]"),
+    "loaded_c_ty": ("loaded", "{L}/{F}", "loaded compliance (K^F)^-1 [1,1]"),
+    "loaded_c_tz": ("loaded", "{L}/{F}", "loaded compliance (K^F)^-1 [2,2]"),
+    "loaded_c_rx": ("loaded", "rad/({F} {L})", "loaded compliance (K^F)^-1 [3,3]"),
+    "loaded_c_ry": ("loaded", "rad/({F} {L})", "loaded compliance (K^F)^-1 [4,4]"),
+    "loaded_c_rz": ("loaded", "rad/({F} {L})", "loaded compliance (K^F)^-1 [5,5]"),
+    "loaded_min_eig": ("loaded", "{F}/{L}",
+                       "smallest eigenvalue of the symmetric part of the scaled loaded stiffness "
+                       "(stability margin; rotations weighed by the robot length scale)"),
+}
+
+#: per-point vectors: name -> (group, component suffixes, unit templates per component)
+VECTOR_INFO = {
+    "c_tran_max_dir": ("unloaded", ("x", "y", "z"), ("1",) * 3),
+    "deflection": ("wrench", ("tx", "ty", "tz", "rx", "ry", "rz"), ("{L}",) * 3 + ("rad",) * 3),
+    "loaded_displacement": ("loaded", ("tx", "ty", "tz", "rx", "ry", "rz"),
+                            ("{L}",) * 3 + ("rad",) * 3),
+}
+
+_MATRIX_GROUP = {"compliance": "unloaded", "stiffness": "reachable",
+                 "loaded_compliance": "loaded", "loaded_stiffness": "loaded_converged"}
+_AXES = "xyz"
+FORMAT = "pkmstiff-map/1"
+
+
+# == point sets ====================================================================================
+@dataclass(frozen=True, eq=False)
+class PointSet:
+    """Tool-point positions to evaluate, with their grid structure.
+
+    Attributes
+    ----------
+    points : ndarray (N, 3)
+        Positions in the world frame (robot length unit), float64. For a grid, in C order of
+        ``shape`` (the last grid axis varies fastest): ``points.reshape(shape + (3,))``.
+    shape : tuple
+        Grid shape: (nx, ny, nz) for a box, (n1, n2) for a plane, (N,) (or the caller's batch shape)
+        otherwise.
+    kind : ``"box"``, ``"plane"`` or ``"points"``
+    axes : tuple of ndarray
+        The coordinate values along each grid axis (box: 3 arrays; plane: the 2 in-plane ones);
+        empty for scattered points.
+    axis_names : tuple of str
+        World axes of the grid axes, e.g. ``("x", "y", "z")`` or ``("x", "y")`` for the plane z = c.
+    plane : tuple (axis, value) or None
+        The fixed coordinate of a plane grid, e.g. ``("z", 0.0)``.
+    rotation : ndarray (N, 3) or None
+        Per-point platform orientations (rotation vectors, rad, world frame), e.g. from a points
+        file with rx, ry, rz columns.
+    """
+
+    points: np.ndarray
+    shape: tuple
+    kind: str = "points"
+    axes: tuple = ()
+    axis_names: tuple = ()
+    plane: tuple | None = None
+    rotation: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def _counts(n, k):
+    n = np.atleast_1d(np.asarray(n))
+    if n.size == 1:
+        n = np.repeat(n, k)
+    if n.size != k or not np.all(n == np.round(n)) or np.any(n < 1):
+        raise PkmstiffError(f"n must be one positive integer or {k} of them, got {n.tolist()}")
+    return [int(v) for v in n]
+
+
+def _finite_range(lo, hi, what):
+    lo, hi = float(lo), float(hi)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise PkmstiffError(f"{what} bounds must be finite numbers, got {lo}, {hi}")
+    if hi < lo:
+        raise PkmstiffError(f"{what} bounds must be increasing, got {lo} > {hi}")
+    return lo, hi
+
+
+def _axis(lo, hi, n):
+    return np.array([lo]) if n == 1 else np.linspace(lo, hi, n)
+
+
+def box_grid(x0, x1, y0, y1, z0, z1, n) -> PointSet:
+    """A regular grid filling the box [x0, x1] x [y0, y1] x [z0, z1] (robot length unit).
+
+    ``n`` is the number of points per axis, one integer or (nx, ny, nz); an axis with one point sits
+    at its lower bound. Points are in C order, x slowest: ``points.reshape(nx, ny, nz, 3)``.
+    """
+    bounds = [_finite_range(a, b, ax) for (a, b), ax in zip(((x0, x1), (y0, y1), (z0, z1)), _AXES)]
+    counts = _counts(n, 3)
+    axes = tuple(_axis(lo, hi, k) for (lo, hi), k in zip(bounds, counts))
+    pts = np.empty(tuple(counts) + (3,))  # filled by broadcasting: no meshgrid temporaries
+    pts[..., 0] = axes[0][:, None, None]
+    pts[..., 1] = axes[1][None, :, None]
+    pts[..., 2] = axes[2][None, None, :]
+    return PointSet(pts.reshape(-1, 3), tuple(counts), "box", axes, tuple(_AXES))
+
+
+def parse_plane(spec) -> tuple:
+    """``"z=0"`` (or ``"x = -12.5"``, ``("y", 3.0)``) -> (axis name, value)."""
+    if isinstance(spec, (tuple, list)) and len(spec) == 2:
+        axis, value = spec
+    else:
+        text = str(spec).replace(" ", "")
+        if "=" not in text:
+            raise PkmstiffError(f"a plane is given as AXIS=VALUE, e.g. z=0; got {spec!r}")
+        axis, value = text.split("=", 1)
+    axis = str(axis).lower()
+    if axis not in _AXES:
+        raise PkmstiffError(f"the plane's axis must be x, y or z, got {axis!r} in {spec!r}")
+    try:
+        value = float(value)
+    except ValueError:
+        raise PkmstiffError(f"the plane's coordinate must be a number, got {value!r} in {spec!r}") \
+            from None
+    if not np.isfinite(value):
+        raise PkmstiffError(f"the plane's coordinate must be finite, got {value!r}")
+    return axis, value
+
+
+def plane_grid(plane, extent, n) -> PointSet:
+    """A regular grid on an axis-aligned plane.
+
+    Parameters
+    ----------
+    plane : str or (axis, value)
+        ``"z=0"``, ``"x=100"``, ...: the fixed world coordinate (robot length unit).
+    extent : (a0, a1, b0, b1) or a box (x0, x1, y0, y1, z0, z1)
+        Bounds of the two in-plane axes in world-axis order (for ``z=c``: x then y; for ``y=c``: x
+        then z; for ``x=c``: y then z). A box gives them from its two in-plane ranges.
+    n : int or (n1, n2)
+        Points per in-plane axis.
+
+    Returns
+    -------
+    PointSet of kind ``"plane"``, shape (n1, n2), first in-plane axis slowest.
+    """
+    axis, value = parse_plane(plane)
+    inplane = [a for a in _AXES if a != axis]
+    ext = np.asarray(extent, dtype=float).ravel()
+    if ext.size == 6:
+        ext = np.concatenate([ext[2 * _AXES.index(a): 2 * _AXES.index(a) + 2] for a in inplane])
+    if ext.size != 4:
+        raise PkmstiffError("a plane's extent is 4 numbers (two in-plane ranges) or a box of 6, "
+                            f"got {ext.size}")
+    bounds = [_finite_range(ext[0], ext[1], inplane[0]), _finite_range(ext[2], ext[3], inplane[1])]
+    counts = _counts(n, 2)
+    axes = tuple(_axis(lo, hi, k) for (lo, hi), k in zip(bounds, counts))
+    A, B = np.meshgrid(*axes, indexing="ij")
+    pts = np.empty(A.shape + (3,))
+    pts[..., _AXES.index(inplane[0])] = A
+    pts[..., _AXES.index(inplane[1])] = B
+    pts[..., _AXES.index(axis)] = value
+    return PointSet(pts.reshape(-1, 3), tuple(counts), "plane", axes, tuple(inplane), (axis, value))
+
+
+def load_points(path) -> PointSet:
+    """Read points from a file: ``.npy`` (array (N, 3), or (N, 6) with rotation vectors rx ry rz),
+    or text ``.csv`` / ``.txt`` / ``.dat`` (comma, semicolon, tab or space separated; lines starting
+    with ``#`` are comments).
+
+    A text file either has a header naming the columns (``x, y, z`` required, ``rx, ry, rz``
+    optional, other columns ignored; a unit in brackets such as ``x [mm]`` is allowed, so a map CSV
+    written by :meth:`StiffnessMap.to_csv` is a valid points file) or is all numbers with 3 columns
+    (x y z) or 6 columns (x y z rx ry rz). Positions in the robot's length unit, rotations in rad.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise PkmstiffError(f"{path}: points file not found")
+    suffix = path.suffix.lower()
+    names = None
+    try:
+        if suffix == ".npy":
+            data = np.load(path, allow_pickle=False)
+        else:
+            lines = [ln for ln in path.read_text().splitlines()
+                     if ln.strip() and not ln.lstrip().startswith("#")]
+            if not lines:
+                raise PkmstiffError(f"{path}: no points in the file")
+            delim = next((d for d in (",", ";", "\t") if d in lines[0]), None)
+            first = [t.strip() for t in (lines[0].split(delim) if delim else lines[0].split())]
+            try:
+                [float(t) for t in first]
+            except ValueError:
+                names = [t.split("[")[0].strip().lower() for t in first]
+                lines = lines[1:]
+            data = np.loadtxt(io.StringIO("\n".join(lines)), delimiter=delim, ndmin=2)
+    except PkmstiffError:
+        raise
+    except (ValueError, OSError) as exc:
+        raise PkmstiffError(f"{path}: cannot read points: {exc}") from None
+    data = np.asarray(data, dtype=float)
+    if data.ndim == 1 and data.size in (3, 6):
+        data = data[None]
+    if names is not None:
+        missing = [a for a in _AXES if a not in names]
+        if missing:
+            raise PkmstiffError(f"{path}: the header names no column {', '.join(missing)} "
+                                f"(columns: {', '.join(names)})")
+        pts = data[:, [names.index(a) for a in _AXES]]
+        rot = (data[:, [names.index(a) for a in ("rx", "ry", "rz")]]
+               if all(a in names for a in ("rx", "ry", "rz")) else None)
+    else:
+        if data.ndim != 2 or data.shape[1] not in (3, 6):
+            raise PkmstiffError(f"{path}: expected 3 columns (x y z) or 6 (x y z rx ry rz) without "
+                                f"a header, got shape {data.shape}")
+        pts, rot = data[:, :3], (data[:, 3:] if data.shape[1] == 6 else None)
+    if len(pts) == 0:
+        raise PkmstiffError(f"{path}: no points in the file")
+    if not (np.isfinite(pts).all() and (rot is None or np.isfinite(rot).all())):
+        raise PkmstiffError(f"{path}: points must be finite numbers")
+    return PointSet(np.ascontiguousarray(pts), (len(pts),), "points",
+                    rotation=None if rot is None else np.ascontiguousarray(rot))
+
+
+def as_point_set(points) -> PointSet:
+    """A PointSet from a PointSet, a path to a points file, or an array (..., 3) (the batch shape
+    becomes the grid shape)."""
+    if isinstance(points, PointSet):
+        return points
+    if isinstance(points, (str, Path)):
+        return load_points(points)
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 0 or p.shape[-1] != 3:
+        raise PkmstiffError(f"points must have shape (..., 3), got {p.shape}")
+    if not np.isfinite(p).all():
+        raise PkmstiffError("points must be finite numbers")
+    shape = p.shape[:-1] if p.ndim > 1 else (1,)
+    return PointSet(np.ascontiguousarray(p.reshape(-1, 3)), tuple(shape), "points")
+
+
+# == progress ======================================================================================
+class ProgressBar:
+    """A small progress bar with ETA on a text stream (stderr by default).
+
+    Call it as ``bar(done, total)`` (the signature of :func:`stiffness_map`'s ``progress``); it
+    redraws at most every ``interval`` seconds on a terminal (every ``interval_file`` seconds, one
+    line each, when the stream is not a terminal) and finishes the line when ``done == total`` or
+    :meth:`close` is called.
+    """
+
+    def __init__(self, stream=None, label: str = "map", width: int = 30, interval: float = 0.2,
+                 interval_file: float = 10.0):
+        self.stream = sys.stderr if stream is None else stream
+        self.label, self.width = label, width
+        isatty = getattr(self.stream, "isatty", lambda: False)
+        self.tty = bool(isatty())
+        self.interval = interval if self.tty else interval_file
+        self.start = None
+        self._last = -math.inf
+        self._open = False
+
+    @staticmethod
+    def _clock(seconds: float) -> str:
+        if not np.isfinite(seconds):
+            return "--:--"
+        s = int(round(seconds))
+        h, rem = divmod(s, 3600)
+        return f"{h}:{rem // 60:02d}:{rem % 60:02d}" if h else f"{rem // 60:02d}:{rem % 60:02d}"
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self.start is None:
+            self.start = now
+        finished = done >= total
+        if not finished and now - self._last < self.interval:
+            return
+        self._last = now
+        elapsed = now - self.start
+        frac = done / total if total else 1.0
+        eta = elapsed / done * (total - done) if done else math.inf
+        filled = int(round(self.width * frac))
+        bar = "#" * filled + "-" * (self.width - filled)
+        text = (f"{self.label} [{bar}] {done}/{total} ({100 * frac:5.1f}%) "
+                f"elapsed {self._clock(elapsed)} ETA {self._clock(eta)}")
+        if self.tty:
+            self.stream.write("\r" + text)
+            self._open = True
+            if finished:
+                self.close()
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open = False
+
+
+# == the map =======================================================================================
+@dataclass(frozen=True)
+class IndexStatistics:
+    """min / mean / max of one index over the points where it is valid; ``count`` valid points,
+    ``argmin`` / ``argmax`` flat point indices (-1 and NaN values when no point is valid)."""
+
+    name: str
+    unit: str
+    count: int
+    min: float
+    mean: float
+    max: float
+    argmin: int
+    argmax: int
+
+
+@dataclass(frozen=True, eq=False)
+class StiffnessMap:
+    """A stiffness map: results at every point of a point set, in input order.
+
+    Point axis first everywhere (N points, flat; :meth:`grid` reshapes to the grid ``shape``).
+
+    Attributes
+    ----------
+    points : (N, 3) float64
+        Tool points, world frame, robot length unit.
+    rotation : (3,) or (N, 3) float64
+        Platform orientation(s), rotation vectors in rad (world frame): one for all points or one
+        per point.
+    shape, kind, axes, axis_names, plane :
+        Grid structure, as in :class:`PointSet`.
+    evaluated : (N,) bool
+        False for points not evaluated (an interrupted run).
+    reachable : (N,) bool
+        IK found an exact solution of every chain (False where not evaluated).
+    singular : (N,) bool
+        K has rank < 6 (manipulator singularity); the compliance and the indices are undefined.
+    rank : (N,) int8
+        Rank of K; -1 where not evaluated or unreachable.
+    loaded_converged, stable : (N,) bool or None
+        Loaded mode only: the loaded equilibrium was found / is stable (K^F positive definite and
+        every chain internally stable).
+    indices : dict {name: (N,) float}
+        Scalar indices (:data:`INDEX_INFO`); NaN where the index is not defined (see
+        :meth:`valid_mask`).
+    vectors : dict {name: (N, 3) or (N, 6) float}
+        ``c_tran_max_dir`` (unit vector, sign fixed so that its largest component is positive),
+        ``deflection`` (C w: translation, rotation) and ``loaded_displacement`` (as
+        :attr:`pkmstiff.loaded.LoadedResult.displacement`); NaN where undefined.
+    matrices : dict {name: (N, 6, 6) float}
+        The kept 6x6 matrices (:data:`MATRICES`): ``compliance`` (NaN at singular points),
+        ``stiffness`` (also at singular points), ``loaded_compliance``, ``loaded_stiffness``;
+        NaN where undefined.
+    wrench : (6,) float64 or None
+        The external wrench (force at the tool point, moment; world frame).
+    loaded : bool
+    robot_name, robot_source : str
+    units : dict
+        The robot's units, e.g. ``{"length": "mm", "force": "N"}``.
+    elapsed : float
+        Seconds of evaluation.
+    interrupted : bool
+        The run was stopped (KeyboardInterrupt) before every point was evaluated.
+    options : dict
+        Evaluation options (chunk, dtype, IK and loaded-mode options), for the record.
+    """
+
+    points: np.ndarray
+    rotation: np.ndarray
+    shape: tuple
+    kind: str
+    axes: tuple
+    axis_names: tuple
+    plane: tuple | None
+    evaluated: np.ndarray
+    reachable: np.ndarray
+    singular: np.ndarray
+    rank: np.ndarray
+    indices: dict
+    vectors: dict
+    matrices: dict
+    wrench: np.ndarray | None = None
+    loaded: bool = False
+    loaded_converged: np.ndarray | None = None
+    stable: np.ndarray | None = None
+    robot_name: str = ""
+    robot_source: str | None = None
+    units: dict = field(default_factory=lambda: {"length": "mm", "force": "N"})
+    elapsed: float = 0.0
+    interrupted: bool = False
+    options: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    # -- masks --------------------------------------------------------------------------------------
+    @property
+    def valid(self) -> np.ndarray:
+        """(N,) bool: evaluated, reachable and not singular (the unloaded indices are defined)."""
+        return self.evaluated & self.reachable & ~self.singular
+
+    @property
+    def loaded_valid(self) -> np.ndarray:
+        """(N,) bool: :attr:`valid` and a stable loaded equilibrium was found (loaded mode)."""
+        if not self.loaded:
+            return np.zeros(len(self), dtype=bool)
+        return self.valid & self.loaded_converged & self.stable
+
+    @property
+    def status(self) -> np.ndarray:
+        """(N,) uint8 status code per point (:data:`STATUS`): 0 ok, 1 not evaluated, 2 unreachable,
+        3 singular, 4 loaded equilibrium unstable, 5 loaded equilibrium not found."""
+        s = np.zeros(len(self), dtype=np.uint8)
+        if self.loaded:
+            s[~self.stable] = UNSTABLE
+            s[~self.loaded_converged] = LOADED_FAILED
+        s[self.singular] = SINGULAR
+        s[~self.reachable] = UNREACHABLE
+        s[~self.evaluated] = NOT_EVALUATED
+        return s
+
+    def counts(self) -> dict:
+        """Number of points per status name (:data:`STATUS`)."""
+        s = self.status
+        return {name: int(np.sum(s == code)) for code, name in STATUS.items()}
+
+    def _group_mask(self, group: str) -> np.ndarray:
+        if group in ("unloaded", "wrench"):
+            return self.valid
+        if group == "loaded":
+            return self.loaded_valid
+        if group == "reachable":
+            return self.evaluated & self.reachable
+        if group == "loaded_converged":
+            return self.valid & self.loaded_converged
+        raise KeyError(group)
+
+    def valid_mask(self, name: str) -> np.ndarray:
+        """(N,) bool: where index (or vector, or matrix) ``name`` is defined and finite."""
+        if name in self.indices:
+            return self._group_mask(INDEX_INFO[name][0]) & np.isfinite(self.indices[name])
+        if name in self.vectors:
+            return self._group_mask(VECTOR_INFO[name][0]) & np.isfinite(self.vectors[name]).all(1)
+        if name in self.matrices:
+            return self._group_mask(_MATRIX_GROUP[name]) & np.isfinite(
+                self.matrices[name]).all(axis=(1, 2))
+        raise PkmstiffError(f"no index named {name!r} in this map; indices: "
+                            f"{', '.join(self.indices)}")
+
+    # -- access -------------------------------------------------------------------------------------
+    def unit(self, name: str) -> str:
+        """Unit of an index, e.g. ``"mm/N"``."""
+        L, F = self.units.get("length", "length"), self.units.get("force", "force")
+        if name in INDEX_INFO:
+            return INDEX_INFO[name][1].format(L=L, F=F)
+        raise PkmstiffError(f"unknown index {name!r}")
+
+    def index(self, name: str) -> np.ndarray:
+        """(N,) values of an index (NaN where undefined)."""
+        if name not in self.indices:
+            raise PkmstiffError(f"no index named {name!r} in this map; indices: "
+                                f"{', '.join(self.indices)}")
+        return self.indices[name]
+
+    def grid(self, name: str, masked: bool = True):
+        """An index reshaped to the grid ``shape``; a masked array (invalid points masked) unless
+        ``masked=False``."""
+        values = self.index(name).reshape(self.shape)
+        if not masked:
+            return values
+        return np.ma.MaskedArray(values, mask=~self.valid_mask(name).reshape(self.shape))
+
+    def statistics(self, names=None) -> dict:
+        """{name: :class:`IndexStatistics`} over the valid points of each index (float64 sums)."""
+        out = {}
+        for name in (self.indices if names is None else names):
+            v = self.index(name)
+            m = self.valid_mask(name)
+            unit = self.unit(name)
+            if not m.any():
+                out[name] = IndexStatistics(name, unit, 0, math.nan, math.nan, math.nan, -1, -1)
+                continue
+            idx = np.nonzero(m)[0]
+            vals = v[idx].astype(np.float64)
+            i_min, i_max = int(idx[np.argmin(vals)]), int(idx[np.argmax(vals)])
+            out[name] = IndexStatistics(name, unit, len(idx), float(vals.min()),
+                                        float(vals.mean()), float(vals.max()), i_min, i_max)
+        return out
+
+    def nearest(self, point, valid_only: bool = True) -> int:
+        """Flat index of the map point nearest to ``point`` (3,), among valid points by default."""
+        p = np.asarray(point, dtype=float).reshape(3)
+        d = np.linalg.norm(self.points - p, axis=1)
+        if valid_only:
+            if not self.valid.any():
+                raise PkmstiffError("the map has no valid point")
+            d = np.where(self.valid, d, np.inf)
+        return int(np.argmin(d))
+
+    # -- sub-maps -----------------------------------------------------------------------------------
+    def subset(self, idx, *, shape=None, kind="points", axes=(), axis_names=(), plane=None):
+        """A map of the points ``idx`` (flat indices or a boolean mask), unstructured by default."""
+        idx = np.asarray(idx)
+        if idx.dtype == bool:
+            idx = np.nonzero(idx)[0]
+        take = (lambda a: None if a is None else a[idx])
+        rot = self.rotation if self.rotation.ndim == 1 else self.rotation[idx]
+        return dataclasses.replace(
+            self, points=self.points[idx], rotation=rot,
+            shape=tuple(shape) if shape is not None else (len(idx),), kind=kind, axes=tuple(axes),
+            axis_names=tuple(axis_names), plane=plane,
+            evaluated=take(self.evaluated), reachable=take(self.reachable),
+            singular=take(self.singular), rank=take(self.rank),
+            loaded_converged=take(self.loaded_converged), stable=take(self.stable),
+            indices={k: v[idx] for k, v in self.indices.items()},
+            vectors={k: v[idx] for k, v in self.vectors.items()},
+            matrices={k: v[idx] for k, v in self.matrices.items()})
+
+    def slice_plane(self, plane=None) -> "StiffnessMap":
+        """The plane layer of a box map nearest to ``plane`` (``"z=0"``; default: the middle layer
+        normal to z), as a plane map; a plane map is returned as it is."""
+        if self.kind == "plane" and plane is None:
+            return self
+        if self.kind != "box":
+            raise PkmstiffError(f"a plane can be cut only from a box grid; this map is a {self.kind}")
+        axis, value = parse_plane(plane) if plane is not None else ("z", None)
+        k = _AXES.index(axis)
+        coords = self.axes[k]
+        layer = len(coords) // 2 if value is None else int(np.argmin(np.abs(coords - value)))
+        flat = np.arange(len(self)).reshape(self.shape)
+        idx = np.take(flat, layer, axis=k)
+        keep = [i for i in range(3) if i != k]
+        return self.subset(idx.ravel(), shape=idx.shape, kind="plane",
+                           axes=[self.axes[i] for i in keep],
+                           axis_names=[_AXES[i] for i in keep], plane=(axis, float(coords[layer])))
+
+    # -- reports ------------------------------------------------------------------------------------
+    def describe(self) -> str:
+        """One line: the point set."""
+        if self.kind == "box":
+            rng = ", ".join(f"{a}: {ax[0]:g}..{ax[-1]:g}" for a, ax in zip(self.axis_names,
+                                                                           self.axes))
+            return f"{' x '.join(map(str, self.shape))} box grid ({rng}) {self.units['length']}"
+        if self.kind == "plane":
+            rng = ", ".join(f"{a}: {ax[0]:g}..{ax[-1]:g}" for a, ax in zip(self.axis_names,
+                                                                           self.axes))
+            return (f"{' x '.join(map(str, self.shape))} grid on the plane {self.plane[0]} = "
+                    f"{self.plane[1]:g} ({rng}) {self.units['length']}")
+        return f"{len(self)} points"
+
+    def summary(self) -> str:
+        """A text table: the point set, status counts, and min / mean / max of every index over its
+        valid points."""
+        lines = [f"{self.robot_name}: {self.describe()}, {self.elapsed:.3g} s"]
+        if self.rotation.ndim == 1:
+            lines[0] += f", rotation ({', '.join(f'{v:g}' for v in self.rotation)}) rad"
+        if self.wrench is not None:
+            L, F = self.units["length"], self.units["force"]
+            lines.append(f"  wrench F = ({', '.join(f'{v:g}' for v in self.wrench[:3])}) {F}, "
+                         f"M = ({', '.join(f'{v:g}' for v in self.wrench[3:])}) {F} {L}"
+                         + (" (linear and loaded)" if self.loaded else " (linear)"))
+        c = self.counts()
+        parts = [f"{len(self)} points", f"{c['ok']} valid", f"{c['unreachable']} unreachable",
+                 f"{c['singular']} singular"]
+        if self.loaded:
+            parts += [f"{c['loaded unstable']} loaded unstable",
+                      f"{c['loaded failed']} loaded failed"]
+        if c["not evaluated"]:
+            parts.append(f"{c['not evaluated']} not evaluated (interrupted)")
+        lines.append("  " + ", ".join(parts))
+        stats = self.statistics()
+        w = max([5] + [len(n) for n in stats])
+        wu = max([4] + [len(s.unit) for s in stats.values()])
+        lines.append(f"  {'index':{w}s}  {'unit':{wu}s}  {'valid':>8s}  {'min':>11s}  "
+                     f"{'mean':>11s}  {'max':>11s}")
+        for s in stats.values():
+            lines.append(f"  {s.name:{w}s}  {s.unit:{wu}s}  {s.count:8d}  {s.min:11.4g}  "
+                         f"{s.mean:11.4g}  {s.max:11.4g}")
+        return "\n".join(lines)
+
+    # -- files --------------------------------------------------------------------------------------
+    def _meta(self) -> dict:
+        return {
+            "format": FORMAT,
+            "robot": self.robot_name,
+            "source": self.robot_source,
+            "units": dict(self.units),
+            "shape": list(self.shape),
+            "kind": self.kind,
+            "axes": [np.asarray(a).tolist() for a in self.axes],
+            "axis_names": list(self.axis_names),
+            "plane": None if self.plane is None else [self.plane[0], float(self.plane[1])],
+            "rotation": self.rotation.tolist() if self.rotation.ndim == 1 else None,
+            "wrench": None if self.wrench is None else self.wrench.tolist(),
+            "loaded": bool(self.loaded),
+            "elapsed": float(self.elapsed),
+            "interrupted": bool(self.interrupted),
+            "options": self.options,
+            "indices": list(self.indices),
+            "vectors": list(self.vectors),
+            "matrices": list(self.matrices),
+            "index_units": {k: self.unit(k) for k in self.indices},
+        }
+
+    def save(self, path) -> Path:
+        """Write the map to a ``.npz`` file (numpy, no pickles): arrays ``points``, ``rotation``,
+        the masks, ``rank``, ``index/<name>``, ``vector/<name>``, ``matrix/<name>``, and ``meta``
+        (a JSON string). Read it back with :func:`load_map`."""
+        path = Path(path)
+        arrays = {"points": self.points, "rotation": self.rotation, "evaluated": self.evaluated,
+                  "reachable": self.reachable, "singular": self.singular, "rank": self.rank,
+                  "meta": np.array(json.dumps(self._meta()))}
+        if self.loaded:
+            arrays["loaded_converged"] = self.loaded_converged
+            arrays["stable"] = self.stable
+        arrays.update({f"index/{k}": v for k, v in self.indices.items()})
+        arrays.update({f"vector/{k}": v for k, v in self.vectors.items()})
+        arrays.update({f"matrix/{k}": v for k, v in self.matrices.items()})
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
+        return path
+
+    def _csv_columns(self, matrices: bool):
+        """[(header, unit, getter(idx) -> column values, kind)] with kind 'f', 'i'."""
+        L, F = self.units["length"], self.units["force"]
+        cols = [("point", "", lambda s: np.arange(s.start, s.stop), "i")]
+        cols += [(a, L, (lambda s, k=k: self.points[s, k]), "p") for k, a in enumerate(_AXES)]
+        if self.rotation.ndim == 2:
+            cols += [(a, "rad", (lambda s, k=k: self.rotation[s, k]), "p")
+                     for k, a in enumerate(("rx", "ry", "rz"))]
+        status = None
+
+        def get_status(s):
+            nonlocal status
+            if status is None:
+                status = self.status
+            return status[s]
+
+        cols.append(("status", "", get_status, "i"))
+        masks = ["evaluated", "reachable", "singular"] + (["loaded_converged", "stable"]
+                                                          if self.loaded else [])
+        cols += [(m, "", (lambda s, m=m: getattr(self, m)[s]), "i") for m in masks]
+        cols.append(("rank", "", lambda s: self.rank[s], "i"))
+        cols += [(k, self.unit(k), (lambda s, k=k: self.indices[k][s]), "f") for k in self.indices]
+        for k, v in self.vectors.items():
+            _, comps, units = VECTOR_INFO[k]
+            cols += [(f"{k}_{c}", u.format(L=L, F=F), (lambda s, k=k, j=j: self.vectors[k][s, j]),
+                      "f") for j, (c, u) in enumerate(zip(comps, units))]
+        if matrices:
+            for k in self.matrices:
+                cols += [(f"{k}_{i + 1}{j + 1}", "", (lambda s, k=k, i=i, j=j:
+                                                       self.matrices[k][s, i, j]), "f")
+                         for i in range(6) for j in range(6)]
+        return cols
+
+    def to_csv(self, path, *, matrices: bool = False, block: int = 65536) -> Path:
+        """Write one row per point to a CSV file.
+
+        The first line is a comment ``# pkmstiff-map/1 {json metadata}`` (read CSVs with
+        ``comment="#"``: ``pandas.read_csv(path, comment="#")``), the second the header, each column
+        with its unit in brackets, e.g. ``c_tx [mm/N]``. Columns: ``point`` (flat index), ``x y z``
+        (and ``rx ry rz`` for per-point rotations), ``status`` (code, :data:`STATUS`), the masks as
+        0/1, ``rank``, the indices, the vectors' components, and, with ``matrices=True``, the kept
+        6x6 matrices row by row (``compliance_11 ... compliance_66``). Undefined values are ``nan``.
+        Floats are written with enough digits to read back exactly.
+        """
+        path = Path(path)
+        cols = self._csv_columns(matrices)
+        float32 = self.options.get("dtype") == "float32"
+        ffmt = "%.9g" if float32 else "%.17g"
+        fmts = {"i": "%d", "p": "%.17g", "f": ffmt}
+        header = ",".join(f"{n} [{u}]" if u else n for n, u, _, _ in cols)
+        meta = self._meta()
+        meta["csv_matrices"] = bool(matrices)
+        with open(path, "w", newline="") as fh:
+            fh.write(f"# {FORMAT} {json.dumps(meta)}\n{header}\n")
+            fmt = ",".join(fmts[k] for *_, k in cols)
+            for start in range(0, len(self), block):
+                s = slice(start, min(len(self), start + block))
+                data = np.column_stack([np.asarray(g(s), dtype=np.float64) for _, _, g, _ in cols])
+                np.savetxt(fh, data, fmt=fmt, delimiter=",")
+        return path
+
+
+def load_map(path) -> StiffnessMap:
+    """Read a map written by :meth:`StiffnessMap.save` (``.npz``) or :meth:`StiffnessMap.to_csv`
+    (``.csv``; matrices only if it was written with ``matrices=True``)."""
+    path = Path(path)
+    if not path.exists():
+        raise PkmstiffError(f"{path}: map file not found")
+    try:
+        if path.suffix.lower() == ".npz":
+            return _load_npz(path)
+        return _load_csv(path)
+    except PkmstiffError:
+        raise
+    except (ValueError, KeyError, OSError, json.JSONDecodeError) as exc:
+        raise PkmstiffError(f"{path}: not a readable pkmstiff map: {exc}") from None
+
+
+def _from_meta(meta, points, rotation, masks, rank, indices, vectors, matrices) -> StiffnessMap:
+    if meta.get("format") != FORMAT:
+        raise PkmstiffError(f"unknown map format {meta.get('format')!r} (expected {FORMAT})")
+    loaded = bool(meta["loaded"])
+    return StiffnessMap(
+        points=points, rotation=rotation, shape=tuple(meta["shape"]), kind=meta["kind"],
+        axes=tuple(np.array(a, dtype=float) for a in meta["axes"]),
+        axis_names=tuple(meta["axis_names"]),
+        plane=None if meta["plane"] is None else (meta["plane"][0], float(meta["plane"][1])),
+        evaluated=masks["evaluated"], reachable=masks["reachable"], singular=masks["singular"],
+        rank=rank, indices=indices, vectors=vectors, matrices=matrices,
+        wrench=None if meta["wrench"] is None else np.array(meta["wrench"], dtype=float),
+        loaded=loaded, loaded_converged=masks.get("loaded_converged"), stable=masks.get("stable"),
+        robot_name=meta["robot"], robot_source=meta["source"], units=meta["units"],
+        elapsed=meta["elapsed"], interrupted=meta["interrupted"], options=meta["options"])
+
+
+def _load_npz(path) -> StiffnessMap:
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        masks = {k: z[k] for k in ("evaluated", "reachable", "singular", "loaded_converged",
+                                   "stable") if k in z}
+        return _from_meta(meta, z["points"], z["rotation"], masks, z["rank"],
+                          {k: z[f"index/{k}"] for k in meta["indices"]},
+                          {k: z[f"vector/{k}"] for k in meta["vectors"]},
+                          {k: z[f"matrix/{k}"] for k in meta["matrices"]})
+
+
+def _load_csv(path) -> StiffnessMap:
+    with open(path) as fh:
+        first = fh.readline()
+        header = fh.readline()
+        if not first.startswith(f"# {FORMAT} "):
+            raise PkmstiffError(f"{path}: not a map CSV (no '# {FORMAT}' first line)")
+        meta = json.loads(first[len(f"# {FORMAT} "):])
+        names = [h.split(" [")[0] for h in header.strip().split(",")]
+        data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    col = {n: data[:, i] for i, n in enumerate(names)}
+    dtype = np.float32 if meta["options"].get("dtype") == "float32" else np.float64
+    points = np.column_stack([col[a] for a in _AXES])
+    rotation = (np.column_stack([col[a] for a in ("rx", "ry", "rz")]) if meta["rotation"] is None
+                else np.array(meta["rotation"], dtype=float))
+    masks = {m: col[m].astype(bool) for m in ("evaluated", "reachable", "singular",
+                                              "loaded_converged", "stable") if m in col}
+    indices = {k: col[k].astype(dtype) for k in meta["indices"]}
+    vectors = {k: np.column_stack([col[f"{k}_{c}"] for c in VECTOR_INFO[k][1]]).astype(dtype)
+               for k in meta["vectors"]}
+    matrices = {}
+    if meta.get("csv_matrices"):
+        matrices = {k: np.stack([col[f"{k}_{i + 1}{j + 1}"] for i in range(6) for j in range(6)],
+                                axis=1).reshape(-1, 6, 6).astype(dtype) for k in meta["matrices"]}
+    return _from_meta(meta, points, rotation, masks, col["rank"].astype(np.int8), indices,
+                      vectors, matrices)
+
+
+def index_ratio(a: StiffnessMap, b: StiffnessMap, name: str) -> np.ndarray:
+    """(N,) ratio a / b of an index of two maps over the same points; NaN where either is invalid."""
+    if a.points.shape != b.points.shape or not np.array_equal(a.points, b.points):
+        raise PkmstiffError("the two maps are not over the same points")
+    va, vb = a.index(name).astype(np.float64), b.index(name).astype(np.float64)
+    m = a.valid_mask(name) & b.valid_mask(name) & (vb != 0)
+    out = np.full(len(a), np.nan)
+    out[m] = va[m] / vb[m]
+    return out
+
+
+# == evaluation ====================================================================================
+def _take(posture, idx):
+    """The sub-posture of the flat indices idx. A single posture is evaluated as two copies (the
+    caller keeps the first): a batch of one is where numpy kernels may pick another loop order
+    (``einsum`` drops a length-1 axis and then sums in a different order, which made
+    ``_soa.matmul_nt`` differ at N = 1 before the kernels moved to sequential sums), so this guard
+    keeps maps independent of the chunking whatever the kernels do."""
+    idx = np.asarray(idx, dtype=np.intp)
+    if len(idx) == 1:
+        idx = np.repeat(idx, 2)
+    return dataclasses.replace(
+        posture, position=posture.position[idx], rotation=posture.rotation[idx],
+        variables=tuple(v[idx] for v in posture.variables), residual=posture.residual[idx],
+        reachable=posture.reachable[idx], batch_shape=(len(idx),))
+
+
+def _top_eig(A):
+    """Largest eigenvalue (n,) and its unit eigenvector (n, 3) of symmetric (n, 3, 3) matrices, the
+    vector's largest component made positive."""
+    w, v = np.linalg.eigh(A)
+    vec = v[:, :, -1]
+    k = np.argmax(np.abs(vec), axis=1)
+    sign = np.where(vec[np.arange(len(vec)), k] < 0, -1.0, 1.0)
+    return w[:, -1], vec * sign[:, None]
+
+
+def _unloaded_indices(C, K):
+    """Index values from compliance C and stiffness K (n, 6, 6) at regular postures."""
+    out = {}
+    for i, name in enumerate(("c_tx", "c_ty", "c_tz", "c_rx", "c_ry", "c_rz")):
+        out[name] = C[:, i, i]
+    out["c_tran_max"], direction = _top_eig(C[:, :3, :3])
+    out["c_rot_max"] = np.linalg.eigvalsh(C[:, 3:, 3:])[:, -1]
+    kw = np.linalg.eigvalsh(0.5 * (K[:, :3, :3] + np.swapaxes(K[:, :3, :3], 1, 2)))
+    out["k_tran_min"] = kw[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["k_tran_cond"] = np.where(kw[:, 0] > 0, kw[:, -1] / kw[:, 0], np.inf)
+    return out, direction
+
+
+def _index_names(wrench, loaded):
+    names = [k for k, (g, _, _) in INDEX_INFO.items()
+             if g == "unloaded" or (g == "wrench" and wrench is not None) or (g == "loaded" and loaded)]
+    vectors = [k for k, (g, _, _) in VECTOR_INFO.items()
+               if g == "unloaded" or (g == "wrench" and wrench is not None) or (g == "loaded" and loaded)]
+    return names, vectors
+
+
+def storage_per_point(*, wrench: bool = False, loaded: bool = False,
+                      matrices=("compliance", "stiffness"), dtype="float64",
+                      per_point_rotation: bool = False) -> int:
+    """Bytes a :class:`StiffnessMap` keeps per point (points, masks, rank, indices, vectors and
+    matrices), for the options of :func:`stiffness_map`; the evaluation itself needs in addition a
+    working memory proportional to ``chunk`` (not to the number of points)."""
+    item = np.dtype(dtype).itemsize
+    names, vectors = _index_names(np.zeros(6) if (wrench or loaded) else None, loaded)
+    n = 24 + (24 if per_point_rotation else 0) + 3 + 1 + (2 if loaded else 0)
+    n += item * (len(names) + sum(len(VECTOR_INFO[k][1]) for k in vectors) + 36 * len(matrices))
+    return int(n)
+
+
+def _loaded_batch(robot, posture, idx, wrench, options):
+    """Loaded mode at the sub-posture idx; splits the batch on a convergence failure so that one
+    hard point does not fail its neighbours. Returns {flat index: (converged, LoadedResult, row)}."""
+    from .loaded import solve_loaded
+
+    sub = _take(posture, idx)
+    try:
+        res = solve_loaded(robot, sub, wrench=wrench, on_unstable="mark", **options)
+    except (ConvergenceError, np.linalg.LinAlgError):
+        if len(idx) == 1:
+            return [(int(idx[0]), None, 0)]
+        half = len(idx) // 2
+        return (_loaded_batch(robot, posture, idx[:half], wrench, options)
+                + _loaded_batch(robot, posture, idx[half:], wrench, options))
+    return [(int(i), res, j) for j, i in enumerate(idx)]
+
+
+def _loaded_compliance(res):
+    """Compliance of a LoadedResult per posture: (n, 6, 6), NaN where K^F is singular."""
+    from .errors import SingularStiffnessError
+
+    try:
+        return np.asarray(res.compliance).reshape(-1, 6, 6)
+    except SingularStiffnessError as exc:
+        bad = np.zeros(len(res.stiffness), dtype=bool)
+        bad[np.asarray(exc.indices)] = True
+        out = np.full((len(bad), 6, 6), np.nan)
+        if (~bad).any():
+            sub = dataclasses.replace(
+                res, stiffness=res.stiffness[~bad], batch_shape=(int((~bad).sum()),),
+                serial_compliance=None if res.serial_compliance is None
+                else res.serial_compliance[~bad])
+            out[~bad] = np.asarray(sub.compliance).reshape(-1, 6, 6)
+        return out
+
+
+def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options, keep):
+    """Everything at the n points of one chunk, float64; values NaN where undefined."""
+    from .posture import solve_posture
+    from .stiffness import manipulator_stiffness
+
+    n = len(pts)
+    pad = np.repeat(np.arange(n), 2) if n == 1 else np.arange(n)
+    posture = solve_posture(robot, pts[pad], rot[pad], on_unreachable="mark", **ik_options)
+    reachable = np.array(posture.reachable[:n], dtype=bool)
+    r = {"reachable": reachable, "singular": np.zeros(n, dtype=bool),
+         "rank": np.full(n, -1, dtype=np.int8), "indices": {}, "vectors": {}, "matrices": {}}
+    for name in keep:
+        r["matrices"][name] = np.full((n, 6, 6), np.nan)
+    ok = np.nonzero(reachable)[0]
+    names, vectors = _index_names(wrench, loaded)
+    for k in names:
+        r["indices"][k] = np.full(n, np.nan)
+    for k in vectors:
+        r["vectors"][k] = np.full((n, len(VECTOR_INFO[k][1])), np.nan)
+    if len(ok) == 0:
+        if loaded:
+            r["loaded_converged"] = np.zeros(n, dtype=bool)
+            r["stable"] = np.zeros(n, dtype=bool)
+        return r
+    sub = _take(posture, ok)
+    st = manipulator_stiffness(robot, sub, chunk=len(sub))
+    m = len(ok)
+    K = st.stiffness[:m]
+    C = st.compliance_masked().filled(np.nan)[:m]
+    singular = np.asarray(st.singular[:m], dtype=bool)
+    r["singular"][ok] = singular
+    r["rank"][ok] = st.rank[:m]
+    if "stiffness" in keep:
+        r["matrices"]["stiffness"][ok] = K
+    reg = ok[~singular]
+    if len(reg):
+        Cr, Kr = C[~singular], K[~singular]
+        if "compliance" in keep:
+            r["matrices"]["compliance"][reg] = Cr
+        vals, direction = _unloaded_indices(Cr, Kr)
+        for k, v in vals.items():
+            r["indices"][k][reg] = v
+        r["vectors"]["c_tran_max_dir"][reg] = direction
+        if wrench is not None:
+            d = Cr @ wrench
+            r["vectors"]["deflection"][reg] = d
+            r["indices"]["defl_t"][reg] = np.linalg.norm(d[:, :3], axis=1)
+            r["indices"]["defl_r"][reg] = np.linalg.norm(d[:, 3:], axis=1)
+    if loaded:
+        conv = np.zeros(n, dtype=bool)
+        stable = np.zeros(n, dtype=bool)
+        if len(reg):
+            parts = _loaded_batch(robot, posture, reg, wrench, loaded_options)
+            groups = {}
+            for i, res, j in parts:
+                groups.setdefault(id(res), (res, []))[1].append((i, j))
+            for res, members in groups.values():
+                pi = np.array([i for i, _ in members])
+                if res is None:
+                    continue
+                rows = np.array([j for _, j in members])
+                conv[pi] = True
+                stable[pi] = np.asarray(res.stable)[rows]
+                disp = np.asarray(res.displacement)[rows]
+                KL = np.asarray(res.stiffness)[rows]
+                CL = _loaded_compliance(res)[rows]
+                r["vectors"]["loaded_displacement"][pi] = disp
+                r["indices"]["loaded_defl_t"][pi] = np.linalg.norm(disp[:, :3], axis=1)
+                r["indices"]["loaded_defl_r"][pi] = np.linalg.norm(disp[:, 3:], axis=1)
+                for q, name in enumerate(("tx", "ty", "tz", "rx", "ry", "rz")):
+                    r["indices"][f"loaded_c_{name}"][pi] = CL[:, q, q]
+                r["indices"]["loaded_min_eig"][pi] = np.asarray(res.min_eigenvalue)[rows]
+                if "loaded_stiffness" in keep:
+                    r["matrices"]["loaded_stiffness"][pi] = KL
+                if "loaded_compliance" in keep:
+                    r["matrices"]["loaded_compliance"][pi] = CL
+        r["loaded_converged"] = conv
+        r["stable"] = stable
+    return r
+
+
+def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
+                  chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
+                  dtype="float64", ik_options=None, loaded_options=None,
+                  on_interrupt: str = "return") -> StiffnessMap:
+    """Evaluate the stiffness model at every point of a point set.
+
+    Parameters
+    ----------
+    robot : Robot
+    points : PointSet, path of a points file, or array_like (..., 3)
+        Tool-point positions, world frame, robot length unit (see :func:`box_grid`,
+        :func:`plane_grid`, :func:`load_points`).
+    rotation : array_like (3,) or (N, 3), optional
+        Platform orientation, rotation vector(s) in rad, world frame; default the point set's
+        per-point rotations, else zero.
+    wrench : array_like (6,), optional
+        External wrench on the platform (force at the tool point, moment; world frame, robot units):
+        adds the linear deflection ``C w`` (vector ``deflection``, indices ``defl_t``, ``defl_r``).
+    loaded : bool
+        Also solve the loaded equilibrium under ``wrench`` (:func:`pkmstiff.loaded.solve_loaded`,
+        ``on_unstable="mark"``): vector ``loaded_displacement`` and the ``loaded_*`` indices.
+    chunk : int
+        Points evaluated at once. Results do not depend on it for the unloaded quantities (bit for
+        bit); working memory is about 7 kB per point of the chunk (3-PUU), plus what is kept.
+    progress : None, True, or callable(done, total)
+        Called after every chunk with the number of points done and the total; ``True`` shows a
+        :class:`ProgressBar` on stderr. A callback may raise ``KeyboardInterrupt`` to stop.
+    matrices : iterable of str
+        6x6 matrices to keep per point (:data:`MATRICES`); ``()`` keeps only indices and vectors.
+    dtype : ``"float64"`` or ``"float32"``
+        Storage type of indices, vectors and matrices (points stay float64; computation is float64).
+    ik_options : dict, optional
+        Passed to :func:`pkmstiff.posture.solve_posture`: ``tol``, ``max_iter``, ``initial``
+        (starting values per chain, (n_vars,) each: the same for every point).
+    loaded_options : dict, optional
+        Passed to :func:`pkmstiff.loaded.solve_loaded` (``steps`` (default 5), ``method``, ``tol``,
+        ``max_iter``).
+    on_interrupt : ``"return"`` (default) or ``"raise"``
+        On KeyboardInterrupt (Ctrl-C, or raised by ``progress``): return the partial map (the chunk in
+        progress and all later points marked not evaluated, ``interrupted`` True), or re-raise it
+        after attaching the partial map as the exception's ``partial_map`` attribute.
+
+    Returns
+    -------
+    StiffnessMap
+    """
+    ps = as_point_set(points)
+    N = len(ps)
+    if rotation is not None:
+        rot = np.asarray(rotation, dtype=float)
+        if rot.shape == (3,):
+            rot_all = np.broadcast_to(rot, (N, 3))
+        elif rot.shape[-1:] == (3,) and rot.size == 3 * N:
+            rot = rot_all = np.ascontiguousarray(rot.reshape(N, 3))
+        else:
+            raise PkmstiffError(f"rotation must have shape (3,) or ({N}, 3), got {rot.shape}")
+    elif ps.rotation is not None:
+        rot = rot_all = np.asarray(ps.rotation, dtype=float)
+    else:
+        rot = np.zeros(3)
+        rot_all = np.broadcast_to(rot, (N, 3))
+    if not np.isfinite(rot).all():
+        raise PkmstiffError("rotation must be finite")
+    if wrench is not None:
+        wrench = np.asarray(wrench, dtype=float).reshape(-1)
+        if wrench.shape != (6,) or not np.isfinite(wrench).all():
+            raise PkmstiffError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)")
+    if loaded and wrench is None:
+        raise PkmstiffError("the loaded mode needs a wrench")
+    chunk = int(chunk)
+    if chunk < 1:
+        raise PkmstiffError(f"chunk must be a positive integer, got {chunk}")
+    keep = tuple(dict.fromkeys(matrices or ()))
+    for k in keep:
+        if k not in MATRICES:
+            raise PkmstiffError(f"unknown matrix {k!r}; choose from {', '.join(MATRICES)}")
+        if k.startswith("loaded") and not loaded:
+            raise PkmstiffError(f"matrix {k!r} needs loaded=True")
+    dtype_name = np.dtype(dtype).name
+    if dtype_name not in ("float64", "float32"):
+        raise PkmstiffError(f"dtype must be float64 or float32, got {dtype!r}")
+    if on_interrupt not in ("return", "raise"):
+        raise PkmstiffError(f"on_interrupt must be 'return' or 'raise', got {on_interrupt!r}")
+    ik_options = dict(ik_options or {})
+    loaded_options = {"steps": 5, **(loaded_options or {})}
+    if progress is True:
+        progress = ProgressBar()
+    dt = np.dtype(dtype_name)
+
+    names, vectors = _index_names(wrench, loaded)
+    try:
+        evaluated = np.zeros(N, dtype=bool)
+        reach = np.zeros(N, dtype=bool)
+        singular = np.zeros(N, dtype=bool)
+        rank = np.full(N, -1, dtype=np.int8)
+        conv = np.zeros(N, dtype=bool) if loaded else None
+        stable = np.zeros(N, dtype=bool) if loaded else None
+        indices = {k: np.full(N, np.nan, dtype=dt) for k in names}
+        vecs = {k: np.full((N, len(VECTOR_INFO[k][1])), np.nan, dtype=dt) for k in vectors}
+        mats = {k: np.full((N, 6, 6), np.nan, dtype=dt) for k in keep}
+    except MemoryError:
+        need = N * storage_per_point(wrench=wrench is not None, loaded=loaded, matrices=keep,
+                                     dtype=dtype_name, per_point_rotation=rot.ndim == 2)
+        raise PkmstiffError(
+            f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); keep "
+            "fewer matrices (matrices=(), or --store indices) and/or store float32") from None
+
+    def clear(s):
+        reach[s] = singular[s] = False
+        rank[s] = -1
+        if loaded:
+            conv[s] = stable[s] = False
+        for a in (*indices.values(), *vecs.values(), *mats.values()):
+            a[s] = np.nan
+
+    t0 = time.perf_counter()
+    interrupted = None
+    current = slice(0, 0)
+    try:
+        for start in range(0, N, chunk):
+            current = slice(start, min(N, start + chunk))
+            r = _evaluate_chunk(robot, ps.points[current], rot_all[current], wrench, loaded,
+                                ik_options, loaded_options, keep)
+            reach[current] = r["reachable"]
+            singular[current] = r["singular"]
+            rank[current] = r["rank"]
+            if loaded:
+                conv[current] = r["loaded_converged"]
+                stable[current] = r["stable"]
+            for k in names:
+                indices[k][current] = r["indices"][k]
+            for k in vectors:
+                vecs[k][current] = r["vectors"][k]
+            for k in keep:
+                mats[k][current] = r["matrices"][k]
+            evaluated[current] = True
+            current_stop, current = current.stop, slice(0, 0)
+            if progress is not None:
+                progress(current_stop, N)
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+        clear(current)
+        evaluated[current] = False
+    finally:
+        if isinstance(progress, ProgressBar):
+            progress.close()
+    elapsed = time.perf_counter() - t0
+    options = {"chunk": chunk, "dtype": dtype_name, "matrices": list(keep),
+               "ik_options": {k: v for k, v in ik_options.items() if k != "initial"},
+               "loaded_options": loaded_options if loaded else None}
+    result = StiffnessMap(
+        points=ps.points, rotation=np.array(rot, dtype=float), shape=tuple(ps.shape),
+        kind=ps.kind, axes=tuple(ps.axes), axis_names=tuple(ps.axis_names), plane=ps.plane,
+        evaluated=evaluated, reachable=reach, singular=singular, rank=rank,
+        indices=indices, vectors=vecs, matrices=mats,
+        wrench=wrench, loaded=bool(loaded), loaded_converged=conv, stable=stable,
+        robot_name=robot.name, robot_source=robot.source, units=dict(robot.units),
+        elapsed=elapsed, interrupted=interrupted is not None, options=options)
+    if interrupted is not None:
+        done = int(evaluated.sum())
+        if on_interrupt == "raise":
+            interrupted.partial_map = result
+            raise interrupted
+        warnings.warn(f"stiffness map interrupted: {done} of {N} points evaluated; the rest are "
+                      "marked not evaluated", RuntimeWarning, stacklevel=2)
+    return result

@@ -1,0 +1,391 @@
+"""Plots of stiffness maps (matplotlib, an optional dependency: ``pip install 'pkmstiff[plot]'``).
+
+Every function draws on a new :class:`matplotlib.figure.Figure` (no pyplot, so no GUI backend is
+touched and nothing global changes; files are rendered by the Agg/SVG/PDF canvases), or on the
+axes passed as ``ax``, returns the Figure, and saves it when ``path`` is given (format from the
+suffix: ``.png``, ``.svg``, ``.pdf``).
+
+* :func:`plot_plane` -- colour map of an index on a plane, with the workspace boundary (outline of
+  the reachable region), unreachable points grey and singular points marked;
+* :func:`plot_scatter3d` -- 3D scatter of an index over a box or a point cloud;
+* :func:`plot_ellipsoids` -- translational compliance ellipsoids at chosen points;
+* :func:`plot_compare` -- two maps side by side on one colour scale, with their ratio.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PkmstiffError
+
+__all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "ellipsoid_surface",
+           "require_matplotlib"]
+
+
+def require_matplotlib():
+    """Import matplotlib, or raise :class:`PkmstiffError` saying how to install it."""
+    try:
+        import matplotlib
+        import matplotlib.figure  # noqa: F401  (the Figure class used by every plot)
+    except ImportError:
+        raise PkmstiffError("plots need matplotlib: pip install 'pkmstiff[plot]' "
+                            "(or pip install matplotlib)") from None
+    return matplotlib
+
+
+def _figure(ax, figsize, projection=None):
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.add_subplot(projection=projection)
+
+
+def _finish(fig, path, dpi):
+    if path is not None:
+        path = Path(path)
+        if path.suffix.lower() not in (".png", ".svg", ".pdf"):
+            raise PkmstiffError(f"{path}: plots are saved as .png, .svg or .pdf")
+        fig.savefig(path, dpi=dpi)
+    return fig
+
+
+def _label(smap, name):
+    return f"{name} [{smap.unit(name)}]"
+
+
+def _norm(values, log, vmin=None, vmax=None):
+    """A colour normalization for the finite values; log=None picks log for a positive range
+    spanning more than a factor 30."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    lo = float(v.min()) if vmin is None and v.size else vmin
+    hi = float(v.max()) if vmax is None and v.size else vmax
+    if lo is None or hi is None:
+        lo, hi = 0.0, 1.0
+    if log is None:
+        log = lo > 0 and hi / lo > 30
+    if log:
+        if lo is not None and lo <= 0:
+            raise PkmstiffError("a log colour scale needs positive values; pass log=False")
+        return LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10)
+    return Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1)
+
+
+def _plane_of(smap, plane):
+    if smap.kind == "plane" and plane is None:
+        return smap
+    if smap.kind in ("box", "plane"):
+        return smap.slice_plane(plane)
+    raise PkmstiffError("a plane plot needs a plane or box grid; for scattered points use "
+                        "plot_scatter3d")
+
+
+def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True):
+    from matplotlib.patches import Patch
+    from matplotlib.lines import Line2D
+
+    A, B = np.meshgrid(pm.axes[0], pm.axes[1], indexing="ij")
+    values = pm.grid(name)
+    ax.set_facecolor("#d9d9d9")  # unreachable / undefined points show the background
+    mesh = ax.pcolormesh(A, B, values, norm=norm, cmap=cmap, shading="nearest")
+    handles = []
+    if not pm.valid_mask(name).all():
+        handles.append(Patch(facecolor="#d9d9d9", edgecolor="none", label="unreachable / undefined"))
+    reach = (pm.evaluated & pm.reachable).reshape(pm.shape)
+    if boundary and reach.any() and not reach.all() and min(pm.shape) > 1:
+        ax.contour(A, B, reach.astype(float), levels=[0.5], colors="k", linewidths=1.2)
+        handles.append(Line2D([], [], color="k", lw=1.2, label="workspace boundary"))
+    sing = (pm.evaluated & pm.reachable & pm.singular).reshape(pm.shape)
+    if mark_singular and sing.any():
+        ax.plot(A[sing], B[sing], "rx", ms=5)
+        handles.append(Line2D([], [], color="r", marker="x", ls="none", label="singular"))
+    L = pm.units.get("length", "")
+    ax.set_xlabel(f"{pm.axis_names[0]} [{L}]")
+    ax.set_ylabel(f"{pm.axis_names[1]} [{L}]")
+    ax.set_aspect("equal")
+    if handles:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13),
+                  ncol=len(handles), fontsize="x-small", frameon=False)
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label=_label(pm, name), shrink=0.9)
+    return mesh
+
+
+def plot_plane(smap, index: str = "c_tran_max", *, plane=None, ax=None, log=None,
+               cmap: str = "viridis", vmin=None, vmax=None, boundary: bool = True,
+               mark_singular: bool = True, title: str | None = None, path=None, dpi: int = 120):
+    """Colour map of one index on a plane.
+
+    Parameters
+    ----------
+    smap : StiffnessMap on a plane grid, or on a box grid (then ``plane`` picks the layer, e.g.
+        ``"z=0"``; default the middle layer normal to z).
+    index : index name (:data:`pkmstiff.maps.INDEX_INFO`).
+    log : None (automatic: log scale for positive values spanning more than 30x), True or False.
+    boundary : draw the outline of the reachable region (a contour of the reachable mask, so it lies
+        between grid points, within one grid step of the true boundary).
+    mark_singular : mark singular points with red crosses.
+    path : optional file to save (.png, .svg, .pdf).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    pm = _plane_of(smap, plane)
+    fig, ax = _figure(ax, (6.4, 5.2))
+    values = pm.index(index)[pm.valid_mask(index)]
+    _draw_plane(ax, pm, index, _norm(values, log, vmin, vmax), cmap, boundary, mark_singular)
+    ax.set_title(title if title is not None else
+                 f"{pm.robot_name}\n{index} on {pm.plane[0]} = {pm.plane[1]:g} {pm.units['length']}",
+                 fontsize="medium")
+    return _finish(fig, path, dpi)
+
+
+def plot_scatter3d(smap, index: str = "c_tran_max", *, ax=None, log=None, cmap: str = "viridis",
+                   vmin=None, vmax=None, above=None, below=None, show_invalid: bool = True,
+                   max_points: int = 20000, size: float = 8.0, title: str | None = None, path=None,
+                   dpi: int = 120):
+    """3D scatter of an index at the map's valid points.
+
+    ``above`` / ``below`` keep only points whose value is above / below a level (the region
+    beyond an iso-surface of the index). At most ``max_points`` points are drawn (an even
+    subsample, same every time); ``show_invalid`` adds unreachable and singular points as small
+    grey and red dots.
+    """
+    fig, ax = _figure(ax, (6.8, 5.6), projection="3d")
+    v = smap.index(index).astype(float)
+    m = smap.valid_mask(index)
+    if above is not None:
+        m &= v > above
+    if below is not None:
+        m &= v < below
+    idx = np.nonzero(m)[0]
+    step = max(1, int(np.ceil(len(idx) / max_points))) if len(idx) else 1
+    idx = idx[::step]
+    norm = _norm(v[smap.valid_mask(index)], log, vmin, vmax)
+    p = smap.points
+    sc = ax.scatter(p[idx, 0], p[idx, 1], p[idx, 2], c=v[idx], norm=norm, cmap=cmap, s=size,
+                    depthshade=False)
+    if show_invalid:
+        bad = np.nonzero(smap.evaluated & ~smap.reachable)[0]
+        bad = bad[::max(1, int(np.ceil(len(bad) / max_points)))] if len(bad) else bad
+        if len(bad):
+            ax.scatter(p[bad, 0], p[bad, 1], p[bad, 2], c="0.75", s=1.0, alpha=0.3,
+                       label="unreachable")
+        sing = np.nonzero(smap.evaluated & smap.reachable & smap.singular)[0]
+        if len(sing):
+            ax.scatter(p[sing, 0], p[sing, 1], p[sing, 2], c="r", s=6.0, label="singular")
+        if len(bad) or len(sing):
+            ax.legend(loc="upper left", fontsize="x-small")
+    L = smap.units.get("length", "")
+    ax.set_xlabel(f"x [{L}]")
+    ax.set_ylabel(f"y [{L}]")
+    ax.set_zlabel(f"z [{L}]")
+    _equal_3d(ax, p[smap.evaluated] if smap.evaluated.any() else p)
+    fig.colorbar(sc, ax=ax, label=_label(smap, index), shrink=0.7, pad=0.1)
+    level = ("" if above is None else f", > {above:g}") + ("" if below is None else f", < {below:g}")
+    ax.set_title(title if title is not None else f"{smap.robot_name}\n{index}{level}",
+                 fontsize="medium")
+    return _finish(fig, path, dpi)
+
+
+def _equal_3d(ax, pts):
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = np.where(hi - lo > 0, hi - lo, 1.0)
+    ax.set_xlim(lo[0], lo[0] + span[0])
+    ax.set_ylim(lo[1], lo[1] + span[1])
+    ax.set_zlim(lo[2], lo[2] + span[2])
+    ax.set_box_aspect(span)
+
+
+def _ellipsoid_targets(smap, points, max_count):
+    valid = smap.valid & np.isfinite(smap.matrices["compliance"]).all(axis=(1, 2))
+    if points is None:
+        idx = np.nonzero(valid)[0]
+        if len(idx) == 0:
+            raise PkmstiffError("the map has no valid point for an ellipsoid")
+        return idx[np.unique(np.linspace(0, len(idx) - 1, min(max_count, len(idx))).round()
+                             .astype(int))]
+    pts = np.asarray(points)
+    if pts.dtype.kind in "iu" and pts.ndim == 1:
+        idx = pts
+        if np.any(~valid[idx]):
+            raise PkmstiffError("ellipsoids need valid map points; points "
+                                f"{idx[~valid[idx]].tolist()} are unreachable or singular")
+        return idx
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    d = np.linalg.norm(smap.points[None, :, :] - pts[:, None, :], axis=2)
+    d[:, ~valid] = np.inf
+    if not np.isfinite(d).any():
+        raise PkmstiffError("the map has no valid point for an ellipsoid")
+    return np.argmin(d, axis=1)
+
+
+def ellipsoid_surface(C, centre, scale: float = 1.0, resolution: int = 24) -> np.ndarray:
+    """Points p + scale * C u for unit vectors u on a (resolution // 2, resolution) latitude-
+    longitude grid: the surface of the deflection ellipsoid of a 3x3 compliance C (symmetric) at
+    p, shape (resolution // 2, resolution, 3)."""
+    u, t = np.meshgrid(np.linspace(0, 2 * np.pi, resolution), np.linspace(0, np.pi, resolution // 2))
+    sphere = np.stack([np.cos(u) * np.sin(t), np.sin(u) * np.sin(t), np.cos(t)], axis=-1)
+    return np.asarray(centre, dtype=float) + scale * (sphere @ np.asarray(C, dtype=float).T)
+
+
+def plot_ellipsoids(source, points=None, *, rotation=None, scale=None, max_count: int = 27,
+                    normalize: bool = False, color_by: str = "c_tran_max", cmap: str = "viridis",
+                    ax=None, resolution: int = 24,
+                    title: str | None = None, path=None, dpi: int = 120):
+    """Translational compliance ellipsoids: at a point p, the tool-point deflections C_tt f under all
+    unit forces f (moments zero), drawn magnified around p. Its semi-axes are the eigenvectors of
+    the translational compliance block C[:3, :3] with lengths the eigenvalues (length per force).
+
+    Parameters
+    ----------
+    source : StiffnessMap with the ``compliance`` matrix kept, or a Robot (then the compliance is
+        computed at ``points`` with ``rotation``).
+    points : positions (k, 3) (the nearest valid map points are used), flat map indices (int
+        array), or None (up to ``max_count`` valid points spread over the map).
+    scale : magnification (length drawn per length of deflection under a unit force); default so
+        that the largest semi-axis is 40 % of the smallest distance between the drawn points.
+    normalize : draw every ellipsoid with the same largest semi-axis (shapes and directions only;
+        the colour still tells the size), for maps whose compliance varies by orders of magnitude.
+    color_by : index used to colour the ellipsoids.
+    """
+    from .maps import StiffnessMap, stiffness_map
+
+    if isinstance(source, StiffnessMap):
+        smap = source
+        if "compliance" not in smap.matrices:
+            raise PkmstiffError("this map kept no compliance matrices; build it with "
+                                "matrices=('compliance', ...) to draw ellipsoids")
+    else:
+        if points is None:
+            raise PkmstiffError("give the points at which to draw ellipsoids")
+        smap = stiffness_map(source, np.atleast_2d(np.asarray(points, dtype=float)),
+                             rotation=rotation, matrices=("compliance",))
+        points = None
+    idx = _ellipsoid_targets(smap, points, max_count)
+    C = smap.matrices["compliance"][idx, :3, :3].astype(float)
+    centres = smap.points[idx]
+    w, v = np.linalg.eigh(0.5 * (C + np.swapaxes(C, 1, 2)))
+    if scale is None:
+        if len(centres) > 1:
+            d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+            d[d == 0] = np.inf
+            spacing = float(d.min())
+        else:
+            spacing = 1.0
+        scale = 0.4 * spacing / (1.0 if normalize else float(np.abs(w).max()))
+    if normalize:
+        C = C / np.abs(w).max(axis=1)[:, None, None]
+        w = w / np.abs(w).max(axis=1, keepdims=True)
+    fig, ax = _figure(ax, (6.8, 5.6), projection="3d")
+    from matplotlib import colormaps
+
+    cvals = smap.index(color_by)[idx].astype(float)
+    norm = _norm(cvals, None)
+    colours = colormaps[cmap](norm(cvals))
+    for k in range(len(idx)):
+        X = ellipsoid_surface(C[k], centres[k], scale, resolution)
+        ax.plot_surface(X[..., 0], X[..., 1], X[..., 2], color=colours[k], linewidth=0,
+                        antialiased=True, shade=True, alpha=0.9)
+    from matplotlib.cm import ScalarMappable
+
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label=_label(smap, color_by),
+                 shrink=0.7, pad=0.1)
+    L, F = smap.units.get("length", ""), smap.units.get("force", "")
+    ax.set_xlabel(f"x [{L}]")
+    ax.set_ylabel(f"y [{L}]")
+    ax.set_zlabel(f"z [{L}]")
+    reach = float(np.abs(w).max()) * scale
+    _equal_3d(ax, np.concatenate([centres - reach, centres + reach]))
+    ax.set_title(title if title is not None else
+                 f"{smap.robot_name}\ntranslational compliance ellipsoids "
+                 + ("(normalized shapes)" if normalize else
+                    f"(deflection under a unit force [{F}], magnified {scale:.3g}x)"),
+                 fontsize="medium")
+    return _finish(fig, path, dpi)
+
+
+def _times(r: float) -> str:
+    """A ratio as text: 9.87x, 123x, 5,240x, 1.2e+07x."""
+    if not np.isfinite(r):
+        return "-"
+    if abs(r) >= 1e6 or abs(r) < 1e-3:
+        return f"{r:.3g}x"
+    if abs(r) >= 1000:
+        return f"{r:,.0f}x"
+    return f"{r:.3g}x"
+
+
+def plot_compare(map_a, map_b, index: str = "c_rx", *, plane=None, log=None, cmap: str = "viridis",
+                 labels=None, ratio: bool = True, title: str | None = None, path=None,
+                 dpi: int = 120):
+    """Two maps of the same points side by side on one colour scale, and their ratio A / B.
+
+    Both panels share the normalization (log scale by default when the values span more than 30x),
+    so a difference in level is visible at a glance; the third panel (``ratio=True``) maps the
+    pointwise ratio A / B and the title gives its median and range over the points valid in both.
+
+    Parameters
+    ----------
+    map_a, map_b : StiffnessMap over the same plane (or box: ``plane`` picks the layer).
+    labels : two names (default the robot names).
+    """
+    from .maps import index_ratio
+
+    pa, pb = _plane_of(map_a, plane), _plane_of(map_b, plane)
+    if not np.array_equal(pa.points, pb.points):
+        raise PkmstiffError("the two maps are not over the same points")
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    labels = labels or (pa.robot_name, pb.robot_name)
+    values = np.concatenate([pa.index(index)[pa.valid_mask(index)],
+                             pb.index(index)[pb.valid_mask(index)]])
+    norm = _norm(values, log)
+    n = 3 if ratio else 2
+    fig = Figure(figsize=(4.6 * n + 0.8, 4.8), layout="constrained")
+    axes = fig.subplots(1, n)
+    mesh = None
+    for ax, pm, lab in zip(axes, (pa, pb), labels):
+        mesh = _draw_plane(ax, pm, index, norm, cmap, True, True, colorbar=False)
+        ax.set_title(lab, fontsize="medium")
+    fig.colorbar(mesh, ax=list(axes[:2]), label=_label(pa, index), shrink=0.9)
+    r = index_ratio(pa, pb, index)
+    ok = np.isfinite(r)
+    if ok.any():
+        med, lo, hi = float(np.median(r[ok])), float(r[ok].min()), float(r[ok].max())
+        text = (f"{index} ratio A/B: median {_times(med)} (range {_times(lo)} to {_times(hi)}, "
+                f"{int(ok.sum())} points)")
+    else:
+        text = f"{index}: no point valid in both maps"
+    if ratio:
+        ax = axes[2]
+        A, B = np.meshgrid(pa.axes[0], pa.axes[1], indexing="ij")
+        ax.set_facecolor("#d9d9d9")
+        rnorm = _norm(r[ok], None) if ok.any() else None
+        rm = ax.pcolormesh(A, B, np.ma.MaskedArray(r, ~ok).reshape(pa.shape), norm=rnorm,
+                           cmap="magma", shading="nearest")
+        reach = (pa.evaluated & pa.reachable).reshape(pa.shape)
+        if reach.any() and not reach.all() and min(pa.shape) > 1:
+            ax.contour(A, B, reach.astype(float), levels=[0.5], colors="k", linewidths=1.2)
+        if ok.any():
+            ax.text(0.03, 0.03, f"median {_times(med)}", transform=ax.transAxes, fontsize="small",
+                    bbox=dict(facecolor="white", alpha=0.85, edgecolor="none"))
+        L = pa.units.get("length", "")
+        ax.set_xlabel(f"{pa.axis_names[0]} [{L}]")
+        ax.set_ylabel(f"{pa.axis_names[1]} [{L}]")
+        ax.set_aspect("equal")
+        ax.set_title("ratio A / B", fontsize="medium")
+        fig.colorbar(rm, ax=ax, label=f"{index} A / B", shrink=0.9)
+    plane_txt = f"{pa.plane[0]} = {pa.plane[1]:g} {pa.units['length']}"
+    fig.suptitle(title if title is not None else
+                 f"A: {labels[0]}   B: {labels[1]}   on {plane_txt}\n{text}", fontsize="medium")
+    return _finish(fig, path, dpi)
