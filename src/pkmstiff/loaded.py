@@ -372,9 +372,9 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     Jq = J[:, :, qp] * D[:, None] * col[qp]
     A = sc.K_theta_s - Hs[:, th][:, :, th]            # (K_theta - H_thth), scaled
     H_tq, H_qt, H_qq = Hs[:, th][:, :, qp], Hs[:, qp][:, :, th], Hs[:, qp][:, :, qp]
-    kJ = _solve(A, np.swapaxes(Jt, 1, 2))             # k Jt^T   (m, 6)
-    kH = _solve(A, H_tq)                              # k H_thq  (m, n)
     N, n = len(x), len(qp)
+    kJH = _solve(A, np.concatenate([np.swapaxes(Jt, 1, 2), H_tq], axis=2))
+    kJ, kH = kJH[:, :, :6], kJH[:, :, 6:]             # k Jt^T (m, 6), k H_thq (m, n)
     B = np.zeros((N, 6 + n, 6 + n))
     B[:, :6, :6] = Jt @ kJ
     B[:, :6, 6:] = Jq + Jt @ kH
