@@ -299,9 +299,8 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     else:
         Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
         A = _soa.matmul_const(Jt, Lc)
-    S = _soa.matmul_nt(A, A)
     if len(qp) == 0:
-        Ls, ratio = _soa.cholesky(S)
+        Ls, ratio = _soa.cholesky(_soa.matmul_nt(A, A))             # S = A A^T
         return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL
     if len(qp) >= 6:  # no constraint wrench unless the passive joints are dependent: robust path
         return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
