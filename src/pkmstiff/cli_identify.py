@@ -12,17 +12,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 
 
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
+from .cli import _finite  # noqa: E402  (argparse type: a finite float)
 
 
 def _confidence(text: str) -> float:

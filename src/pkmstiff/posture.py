@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import UnreachablePoseError
-from .kinematics import forward, jacobian, pose_error
+from .kinematics import forward, pose_error
 from .transforms import matrix_from_rotvec
 
 __all__ = ["Posture", "solve_posture", "chain_ik"]
