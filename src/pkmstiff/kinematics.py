@@ -137,7 +137,7 @@ def pose_error(frames: ChainFrames, position, rotation_matrix) -> np.ndarray:
     return e
 
 
-def load_hessian(chain: Chain, frames, wrench) -> np.ndarray:
+def load_hessian(chain: Chain, frames, wrench, variables=None) -> np.ndarray:
     """Derivative of the generalized forces J^T W with respect to the chain variables, W fixed in
     the world frame (the paper's eq. 20 blocks, all at once).
 
@@ -147,6 +147,7 @@ def load_hessian(chain: Chain, frames, wrench) -> np.ndarray:
     frames : ChainFrames at the chain variables x (from :func:`forward`), or the op Jacobian
         (N, 6, n_ops) there (from :func:`jacobian_fast`)
     wrench : (N, 6) wrench W = (force at the tool point, moment), world frame.
+    variables : optional indices of the variables wanted (rows and columns), default all.
 
     Returns
     -------
@@ -177,14 +178,16 @@ def load_hessian(chain: Chain, frames, wrench) -> np.ndarray:
     n = chain.n_ops
     lower = np.tril(np.ones((n, n), dtype=bool), k=-1)
     G = np.where(lower, before, after)
-    return _ops_to_vars(chain, _ops_to_vars(chain, G, 1), 2)
+    P = chain.incidence if variables is None else chain.incidence[:, variables]
+    if P.shape[0] == P.shape[1] and np.array_equal(P, np.eye(len(P))):
+        return G  # one op per variable, in order (e.g. the free variables of a chain)
+    return _ops_to_vars(P, _ops_to_vars(P, G, 1), 2)
 
 
-def _ops_to_vars(chain: Chain, M: np.ndarray, axis: int) -> np.ndarray:
-    """M contracted with the incidence matrix P along ``axis`` (an op axis becomes a variable
-    axis): a gather of each variable's first op plus the few extra terms of variables that drive
-    several ops -- the same numbers as the matrix product, without its cost."""
-    P = chain.incidence
+def _ops_to_vars(P: np.ndarray, M: np.ndarray, axis: int) -> np.ndarray:
+    """M contracted with an incidence matrix P (n_ops, n_vars) along ``axis`` (an op axis becomes
+    a variable axis): a gather of each variable's first op plus the few extra terms of variables
+    that drive several ops -- the same numbers as the matrix product, without its cost."""
     first = np.argmax(P != 0, axis=0)
     shape = [1] * M.ndim
     shape[axis] = P.shape[1]

@@ -251,7 +251,7 @@ def _solve(M, rhs):
 
 def _newton_step(chain, sc, x, W, e, r, frames, J):
     if W.any():
-        H = load_hessian(chain, frames, W)[:, sc.free][:, :, sc.free]
+        H = load_hessian(chain, frames, W, sc.free)
     else:  # no load yet (the first step from the unloaded posture): no geometric stiffness
         H = np.zeros((len(x), sc.nf, sc.nf))
     cf = sc.col[sc.free]
