@@ -350,10 +350,15 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     return x, W, iterations, residual, converged
 
 
+def _free(chain):
+    return np.sort(np.concatenate([chain.passive, chain.theta])).astype(int)
+
+
 def _terms(chain, x, W):
-    """Geometric Jacobian (N, 6, n_vars) and load Hessian (N, n_vars, n_vars) at (x, W)."""
+    """Geometric Jacobian (N, 6, n_vars) and load Hessian over the free variables
+    (N, n_free, n_free), passive and springs in chain order, at (x, W)."""
     _, _, J, Jops = jacobian_fast(chain, x)
-    return J, load_hessian(chain, Jops, W)
+    return J, load_hessian(chain, Jops, W, _free(chain))
 
 
 def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
@@ -367,11 +372,13 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     J, H = terms or _terms(chain, x, W)
     col, D = sc.col, sc.D
     th, qp = chain.theta, chain.passive
-    Hs = H * np.outer(col, col)
+    cf = col[sc.free]
+    Hs = H * np.outer(cf, cf)
+    t, q = np.searchsorted(sc.free, th), np.searchsorted(sc.free, qp)  # positions among the free
     Jt = J[:, :, th] * D[:, None] * col[th]
     Jq = J[:, :, qp] * D[:, None] * col[qp]
-    A = sc.K_theta_s - Hs[:, th][:, :, th]            # (K_theta - H_thth), scaled
-    H_tq, H_qt, H_qq = Hs[:, th][:, :, qp], Hs[:, qp][:, :, th], Hs[:, qp][:, :, qp]
+    A = sc.K_theta_s - Hs[:, t][:, :, t]              # (K_theta - H_thth), scaled
+    H_tq, H_qt, H_qq = Hs[:, t][:, :, q], Hs[:, q][:, :, t], Hs[:, q][:, :, q]
     N, n = len(x), len(qp)
     kJH = _solve(A, np.concatenate([np.swapaxes(Jt, 1, 2), H_tq], axis=2))
     kJ, kH = kJH[:, :, :6], kJH[:, :, 6:]             # k Jt^T (m, 6), k H_thq (m, n)
@@ -417,7 +424,7 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
         return np.full(len(x), np.inf)
     Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
     Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
-    H = H[:, sc.free][:, :, sc.free] * np.outer(cf, cf)
+    H = H * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
 
