@@ -210,3 +210,18 @@ def test_solve_posture_is_the_robot_method(orthoglide):
     b = orthoglide.posture([5.0, -5.0, 10.0])
     for xa, xb in zip(a.variables, b.variables):
         np.testing.assert_array_equal(xa, xb)
+
+
+def test_select_reachable_postures():
+    import pkmstiff
+
+    robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+    points = np.array([[0.0, 0, 0], [900.0, 0, 0], [50.0, -20.0, 10.0]])
+    posture = robot.posture(points, on_unreachable="mark")
+    assert posture.reachable.tolist() == [True, False, True]
+    ok = posture.select(posture.reachable)
+    assert len(ok) == 2 and ok.batch_shape == (2,)
+    K = robot.stiffness(ok).stiffness
+    for k, p in zip(K, points[[0, 2]]):
+        np.testing.assert_array_equal(k, robot.stiffness(robot.posture(p)).stiffness)
+    assert len(posture.select([2])) == 1

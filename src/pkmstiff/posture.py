@@ -58,6 +58,15 @@ class Posture:
             return chain
         return [c.name for c in self.robot.chains].index(chain)
 
+    def select(self, which) -> "Posture":
+        """The postures picked by ``which`` (a boolean mask or indices over the flat batch), as a
+        flat batch, e.g. ``posture.select(posture.reachable)`` before computing stiffness."""
+        idx = np.arange(len(self))[np.asarray(which).reshape(-1) if np.asarray(which).dtype == bool
+                                   else np.asarray(which, dtype=int).reshape(-1)]
+        return Posture(self.robot, self.position[idx], self.rotation[idx],
+                       tuple(v[idx] for v in self.variables), self.residual[idx], self.iterations,
+                       self.reachable[idx], (len(idx),))
+
     def actuated(self, chain) -> np.ndarray:
         """Actuated coordinates of one chain (by name or index), shape batch_shape + (n_actuated,)."""
         i = self._chain_index(chain)

@@ -345,7 +345,8 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         n_bad = int(np.sum(~posture.reachable))
         raise SingularStiffnessError(
             f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
-            "the reachable ones before computing stiffness", indices=np.nonzero(~posture.reachable)[0])
+            "the reachable ones before computing stiffness: posture.select(posture.reachable)",
+            indices=np.nonzero(~posture.reachable)[0])
     from . import _soa
 
     L = robot.length_scale
