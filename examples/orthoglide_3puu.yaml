@@ -3,39 +3,50 @@ name: Orthoglide 3-PUU
 description: >
   The paper's 3-PUU Orthoglide (Pashkevich, Klimchik, Chablat, Wenger, section 5): three identical
   P-U-U chains along x, y and z, mapped onto each other by the cyclic rotation x -> y -> z -> x.
-  Each chain (eq. 1): actuated prismatic joint with its virtual spring, rigid foot, 6-dof foot spring,
+  Each chain (eq. 1): actuated prismatic joint with its virtual spring, foot, 6-dof foot spring,
   U joint, leg of length 310.25 mm, 6-dof leg spring, U joint, platform offset to the tool point.
-  At Q0 = (0, 0, 0) the legs are mutually orthogonal. Link springs are Euler-Bernoulli beams;
-  the actuator stiffness is chosen so that the translational compliance at Q0 is 2.78e-4 mm/N
-  (paper, Table 1). Parameters are plausible guesses, not identified values.
+  At Q0 = (0, 0, 0) (the isotropic point) the legs are parallel to the actuator axes and mutually
+  orthogonal; the foot offsets each leg's line 80 mm from its actuator axis. The foot is an arm
+  along the actuator axis (a beam spring) with a rigid 80 mm offset at its end. Link springs are
+  Euler-Bernoulli beams of aluminium. The actuator stiffness, foot arm length and section, leg
+  diameter and platform offset were identified jointly with orthoglide_3prpar.yaml from the paper's
+  unloaded compliance blocks only (Tables 1 and 2, unloaded rows; rms relative residual 1.7 %);
+  rerun it with `pkmstiff paper --identify`, compare with `pkmstiff paper` (docs/validation.md).
 units: {length: mm, force: N}
 materials:
-  aluminium: {E: 70000, G: 26000}
+  aluminium: {E: 70000, G: 26000}        # fixed: only E x section is identifiable
 springs:
-  foot:   # rigid foot from the carriage to the first U joint, 80 mm along the chain's local z
-    beam: {length: 80.0, material: aluminium, section: {rectangle: {width: 40.0, height: 30.0}}}
-  leg:    # one limb standing for the parallelogram's two bars (doubled cross-section area)
-    beam: {length: 310.25, material: aluminium, section: {circle: {diameter: 15.6}}}
+  foot:   # the foot arm, carriage to the offset, along the actuator axis (identified, 95 % intervals):
+          # length 166.79 mm [163.2, 170.5] (= the fixed transform of element 1), section
+          # thickness 14.029 mm [13.83, 14.23] along the first U axis (width, local y) x depth
+          # 46.973 mm [45.39, 48.61] along the offset (height, local z); bounds 20-400 mm, 5-100 mm
+    beam: {length: 166.789, material: aluminium, section: {rectangle: {width: 14.0294, height: 46.973}}}
+  leg:    # one limb standing for the parallelogram's two bars (doubled cross-section area):
+          # diameter identified 15.911 mm [15.86, 15.96] (bounds 8-40 mm); length 310.25 mm given
+    beam: {length: 310.25, material: aluminium, section: {circle: {diameter: 15.911}}}
 chains:
   - name: x
-    base: {tz: -80.0}                    # actuator axis 80 mm below the leg's line at Q0
+    base: {tz: 80.0}                       # actuator axis 80 mm (fixed) from the leg's line at Q0
     elements: &chain
       - actuator: tx
-        stiffness: 4391.33               # N/mm, servo + transmission (sets 2.78e-4 mm/N at Q0)
-        initial: -340.25
-      - fixed: [{ry: -90deg}, {tx: 80.0}]  # foot, along local z; beam frame x along the foot
+        stiffness: 7907.66                 # N/mm, servo loop + screw transmission; identified
+                                           # [7153, 8741] (bounds 1e3-1e5); Q0 k_tran = 2.78e-4 mm/N
+        initial: -168.89                   # IK start: carriage at Q0 (foot - leg - platform offset)
+      - fixed: [{rz: 180deg}, {tx: 166.789}]  # foot arm back along the actuator axis (its beam
+                                           # runs along this local x) - the identified foot length
       - spring: foot
-      - fixed: {ry: 90deg}
-      - passive: [rz, ry]                # U joint at the foot
-      - fixed: {tx: 310.25}              # leg
+      - fixed: [{rz: 180deg}, {tz: -80.0}]  # rigid offset to the U joint on the leg's line (fixed)
+      - passive: [ry, rz]                  # U joint at the foot (first axis across the offset)
+      - fixed: {tx: 310.25}                # leg
       - spring: leg
-      - passive: [ry, rz]                # U joint at the platform (q3 = -q2, q4 = -q1 at rest)
-      - fixed: {tx: 30.0}                # platform: joint centre to tool point
+      - passive: [rz, ry]                  # U joint at the platform (q3 = -q2, q4 = -q1 at rest)
+      - fixed: {tx: 25.4316}               # platform: joint centre to tool point; identified
+                                           # 25.43 mm [25.03, 25.84] (bounds 10-100 mm)
   - name: y
-    base: [{rz: 90deg}, {rx: 90deg}, {tz: -80.0}]
+    base: [{rz: 90deg}, {rx: 90deg}, {tz: 80.0}]
     elements: *chain
     tool: [{rx: -90deg}, {rz: -90deg}]
   - name: z
-    base: [{rx: -90deg}, {rz: -90deg}, {tz: -80.0}]
+    base: [{rx: -90deg}, {rz: -90deg}, {tz: 80.0}]
     elements: *chain
     tool: [{rz: 90deg}, {rx: 90deg}]

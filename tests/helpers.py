@@ -299,3 +299,35 @@ def gosselin_stiffness(b, a, k, position, rotation_matrix):
     J = np.hstack([n, np.cross(r, n)])
     K = J.T @ np.diag(np.asarray(k, dtype=float)) @ J
     return K, J, lengths
+
+
+def orthoglide_x_geometry(path) -> dict:
+    """The x chain's geometry of an Orthoglide example file (3-PUU or 3-PRPaR), read with plain yaml
+    (not the library's loader) and checked against the chain layout the closed forms assume:
+    base Tz(b); actuator tx; fixed [Rz(180deg), Tx(foot)]; foot spring; fixed [Rz(180deg), Tz(-h)]
+    with h = b; passive joint(s); the leg (fixed Tx(L) + spring, or a parallelogram of length L);
+    passive joint(s); fixed Tx(platform). Returns foot, offset (h), base_tz (b), leg (L), platform,
+    and the actuator's stiffness and initial value."""
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text())
+    chain = data["chains"][0]
+    el = chain["elements"]
+    assert list(chain["base"]) == ["tz"], chain["base"]
+    b = float(chain["base"]["tz"])
+    assert el[0]["actuator"] == "tx"
+    (r1, t1), (r2, t2) = el[1]["fixed"], el[3]["fixed"]
+    assert r1 == r2 == {"rz": "180deg"} and list(t1) == ["tx"] and list(t2) == ["tz"]
+    foot, h = float(t1["tx"]), -float(t2["tz"])
+    assert el[2] == {"spring": "foot"}
+    assert float(data["springs"]["foot"]["beam"]["length"]) == foot  # the foot beam is that arm
+    if "parallelogram" in el[5]:
+        leg = float(el[5]["parallelogram"]["length"])
+        platform = el[7]["fixed"]
+    else:
+        assert list(el[5]["fixed"]) == ["tx"] and el[6] == {"spring": "leg"}
+        leg = float(el[5]["fixed"]["tx"])
+        platform = el[8]["fixed"]
+    assert list(platform) == ["tx"]
+    return {"foot": foot, "offset": h, "base_tz": b, "leg": leg, "platform": float(platform["tx"]),
+            "stiffness": float(el[0]["stiffness"]), "initial": float(el[0]["initial"])}

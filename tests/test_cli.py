@@ -23,6 +23,8 @@ import pytest
 import pkmstiff
 from pkmstiff.cli import main
 
+from helpers import orthoglide_x_geometry
+
 ROOT = Path(__file__).resolve().parents[1]
 ORTHOGLIDE = ROOT / "examples" / "orthoglide_3puu.yaml"
 
@@ -203,9 +205,15 @@ def test_json_at_q0_orthoglide(capsys):
     data = analyze_json([ORTHOGLIDE, "--at", 0, 0, 0], capsys)
     C = np.array(data["compliance"])
     assert np.diag(C)[:3] == pytest.approx([2.78e-4] * 3, abs=5e-7)
-    # at Q0 every actuator sits at its initial value, the legs along the axes: passive joints 0
+    # at Q0 the legs lie along the axes (passive joints 0) and each carriage sits where the foot
+    # arm, leg and platform offset close the loop: the x chain reaches x = q - foot + leg + platform
+    # (the foot's rigid offset cancels the base's), so q0 = foot - leg - platform, from the file
+    g = orthoglide_x_geometry(ORTHOGLIDE)
+    assert g["offset"] == g["base_tz"]
+    q0 = g["foot"] - g["leg"] - g["platform"]
+    assert g["initial"] == pytest.approx(q0, abs=0.01)  # the file's IK start is that value rounded
     for chain in data["chains"]:
-        assert chain["actuated"] == pytest.approx([-340.25], abs=1e-6)
+        assert chain["actuated"] == pytest.approx([q0], abs=1e-6)
         assert chain["passive"] == pytest.approx([0.0] * 4, abs=1e-9)
 
 

@@ -72,7 +72,11 @@ def test_fixed_point_and_wrench_options():
                        "0", "0", "--steps", "4", "--json")
     ld = json.loads(text)["loaded"]
     assert status == 0 and len(ld["curve"]) == 4
-    assert ld["wrench"] == pytest.approx([1000, 0, 0, 0, 0, 0], abs=1e-6)
+    # the equilibrium is solved to 1e-10 of the load with moments scaled by the length scale L
+    # (force units); checked at 1e-9: forces to 1e-9 |F| (N), moments to 1e-9 |F| L (N mm)
+    F, L = 1000.0, pkmstiff.load(EXAMPLE).length_scale
+    assert ld["wrench"][:3] == pytest.approx([F, 0, 0], abs=1e-9 * F)
+    assert ld["wrench"][3:] == pytest.approx([0, 0, 0], abs=1e-9 * F * L)
     # a small force: the displacement is close to the unloaded compliance times the force
     C0 = np.array(json.loads(text)["compliance"])
     assert np.allclose(ld["displacement"], C0[:, 0] * 1000, rtol=2e-2, atol=1e-3)

@@ -293,7 +293,10 @@ def test_bad_paths_raise_model_errors_naming_the_path(path, message):
 
 def test_get_and_set_values_follow_aliases_and_mirror_symmetric_entries():
     data = read(PUU)
-    assert get_value(data, ACT) == 4391.33
+    # the truth by plain dict access on the file (not the module's path code)
+    assert get_value(data, ACT) == data["chains"][0]["elements"][0]["stiffness"]
+    assert get_value(data, "springs.foot.beam.section.rectangle.width") == \
+        data["springs"]["foot"]["beam"]["section"]["rectangle"]["width"]
     assert get_value(data, "springs.leg.scale") == 1.0  # absent scale
     set_value(data, ACT, 5000.0)
     assert [c["elements"][0]["stiffness"] for c in data["chains"]] == [5000.0] * 3
@@ -316,6 +319,10 @@ def test_aliased_values_are_one_parameter():
 # =================================================================================================
 def test_identify_orthoglide_from_noise_free_blocks_recovers_the_truth():
     truth = read(PUU)
+    # the starting values are the file's, read by plain dict access before the truth is edited
+    initial = [truth["chains"][0]["elements"][0]["stiffness"], 1.0,
+               truth["springs"]["foot"]["beam"]["section"]["rectangle"]["width"]]
+    assert "scale" not in truth["springs"]["leg"]  # absent scale: 1
     truth["chains"][0]["elements"][0]["stiffness"] = 5200.0   # shared by the three chains (alias)
     truth["springs"]["leg"]["scale"] = 0.8
     truth["springs"]["foot"]["beam"]["section"]["rectangle"]["width"] = 25.0
@@ -325,7 +332,7 @@ def test_identify_orthoglide_from_noise_free_blocks_recovers_the_truth():
           for i, (p, c) in enumerate(zip(P, C))]
     res = identify(PUU, [ACT, "springs.leg.scale", "springs.foot.beam.section.rectangle.width"], ms)
     np.testing.assert_allclose([p.value for p in res.parameters], [5200.0, 0.8, 25.0], rtol=1e-6)
-    np.testing.assert_allclose([p.initial for p in res.parameters], [4391.33, 1.0, 40.0])
+    np.testing.assert_allclose([p.initial for p in res.parameters], initial)
     assert res.rms < 1e-8 and res.initial_rms > 0.05
     assert all(res.identifiable)
     # the fitted robot: every chain got the actuator stiffness, its compliance is the truth's
@@ -473,6 +480,9 @@ def test_loaded_displacements_identify_with_the_loaded_model():
 
 
 def test_write_round_trip_keeps_the_fit_and_the_aliases(tmp_path):
+    original = PUU.read_text()
+    k_file = yaml.safe_load(original)["chains"][0]["elements"][0]["stiffness"]
+    assert k_file != 6000.0  # so that the fit has something to change
     truth = read(PUU)
     truth["chains"][0]["elements"][0]["stiffness"] = 6000.0
     P = np.array([[0, 0, 0], [30, -20, 10]])
@@ -487,7 +497,9 @@ def test_write_round_trip_keeps_the_fit_and_the_aliases(tmp_path):
     data = read(out)
     assert data["chains"][1]["elements"] is data["chains"][0]["elements"]  # still one alias
     np.testing.assert_allclose(compliances(data, P), compliances(truth, P), rtol=1e-6, atol=1e-12)
-    assert read(PUU)["chains"][0]["elements"][0]["stiffness"] == 4391.33  # the input is untouched
+    # the input is untouched
+    assert PUU.read_text() == original
+    assert read(PUU)["chains"][0]["elements"][0]["stiffness"] == k_file
 
 
 def test_bounds_and_convergence_errors():

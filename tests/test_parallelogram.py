@@ -244,17 +244,25 @@ def bad(tmp_path, doc, match, key=None):
 def test_file_parallelogram_matches_chain_builder():
     r = pkmstiff.load(PRPAR)
     block = next(b for b in r.chains[0].springs if b.kind == "parallelogram")
-    bar = np.linalg.inv(euler_bernoulli_compliance(L_BAR, E, G, sec.circle(11.03)))
-    np.testing.assert_allclose(block.stiffness, parallelogram_stiffness("ry", L_BAR, WIDTH, bar, 0.0)[0],
-                               rtol=1e-10)
+    # the parallelogram's and the bar's parameters, read from the file with plain yaml
     doc = prpar_doc()
+    pa = para(doc)["parallelogram"]
+    beam = doc["springs"][pa["bar"]]["beam"]
+    mat = doc["materials"][beam["material"]]
+    axis, length, width = pa["axis"], float(pa["length"]), float(pa["width"])
+    bar = np.linalg.inv(euler_bernoulli_compliance(float(beam["length"]), float(mat["E"]),
+                                                   float(mat["G"]),
+                                                   sec.circle(beam["section"]["circle"]["diameter"])))
+    np.testing.assert_allclose(block.stiffness, parallelogram_stiffness(axis, length, width, bar, 0.0)[0],
+                               rtol=1e-10, atol=1e-12 * np.abs(block.stiffness).max())
     para(doc).update(initial="10deg", name="pa")
     para(doc)["parallelogram"]["free_stiffness"] = 5.0
     r = robot_from_dict(doc)
     block = next(b for b in r.chains[0].springs if b.kind == "parallelogram")
     assert block.name == "pa"
     np.testing.assert_allclose(block.stiffness, parallelogram_stiffness(
-        "ry", L_BAR, WIDTH, bar, np.deg2rad(10.0), free_stiffness=5.0)[0], rtol=1e-10)
+        axis, length, width, bar, np.deg2rad(10.0), free_stiffness=5.0)[0], rtol=1e-10,
+        atol=1e-12 * np.abs(block.stiffness).max())
     assert r.chains[0].initial[block.depends_on] == pytest.approx(np.deg2rad(10.0))
 
 
@@ -337,17 +345,19 @@ def test_free_stiffness_under_load_vanishes_with_the_displacement(free_variants)
     free stiffness is at least the default (the bars' mean translational stiffness)."""
     robots, postures = free_variants
     diffs = {1e-3: [], 1e6: []}
-    for s in (0.5, 0.05, 0.005):
+    for s in (0.5, 0.25, 0.125):              # the paper's displacement, halved, halved again
         d = (s, s, s, 0.0, 0.0, 0.0)
         ref = robots[None].loaded(postures[None], displacement=d)
         for k in diffs:
             res = robots[k].loaded(postures[k], displacement=d)
             diffs[k].append(max(rel(res.stiffness[i], ref.stiffness[i]) for i in range(len(GENERIC))))
     small, large = np.array(diffs[1e-3]), np.array(diffs[1e6])
-    assert small[0] < 0.03 and large[0] < 1e-4
-    np.testing.assert_allclose(small[:-1] / small[1:], 10.0, rtol=0.2)      # first order
-    np.testing.assert_allclose(large[:-1] / large[1:], 100.0, rtol=0.2)     # second order
-    assert small[-1] < 2e-4 and large[-1] < 1e-8
+    # the scaling laws, not thresholds tuned to one example: halving the displacement halves the
+    # effect of a small free stiffness (first order) and quarters that of a large one (second order)
+    np.testing.assert_allclose(small[:-1] / small[1:], 2.0, rtol=0.05)      # first order
+    np.testing.assert_allclose(large[:-1] / large[1:], 4.0, rtol=0.05)      # second order
+    # so the small free stiffness's effect is not negligible, the large one's is much smaller
+    assert small[0] > 1e-3 and np.all(large < 1e-2 * small)
 
 
 # -- the loaded mode -------------------------------------------------------------------------------
@@ -361,21 +371,30 @@ def test_loaded_stiffness_matches_fd_of_the_equilibrium_wrench():
     K = r.loaded(p, displacement=d0).stiffness
     Lsc = r.length_scale
     R0 = Rotation.from_rotvec(d0[3:])
-    FD = np.zeros_like(K)
-    for j in range(6):
-        h = 1e-3 if j < 3 else 1e-3 / Lsc
-        W = []
-        for sign in (1.0, -1.0):
-            step = np.zeros(6)
-            step[j] = sign * h
-            d = d0.copy()
-            d[:3] += step[:3]
-            d[3:] = (Rotation.from_rotvec(step[3:]) * R0).as_rotvec()
-            W.append(r.loaded(p, displacement=d).wrench)
-        FD[:, :, j] = (W[0] - W[1]) / (2 * h)
+
+    def central(h0):
+        FD = np.zeros_like(K)
+        for j in range(6):
+            h = h0 if j < 3 else h0 / Lsc
+            W = []
+            for sign in (1.0, -1.0):
+                step = np.zeros(6)
+                step[j] = sign * h
+                d = d0.copy()
+                d[:3] += step[:3]
+                d[3:] = (Rotation.from_rotvec(step[3:]) * R0).as_rotvec()
+                W.append(r.loaded(p, displacement=d).wrench)
+            FD[:, :, j] = (W[0] - W[1]) / (2 * h)
+        return FD
+
+    # a central difference errs by c2 h^2 + O(h^4); at h = 1e-3 mm (1e-3 / L rad) the h^2 term
+    # is a few 1e-6 of K here, so Richardson extrapolation (4 FD(h) - FD(2h)) / 3 removes it and
+    # leaves O(h^4) ~ (c2 h^2)^2-sized terms plus round-off / equilibrium-solver noise amplified by
+    # ~1/h (~1e-10 relative): both orders of magnitude below the 1e-7 tolerance
+    FD = (4 * central(1e-3) - central(2e-3)) / 3
     Dm = np.diag([1, 1, 1, 1 / Lsc, 1 / Lsc, 1 / Lsc])       # compare in scaled units
     for i in range(len(K)):
-        assert rel(Dm @ FD[i] @ Dm, Dm @ K[i] @ Dm) < 1e-6, i
+        assert rel(Dm @ FD[i] @ Dm, Dm @ K[i] @ Dm) < 1e-7, i
     # the loaded stiffness is not symmetric under the moments of this load
     assert np.abs(K - np.swapaxes(K, 1, 2)).max() > 1e-4 * np.abs(K).max()
 

@@ -10,8 +10,8 @@ from pkmstiff.model import ChainBuilder, Robot
 from pkmstiff.posture import check_round_trip, solve_posture
 from pkmstiff.transforms import matrix_from_rotvec
 
-from helpers import (EXAMPLES, fk_reference, gosselin_stiffness, random_rigid, random_spring_stiffness,
-                     rotation_log, ups_geometry)
+from helpers import (EXAMPLES, fk_reference, gosselin_stiffness, orthoglide_x_geometry, random_rigid,
+                     random_spring_stiffness, rotation_log, ups_geometry)
 
 
 @pytest.fixture(scope="module")
@@ -52,20 +52,33 @@ def test_orthoglide_round_trip_random_positions(orthoglide):
 
 
 def test_orthoglide_actuator_positions_closed_form(orthoglide):
-    """At a platform point p the x-chain's U-U leg joins the carriage (q, 0, 0) (foot and base
-    offsets cancel) to the platform joint p - 30 e_x with a leg of 310.25 mm:
-    q = p_x - 30 - sqrt(310.25^2 - p_y^2 - p_z^2) on the branch of the neutral posture."""
+    """The x chain, read from the file: base Tz(h), carriage (q, 0, h), foot arm Rz(180deg) Tx(f)
+    back along the actuator axis to (q - f, 0, h), then Rz(180deg) Tz(-h) to the first U joint at
+    (q - f, 0, 0) with the frame's orientation restored; the U-U leg of length L (q3 = -q2, q4 = -q1
+    keep the platform's orientation) and the platform offset a along e_x reach
+    p = (q - f + a + L u_x, L u_y, L u_z), so on the neutral branch (u_x > 0)
+    q = p_x - a - sqrt(L^2 - p_y^2 - p_z^2) + f."""
+    g = orthoglide_x_geometry(EXAMPLES / "orthoglide_3puu.yaml")
+    assert g["offset"] == g["base_tz"]  # the foot's rigid offset cancels the base's
+    f, a, L = g["foot"], g["platform"], g["leg"]
+
+    def closed_form(px, py, pz):
+        return px - a - np.sqrt(L**2 - py**2 - pz**2) + f
+
     rng = np.random.default_rng(4)
     p = rng.uniform(-100, 100, (10, 3))
     post = orthoglide.posture(p)
-    qx = post.actuated("x")[:, 0]
-    np.testing.assert_allclose(qx, p[:, 0] - 30 - np.sqrt(310.25**2 - p[:, 1]**2 - p[:, 2]**2),
-                               rtol=1e-10)
+    # the IK stops at a residual of 1e-10 L (length units); q's gradient (1, p_y/s, p_z/s),
+    # s = sqrt(L^2 - p_y^2 - p_z^2), has norm below 1.2 here, so q is good to ~1.2e-10 L: an absolute
+    # tolerance (q can be small, so not a relative one) of 3e-10 L leaves margin
+    atol = 3e-10 * orthoglide.length_scale
+    np.testing.assert_allclose(post.actuated("x")[:, 0], closed_form(p[:, 0], p[:, 1], p[:, 2]),
+                               rtol=0, atol=atol)
     # the y and z chains are the x chain after the cyclic map x -> y -> z -> x
-    np.testing.assert_allclose(post.actuated("y")[:, 0],
-                               p[:, 1] - 30 - np.sqrt(310.25**2 - p[:, 2]**2 - p[:, 0]**2), rtol=1e-10)
-    np.testing.assert_allclose(post.actuated(2)[:, 0],
-                               p[:, 2] - 30 - np.sqrt(310.25**2 - p[:, 0]**2 - p[:, 1]**2), rtol=1e-10)
+    np.testing.assert_allclose(post.actuated("y")[:, 0], closed_form(p[:, 1], p[:, 2], p[:, 0]),
+                               rtol=0, atol=atol)
+    np.testing.assert_allclose(post.actuated(2)[:, 0], closed_form(p[:, 2], p[:, 0], p[:, 1]),
+                               rtol=0, atol=atol)
 
 
 def test_hexapod_round_trip_and_leg_lengths(hexapod):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import pkmstiff
 from pkmstiff.cli import main
@@ -225,8 +226,13 @@ def test_loaded_wrench_equals_the_library(reports, robots, which):
 
 def test_model_summary(reports):
     text = "".join(Page(reports["two"].read_text(encoding="utf-8")).text)
+    # the actuator's virtual spring as the file gives it, to four significant digits, in the file's
+    # force / length units (read with plain yaml)
+    data = yaml.safe_load(PUU.read_text())
+    k = data["chains"][0]["elements"][0]["stiffness"]
+    actuator = f"{k:.4g} {data['units']['force']}/{data['units']['length']}"
     for needle in ("Orthoglide 3-PUU", "Orthoglide 3-PRPaR", "length mm, force N", "x, y, z",
-                   "parallelogram", "4391 N/mm", "actuator tx", "Comparison", "ratio A/B"):
+                   "parallelogram", actuator, "actuator tx", "Comparison", "ratio A/B"):
         assert needle in text, needle
 
 
@@ -266,7 +272,13 @@ def test_cli_end_to_end(tmp_path, capsys):
         assert float(value) == pytest.approx(v, rel=1e-12)
         check_printed(text, v, 1.0, 5, np.abs(W[:3]).max())
     cells = page.matrix(robot=0, point="Q0", mode="unloaded", block="tran")
-    assert cells[0][0][0] == "2.780"  # four significant digits
+    # C_xx of the 3-PUU at Q0 from the library's stiffness, printed in units of 1e-4 mm/N to four
+    # significant digits (--digits 4): e.g. "2.780", trailing zeros kept
+    puu = pkmstiff.load(PUU)
+    C = puu.stiffness(puu.posture(np.zeros(3))).compliance[:3, :3]
+    text = cells[0][0][0]
+    check_printed(text, C[0, 0], 1e4, 4, np.abs(C).max())
+    assert 1 <= C[0, 0] * 1e4 < 10 and re.fullmatch(r"\d\.\d{3}", text), text
 
 
 def test_cli_installed_script(tmp_path):

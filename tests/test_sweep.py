@@ -301,7 +301,17 @@ def test_string_valued_variable_and_new_optional_key():
     r = run_study(s)
     assert r.variant_labels().tolist() == [["euler-bernoulli"], ["timoshenko"]]
     assert np.all(np.isnan(r.variant_table()))
-    assert np.all(r.values[1] > r.values[0])  # the short foot's shear deformation adds compliance
+    # Timoshenko adds the shear term L/(kGA) to the foot arm's transverse force-force compliance
+    # only, so it can only add compliance (>= everywhere), and strictly only where the arm carries a
+    # transverse (shear) force. At Q0 a force along x or z is carried by the chain along that axis
+    # alone, its leg's force on the line through the tool point, parallel to that chain's foot arm:
+    # the arm sees an axial force and a constant bending moment (the 80 mm offset), no shear, so the
+    # two models agree there. At the point off the diagonal the legs are inclined, the leg forces
+    # have components across the arms, and the shear compliance shows.
+    eb, timo = r.values
+    assert np.all(timo >= eb * (1 - 1e-12))
+    np.testing.assert_allclose(timo[0], eb[0], rtol=1e-9)               # Q0: the arms carry no shear
+    assert np.all(timo[1] > eb[1] * (1 + 1e-6))                         # off the diagonal: shear
 
 
 def test_repeated_runs_and_chunks(study, local):

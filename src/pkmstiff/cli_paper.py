@@ -1,4 +1,5 @@
-"""The ``pkmstiff paper`` command: the paper's Tables 1-3 beside the library's numbers."""
+"""The ``pkmstiff paper`` command: the paper's Tables 1-3 beside the library's numbers, and the
+identification of the examples' parameters from the paper's unloaded rows (``--identify``)."""
 
 from __future__ import annotations
 
@@ -10,24 +11,70 @@ def register(subparsers) -> None:
         "paper", help="reproduce the paper's Tables 1-3 with the Orthoglide examples",
         description="Recompute the paper's Tables 1-3 (3-PUU and 3-PRPaR Orthoglide at Q0, Q1, Q2, "
                     "unloaded and loaded with delta_t = (0.5, 0.5, 0.5, 0, 0, 0)) and print them "
-                    "beside the published values, with the relative differences and the paper's "
-                    "two conclusions checked.")
+                    "beside the published values, with the relative differences, the paper's two "
+                    "conclusions checked and two diagnostics. With --identify, instead rerun the "
+                    "joint identification of the examples' parameters from the paper's unloaded "
+                    "rows (Tables 1 and 2) and print the fitted values, their intervals, the "
+                    "identifiability diagnostics and the residuals.")
     p.add_argument("--puu", help="3-PUU robot file (default: examples/orthoglide_3puu.yaml)")
     p.add_argument("--prpar", help="3-PRPaR robot file (default: examples/orthoglide_3prpar.yaml)")
-    p.add_argument("--method", choices=("newton", "fixed-point"), default="newton")
-    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
+                   help="equilibrium solver of the loaded mode (default newton)")
+    p.add_argument("--no-diagnostics", action="store_true",
+                   help="skip the matched-force diagnostic at Q2")
+    p.add_argument("--mirror", action="store_true",
+                   help="use the mirror images of the robot files (reflected through y = z): the "
+                        "same Tables 1-2, opposite moments M")
+    p.add_argument("--identify", action="store_true",
+                   help="rerun the identification from the paper's unloaded rows instead")
+    p.add_argument("--start", choices=("guess", "files"), default="guess",
+                   help="with --identify: start from the documented neutral guesses (default) or "
+                        "from the values in the robot files")
+    p.add_argument("--per-robot", action="store_true",
+                   help="with --identify: also fit each table alone with pkmstiff.identify "
+                        "(identifiability of each robot's parameters from its own table; ~25 s)")
+    p.add_argument("--free-offset", action="store_true",
+                   help="with --identify: also fit the foot offset (80 mm in the examples; it is "
+                        "not identifiable from the paper's tables)")
+    p.add_argument("--write", metavar="DIR",
+                   help="with --identify: write the fitted robot files into DIR")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(run=_run)
 
 
-def _run(args, out):
-    from .paper import comparison_json, default_examples, format_report, reproduce
+def _files(args):
+    from .paper import default_examples
 
     files = default_examples() if not (args.puu and args.prpar) else {}
     if args.puu:
         files["3-PUU"] = args.puu
     if args.prpar:
         files["3-PRPaR"] = args.prpar
-    cmp = reproduce(files, method=args.method)
+    return files
+
+
+def _run(args, out):
+    from .paper import (FIT_PARAMETERS, FOOT_OFFSET, comparison_json, format_report,
+                        identify_paper, reproduce)
+
+    files = _files(args)
+    if args.identify:
+        params = FIT_PARAMETERS + ((FOOT_OFFSET,) if args.free_offset else ())
+        fit = identify_paper(files, start=args.start, parameters=params, per_robot=args.per_robot)
+        written = fit.write(args.write) if args.write else {}
+        if args.json:
+            doc = fit.to_dict()
+            doc["files"] = {k: str(v) for k, v in files.items()}
+            doc["written"] = {k: str(v) for k, v in written.items()}
+            json.dump(doc, out, indent=2, allow_nan=False)
+            print(file=out)
+        else:
+            print(fit.summary(), file=out)
+            for robot, path in written.items():
+                print(f"wrote {robot}: {path}", file=out)
+        return 0
+    cmp = reproduce(files, method=args.method, diagnostics=not args.no_diagnostics,
+                    mirror=args.mirror)
     if args.json:
         json.dump(comparison_json(cmp), out, indent=2, allow_nan=False)
         print(file=out)
