@@ -410,11 +410,14 @@ def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) ->
 
 def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *,
                              terms=None) -> np.ndarray:
-    """Smallest eigenvalue (N,) of the chain's energy Hessian with its tool frame held fixed.
+    """Internal stability of a chain at (x, W): positive where the chain's energy Hessian with its
+    tool frame held fixed is positive definite, (N,).
 
     The symmetric part of ``Z^T (K - H) Z`` over the free variables (passive and springs, scaled),
-    Z a basis of the motions that leave the tool frame in place (null space of J); positive for
-    an internally stable equilibrium, +inf where the chain has no such motions.
+    Z an orthonormal basis of the motions that leave the tool frame in place (null space of J),
+    is factorized by Cholesky; the value returned is its smallest pivot relative to its largest
+    diagonal entry (positive exactly when the matrix is positive definite; about its inverse
+    condition number), +inf where the chain has no such motions.
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     J, H = terms or _terms(chain, x, W)
@@ -426,7 +429,9 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
     Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
     H = H * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
-    return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+    from . import _soa
+
+    return _soa.cholesky(np.ascontiguousarray(np.moveaxis(0.5 * (M + np.swapaxes(M, 1, 2)), 0, -1)))[1]
 
 
 def _k_theta(chain, x, spring_stiffness):
