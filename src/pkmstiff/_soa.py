@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cholesky", "cho_solve", "spd_inverse", "matmul", "matmul_nt", "matmul_tn", "matvec",
+__all__ = ["cholesky", "cho_solve", "spd_inverse", "matmul", "matmul_nt", "matmul_tn",
            "matmul_const", "complement_basis"]
 
 
@@ -96,11 +96,6 @@ def matmul_nt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def matmul_tn(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """(k, i, N)^T x (k, j, N) -> (i, j, N)."""
     return _sum0(A[:, :, None] * B[:, None])
-
-
-def matvec(A: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(i, k, N) x (k, N) -> (i, N)."""
-    return _sum0(np.moveaxis(A, 1, 0) * v[:, None])
 
 
 def matmul_const(A: np.ndarray, M: np.ndarray) -> np.ndarray:
