@@ -33,16 +33,6 @@ WRENCH = np.array([100.0, -50.0, 200.0, 2000.0, 0.0, -1000.0])
 
 
 @pytest.fixture(scope="module")
-def puu():
-    return pkmstiff.load(PUU)
-
-
-@pytest.fixture(scope="module")
-def prpar():
-    return pkmstiff.load(PRPAR)
-
-
-@pytest.fixture(scope="module")
 def hexapod():
     return pkmstiff.load(HEXAPOD)
 

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pkmstiff
 from pkmstiff import PkmstiffError
 from pkmstiff.maps import box_grid, index_ratio, plane_grid, stiffness_map
 
@@ -22,16 +21,6 @@ from pkmstiff import plots  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 PUU = ROOT / "examples" / "orthoglide_3puu.yaml"
 PRPAR = ROOT / "examples" / "orthoglide_3prpar.yaml"
-
-
-@pytest.fixture(scope="module")
-def puu():
-    return pkmstiff.load(PUU)
-
-
-@pytest.fixture(scope="module")
-def prpar():
-    return pkmstiff.load(PRPAR)
 
 
 @pytest.fixture(scope="module")

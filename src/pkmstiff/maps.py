@@ -863,21 +863,6 @@ def index_ratio(a: StiffnessMap, b: StiffnessMap, name: str) -> np.ndarray:
 
 
 # == evaluation ====================================================================================
-def _take(posture, idx):
-    """The sub-posture of the flat indices idx. A single posture is evaluated as two copies (the
-    caller keeps the first): a batch of one is where numpy kernels may pick another loop order
-    (``einsum`` drops a length-1 axis and then sums in a different order, which made
-    ``_soa.matmul_nt`` differ at N = 1 before the kernels moved to sequential sums), so this guard
-    keeps maps independent of the chunking whatever the kernels do."""
-    idx = np.asarray(idx, dtype=np.intp)
-    if len(idx) == 1:
-        idx = np.repeat(idx, 2)
-    return dataclasses.replace(
-        posture, position=posture.position[idx], rotation=posture.rotation[idx],
-        variables=tuple(v[idx] for v in posture.variables), residual=posture.residual[idx],
-        reachable=posture.reachable[idx], batch_shape=(len(idx),))
-
-
 def _top_eig(A):
     """Largest eigenvalue (n,) and its unit eigenvector (n, 3) of symmetric (n, 3, 3) matrices, the
     vector's largest component made positive."""
@@ -928,7 +913,7 @@ def _loaded_batch(robot, posture, idx, wrench, options):
     hard point does not fail its neighbours. Returns {flat index: (converged, LoadedResult, row)}."""
     from .loaded import solve_loaded
 
-    sub = _take(posture, idx)
+    sub = posture.select(idx)
     try:
         res = solve_loaded(robot, sub, wrench=wrench, on_unstable="mark", **options)
     except (ConvergenceError, np.linalg.LinAlgError):
@@ -983,7 +968,7 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
             r["loaded_converged"] = np.zeros(n, dtype=bool)
             r["stable"] = np.zeros(n, dtype=bool)
         return r
-    sub = _take(posture, ok)
+    sub = posture.select(ok)
     st = manipulator_stiffness(robot, sub, chunk=len(sub))
     m = len(ok)
     K = st.stiffness[:m]

@@ -35,7 +35,7 @@ import json
 import math
 import re
 import uuid
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -696,7 +696,7 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     if not ok.any():
         return values, status
     if not ok.all():
-        posture = _select(posture, ok)
+        posture = posture.select(ok)
     result = robot.stiffness(posture)
     singular = np.asarray(result.singular, dtype=bool).reshape(-1)
     idx = np.nonzero(ok)[0]
@@ -707,15 +707,6 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
         C = np.asarray(np.ma.getdata(result.compliance_masked())).reshape(-1, 6, 6)[regular]
         values[idx[regular]] = _indices(K, C, wrench, indices)
     return values, status
-
-
-def _select(posture, mask):
-    """The sub-batch of a (flat) posture where ``mask`` holds, without solving the IK again."""
-    m = int(mask.sum())
-    return replace(posture, position=posture.position[mask], rotation=posture.rotation[mask],
-                   variables=tuple(x[mask] for x in posture.variables),
-                   residual=posture.residual[mask], reachable=posture.reachable[mask],
-                   batch_shape=(m,))
 
 
 _DIAGONAL = {"c_tx": 0, "c_ty": 1, "c_tz": 2, "c_rx": 3, "c_ry": 4, "c_rz": 5}
