@@ -3,7 +3,8 @@
 Grid of 1000 postures (10 x 10 x 10 over the cube [-73.65, 126.35]^3 mm), prescribed displacement
 delta_t = (0.5, 0.5, 0.5, 0, 0, 0) (the paper's experiment). Reports the median of repeated runs,
 postures per second, microseconds per posture, the ratio loaded / unloaded, and the iterations used
-by each solver. Run:  python benchmarks/bench_loaded.py [--repeat 5]
+by each solver, for each compute backend (numba kernels, pure numpy) in the same run. Run:
+python benchmarks/bench_loaded.py [--repeat 5]
 """
 
 import argparse
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 import pkmstiff
+from pkmstiff import _kernels
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,19 +40,27 @@ def main():
     N = len(grid)
     dt = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
     t_ik, posture = median_time(lambda: robot.posture(grid), args.repeat)
-    t_un, _ = median_time(lambda: robot.stiffness(posture), args.repeat)
-    rows = [("inverse kinematics", t_ik, None), ("unloaded stiffness (eq. 9)", t_un, None)]
-    for method in ("newton", "fixed-point"):
-        t, res = median_time(lambda: robot.loaded(posture, displacement=dt, method=method),
-                             args.repeat)
-        its = np.concatenate([c.iterations for c in res.chains])
-        rows.append((f"loaded, {method} (eq. 11 + eq. 21)", t, its))
+    backends = ["numba", "numpy"] if _kernels._numba_available() else ["numpy"]
+    rows = [("inverse kinematics", t_ik, None, None)]
+    for backend in backends:
+        with _kernels.backend(backend):
+            few = posture.select(np.arange(3))
+            robot.stiffness(few)  # compile / load the kernels first
+            robot.loaded(few, displacement=dt)
+            t_un, _ = median_time(lambda: robot.stiffness(posture), args.repeat)
+            rows.append((f"unloaded stiffness (eq. 9) [{backend}]", t_un, None, t_un))
+            for method in ("newton", "fixed-point"):
+                t, res = median_time(lambda: robot.loaded(posture, displacement=dt, method=method),
+                                     args.repeat)
+                its = np.concatenate([c.iterations for c in res.chains])
+                rows.append((f"loaded, {method} (eq. 11 + 21) [{backend}]", t, its, t_un))
     print(f"machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"numpy {np.__version__}; {N} postures, median of {args.repeat}")
-    print(f"{'step':40s} {'postures/s':>12s} {'us/posture':>11s} {'x unloaded':>11s}  iterations")
-    for name, t, its in rows:
+    print(f"{'step':46s} {'postures/s':>12s} {'us/posture':>11s} {'x unloaded':>11s}  iterations")
+    for name, t, its, t_ref in rows:
         it = "" if its is None else f"median {np.median(its):.0f}, max {its.max()}"
-        print(f"{name:40s} {N / t:12.0f} {t / N * 1e6:11.1f} {t / t_un:11.1f}  {it}")
+        ratio = "" if t_ref is None else f"{t / t_ref:.1f}"
+        print(f"{name:46s} {N / t:12.0f} {t / N * 1e6:11.1f} {ratio:>11s}  {it}")
 
 
 if __name__ == "__main__":

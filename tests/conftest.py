@@ -19,3 +19,19 @@ def puu():
 def prpar():
     """The 3-PRPaR Orthoglide example."""
     return pkmstiff.load(EXAMPLES / "orthoglide_3prpar.yaml")
+
+
+def _available_backends():
+    from pkmstiff import _kernels
+
+    return ["numba", "numpy"] if _kernels._numba_available() else ["numpy"]
+
+
+@pytest.fixture(params=_available_backends())
+def every_backend(request):
+    """Run a test on each compute backend (numba kernels and the pure-numpy path). Test modules
+    that import it under an autouse fixture run all their tests on both."""
+    from pkmstiff import _kernels
+
+    with _kernels.backend(request.param):
+        yield request.param

@@ -18,6 +18,13 @@ from pkmstiff import cli
 from helpers import (EXAMPLES, assert_stiffness_close, gosselin_stiffness, rotation_log,
                      ups_geometry)
 
+
+@pytest.fixture(autouse=True)
+def _on_every_backend(every_backend):
+    """Every test of this module runs on the numba kernels and on the pure-numpy path."""
+
+
+
 ORTHOGLIDE = EXAMPLES / "orthoglide_3puu.yaml"
 HEXAPOD = EXAMPLES / "gough_stewart_6ups.yaml"
 ARM = EXAMPLES / "serial_arm.yaml"

@@ -17,6 +17,13 @@ from pkmstiff.loaded import InstabilityError, chain_loaded_stiffness
 from pkmstiff.model import ChainBuilder, Robot
 from pkmstiff.transforms import elementary, matrix_from_rotvec, rotvec_from_matrix
 
+
+@pytest.fixture(autouse=True)
+def _on_every_backend(every_backend):
+    """Every test of this module runs on the numba kernels and on the pure-numpy path."""
+
+
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 Q_POINTS = {"Q0": [0.0, 0.0, 0.0], "Q1": [-73.65] * 3, "Q2": [126.35] * 3}
 PAPER_DT = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])

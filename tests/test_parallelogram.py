@@ -25,6 +25,13 @@ from pkmstiff.robotfile import robot_from_dict
 
 from helpers import EXAMPLES, fk_reference
 
+
+@pytest.fixture(autouse=True)
+def _on_every_backend(every_backend):
+    """Every test of this module runs on the numba kernels and on the pure-numpy path."""
+
+
+
 E, G = 70000.0, 26000.0
 L_BAR, WIDTH = 310.25, 60.0
 PRPAR = EXAMPLES / "orthoglide_3prpar.yaml"

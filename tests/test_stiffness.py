@@ -31,6 +31,13 @@ from helpers import (EXAMPLES, HYPOTHESIS, angle_between_lines, assert_stiffness
                      random_rotation, random_spring_stiffness, rigid, scaled_stiffness,
                      spanning_chains, ups_geometry, with_frames)
 
+
+@pytest.fixture(autouse=True)
+def _on_every_backend(every_backend):
+    """Every test of this module runs on the numba kernels and on the pure-numpy path."""
+
+
+
 HEXAPOD = EXAMPLES / "gough_stewart_6ups.yaml"
 ORTHOGLIDE = EXAMPLES / "orthoglide_3puu.yaml"
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .errors import ConvergenceError, SingularStiffnessError
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
@@ -325,6 +326,20 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     sc_all = _Scaled(chain, length_scale, spring_stiffness)
     N = len(x)
     W = np.zeros((N, 6)) if wrench0 is None else np.array(wrench0, dtype=float)
+    if method == "newton" and _kernels.use_numba():
+        out = _kernels.newton_equilibrium(chain, sc_all, x, W, target_position, target_rotation,
+                                          tol, max_iter, min_iter)
+        redo = np.nonzero(out[-1])[0]
+        if len(redo):  # exactly singular Newton matrices: numpy's least-squares fallback
+            with _kernels.backend("numpy"):
+                sub = chain_equilibrium(chain, x[redo], target_position[redo],
+                                        target_rotation[redo], length_scale, wrench0=W[redo],
+                                        method=method, tol=tol, max_iter=max_iter,
+                                        spring_stiffness=_rows(spring_stiffness, redo),
+                                        min_iter=min_iter)
+            for full, part in zip(out, sub):
+                full[redo] = part
+        return out[:5]
     iterations = np.zeros(N, dtype=int)
     residual = np.full(N, np.inf)
     converged = np.zeros(N, dtype=bool)
@@ -369,6 +384,8 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
+    if terms is None and _kernels.use_numba():
+        return _loaded_terms_numba(chain, sc, x, W, length_scale, spring_stiffness)[0]
     J, H = terms or _terms(chain, x, W)
     col, D = sc.col, sc.D
     th, qp = chain.theta, chain.passive
@@ -391,6 +408,27 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     rhs[:, :6] = np.eye(6)
     Ks = _solve(B, rhs)[:, :6]
     return Ks * np.outer(D, D)
+
+
+def _rows(a, idx):
+    """Rows idx of a per-posture array (None and batches of one broadcast as they are)."""
+    if a is None:
+        return None
+    a = np.asarray(a)
+    return a if a.ndim < 3 or len(a) == 1 else a[idx]
+
+
+def _loaded_terms_numba(chain, sc, x, W, length_scale, spring_stiffness):
+    """Eq. (21) stiffness and internal stability by the compiled kernel; postures where one of
+    its matrices is exactly singular are redone by the numpy path (least squares)."""
+    K, internal, fail = _kernels.loaded_stiffness(chain, sc, x, W)
+    redo = np.nonzero(fail)[0]
+    if len(redo):
+        Kt = _rows(spring_stiffness, redo)
+        with _kernels.backend("numpy"):
+            K[redo] = chain_loaded_stiffness(chain, x[redo], W[redo], length_scale, Kt)
+            internal[redo] = chain_internal_stability(chain, x[redo], W[redo], length_scale, Kt)
+    return K, internal
 
 
 def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
@@ -488,9 +526,14 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
     L = robot.length_scale
     chains, internal = [], []
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
-        terms = _terms(chain, x, W)
-        K = chain_loaded_stiffness(chain, x, W, L, Kt, terms=terms)
-        internal.append(chain_internal_stability(chain, x, W, L, Kt, terms=terms))
+        if _kernels.use_numba():
+            sc = _Scaled(chain, L, _k_theta(chain, x, Kt))
+            K, lam_internal = _loaded_terms_numba(chain, sc, x, W, L, Kt)
+        else:
+            terms = _terms(chain, x, W)
+            K = chain_loaded_stiffness(chain, x, W, L, Kt, terms=terms)
+            lam_internal = chain_internal_stability(chain, x, W, L, Kt, terms=terms)
+        internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K = sum(c.stiffness for c in chains)
     W = sum(c.wrench for c in chains)

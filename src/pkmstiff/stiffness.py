@@ -24,6 +24,7 @@ import numpy as np
 from .errors import ChainRigidityError, SingularStiffnessError
 from .kinematics import jacobian, jacobian_t
 from .transforms import AXES
+from ._kernels import use_numba
 
 __all__ = [
     "ChainStiffness",
@@ -347,8 +348,6 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
             f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
             "the reachable ones before computing stiffness: posture.select(posture.reachable)",
             indices=np.nonzero(~posture.reachable)[0])
-    from . import _soa
-
     L = robot.length_scale
     scale = _twist_scale(L)
     outer = np.outer(scale, scale)
@@ -360,30 +359,17 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     compliance = np.zeros((N, 6, 6))
     rank = np.full(N, 6, dtype=int)
     unconstrained = {}
+    fast_chunk = _fast_chunk_numba if use_numba() else _fast_chunk_numpy
     for start in range(0, N, chunk):
         sl = slice(start, min(N, start + chunk))
-        n = sl.stop - sl.start
-        Ks_sum = np.zeros((6, 6, n))
-        slow = np.zeros(n, dtype=bool)
-        fast = []
-        for c, x in zip(robot.chains, posture.variables):
-            Ks, ok = chain_stiffness_fast(c, np.ascontiguousarray(x[sl].T), L)
-            fast.append(Ks)
-            slow |= ~ok
-            Ks_sum += Ks
-        Lk, ratio = _soa.cholesky(Ks_sum)
-        slow |= ~(ratio > FAST_PIVOT_TOL)
-        C_fast = _soa.spd_inverse(Lk)
-        for i, Ks in enumerate(fast):
-            K_chain[i, sl] = np.moveaxis(Ks, -1, 0) * outer
+        slow = fast_chunk(robot, [x[sl] for x in posture.variables], K_chain, sl, K[sl],
+                          compliance[sl])
+        for i in range(n_chain):
             passive_rank[i, sl] = len(robot.chains[i].passive)
-        K[sl] = np.moveaxis(Ks_sum, -1, 0) * outer
-        compliance[sl] = np.moveaxis(C_fast, -1, 0) / outer
         if slow.any():
             idx = np.arange(sl.start, sl.stop)[slow]
             _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank,
                     unconstrained)
-    K = 0.5 * (K + np.swapaxes(K, 1, 2))
     singular = rank < 6
     compliance[singular] = 0.0
     chains = tuple(ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
@@ -398,6 +384,51 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )
+
+
+def _fast_chunk_numpy(robot, xs, K_chain, sl, K, C):
+    """Fast path on the numpy backend for the chunk sl (chain variables xs, (n, n_vars) each):
+    writes the chain stiffnesses K_chain[:, sl] (K_chain (n_chain, N, 6, 6)), their sum K and its
+    inverse C (n, 6, 6), all exactly symmetric, and returns the postures that need the robust path
+    (n,) bool."""
+    from . import _soa
+
+    L = robot.length_scale
+    n = len(xs[0])
+    Ks_sum = np.zeros((6, 6, n))
+    slow = np.zeros(n, dtype=bool)
+    fast = []
+    for c, x in zip(robot.chains, xs):
+        Ks, ok = chain_stiffness_fast(c, np.ascontiguousarray(x.T), L)
+        fast.append(Ks)
+        slow |= ~ok
+        Ks_sum += Ks
+    Lk, ratio = _soa.cholesky(Ks_sum)
+    slow |= ~(ratio > FAST_PIVOT_TOL)
+    C_fast = _soa.spd_inverse(Lk)
+    outer = np.outer(_twist_scale(L), _twist_scale(L))
+    K_chain[:, sl] = np.moveaxis(np.array(fast), -1, 1) * outer
+    Ks = np.moveaxis(Ks_sum, -1, 0)
+    K[:] = 0.5 * (Ks + np.swapaxes(Ks, 1, 2)) * outer
+    C[:] = np.moveaxis(C_fast, -1, 0) / outer
+    return slow
+
+
+def _fast_chunk_numba(robot, xs, K_chain, sl, K, C):
+    """:func:`_fast_chunk_numpy` by the compiled kernels."""
+    from . import _kernels
+
+    L = robot.length_scale
+    n = len(xs[0])
+    slow = np.zeros(n, dtype=bool)
+    for i, (c, x) in enumerate(zip(robot.chains, xs)):
+        Cs = None
+        if c.posture_dependent:
+            col = np.where(c.var_prismatic, 1.0, 1.0 / L)[c.theta]
+            Cs = c.spring_matrices(x)[1] / np.outer(col, col)
+        slow |= ~_kernels.chain_stiffness(c, x, L, Cs, out=K_chain[i, sl])
+    slow |= ~(_kernels.sum_and_invert(K_chain, sl.start, L, K, C) > FAST_PIVOT_TOL)
+    return slow
 
 
 def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):

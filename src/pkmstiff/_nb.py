@@ -1,0 +1,939 @@
+"""Compiled per-posture kernels (numba) of the hot paths; imported only through :mod:`pkmstiff._kernels`.
+
+Every kernel loops over the postures of a batch and computes each posture on its own, with
+fixed-size scratch arrays, so that results do not depend on the batch size or composition (chunked
+and unchunked evaluations agree bit for bit, like the numpy path). The algorithms are the ones of
+the numpy path (:mod:`pkmstiff._soa`, :func:`pkmstiff.stiffness.chain_stiffness_fast`,
+:mod:`pkmstiff.loaded`); only the loop order differs, so the two backends agree to round-off, not
+bit for bit.
+
+Chain description (from :func:`pkmstiff._kernels.pack`): ``axes`` (n_ops,) elementary op axes
+(0-2 translation, 3-5 rotation about local x, y, z), ``consts`` (n_ops + 1, 4, 4) the constant
+transforms C_0..C_n, ``moves`` (n_ops + 1,) whether C_k is not the identity, and the incidence
+matrix as triplets ``top, tvar, tcoef`` (op, variable, coefficient). Scalings: ``col`` (n_vars,)
+1 for lengths and 1/L for angles, ``D`` (6,) the twist scale (1, 1, 1, L, L, L).
+"""
+
+from __future__ import annotations
+
+from math import sqrt, atan2
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+#: smallest pivot of :func:`_pivot_rows` (relative) for the null-space forms of the loaded mode
+PIVOT_TOL = 1e-10
+#: helpers called once or more per posture: inlined, so no argument marshalling per call
+_inline = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+# -- kinematics ------------------------------------------------------------------------------------
+
+@_inline
+def _forward(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, n, org, ax, R, p):
+    """Forward pass at posture n with variables x (n_vars,): op values s = P x (n_ops, scratch);
+    the cosines and sines of the rotation ops' values are read from CS, SN (n_ops, N), computed for
+    the whole batch by numpy's vectorized functions (much faster than scalar calls):
+    tool rotation R (3, 3), position p (3,), and each op's frame origin org (n_ops, 3) and world
+    axis ax (n_ops, 3). The frame is kept in scalars (registers) along the chain."""
+    for k in range(axes.shape[0]):
+        s[k] = 0.0
+    for t in range(top.shape[0]):
+        s[top[t]] += tcoef[t] * x[tvar[t]]
+    C = consts[0]
+    r00, r01, r02 = C[0, 0], C[0, 1], C[0, 2]
+    r10, r11, r12 = C[1, 0], C[1, 1], C[1, 2]
+    r20, r21, r22 = C[2, 0], C[2, 1], C[2, 2]
+    p0, p1, p2 = C[0, 3], C[1, 3], C[2, 3]
+    for k in range(axes.shape[0]):
+        a = axes[k]
+        org[k, 0], org[k, 1], org[k, 2] = p0, p1, p2
+        if a % 3 == 0:
+            ax[k, 0], ax[k, 1], ax[k, 2] = r00, r10, r20
+        elif a % 3 == 1:
+            ax[k, 0], ax[k, 1], ax[k, 2] = r01, r11, r21
+        else:
+            ax[k, 0], ax[k, 1], ax[k, 2] = r02, r12, r22
+        v = s[k]
+        if v != 0.0:
+            if a < 3:
+                p0 += ax[k, 0] * v
+                p1 += ax[k, 1] * v
+                p2 += ax[k, 2] * v
+            else:
+                c, si = CS[k, n], SN[k, n]
+                if a == 3:    # columns 1, 2
+                    r01, r02 = c * r01 + si * r02, c * r02 - si * r01
+                    r11, r12 = c * r11 + si * r12, c * r12 - si * r11
+                    r21, r22 = c * r21 + si * r22, c * r22 - si * r21
+                elif a == 4:  # columns 2, 0
+                    r02, r00 = c * r02 + si * r00, c * r00 - si * r02
+                    r12, r10 = c * r12 + si * r10, c * r10 - si * r12
+                    r22, r20 = c * r22 + si * r20, c * r20 - si * r22
+                else:         # columns 0, 1
+                    r00, r01 = c * r00 + si * r01, c * r01 - si * r00
+                    r10, r11 = c * r10 + si * r11, c * r11 - si * r10
+                    r20, r21 = c * r20 + si * r21, c * r21 - si * r20
+        if moves[k + 1]:
+            C = consts[k + 1]
+            p0 += r00 * C[0, 3] + r01 * C[1, 3] + r02 * C[2, 3]
+            p1 += r10 * C[0, 3] + r11 * C[1, 3] + r12 * C[2, 3]
+            p2 += r20 * C[0, 3] + r21 * C[1, 3] + r22 * C[2, 3]
+            r00, r01, r02 = (r00 * C[0, 0] + r01 * C[1, 0] + r02 * C[2, 0],
+                             r00 * C[0, 1] + r01 * C[1, 1] + r02 * C[2, 1],
+                             r00 * C[0, 2] + r01 * C[1, 2] + r02 * C[2, 2])
+            r10, r11, r12 = (r10 * C[0, 0] + r11 * C[1, 0] + r12 * C[2, 0],
+                             r10 * C[0, 1] + r11 * C[1, 1] + r12 * C[2, 1],
+                             r10 * C[0, 2] + r11 * C[1, 2] + r12 * C[2, 2])
+            r20, r21, r22 = (r20 * C[0, 0] + r21 * C[1, 0] + r22 * C[2, 0],
+                             r20 * C[0, 1] + r21 * C[1, 1] + r22 * C[2, 1],
+                             r20 * C[0, 2] + r21 * C[1, 2] + r22 * C[2, 2])
+    R[0, 0], R[0, 1], R[0, 2] = r00, r01, r02
+    R[1, 0], R[1, 1], R[1, 2] = r10, r11, r12
+    R[2, 0], R[2, 1], R[2, 2] = r20, r21, r22
+    p[0], p[1], p[2] = p0, p1, p2
+
+
+@_inline
+def _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, n, org, ax, R, p, Jops, Jv):
+    """Forward pass plus the op Jacobian Jops (n_ops, 6) and the variable Jacobian Jv (n_vars, 6),
+    one twist per row (world frame, tool point): :func:`pkmstiff.kinematics.jacobian_t` at one
+    posture, transposed."""
+    _forward(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, n, org, ax, R, p)
+    p0, p1, p2 = p[0], p[1], p[2]
+    for k in range(axes.shape[0]):
+        a0, a1, a2 = ax[k, 0], ax[k, 1], ax[k, 2]
+        if axes[k] < 3:
+            Jops[k, 0], Jops[k, 1], Jops[k, 2] = a0, a1, a2
+            Jops[k, 3], Jops[k, 4], Jops[k, 5] = 0.0, 0.0, 0.0
+        else:
+            r0, r1, r2 = p0 - org[k, 0], p1 - org[k, 1], p2 - org[k, 2]
+            Jops[k, 0] = a1 * r2 - a2 * r1
+            Jops[k, 1] = a2 * r0 - a0 * r2
+            Jops[k, 2] = a0 * r1 - a1 * r0
+            Jops[k, 3], Jops[k, 4], Jops[k, 5] = a0, a1, a2
+    Jv[:, :] = 0.0
+    for t in range(top.shape[0]):
+        v, k, c = tvar[t], top[t], tcoef[t]
+        for i in range(6):
+            Jv[v, i] += c * Jops[k, i]
+
+
+@_inline
+def _rotvec(M, out):
+    """Rotation vector of a rotation matrix M (3, 3) into out[3:6] (angles up to pi; near pi by
+    the quaternion of the largest diagonal)."""
+    v0 = 0.5 * (M[2, 1] - M[1, 2])
+    v1 = 0.5 * (M[0, 2] - M[2, 0])
+    v2 = 0.5 * (M[1, 0] - M[0, 1])
+    s = sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    if c > -1.0 + 5e-7:
+        angle = atan2(s, c)
+        f = 1.0 + angle * angle / 6.0 if s < 1e-8 else angle / s
+        out[3], out[4], out[5] = v0 * f, v1 * f, v2 * f
+        return
+    # near pi: axis from the symmetric part, sign from the skew part
+    k = 0
+    if M[1, 1] > M[k, k]:
+        k = 1
+    if M[2, 2] > M[k, k]:
+        k = 2
+    i, j = (k + 1) % 3, (k + 2) % 3
+    w = sqrt(max(1.0 + M[k, k] - M[i, i] - M[j, j], 0.0))
+    a = np.zeros(3)
+    a[k] = 0.5 * w
+    a[i] = 0.5 * (M[i, k] + M[k, i]) / w
+    a[j] = 0.5 * (M[j, k] + M[k, j]) / w
+    skew = np.array([v0, v1, v2])
+    if a[0] * skew[0] + a[1] * skew[1] + a[2] * skew[2] < 0.0:
+        a = -a
+    n = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    angle = atan2(s, c)
+    for m in range(3):
+        out[3 + m] = a[m] / n * angle
+
+
+# -- small dense linear algebra (one matrix) -------------------------------------------------------
+
+@_inline
+def _cholesky(A, L, reference):
+    """A = L L^T for symmetric A (k, k); returns the smallest pivot^2 over max(max diag, reference)
+    (<= 0 where A is not positive definite). Failed pivots are replaced by 1 (garbage L)."""
+    k = A.shape[0]
+    top = reference
+    for j in range(k):
+        if A[j, j] > top:
+            top = A[j, j]
+    if not top > 0.0:
+        top = 1.0
+    ratio = np.inf
+    L[:, :] = 0.0
+    for j in range(k):
+        d = A[j, j]
+        for m in range(j):
+            d -= L[j, m] * L[j, m]
+        if d / top < ratio or d != d:
+            ratio = d / top
+        root = sqrt(d) if d > 0.0 else 1.0
+        L[j, j] = root
+        for i in range(j + 1, k):
+            off = A[i, j]
+            for m in range(j):
+                off -= L[i, m] * L[j, m]
+            L[i, j] = off / root
+    return ratio
+
+
+@_inline
+def _spd_inverse(L, X, Y):
+    """X = (L L^T)^-1 (k, k), symmetric, from the lower triangular L: X = L^-T L^-1 with
+    M = L^-1 by forward substitution (scratch Y (k,): the reciprocal diagonal)."""
+    k = L.shape[0]
+    for i in range(k):
+        Y[i] = 1.0 / L[i, i]
+    # X's lower triangle holds M = L^-1 first
+    for c in range(k):
+        X[c, c] = Y[c]
+        for i in range(c + 1, k):
+            acc = 0.0
+            for m in range(c, i):
+                acc -= L[i, m] * X[m, c]
+            X[i, c] = acc * Y[i]
+    # X = M^T M, lower triangle row by row from the top (entries of M already used are kept)
+    for i in range(k):
+        for j in range(i + 1):
+            acc = 0.0
+            for m in range(i, k):
+                acc += X[m, i] * X[m, j]
+            X[j, i] = acc  # upper triangle first: M's entries below the diagonal still needed
+    for i in range(k):
+        for j in range(i):
+            X[i, j] = X[j, i]
+
+
+@_inline
+def _complement(A, Q, V, beta, d):
+    """Orthonormal basis Q (m, m - n) of the complement of the column space of A (m, n), n < m,
+    by Householder QR (A is overwritten; scratch V (n, m), beta (n,), d (m - n,)). Returns the
+    smallest |R_kk| / max(|column k|, 1)."""
+    m, n = A.shape
+    ratio = np.inf
+    V[:, :] = 0.0
+    for k in range(n):
+        norm = 0.0
+        for i in range(m):
+            norm += A[i, k] * A[i, k]
+        norm = max(sqrt(norm), 1.0)
+        nx = 0.0
+        for i in range(k, m):
+            nx += A[i, k] * A[i, k]
+        nx = sqrt(nx)
+        if nx / norm < ratio:
+            ratio = nx / norm
+        alpha = -nx if A[k, k] >= 0.0 else nx
+        vv = 0.0
+        for i in range(k, m):
+            V[k, i] = A[i, k]
+        V[k, k] -= alpha
+        for i in range(k, m):
+            vv += V[k, i] * V[k, i]
+        beta[k] = 2.0 / vv if vv > 0.0 else 0.0
+        for j in range(k + 1, n):
+            dot = 0.0
+            for i in range(k, m):
+                dot += V[k, i] * A[i, j]
+            dot *= beta[k]
+            for i in range(k, m):
+                A[i, j] -= V[k, i] * dot
+    Q[:, :] = 0.0
+    for j in range(m - n):
+        Q[n + j, j] = 1.0
+    for k in range(n - 1, -1, -1):
+        d[:] = 0.0               # d = beta v_k^T Q[k:], row by row (independent accumulators)
+        for i in range(k, m):
+            vi = V[k, i]
+            for j in range(m - n):
+                d[j] += vi * Q[i, j]
+        for i in range(k, m):
+            vi = V[k, i] * beta[k]
+            for j in range(m - n):
+                Q[i, j] -= vi * d[j]
+    return ratio
+
+
+@_inline
+def _lu_solve(M, B, prow):
+    """Solve M Z = B in place (B (k, r) becomes Z) by Gaussian elimination with partial pivoting;
+    M (k, k) is destroyed, prow (k,) scratch. Returns False if a pivot is exactly zero (B is then
+    undefined; the callers leave such rare postures to the numpy path's least squares)."""
+    k = M.shape[0]
+    r = B.shape[1]
+    for c in range(k):
+        piv, big = c, abs(M[c, c])
+        for i in range(c + 1, k):
+            if abs(M[i, c]) > big:
+                piv, big = i, abs(M[i, c])
+        if big == 0.0 or big != big:
+            return False
+        if piv != c:
+            for j in range(k):
+                M[c, j], M[piv, j] = M[piv, j], M[c, j]
+            for j in range(r):
+                B[c, j], B[piv, j] = B[piv, j], B[c, j]
+        inv = 1.0 / M[c, c]
+        n = k - c - 1
+        for j in range(n):      # the pivot row in a separate array: the row updates vectorize
+            prow[j] = M[c, c + 1 + j]
+        for i in range(c + 1, k):
+            f = M[i, c] * inv
+            if f != 0.0:
+                Mi = M[i, c + 1:]
+                for j in range(n):
+                    Mi[j] -= f * prow[j]
+                for j in range(r):
+                    B[i, j] -= f * B[c, j]
+    for i in range(k - 1, -1, -1):   # column-oriented back substitution
+        inv = 1.0 / M[i, i]
+        for j in range(r):
+            B[i, j] *= inv
+        for m in range(i):
+            f = M[m, i]
+            if f != 0.0:
+                for j in range(r):
+                    B[m, j] -= f * B[i, j]
+    return True
+
+
+# -- unloaded stiffness (eq. 9) --------------------------------------------------------------------
+
+@_jit
+def chain_stiffness(axes, consts, moves, top, tvar, tcoef, theta, passive, col, D, Lc, li, lj, X,
+                    CS, SN, pivot_tol, K_out, ok_out):
+    """Chain stiffness by null-space elimination of the bordered system, per posture (scaled
+    coordinates): K = N (N^T A A^T N)^-1 N^T with A = J_theta chol(K_theta^-1) and N a basis of the
+    complement of range J_q. As :func:`pkmstiff.stiffness.chain_stiffness_fast`.
+
+    Lc : (1 or N, m, m) Cholesky factor of the scaled spring compliance with its rows multiplied by
+    the spring variables' col (so that J_theta unscaled in the columns can be used), nonzero at
+    (li, lj) only (the block structure of the springs); X : (N, n_vars) chain
+    variables; CS, SN : (n_ops, N) cosines and sines of the op values
+    (:func:`pkmstiff._kernels.op_trig`); K_out : (N, 6, 6) chain stiffness, unscaled (world frame,
+    tool point); ok_out : (N,) bool, False where a pivot is small (robust path needed).
+    """
+    N = X.shape[0]
+    n_ops, nv = axes.shape[0], col.shape[0]
+    nth, nq = theta.shape[0], passive.shape[0]
+    m = 6 - nq
+    s = np.empty(n_ops)
+    org = np.empty((n_ops, 3))
+    ax = np.empty((n_ops, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Jops = np.empty((n_ops, 6))
+    Jv = np.empty((nv, 6))
+    A = np.empty((nth, 6))      # (J_theta chol(C_theta))^T
+    Jq = np.empty((6, max(nq, 1)))
+    if nq >= 6:
+        for n in range(N):
+            K_out[n] = 0.0
+            ok_out[n] = False
+        return
+    Q = np.empty((6, m))
+    permq = np.empty(6, dtype=np.int64)
+    Gq = np.empty((max(nq, 1), m))
+    Y = np.empty(6)
+    B = np.empty((m, nth))
+    Wm = np.empty((m, m))
+    Lw = np.empty((m, m))
+    Wi = np.empty((m, m))
+    QW = np.empty((6, m))
+    for n in range(N):
+        _jacobian(axes, consts, moves, top, tvar, tcoef, X[n], s, CS, SN, n, org, ax, R, p, Jops, Jv)
+        L = Lc[0] if Lc.shape[0] == 1 else Lc[n]
+        for i in range(nq):
+            v = passive[i]
+            for r in range(6):
+                Jq[r, i] = Jv[v, r] * D[r] * col[v]
+        A[:, :] = 0.0
+        for t in range(li.shape[0]):
+            i, j = li[t], lj[t]
+            lij = L[i, j]
+            v = theta[i]
+            for r in range(6):
+                A[j, r] += lij * Jv[v, r]
+        trace = 0.0
+        for j in range(nth):
+            for r in range(6):
+                A[j, r] *= D[r]
+                trace += A[j, r] * A[j, r]
+        if nq == 0:
+            ratio_q = np.inf
+            for i in range(6):
+                for j in range(6):
+                    Q[i, j] = 1.0 if i == j else 0.0
+            for i in range(6):
+                for j in range(nth):
+                    B[i, j] = A[j, i]
+            trace = 0.0  # compared with the largest diagonal only, as the numpy path
+        else:
+            # a basis of the constraint wrenches (the complement of range J_q, not orthonormal:
+            # K does not depend on the basis) from Gaussian elimination of J_q
+            ratio_q = _pivot_rows(Jq, permq)
+            _null_coefficients(Jq, Gq)
+            Q[:, :] = 0.0
+            qn = 0.0
+            for a in range(m):
+                Q[permq[nq + a], a] = 1.0
+                col2 = 1.0
+                for i in range(nq):
+                    Q[permq[i], a] = Gq[i, a]
+                    col2 += Gq[i, a] * Gq[i, a]
+                qn = max(qn, col2)
+            trace *= qn
+            for i in range(m):
+                for j in range(nth):
+                    acc = 0.0
+                    for r in range(6):
+                        acc += Q[r, i] * A[j, r]
+                    B[i, j] = acc
+        for i in range(m):
+            for j in range(i + 1):
+                acc = 0.0
+                for c in range(nth):
+                    acc += B[i, c] * B[j, c]
+                Wm[i, j] = acc
+                Wm[j, i] = acc
+        ratio = _cholesky(Wm, Lw, trace)
+        _spd_inverse(Lw, Wi, Y)
+        for r in range(6):
+            for j in range(m):
+                acc = 0.0
+                for c in range(m):
+                    acc += Q[r, c] * Wi[c, j]
+                QW[r, j] = acc
+        finite = True
+        for r in range(6):
+            for c in range(r + 1):
+                acc = 0.0
+                for j in range(m):
+                    acc += QW[r, j] * Q[c, j]
+                acc *= D[r] * D[c]
+                K_out[n, r, c] = acc
+                K_out[n, c, r] = acc
+                if not np.isfinite(acc):
+                    finite = False
+        ok_out[n] = ratio > pivot_tol and ratio_q > 1e-6 and finite
+
+
+@_jit
+def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
+    """K = sum of the chains' stiffness Kc[:, start:start + n] (n_chain, ., 6, 6) (unscaled), its
+    Cholesky pivot ratio in scaled coordinates (twist scale D (6,)) and its inverse C, unscaled:
+    K_out, C_out (n, 6, 6), ratio_out (n,)."""
+    n_chain, N = Kc.shape[0], K_out.shape[0]
+    Ks = np.empty((6, 6))
+    Lk = np.empty((6, 6))
+    Ci = np.empty((6, 6))
+    Y = np.empty(6)
+    Di = 1.0 / D
+    for n in range(N):
+        for i in range(6):
+            for j in range(6):
+                acc = Kc[0, start + n, i, j]
+                for c in range(1, n_chain):
+                    acc += Kc[c, start + n, i, j]
+                K_out[n, i, j] = acc
+                Ks[i, j] = acc * Di[i] * Di[j]
+        ratio_out[n] = _cholesky(Ks, Lk, 0.0)
+        _spd_inverse(Lk, Ci, Y)
+        for i in range(6):
+            for j in range(6):
+                C_out[n, i, j] = Ci[i, j] * Di[i] * Di[j]
+
+
+# -- loaded mode (eq. 11-21) -----------------------------------------------------------------------
+
+@_inline
+def _trig(axes, top, tvar, tcoef, x, s, CS, SN):
+    """Cosines and sines (column 0 of CS, SN) of the rotation ops' values at variables x."""
+    for k in range(axes.shape[0]):
+        s[k] = 0.0
+    for t in range(top.shape[0]):
+        s[top[t]] += tcoef[t] * x[tvar[t]]
+    for k in range(axes.shape[0]):
+        if axes[k] >= 3 and s[k] != 0.0:
+            CS[k, 0] = np.cos(s[k])
+            SN[k, 0] = np.sin(s[k])
+
+
+@_inline
+def _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H):
+    """Load Hessian H (nf, nf) = d(J_f^T W)/dx_f over the free variables (fpos[v]: position of
+    variable v among them, -1 if not free), W = w (6,) fixed in the world frame; op-space form
+    of :func:`pkmstiff.kinematics.load_hessian` (G (n_ops, n_ops), U, Fw (n_ops, 3) scratch)."""
+    n_ops = Jops.shape[0]
+    f0, f1, f2, m0, m1, m2 = w[0], w[1], w[2], w[3], w[4], w[5]
+    for k in range(n_ops):
+        l0, l1, l2 = Jops[k, 0], Jops[k, 1], Jops[k, 2]
+        a0, a1, a2 = Jops[k, 3], Jops[k, 4], Jops[k, 5]
+        U[k, 0] = l1 * f2 - l2 * f1 + a1 * m2 - a2 * m1   # l_k x f + w_k x m
+        U[k, 1] = l2 * f0 - l0 * f2 + a2 * m0 - a0 * m2
+        U[k, 2] = l0 * f1 - l1 * f0 + a0 * m1 - a1 * m0
+        Fw[k, 0] = f1 * a2 - f2 * a1                         # f x w_k
+        Fw[k, 1] = f2 * a0 - f0 * a2
+        Fw[k, 2] = f0 * a1 - f1 * a0
+    for k in range(n_ops):
+        for j in range(n_ops):
+            if j < k:
+                G[k, j] = Jops[j, 3] * U[k, 0] + Jops[j, 4] * U[k, 1] + Jops[j, 5] * U[k, 2]
+            else:
+                G[k, j] = Jops[j, 0] * Fw[k, 0] + Jops[j, 1] * Fw[k, 1] + Jops[j, 2] * Fw[k, 2]
+    H[:, :] = 0.0
+    for t in range(top.shape[0]):
+        a = fpos[tvar[t]]
+        if a < 0:
+            continue
+        for u in range(top.shape[0]):
+            b = fpos[tvar[u]]
+            if b >= 0:
+                H[a, b] += tcoef[t] * tcoef[u] * G[top[t], top[u]]
+
+
+@_jit
+def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D, KfT, Kfs, kref,
+                       X, W, TP, TR, tol, max_iter, min_iter, it_out, res_out, conv_out,
+                       singular_out):
+    """Newton's method for the dual problem of one chain (eq. 11), per posture, in place on the
+    variables X (N, n_vars) and wrenches W (N, 6): as :func:`pkmstiff.loaded.chain_equilibrium`
+    with ``method="newton"``.
+
+    free (nf,) free variables (passive and springs), fpos (n_vars,) their positions (-1: actuated);
+    KfT, Kfs (1 or N, nf, nf) spring stiffness over the free variables, unscaled and transposed,
+    and scaled; kref
+    (1 or N,) largest scaled diagonal; TP (N, 3), TR (N, 3, 3) target tool poses; tol, max_iter,
+    min_iter as there. Outputs it_out (N,) iterations, res_out (N,) final residual, conv_out (N,),
+    singular_out (N,): the Newton matrix was exactly singular (the numpy path, which falls back to
+    least squares, must redo these postures).
+    """
+    N = X.shape[0]
+    n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
+    L = D[3]
+    tol_len = tol * L
+    s = np.empty(n_ops)
+    CS = np.empty((n_ops, 1))
+    SN = np.empty((n_ops, 1))
+    org = np.empty((n_ops, 3))
+    ax = np.empty((n_ops, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Jops = np.empty((n_ops, 6))
+    Jv = np.empty((nv, 6))
+    G = np.empty((n_ops, n_ops))
+    U = np.empty((n_ops, 3))
+    Fw = np.empty((n_ops, 3))
+    H = np.empty((nf, nf))
+    E = np.empty((3, 3))
+    e = np.empty(6)
+    r = np.empty(nf)
+    M = np.empty((nf + 6, nf + 6))
+    z = np.empty((nf + 6, 1))
+    prow = np.empty(nf + 6)
+    nz = max(nf - 6, 1)
+    Jc = np.empty((nf, 6))
+    A = np.empty((nf, nf))
+    perm = np.empty(nf, dtype=np.int64)
+    G6 = np.empty((6, nz))
+    AZ = np.empty((nf, nz))
+    Mr = np.empty((nz, nz))
+    t = np.empty(nf)
+    u = np.empty((nz, 1))
+    dx = np.empty(nf)
+    dW = np.empty(6)
+    cf = np.empty(nf)
+    for f in range(nf):
+        cf[f] = col[free[f]]
+    for n in range(N):
+        x = X[n]
+        w = W[n]
+        Kn = KfT[0] if KfT.shape[0] == 1 else KfT[n]
+        Ksn = Kfs[0] if Kfs.shape[0] == 1 else Kfs[n]
+        kr = kref[0] if kref.shape[0] == 1 else kref[n]
+        conv_out[n] = False
+        singular_out[n] = False
+        for it in range(max_iter + 1):
+            _trig(axes, top, tvar, tcoef, x, s, CS, SN)
+            _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
+            for i in range(3):
+                e[i] = TP[n, i] - p[i]
+                for j in range(3):
+                    E[i, j] = TR[n, i, 0] * R[j, 0] + TR[n, i, 1] * R[j, 1] + TR[n, i, 2] * R[j, 2]
+            _rotvec(E, e)
+            pose = 0.0
+            for i in range(6):
+                e[i] *= D[i]
+                pose += e[i] * e[i]
+            pose = sqrt(pose)
+            stat = 0.0
+            wmax = 0.0
+            for i in range(6):
+                wmax = max(wmax, abs(w[i] / D[i]))
+            for f in range(nf):
+                v = free[f]
+                acc = 0.0
+                for i in range(6):
+                    acc += Jv[v, i] * w[i]
+                r[f] = acc
+            for g in range(nf):      # r -= K x, column by column (KfT = K^T: rows)
+                xg = x[free[g]]
+                if xg != 0.0:
+                    for f in range(nf):
+                        r[f] -= Kn[g, f] * xg
+            for f in range(nf):
+                r[f] *= cf[f]
+                stat += r[f] * r[f]
+            stat = sqrt(stat)
+            tol_force = tol * max(wmax, kr * tol_len)
+            finite = np.isfinite(pose) and np.isfinite(stat)
+            res_out[n] = max(pose, stat) if finite else np.inf
+            it_out[n] = it
+            if finite and pose <= tol_len and stat <= tol_force and it >= min_iter:
+                conv_out[n] = True
+                break
+            if not finite or it == max_iter:
+                break
+            loaded = False
+            for i in range(6):
+                if w[i] != 0.0:
+                    loaded = True
+            if loaded:
+                _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H)
+            else:
+                H[:, :] = 0.0
+            for f in range(nf):
+                v = free[f]
+                for i in range(6):
+                    Jc[f, i] = Jv[v, i] * D[i] * cf[f]
+                for g in range(nf):
+                    A[f, g] = H[f, g] * cf[f] * cf[g] - Ksn[f, g]
+            if nf > 6 and _reduced_newton_step(Jc, A, e, r, perm, G6, AZ, Mr, t, u, dx, dW, prow):
+                for f in range(nf):
+                    x[free[f]] += dx[f] * cf[f]
+                for i in range(6):
+                    w[i] += dW[i] * D[i]
+                continue
+            # the full bordered system (few free variables, or J without 6 good pivots)
+            M[:, :] = 0.0
+            for f in range(nf):
+                v = free[f]
+                for i in range(6):
+                    jfs = Jv[v, i] * D[i] * cf[f]
+                    M[i, f] = jfs
+                    M[6 + f, nf + i] = jfs
+                for g in range(nf):
+                    M[6 + f, g] = A[f, g]
+            for i in range(6):
+                z[i, 0] = e[i]
+            for f in range(nf):
+                z[6 + f, 0] = -r[f]
+            if not _lu_solve(M, z, prow):
+                singular_out[n] = True
+                break
+            for f in range(nf):
+                x[free[f]] += z[f, 0] * cf[f]
+            for i in range(6):
+                w[i] += z[nf + i, 0] * D[i]
+
+
+@_inline
+def _pivot_rows(Jc, perm):
+    """Gaussian elimination with row pivoting of Jc (m, k), m > k, in place: P Jc = [L1; L2] U
+    with L1 (k, k) unit lower triangular (below the diagonal of Jc's first k rows), L2 (m - k, k)
+    (Jc's other rows) and U upper triangular (on and above the diagonal); perm (m,) the row
+    order (the first k: the pivot rows). Returns the smallest |pivot| over the largest entry of
+    Jc (0 where a column is (numerically) dependent on the ones before it)."""
+    m, k = Jc.shape
+    top = 0.0
+    for f in range(m):
+        perm[f] = f
+        for i in range(k):
+            top = max(top, abs(Jc[f, i]))
+    if not top > 0.0:
+        return 0.0
+    ratio = np.inf
+    for c in range(k):
+        piv, big = c, abs(Jc[c, c])
+        for f in range(c + 1, m):
+            if abs(Jc[f, c]) > big:
+                piv, big = f, abs(Jc[f, c])
+        ratio = min(ratio, big / top)
+        if not big > 1e-300:
+            return 0.0
+        if piv != c:
+            for i in range(k):
+                Jc[c, i], Jc[piv, i] = Jc[piv, i], Jc[c, i]
+            perm[c], perm[piv] = perm[piv], perm[c]
+        inv = 1.0 / Jc[c, c]
+        for f in range(c + 1, m):
+            l = Jc[f, c] * inv
+            Jc[f, c] = l
+            for i in range(c + 1, k):
+                Jc[f, i] -= l * Jc[c, i]
+    return ratio
+
+
+@_inline
+def _null_coefficients(Jc, G):
+    """G = -L1^-T L2^T (k, m - k) from :func:`_pivot_rows`: the null space of Jc^T (the
+    complement of Jc's column space) is spanned by the columns of Z = P^T [G; I]."""
+    m, k = Jc.shape
+    for i in range(k - 1, -1, -1):
+        for a in range(m - k):
+            acc = -Jc[k + a, i]
+            for j in range(i + 1, k):
+                acc -= Jc[j, i] * G[j, a]
+            G[i, a] = acc
+
+
+@_inline
+def _reduced_hessian(Jc, S, perm, G, SG, Mz):
+    """Z^T S Z into Mz (nz, nz), nz = nf - 6, for a basis Z of the null space of J = Jc^T
+    (Jc (nf, 6), destroyed) built from 6 pivot variables (:func:`_pivot_rows`,
+    :func:`_null_coefficients`). Not orthonormal, but positive definiteness of Z^T S Z does not
+    depend on the basis. S (nf, nf). Returns False where the pivots fail (use an orthonormal
+    basis then)."""
+    nz = Jc.shape[0] - 6
+    if not _pivot_rows(Jc, perm) > PIVOT_TOL:
+        return False
+    _null_coefficients(Jc, G)
+    # SG = S11 G + S12; Mz = S22 + S21 G + G^T SG
+    for i in range(6):
+        pi = perm[i]
+        for a in range(nz):
+            acc = S[pi, perm[6 + a]]
+            for j in range(6):
+                acc += S[pi, perm[j]] * G[j, a]
+            SG[i, a] = acc
+    for a in range(nz):
+        pa = perm[6 + a]
+        for b in range(nz):
+            acc = S[pa, perm[6 + b]]
+            for i in range(6):
+                acc += S[pa, perm[i]] * G[i, b] + G[i, a] * SG[i, b]
+            Mz[a, b] = acc
+    return True
+
+
+@_inline
+def _reduced_newton_step(Jc, A, e, r, perm, G, AZ, Mr, t, u, dx, dW, prow):
+    """Solve the Newton system  J dx = e,  A dx + J^T dW = -r  (J = Jc^T (6, nf), A (nf, nf)) by
+    the null space of J: dx = dx_p + Z u with J dx_p = e from the 6 pivot variables, the reduced
+    system (Z^T A Z) u = -Z^T (r + A dx_p) (nf - 6 unknowns instead of nf + 6), and dW from the
+    pivot rows of J^T dW = -r - A dx. Jc is destroyed. Returns False where the pivots fail (J
+    without 6 well-conditioned columns, or a singular reduced matrix): solve the full system then.
+    """
+    nf = Jc.shape[0]
+    nz = nf - 6
+    if not _pivot_rows(Jc, perm) > PIVOT_TOL:
+        return False
+    _null_coefficients(Jc, G)
+    # J = U^T [L1^T L2^T] P: e_hat = U^-T e, then the pivot part of dx_p = L1^-T e_hat
+    for i in range(6):
+        acc = e[i]
+        for m in range(i):
+            acc -= Jc[m, i] * dW[m]
+        dW[i] = acc / Jc[i, i]       # dW holds e_hat for now
+    for i in range(5, -1, -1):
+        acc = dW[i]
+        for m in range(i + 1, 6):
+            acc -= Jc[m, i] * dx[perm[m]]
+        dx[perm[i]] = acc
+    for a in range(nz):
+        dx[perm[6 + a]] = 0.0
+    # AZ = A Z (nf, nz); t = r + A dx_p
+    for f in range(nf):
+        for a in range(nz):
+            AZ[f, a] = A[f, perm[6 + a]]
+        acc = r[f]
+        for i in range(6):
+            pi = perm[i]
+            ai = A[f, pi]
+            acc += ai * dx[pi]
+            for a in range(nz):
+                AZ[f, a] += ai * G[i, a]
+        t[f] = acc
+    # Mr = Z^T AZ (nz, nz), u = -Z^T t
+    for a in range(nz):
+        pa = perm[6 + a]
+        for b in range(nz):
+            Mr[a, b] = AZ[pa, b]
+        u[a, 0] = -t[pa]
+    for i in range(6):
+        pi = perm[i]
+        for a in range(nz):
+            g = G[i, a]
+            u[a, 0] -= g * t[pi]
+            for b in range(nz):
+                Mr[a, b] += g * AZ[pi, b]
+    if not _lu_solve(Mr, u, prow):
+        return False
+    # dx = dx_p + Z u
+    for i in range(6):
+        acc = 0.0
+        for a in range(nz):
+            acc += G[i, a] * u[a, 0]
+        dx[perm[i]] += acc
+    for a in range(nz):
+        dx[perm[6 + a]] = u[a, 0]
+    # J^T dW = q = -r - A dx on the pivot rows: L1 U dW = q_1
+    for i in range(6):
+        pi = perm[i]
+        acc = -r[pi]
+        for g in range(nf):
+            acc -= A[pi, g] * dx[g]
+        for m in range(i):
+            acc -= Jc[i, m] * dW[m]
+        dW[i] = acc                  # L1 y = q_1 (unit lower)
+    for i in range(5, -1, -1):
+        acc = dW[i]
+        for m in range(i + 1, 6):
+            acc -= Jc[i, m] * dW[m]
+        dW[i] = acc / Jc[i, i]       # U dW = y
+    return True
+
+
+@_jit
+def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qpos, col, D, Kfs,
+                     X, W, K_out, internal_out, fail_out):
+    """Loaded stiffness K_i^F of one chain by eq. (21) and its internal stability, per posture:
+    as :func:`pkmstiff.loaded.chain_loaded_stiffness` and
+    :func:`pkmstiff.loaded.chain_internal_stability` (the latter with another basis of the
+    motions that keep the tool frame, :func:`_reduced_hessian`: the same sign, another value).
+
+    tpos, qpos : positions of the springs and passive joints among the free variables;
+    Kfs (1 or N, nf, nf) scaled spring stiffness; X (N, n_vars), W (N, 6) the equilibrium.
+    K_out (N, 6, 6) unscaled; internal_out (N,) Cholesky pivot ratio (+inf if nf <= 6);
+    fail_out (N,): a matrix of eq. 21 was exactly singular (the numpy path, which falls back to
+    least squares, must redo these postures).
+    """
+    N = X.shape[0]
+    n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
+    nth, nq = tpos.shape[0], qpos.shape[0]
+    s = np.empty(n_ops)
+    CS = np.empty((n_ops, 1))
+    SN = np.empty((n_ops, 1))
+    org = np.empty((n_ops, 3))
+    ax = np.empty((n_ops, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Jops = np.empty((n_ops, 6))
+    Jv = np.empty((nv, 6))
+    G = np.empty((n_ops, n_ops))
+    U = np.empty((n_ops, 3))
+    Fw = np.empty((n_ops, 3))
+    H = np.empty((nf, nf))
+    Jf = np.empty((nf, 6))            # scaled J over the free variables, one row per variable
+    A = np.empty((nth, nth))
+    kJH = np.empty((nth, 6 + nq))
+    B = np.empty((6 + nq, 6 + nq))
+    rhs = np.empty((6 + nq, 6))
+    prow = np.empty(max(nth, 6 + nq))
+    nz = max(nf - 6, 1)
+    Jc = np.empty((nf, 6))
+    Z = np.empty((nf, nz))
+    V = np.empty((6, nf))
+    beta = np.empty(6)
+    dz = np.empty(nz)
+    T = np.empty((nf, nz))
+    Sf = np.empty((nf, nf))
+    perm = np.empty(nf, dtype=np.int64)
+    G6 = np.empty((6, nz))
+    SG = np.empty((6, nz))
+    Mz = np.empty((nz, nz))
+    Lz = np.empty((nz, nz))
+    cf = np.empty(nf)
+    for f in range(nf):
+        cf[f] = col[free[f]]
+    for n in range(N):
+        x = X[n]
+        w = W[n]
+        Ksn = Kfs[0] if Kfs.shape[0] == 1 else Kfs[n]
+        fail_out[n] = False
+        _trig(axes, top, tvar, tcoef, x, s, CS, SN)
+        _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
+        _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H)
+        for f in range(nf):
+            for g in range(nf):
+                H[f, g] *= cf[f] * cf[g]
+            for i in range(6):
+                Jf[f, i] = Jv[free[f], i] * D[i] * cf[f]
+        # eq. 21: k = (K_theta - H_thth)^-1 applied to [J_theta^T, H_theta_q]
+        for a in range(nth):
+            for b in range(nth):
+                A[a, b] = Ksn[tpos[a], tpos[b]] - H[tpos[a], tpos[b]]
+            for i in range(6):
+                kJH[a, i] = Jf[tpos[a], i]
+            for b in range(nq):
+                kJH[a, 6 + b] = H[tpos[a], qpos[b]]
+        if not _lu_solve(A, kJH, prow):
+            fail_out[n] = True
+            continue
+        B[:, :] = 0.0
+        for a in range(nth):
+            for i in range(6):
+                v = Jf[tpos[a], i]
+                for j in range(6 + nq):
+                    B[i, j] += v * kJH[a, j]
+            for b in range(nq):
+                v = H[qpos[b], tpos[a]]
+                for j in range(6 + nq):
+                    B[6 + b, j] += v * kJH[a, j]
+        for b in range(nq):
+            for i in range(6):
+                B[i, 6 + b] += Jf[qpos[b], i]
+                B[6 + b, i] += Jf[qpos[b], i]
+            for c in range(nq):
+                B[6 + b, 6 + c] += H[qpos[b], qpos[c]]
+        rhs[:, :] = 0.0
+        for i in range(6):
+            rhs[i, i] = 1.0
+        if not _lu_solve(B, rhs, prow):
+            fail_out[n] = True
+            continue
+        for i in range(6):
+            for j in range(6):
+                K_out[n, i, j] = rhs[i, j] * D[i] * D[j]
+        # internal stability: Z^T (K - H) Z over the motions Z that keep the tool frame
+        if nf <= 6:
+            internal_out[n] = np.inf
+            continue
+        for f in range(nf):
+            for g in range(nf):
+                Sf[f, g] = Ksn[f, g] - 0.5 * (H[f, g] + H[g, f])   # sym(K - H)
+            for i in range(6):
+                Jc[f, i] = Jf[f, i]
+        if not _reduced_hessian(Jc, Sf, perm, G6, SG, Mz):
+            # J^T without 6 well-conditioned pivot rows: orthonormal basis of the null space
+            for f in range(nf):
+                for i in range(6):
+                    Jc[f, i] = Jf[f, i]
+            _complement(Jc, Z, V, beta, dz)
+            T[:, :] = 0.0             # T = sym(K - H) Z
+            for f in range(nf):
+                for g in range(nf):
+                    v = Sf[f, g]
+                    for c in range(nz):
+                        T[f, c] += v * Z[g, c]
+            Mz[:, :] = 0.0            # Z^T T
+            for f in range(nf):
+                for a in range(nz):
+                    v = Z[f, a]
+                    for b in range(nz):
+                        Mz[a, b] += v * T[f, b]
+        for a in range(nz):
+            for b in range(a):
+                v = 0.5 * (Mz[a, b] + Mz[b, a])
+                Mz[a, b] = v
+                Mz[b, a] = v
+        internal_out[n] = _cholesky(Mz, Lz, 0.0)

@@ -1,0 +1,255 @@
+"""The compiled (numba) kernels against the pure-numpy path, which is tested against independent
+references elsewhere: same results to round-off, batch-size independence on each backend, the
+hand-over of hard postures, and the backend choice itself."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+
+import pkmstiff
+from helpers import HYPOTHESIS, random_chains, spanning_chains, twist_scale
+from pkmstiff import _kernels, loaded
+from pkmstiff.errors import PkmstiffError
+from pkmstiff.kinematics import forward
+from pkmstiff.loaded import chain_equilibrium, chain_loaded_stiffness
+from pkmstiff.stiffness import chain_stiffness
+from pkmstiff.transforms import rotvec_from_matrix
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+BACKENDS = ["numpy", "numba"]
+needs_numba = pytest.mark.skipif(not _kernels._numba_available(), reason="numba not installed")
+PAPER_DT = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
+
+
+def scaled_error(A, B, L):
+    """max |A - B| over max |B|, both scaled to unit-free coordinates."""
+    D = np.outer(twist_scale(L), twist_scale(L))
+    return np.abs((A - B) / D).max() / np.abs(B / D).max()
+
+
+def grid(n, lo=-73.65, hi=126.35):
+    g = np.linspace(lo, hi, n)
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def on(backend, fn, *args, **kwargs):
+    with _kernels.backend(backend):
+        return fn(*args, **kwargs)
+
+
+# -- unloaded ------------------------------------------------------------------------------------
+@needs_numba
+@pytest.mark.parametrize("name", ["orthoglide_3puu", "orthoglide_3prpar", "gough_stewart_6ups",
+                                  "serial_arm"])
+def test_unloaded_backends_agree_on_the_examples(name):
+    robot = pkmstiff.load(EXAMPLES / f"{name}.yaml")
+    if name.startswith("orthoglide"):
+        points = grid(5)
+    else:  # around the pose of the chains' initial variables
+        points = _home_posture(robot).position + np.random.default_rng(0).uniform(-5, 5, (20, 3))
+    posture = robot.posture(points, on_unreachable="mark")
+    posture = posture.select(posture.reachable)
+    assert len(posture) >= 10
+    a = on("numpy", robot.stiffness, posture)
+    b = on("numba", robot.stiffness, posture)
+    L = robot.length_scale
+    assert np.array_equal(a.rank, b.rank)
+    assert scaled_error(b.stiffness, a.stiffness, L) <= 1e-11
+    assert scaled_error(b.compliance, a.compliance, L) <= 1e-10
+    for ca, cb in zip(a.chains, b.chains):
+        assert scaled_error(cb.stiffness, ca.stiffness, L) <= 1e-11
+
+
+def _home_posture(robot):
+    """The pose of the chains' initial variables (the first chain's tool frame)."""
+    chain = robot.chains[0]
+    frames = forward(chain, chain.initial)
+    return robot.posture(frames.position[0], rotvec_from_matrix(frames.rotation)[0])
+
+
+@pytest.mark.parametrize("backend", [b for b in BACKENDS
+                                     if b == "numpy" or _kernels._numba_available()])
+def test_unloaded_results_do_not_depend_on_the_chunk(puu, backend):
+    posture = puu.posture(grid(4))
+    whole = on(backend, puu.stiffness, posture)
+    chunked = on(backend, puu.stiffness, posture, chunk=5)
+    assert np.array_equal(whole.stiffness, chunked.stiffness)
+    assert np.array_equal(whole.compliance, chunked.compliance)
+    alone = on(backend, puu.stiffness, posture.select(np.array([7])))
+    assert np.array_equal(alone.compliance[0], whole.compliance[7])
+
+
+@needs_numba
+@HYPOTHESIS
+@given(spanning_chains())
+def test_chain_kernel_equals_bordered_solve_on_random_chains(case):
+    chain, x, _ = case
+    L = 2.0
+    K = np.empty((1, 6, 6))
+    ok = _kernels.chain_stiffness(chain, x[None], L, out=K)
+    K_ref = chain_stiffness(chain, x[None], L).stiffness
+    if ok[0]:
+        assert scaled_error(K, K_ref, L) <= 1e-8
+
+
+@needs_numba
+@HYPOTHESIS
+@given(random_chains())
+def test_chain_kernel_flags_what_it_cannot_do(case):
+    """Whatever the chain, where the kernel says ok it is finite and agrees with the robust solve."""
+    chain, x = case
+    L = 2.0
+    K = np.empty((1, 6, 6))
+    ok = _kernels.chain_stiffness(chain, x[None], L, out=K)
+    if ok[0]:
+        assert np.isfinite(K).all()
+        K_ref = chain_stiffness(chain, x[None], L, check=False).stiffness
+        assert scaled_error(K, K_ref, L) <= 1e-6
+
+
+@needs_numba
+def test_singular_postures_go_to_the_robust_path_on_both_backends():
+    """The 6-UPS with its platform in the base plane (rank 3, free twists tz, rx, ry) beside a
+    regular posture: the kernel hands the singular one to the robust path."""
+    hexapod = pkmstiff.load(EXAMPLES / "gough_stewart_6ups.yaml")
+    posture = hexapod.posture([[0, 0, 700.0], [0, 0, 0.0]])
+    a = on("numpy", hexapod.stiffness, posture)
+    b = on("numba", hexapod.stiffness, posture)
+    assert list(b.rank) == [6, 3] and list(a.rank) == [6, 3]
+    assert sorted(b.unconstrained) == [1]
+    np.testing.assert_allclose(b.unconstrained[1], a.unconstrained[1], atol=1e-12)
+    assert scaled_error(b.compliance_masked()[0].data, a.compliance_masked()[0].data,
+                        hexapod.length_scale) <= 1e-11
+
+
+# -- loaded --------------------------------------------------------------------------------------
+@needs_numba
+@pytest.mark.parametrize("name", ["orthoglide_3puu", "orthoglide_3prpar"])
+def test_loaded_backends_agree_on_the_paper_experiment(name):
+    robot = pkmstiff.load(EXAMPLES / f"{name}.yaml")
+    posture = robot.posture(grid(3))
+    a = on("numpy", robot.loaded, posture, displacement=PAPER_DT)
+    b = on("numba", robot.loaded, posture, displacement=PAPER_DT)
+    L = robot.length_scale
+    assert scaled_error(b.stiffness, a.stiffness, L) <= 1e-10
+    assert np.abs(b.wrench - a.wrench).max() <= 1e-10 * np.abs(a.wrench).max()
+    assert np.array_equal(a.stable, b.stable)
+    assert np.array_equal(a.iterations, b.iterations)
+    for ca, cb in zip(a.chains, b.chains):
+        assert np.abs(cb.variables - ca.variables).max() <= 1e-10 * max(1.0, np.abs(ca.variables).max())
+
+
+@needs_numba
+def test_loaded_backends_agree_for_a_wrench_with_moment(puu):
+    """The direct problem with a moment (non-symmetric load Hessians) and load steps."""
+    posture = puu.posture(np.array([[0.0, 0.0, 0.0], [40.0, -30.0, 60.0]]))
+    W = [3000.0, -1000.0, 2000.0, 1e5, -5e4, 2e4]
+    a = on("numpy", puu.loaded, posture, wrench=W, steps=3)
+    b = on("numba", puu.loaded, posture, wrench=W, steps=3)
+    L = puu.length_scale
+    assert np.abs(b.displacement - a.displacement).max() <= 1e-9 * np.abs(a.displacement).max()
+    assert scaled_error(b.stiffness, a.stiffness, L) <= 1e-9
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", range(6))
+def test_loaded_kernels_agree_on_random_chains(seed):
+    """Random chains with passive joints under a displacement with rotation: the equilibrium, its
+    loaded stiffness and the internal stability sign agree with the numpy path."""
+    from test_loaded import random_chain
+
+    rng = np.random.default_rng(300 + seed)
+    chain = random_chain(rng, n_passive=seed % 3)
+    frames = forward(chain, chain.initial)
+    p = frames.position + rng.normal(size=3) * 2.0
+    R = frames.rotation
+    x0 = chain.initial[None].copy()
+    L = 100.0
+    xa, Wa, ita, _, oka = on("numpy", chain_equilibrium, chain, x0, p, R, L)
+    xb, Wb, itb, _, okb = on("numba", chain_equilibrium, chain, x0, p, R, L)
+    assert oka.all() and okb.all() and np.array_equal(ita, itb)
+    assert np.abs(xb - xa).max() <= 1e-9 * max(1.0, np.abs(xa).max())
+    assert np.abs(Wb - Wa).max() <= 1e-9 * np.abs(Wa).max()
+    Ka = on("numpy", chain_loaded_stiffness, chain, xa, Wa, L)
+    Kb = on("numba", chain_loaded_stiffness, chain, xa, Wa, L)
+    assert scaled_error(Kb, Ka, L) <= 1e-9
+    sc = loaded._Scaled(chain, L)
+    _, internal, fail = _kernels.loaded_stiffness(chain, sc, xa, Wa)
+    ref = on("numpy", loaded.chain_internal_stability, chain, xa, Wa, L)
+    assert not fail.any() and np.array_equal(internal > 0, ref > 0)
+
+
+@needs_numba
+def test_two_bars_buckle_at_the_classical_load_on_the_kernels():
+    """The stability decision of the kernels (a different basis of the internal motions) at the
+    closed-form buckling load of two bars in series: stable at 0.999, unstable at 1.001."""
+    from test_loaded import bar_robot
+
+    k, L = 1.0e5, 100.0
+    robot = bar_robot(2, k, L)
+    posture = robot.posture([2 * L, 0.0, 0.0])
+    critical = (3 - np.sqrt(5)) / 2 * k / L
+    with _kernels.backend("numba"):
+        below = robot.loaded(posture, wrench=[-0.999 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
+        above = robot.loaded(posture, wrench=[-1.001 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
+    assert bool(below.stable) and not bool(above.stable)
+
+
+@needs_numba
+def test_loaded_batch_composition_does_not_change_a_bit_on_the_kernels(puu):
+    points = np.random.default_rng(2).uniform(-70, 120, (4, 3))
+    with _kernels.backend("numba"):
+        batch = puu.loaded(puu.posture(points), displacement=PAPER_DT)
+        for i, p in enumerate(points):
+            alone = puu.loaded(puu.posture(p), displacement=PAPER_DT)
+            assert np.array_equal(batch.stiffness[i], alone.stiffness)
+            assert np.array_equal(batch.wrench[i], alone.wrench)
+
+
+@needs_numba
+def test_singular_newton_matrices_are_redone_by_the_numpy_path(puu, monkeypatch):
+    """Postures that the kernel reports as exactly singular are solved again by the numpy path
+    (least squares): their results are the numpy path's, the others the kernel's."""
+    posture = puu.posture(grid(2))
+    real = _kernels.newton_equilibrium
+
+    def flag_second(*args, **kwargs):
+        out = real(*args, **kwargs)
+        out[-1][1] = True
+        return out
+
+    reference = on("numpy", puu.loaded, posture, displacement=PAPER_DT)
+    kernel = on("numba", puu.loaded, posture, displacement=PAPER_DT)
+    monkeypatch.setattr(_kernels, "newton_equilibrium", flag_second)
+    mixed = on("numba", puu.loaded, posture, displacement=PAPER_DT)
+    for cm, cr, ck in zip(mixed.chains, reference.chains, kernel.chains):
+        assert np.array_equal(cm.variables[1], cr.variables[1])
+        assert np.array_equal(cm.variables[0], ck.variables[0])
+
+
+# -- choosing the backend ------------------------------------------------------------------------
+def test_backend_choice_and_errors(monkeypatch):
+    with _kernels.backend("numpy"):
+        assert _kernels.get_backend() == "numpy"
+    with pytest.raises(PkmstiffError, match="unknown backend"):
+        _kernels.set_backend("fortran")
+    monkeypatch.setattr(_kernels, "_requested", None)
+    monkeypatch.setenv("PKMSTIFF_BACKEND", "cuda")
+    with pytest.raises(PkmstiffError, match="PKMSTIFF_BACKEND"):
+        _kernels.get_backend()
+    monkeypatch.setenv("PKMSTIFF_BACKEND", "numpy")
+    assert _kernels.get_backend() == "numpy"
+
+
+def test_without_numba_auto_falls_back_to_numpy_and_numba_is_refused(monkeypatch):
+    monkeypatch.setattr(_kernels, "_numba_ok", False)
+    monkeypatch.setattr(_kernels, "_requested", None)
+    monkeypatch.delenv("PKMSTIFF_BACKEND", raising=False)
+    assert _kernels.get_backend() == "numpy"
+    with pytest.raises(PkmstiffError, match=r"pkmstiff\[fast\]"):
+        _kernels.set_backend("numba")
+    monkeypatch.setenv("PKMSTIFF_BACKEND", "numba")
+    with pytest.raises(PkmstiffError, match=r"pkmstiff\[fast\]"):
+        _kernels.get_backend()
