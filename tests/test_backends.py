@@ -124,6 +124,29 @@ def test_singular_postures_go_to_the_robust_path_on_both_backends():
                         hexapod.length_scale) <= 1e-11
 
 
+# -- inverse kinematics ------------------------------------------------------------------------
+@needs_numba
+@pytest.mark.parametrize("name", ["orthoglide_3puu", "orthoglide_3prpar", "gough_stewart_6ups"])
+def test_inverse_kinematics_backends_agree_reachable_or_not(name):
+    """The same LM iterations on both backends: reachability, iteration counts and the solved
+    variables (to round-off), also for points beyond the workspace."""
+    robot = pkmstiff.load(EXAMPLES / f"{name}.yaml")
+    home = _home_posture(robot).position[0]
+    points = home + grid(4, -250.0, 250.0)
+    a = on("numpy", robot.posture, points, on_unreachable="mark")
+    b = on("numba", robot.posture, points, on_unreachable="mark")
+    assert a.reachable.any()
+    if name.startswith("orthoglide"):  # legs of fixed length: the far corners are out of reach
+        assert not a.reachable.all()
+    assert np.array_equal(a.reachable, b.reachable)
+    assert np.array_equal(a.iterations, b.iterations)
+    ok = a.reachable
+    for xa, xb in zip(a.variables, b.variables):
+        assert np.abs(xb[ok] - xa[ok]).max() <= 1e-9 * max(1.0, np.abs(xa[ok]).max())
+    alone = on("numba", robot.posture, points[ok][:1])
+    assert all(np.array_equal(x1[0], xb[ok][0]) for x1, xb in zip(alone.variables, b.variables))
+
+
 # -- loaded --------------------------------------------------------------------------------------
 @needs_numba
 @pytest.mark.parametrize("name", ["orthoglide_3puu", "orthoglide_3prpar"])

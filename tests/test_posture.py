@@ -14,6 +14,12 @@ from helpers import (EXAMPLES, fk_reference, gosselin_stiffness, orthoglide_x_ge
                      random_spring_stiffness, rotation_log, ups_geometry)
 
 
+@pytest.fixture(autouse=True)
+def _on_every_backend(every_backend):
+    """Every test of this module runs on the numba kernels and on the pure-numpy path."""
+
+
+
 @pytest.fixture(scope="module")
 def orthoglide():
     return pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")

@@ -9,6 +9,8 @@ Quick start::
     result.stiffness, result.compliance                # (6, 6) each, world frame at the tool point
 
 Every function is batched: pass positions of shape (..., 3) to get results of shape (..., 6, 6).
+The hot paths run on compiled kernels when numba is installed (``pip install 'pkmstiff[fast]'``),
+else on numpy; see :func:`set_backend`.
 """
 
 from .errors import (
@@ -20,6 +22,7 @@ from .errors import (
     SingularStiffnessError,
     UnreachablePoseError,
 )
+from ._kernels import backend, get_backend, set_backend
 from .model import Chain, ChainBuilder, Robot
 from .robotfile import load, robot_from_dict
 
@@ -38,4 +41,7 @@ __all__ = [
     "ConvergenceError",
     "UnreachablePoseError",
     "SingularStiffnessError",
+    "set_backend",
+    "get_backend",
+    "backend",
 ]

@@ -214,3 +214,19 @@ def loaded_stiffness(chain, sc, x, W):
     nb().loaded_stiffness(*pack(chain), free, fpos, tpos, qpos, sc.col, sc.D,
                           np.ascontiguousarray(sc.K_free_s), x, W, K, internal, fail)
     return K, internal, fail
+
+
+def inverse_kinematics(chain, x0, position, rotation_matrix, length_scale, tol, max_iter):
+    """:func:`pkmstiff.posture.chain_ik` by the compiled kernel (before the angle wrapping):
+    x (N, n_vars), residual (N,), iterations (the most LM steps of any posture)."""
+    L = float(length_scale)
+    col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
+    D = np.array([1.0, 1.0, 1.0, L, L, L])
+    x = np.array(x0, dtype=float, order="C")
+    N = len(x)
+    cost, it = np.empty(N), np.zeros(N, dtype=np.int64)
+    nb().inverse_kinematics(*pack(chain), chain.ik_unknowns.astype(np.int64), col, D, x,
+                            np.ascontiguousarray(position, dtype=float),
+                            np.ascontiguousarray(rotation_matrix, dtype=float), float(tol),
+                            int(max_iter), cost, it)
+    return x, np.sqrt(cost), int(it.max(initial=0))

@@ -24,8 +24,11 @@ import numpy as np
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 #: smallest pivot of :func:`_pivot_rows` (relative) for the null-space forms of the loaded mode
 PIVOT_TOL = 1e-10
-#: helpers called once or more per posture: inlined, so no argument marshalling per call
-_inline = numba.njit(cache=True, nogil=True, error_model="numpy")
+#: small helpers called once or more per posture: inlined (a call passing a dozen arrays costs as
+#: much as a forward pass); the larger helpers (``_helper``) stay calls: inlining them too would
+#: double the one-time compilation (about 60 s instead of 30 s of CPU) for a few per cent
+_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+_helper = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 # -- kinematics ------------------------------------------------------------------------------------
@@ -213,7 +216,7 @@ def _spd_inverse(L, X, Y):
             X[i, j] = X[j, i]
 
 
-@_inline
+@_helper
 def _complement(A, Q, V, beta, d):
     """Orthonormal basis Q (m, m - n) of the complement of the column space of A (m, n), n < m,
     by Householder QR (A is overwritten; scratch V (n, m), beta (n,), d (m - n,)). Returns the
@@ -263,7 +266,7 @@ def _complement(A, Q, V, beta, d):
     return ratio
 
 
-@_inline
+@_helper
 def _lu_solve(M, B, prow):
     """Solve M Z = B in place (B (k, r) becomes Z) by Gaussian elimination with partial pivoting;
     M (k, k) is destroyed, prow (k,) scratch. Returns False if a pivot is exactly zero (B is then
@@ -468,7 +471,7 @@ def _trig(axes, top, tvar, tcoef, x, s, CS, SN):
             SN[k, 0] = np.sin(s[k])
 
 
-@_inline
+@_helper
 def _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H):
     """Load Hessian H (nf, nf) = d(J_f^T W)/dx_f over the free variables (fpos[v]: position of
     variable v among them, -1 if not free), W = w (6,) fixed in the world frame; op-space form
@@ -646,7 +649,7 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
                 w[i] += z[nf + i, 0] * D[i]
 
 
-@_inline
+@_helper
 def _pivot_rows(Jc, perm):
     """Gaussian elimination with row pivoting of Jc (m, k), m > k, in place: P Jc = [L1; L2] U
     with L1 (k, k) unit lower triangular (below the diagonal of Jc's first k rows), L2 (m - k, k)
@@ -683,7 +686,7 @@ def _pivot_rows(Jc, perm):
     return ratio
 
 
-@_inline
+@_helper
 def _null_coefficients(Jc, G):
     """G = -L1^-T L2^T (k, m - k) from :func:`_pivot_rows`: the null space of Jc^T (the
     complement of Jc's column space) is spanned by the columns of Z = P^T [G; I]."""
@@ -696,7 +699,7 @@ def _null_coefficients(Jc, G):
             G[i, a] = acc
 
 
-@_inline
+@_helper
 def _reduced_hessian(Jc, S, perm, G, SG, Mz):
     """Z^T S Z into Mz (nz, nz), nz = nf - 6, for a basis Z of the null space of J = Jc^T
     (Jc (nf, 6), destroyed) built from 6 pivot variables (:func:`_pivot_rows`,
@@ -725,7 +728,7 @@ def _reduced_hessian(Jc, S, perm, G, SG, Mz):
     return True
 
 
-@_inline
+@_helper
 def _reduced_newton_step(Jc, A, e, r, perm, G, AZ, Mr, t, u, dx, dW, prow):
     """Solve the Newton system  J dx = e,  A dx + J^T dW = -r  (J = Jc^T (6, nf), A (nf, nf)) by
     the null space of J: dx = dx_p + Z u with J dx_p = e from the 6 pivot variables, the reduced
@@ -937,3 +940,120 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
                 Mz[a, b] = v
                 Mz[b, a] = v
         internal_out[n] = _cholesky(Mz, Lz, 0.0)
+
+
+# -- inverse kinematics ----------------------------------------------------------------------------
+
+@_inline
+def _ik_residual(axes, consts, moves, top, tvar, tcoef, unknown, col, D, x, TP, TR, n, s, CS, SN,
+                 org, ax, R, p, Jops, Jv, E, e, Js):
+    """Scaled pose error e (6,) of the tool frame at variables x against target n and the scaled
+    Jacobian of the unknowns Js (n_u, 6) (one row per unknown); returns the cost |e|^2."""
+    _trig(axes, top, tvar, tcoef, x, s, CS, SN)
+    _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
+    for i in range(3):
+        e[i] = TP[n, i] - p[i]
+        for j in range(3):
+            E[i, j] = TR[n, i, 0] * R[j, 0] + TR[n, i, 1] * R[j, 1] + TR[n, i, 2] * R[j, 2]
+    _rotvec(E, e)
+    cost = 0.0
+    for i in range(6):
+        e[i] *= D[i]
+        cost += e[i] * e[i]
+    for u in range(unknown.shape[0]):
+        v = unknown[u]
+        for i in range(6):
+            Js[u, i] = Jv[v, i] * D[i] * col[v]
+    return cost
+
+
+@_jit
+def inverse_kinematics(axes, consts, moves, top, tvar, tcoef, unknown, col, D, X, TP, TR, tol,
+                       max_iter, cost_out, it_out):
+    """Levenberg-Marquardt inverse kinematics of one chain, per posture, in place on X (N, n_vars)
+    (springs zero): as :func:`pkmstiff.posture.chain_ik` (same damping rule and acceptance test).
+
+    unknown (n_u,) the variables solved for; TP (N, 3), TR (N, 3, 3) target tool poses; tol in
+    length units. Outputs cost_out (N,) final squared residual, it_out (N,) LM steps taken.
+    """
+    N = X.shape[0]
+    n_ops, nv, nu = axes.shape[0], X.shape[1], unknown.shape[0]
+    s = np.empty(n_ops)
+    CS = np.empty((n_ops, 1))
+    SN = np.empty((n_ops, 1))
+    org = np.empty((n_ops, 3))
+    ax = np.empty((n_ops, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Jops = np.empty((n_ops, 6))
+    Jv = np.empty((nv, 6))
+    E = np.empty((3, 3))
+    e = np.empty(6)
+    Js = np.empty((nu, 6))
+    e_t = np.empty(6)
+    Js_t = np.empty((nu, 6))
+    xt = np.empty(nv)
+    A = np.empty((max(nu, 1), max(nu, 1)))
+    Lc = np.empty((max(nu, 1), max(nu, 1)))
+    g = np.empty(max(nu, 1))
+    step = np.empty(max(nu, 1))
+    for n in range(N):
+        x = X[n]
+        for v in range(nv):
+            xt[v] = x[v]
+        lam = 1e-3
+        it = 0
+        cost = np.inf
+        first = True
+        while True:  # one evaluation site (the residual is inlined once)
+            cost_t = _ik_residual(axes, consts, moves, top, tvar, tcoef, unknown, col, D, xt, TP,
+                                  TR, n, s, CS, SN, org, ax, R, p, Jops, Jv, E, e_t, Js_t)
+            if first or cost_t < cost:
+                for v in range(nv):
+                    x[v] = xt[v]
+                for i in range(6):
+                    e[i] = e_t[i]
+                    for a in range(nu):
+                        Js[a, i] = Js_t[a, i]
+                if not first:
+                    lam = max(lam / 3.0, 1e-9)
+                cost = cost_t
+                first = False
+            else:
+                lam *= 4.0
+            if not (it < max_iter and nu > 0 and sqrt(cost) > tol and lam < 1e12):
+                break
+            it += 1
+            top_d = 0.0
+            for a in range(nu):
+                acc = 0.0
+                for i in range(6):
+                    acc += Js[a, i] * e[i]
+                g[a] = acc
+                for b in range(a + 1):
+                    acc = 0.0
+                    for i in range(6):
+                        acc += Js[a, i] * Js[b, i]
+                    A[a, b] = acc
+                    A[b, a] = acc
+                top_d = max(top_d, A[a, a])
+            floor = 1e-6 * top_d + 1e-300
+            for a in range(nu):
+                A[a, a] += lam * (A[a, a] + floor)
+            _cholesky(A, Lc, 0.0)
+            for a in range(nu):          # L y = g
+                acc = g[a]
+                for b in range(a):
+                    acc -= Lc[a, b] * step[b]
+                step[a] = acc / Lc[a, a]
+            for a in range(nu - 1, -1, -1):   # L^T step = y
+                acc = step[a]
+                for b in range(a + 1, nu):
+                    acc -= Lc[b, a] * step[b]
+                step[a] = acc / Lc[a, a]
+            for v in range(nv):
+                xt[v] = x[v]
+            for a in range(nu):
+                xt[unknown[a]] += step[a] * col[unknown[a]]
+        cost_out[n] = cost
+        it_out[n] = it

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .errors import UnreachablePoseError
 from .kinematics import forward, pose_error
 from .transforms import matrix_from_rotvec
@@ -116,9 +117,14 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     rows, cols = _weights(chain, L)
     unknown = chain.ik_unknowns
     n_u = len(unknown)
-    xT = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
-                  dtype=float).T.copy()
-    xT[chain.theta] = 0.0
+    x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
+                  dtype=float)
+    x0[:, chain.theta] = 0.0
+    if _kernels.use_numba():
+        x, residual, iterations = _kernels.inverse_kinematics(chain, x0, position, rotation_matrix,
+                                                              L, tol, max_iter)
+        return _wrap_angles(chain, x), residual, iterations
+    xT = x0.T.copy()
     pT = np.ascontiguousarray(position.T)
     RT = np.ascontiguousarray(np.moveaxis(rotation_matrix, 0, -1))
     cu = cols[unknown][:, None]
@@ -159,10 +165,14 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
         cost[acc] = cost_t[better]
         lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
         lam[idx[~better]] *= 4.0
-    x = xT.T.copy()
+    return _wrap_angles(chain, xT.T.copy()), np.sqrt(cost), iterations
+
+
+def _wrap_angles(chain, x):
+    """Revolute variables of x (N, n_vars) wrapped to (-pi, pi], in place."""
     revolute = ~chain.var_prismatic
     x[:, revolute] = np.mod(x[:, revolute] + np.pi, 2 * np.pi) - np.pi
-    return x, np.sqrt(cost), iterations
+    return x
 
 
 def _batch(position, rotation):
