@@ -472,15 +472,19 @@ def _trig(axes, top, tvar, tcoef, x, s, CS, SN):
 
 
 @_helper
-def _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H):
+def _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, JT, Gv, H):
     """Load Hessian H (nf, nf) = d(J_f^T W)/dx_f over the free variables (fpos[v]: position of
     variable v among them, -1 if not free), W = w (6,) fixed in the world frame; op-space form
-    of :func:`pkmstiff.kinematics.load_hessian` (G (n_ops, n_ops), U, Fw (n_ops, 3) scratch)."""
+    of :func:`pkmstiff.kinematics.load_hessian`, G = the op-space matrix (n_ops, n_ops), then
+    H = P_f^T G P_f through Gv = G P_f (n_ops, nf). Scratch U, Fw (n_ops, 3), JT (6, n_ops)."""
     n_ops = Jops.shape[0]
+    nf = H.shape[0]
     f0, f1, f2, m0, m1, m2 = w[0], w[1], w[2], w[3], w[4], w[5]
     for k in range(n_ops):
         l0, l1, l2 = Jops[k, 0], Jops[k, 1], Jops[k, 2]
         a0, a1, a2 = Jops[k, 3], Jops[k, 4], Jops[k, 5]
+        for i in range(6):
+            JT[i, k] = Jops[k, i]
         U[k, 0] = l1 * f2 - l2 * f1 + a1 * m2 - a2 * m1   # l_k x f + w_k x m
         U[k, 1] = l2 * f0 - l0 * f2 + a2 * m0 - a0 * m2
         U[k, 2] = l0 * f1 - l1 * f0 + a0 * m1 - a1 * m0
@@ -488,20 +492,26 @@ def _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H):
         Fw[k, 1] = f2 * a0 - f0 * a2
         Fw[k, 2] = f0 * a1 - f1 * a0
     for k in range(n_ops):
-        for j in range(n_ops):
-            if j < k:
-                G[k, j] = Jops[j, 3] * U[k, 0] + Jops[j, 4] * U[k, 1] + Jops[j, 5] * U[k, 2]
-            else:
-                G[k, j] = Jops[j, 0] * Fw[k, 0] + Jops[j, 1] * Fw[k, 1] + Jops[j, 2] * Fw[k, 2]
+        u0, u1, u2 = U[k, 0], U[k, 1], U[k, 2]
+        for j in range(k):              # op j before op k: w_j . (l_k x f + w_k x m)
+            G[k, j] = JT[3, j] * u0 + JT[4, j] * u1 + JT[5, j] * u2
+        c0, c1, c2 = Fw[k, 0], Fw[k, 1], Fw[k, 2]
+        for j in range(k, n_ops):       # op j at or after op k: l_j . (f x w_k)
+            G[k, j] = JT[0, j] * c0 + JT[1, j] * c1 + JT[2, j] * c2
+    Gv[:, :] = 0.0
+    for u in range(top.shape[0]):
+        b = fpos[tvar[u]]
+        if b >= 0:
+            c, j = tcoef[u], top[u]
+            for k in range(n_ops):
+                Gv[k, b] += c * G[k, j]
     H[:, :] = 0.0
     for t in range(top.shape[0]):
         a = fpos[tvar[t]]
-        if a < 0:
-            continue
-        for u in range(top.shape[0]):
-            b = fpos[tvar[u]]
-            if b >= 0:
-                H[a, b] += tcoef[t] * tcoef[u] * G[top[t], top[u]]
+        if a >= 0:
+            c, k = tcoef[t], top[t]
+            for b in range(nf):
+                H[a, b] += c * Gv[k, b]
 
 
 @_jit
@@ -536,6 +546,8 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
     G = np.empty((n_ops, n_ops))
     U = np.empty((n_ops, 3))
     Fw = np.empty((n_ops, 3))
+    JT = np.empty((6, n_ops))
+    Gv = np.empty((n_ops, nf))
     H = np.empty((nf, nf))
     E = np.empty((3, 3))
     e = np.empty(6)
@@ -544,7 +556,7 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
     z = np.empty((nf + 6, 1))
     prow = np.empty(nf + 6)
     nz = max(nf - 6, 1)
-    Jc = np.empty((nf, 6))
+    Jr = np.empty((6, nf))
     A = np.empty((nf, nf))
     perm = np.empty(nf, dtype=np.int64)
     G6 = np.empty((6, nz))
@@ -611,16 +623,16 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
                 if w[i] != 0.0:
                     loaded = True
             if loaded:
-                _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H)
+                _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, JT, Gv, H)
             else:
                 H[:, :] = 0.0
             for f in range(nf):
                 v = free[f]
                 for i in range(6):
-                    Jc[f, i] = Jv[v, i] * D[i] * cf[f]
+                    Jr[i, f] = Jv[v, i] * D[i] * cf[f]
                 for g in range(nf):
                     A[f, g] = H[f, g] * cf[f] * cf[g] - Ksn[f, g]
-            if nf > 6 and _reduced_newton_step(Jc, A, e, r, perm, G6, AZ, Mr, t, u, dx, dW, prow):
+            if nf > 6 and _reduced_newton_step(Jr, A, e, r, perm, G6, AZ, Mr, t, u, dx, dW, prow):
                 for f in range(nf):
                     x[free[f]] += dx[f] * cf[f]
                 for i in range(6):
@@ -687,6 +699,57 @@ def _pivot_rows(Jc, perm):
 
 
 @_helper
+def _pivot_columns(Jr, perm):
+    """:func:`_pivot_rows` of Jc = Jr^T, working on Jr (k, m) = J itself (column pivoting of J,
+    long contiguous rows): afterwards Jr holds the transposed factors, Jr[i, f] = Jc[f, i]."""
+    k, m = Jr.shape
+    top = 0.0
+    for f in range(m):
+        perm[f] = f
+    for i in range(k):
+        for f in range(m):
+            top = max(top, abs(Jr[i, f]))
+    if not top > 0.0:
+        return 0.0
+    ratio = np.inf
+    for c in range(k):
+        piv, big = c, abs(Jr[c, c])
+        for f in range(c + 1, m):
+            if abs(Jr[c, f]) > big:
+                piv, big = f, abs(Jr[c, f])
+        ratio = min(ratio, big / top)
+        if not big > 1e-300:
+            return 0.0
+        if piv != c:
+            for i in range(k):
+                Jr[i, c], Jr[i, piv] = Jr[i, piv], Jr[i, c]
+            perm[c], perm[piv] = perm[piv], perm[c]
+        inv = 1.0 / Jr[c, c]
+        for f in range(c + 1, m):
+            Jr[c, f] *= inv
+        for i in range(c + 1, k):
+            l = Jr[i, c]
+            if l != 0.0:
+                for f in range(c + 1, m):
+                    Jr[i, f] -= l * Jr[c, f]
+    return ratio
+
+
+@_helper
+def _null_coefficients_t(Jr, G):
+    """:func:`_null_coefficients` from the transposed factors of :func:`_pivot_columns`."""
+    k, m = Jr.shape
+    for i in range(k - 1, -1, -1):
+        for a in range(m - k):
+            G[i, a] = -Jr[i, k + a]
+        for j in range(i + 1, k):
+            lji = Jr[i, j]
+            if lji != 0.0:
+                for a in range(m - k):
+                    G[i, a] -= lji * G[j, a]
+
+
+@_helper
 def _null_coefficients(Jc, G):
     """G = -L1^-T L2^T (k, m - k) from :func:`_pivot_rows`: the null space of Jc^T (the
     complement of Jc's column space) is spanned by the columns of Z = P^T [G; I]."""
@@ -700,16 +763,16 @@ def _null_coefficients(Jc, G):
 
 
 @_helper
-def _reduced_hessian(Jc, S, perm, G, SG, Mz):
-    """Z^T S Z into Mz (nz, nz), nz = nf - 6, for a basis Z of the null space of J = Jc^T
-    (Jc (nf, 6), destroyed) built from 6 pivot variables (:func:`_pivot_rows`,
-    :func:`_null_coefficients`). Not orthonormal, but positive definiteness of Z^T S Z does not
+def _reduced_hessian(Jr, S, perm, G, SG, Mz):
+    """Z^T S Z into Mz (nz, nz), nz = nf - 6, for a basis Z of the null space of J = Jr (6, nf)
+    (destroyed) built from 6 pivot variables (:func:`_pivot_columns`,
+    :func:`_null_coefficients_t`). Not orthonormal, but positive definiteness of Z^T S Z does not
     depend on the basis. S (nf, nf). Returns False where the pivots fail (use an orthonormal
     basis then)."""
-    nz = Jc.shape[0] - 6
-    if not _pivot_rows(Jc, perm) > PIVOT_TOL:
+    nz = Jr.shape[1] - 6
+    if not _pivot_columns(Jr, perm) > PIVOT_TOL:
         return False
-    _null_coefficients(Jc, G)
+    _null_coefficients_t(Jr, G)
     # SG = S11 G + S12; Mz = S22 + S21 G + G^T SG
     for i in range(6):
         pi = perm[i]
@@ -729,28 +792,28 @@ def _reduced_hessian(Jc, S, perm, G, SG, Mz):
 
 
 @_helper
-def _reduced_newton_step(Jc, A, e, r, perm, G, AZ, Mr, t, u, dx, dW, prow):
-    """Solve the Newton system  J dx = e,  A dx + J^T dW = -r  (J = Jc^T (6, nf), A (nf, nf)) by
+def _reduced_newton_step(Jr, A, e, r, perm, G, AZ, Mr, t, u, dx, dW, prow):
+    """Solve the Newton system  J dx = e,  A dx + J^T dW = -r  (J = Jr (6, nf), A (nf, nf)) by
     the null space of J: dx = dx_p + Z u with J dx_p = e from the 6 pivot variables, the reduced
     system (Z^T A Z) u = -Z^T (r + A dx_p) (nf - 6 unknowns instead of nf + 6), and dW from the
-    pivot rows of J^T dW = -r - A dx. Jc is destroyed. Returns False where the pivots fail (J
+    pivot rows of J^T dW = -r - A dx. Jr is destroyed. Returns False where the pivots fail (J
     without 6 well-conditioned columns, or a singular reduced matrix): solve the full system then.
     """
-    nf = Jc.shape[0]
+    nf = Jr.shape[1]
     nz = nf - 6
-    if not _pivot_rows(Jc, perm) > PIVOT_TOL:
+    if not _pivot_columns(Jr, perm) > PIVOT_TOL:
         return False
-    _null_coefficients(Jc, G)
+    _null_coefficients_t(Jr, G)
     # J = U^T [L1^T L2^T] P: e_hat = U^-T e, then the pivot part of dx_p = L1^-T e_hat
     for i in range(6):
         acc = e[i]
         for m in range(i):
-            acc -= Jc[m, i] * dW[m]
-        dW[i] = acc / Jc[i, i]       # dW holds e_hat for now
+            acc -= Jr[i, m] * dW[m]
+        dW[i] = acc / Jr[i, i]       # dW holds e_hat for now
     for i in range(5, -1, -1):
         acc = dW[i]
         for m in range(i + 1, 6):
-            acc -= Jc[m, i] * dx[perm[m]]
+            acc -= Jr[i, m] * dx[perm[m]]
         dx[perm[i]] = acc
     for a in range(nz):
         dx[perm[6 + a]] = 0.0
@@ -796,13 +859,13 @@ def _reduced_newton_step(Jc, A, e, r, perm, G, AZ, Mr, t, u, dx, dW, prow):
         for g in range(nf):
             acc -= A[pi, g] * dx[g]
         for m in range(i):
-            acc -= Jc[i, m] * dW[m]
+            acc -= Jr[m, i] * dW[m]
         dW[i] = acc                  # L1 y = q_1 (unit lower)
     for i in range(5, -1, -1):
         acc = dW[i]
         for m in range(i + 1, 6):
-            acc -= Jc[i, m] * dW[m]
-        dW[i] = acc / Jc[i, i]       # U dW = y
+            acc -= Jr[m, i] * dW[m]
+        dW[i] = acc / Jr[i, i]       # U dW = y
     return True
 
 
@@ -835,6 +898,8 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
     G = np.empty((n_ops, n_ops))
     U = np.empty((n_ops, 3))
     Fw = np.empty((n_ops, 3))
+    JT = np.empty((6, n_ops))
+    Gv = np.empty((n_ops, nf))
     H = np.empty((nf, nf))
     Jf = np.empty((nf, 6))            # scaled J over the free variables, one row per variable
     A = np.empty((nth, nth))
@@ -844,6 +909,7 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
     prow = np.empty(max(nth, 6 + nq))
     nz = max(nf - 6, 1)
     Jc = np.empty((nf, 6))
+    Jr = np.empty((6, nf))
     Z = np.empty((nf, nz))
     V = np.empty((6, nf))
     beta = np.empty(6)
@@ -865,7 +931,7 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
         fail_out[n] = False
         _trig(axes, top, tvar, tcoef, x, s, CS, SN)
         _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
-        _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, H)
+        _load_hessian(Jops, w, top, tvar, tcoef, fpos, G, U, Fw, JT, Gv, H)
         for f in range(nf):
             for g in range(nf):
                 H[f, g] *= cf[f] * cf[g]
@@ -915,8 +981,8 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
             for g in range(nf):
                 Sf[f, g] = Ksn[f, g] - 0.5 * (H[f, g] + H[g, f])   # sym(K - H)
             for i in range(6):
-                Jc[f, i] = Jf[f, i]
-        if not _reduced_hessian(Jc, Sf, perm, G6, SG, Mz):
+                Jr[i, f] = Jf[f, i]
+        if not _reduced_hessian(Jr, Sf, perm, G6, SG, Mz):
             # J^T without 6 well-conditioned pivot rows: orthonormal basis of the null space
             for f in range(nf):
                 for i in range(6):
