@@ -4,6 +4,7 @@ summary table, files (.npz, .csv) and plots (:mod:`pkmstiff.plots`, needs matplo
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -23,6 +24,13 @@ Indices (see docs/maps.md): c_tx c_ty c_tz c_rx c_ry c_rz c_tran_max c_rot_max k
 k_tran_cond; with --wrench: defl_t defl_r; with --loaded: loaded_defl_t loaded_defl_r
 loaded_c_tx .. loaded_c_rz loaded_min_eig.  Ctrl-C stops a long run cleanly: the points done so
 far are summarized and written (the rest marked not evaluated) and the exit status is 130.
+
+Memory: with -o the results are streamed to OUT.npz chunk by chunk as they are computed (a
+temporary .OUT.npz.XXXX.part next to it, renamed when complete), so memory stays near the chunk's
+working set plus a few bytes per point whatever --store keeps (10^7 points with both matrices:
+a peak of about 0.4 GB, for a 7.1 GB file); the directory needs room for the whole map (checked
+before computing). Without -o the map is held in memory (about 0.7 kB per point with the default
+--store compliance).
 """
 
 
@@ -69,10 +77,14 @@ def register(subparsers) -> None:
                     help="per-point 6x6 matrices to keep: none, the compliance and stiffness "
                          "(default), or also the loaded ones")
     ev.add_argument("--float32", action="store_true",
-                    help="store indices and matrices as float32 (half the memory)")
+                    help="store indices and matrices as float32 (half the memory, or the disk "
+                         "with -o)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     out = p.add_argument_group("output")
-    out.add_argument("-o", "--output", metavar="OUT.npz", help="write the map as .npz")
+    out.add_argument("-o", "--output", metavar="OUT.npz",
+                     help="write the map as .npz, streamed to disk while it is computed (memory "
+                          "bounded for any grid size); the summary, --csv and --plot then read it "
+                          "from there")
     out.add_argument("--csv", metavar="OUT.csv", help="write one CSV row per point")
     out.add_argument("--csv-matrices", action="store_true",
                      help="include the kept 6x6 matrices in the CSV (36 columns each)")
@@ -121,6 +133,20 @@ def _points(args, robot):
     return box_grid(*args.box, args.n)
 
 
+def _check_output(path, what):
+    """Fail before computing if ``path`` cannot be written (the file itself is written later)."""
+    from .errors import PkmstiffError
+
+    p = Path(path)
+    parent = p.parent
+    if p.is_dir():
+        raise PkmstiffError(f"cannot write {what} {path}: it is a directory")
+    if not parent.is_dir():
+        raise PkmstiffError(f"cannot write {what} {path}: no directory {str(parent)!r}")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise PkmstiffError(f"cannot write {what} {path}: permission denied")
+
+
 def _write(action, path, what):
     from .errors import PkmstiffError
 
@@ -160,7 +186,8 @@ def run(args, out) -> int:
     import numpy as np
 
     from .errors import PkmstiffError
-    from .maps import INDEX_INFO, MATRICES, ProgressBar, _index_names, stiffness_map
+    from .maps import (INDEX_INFO, MATRICES, ProgressBar, _index_names, stiffness_map,
+                       storage_per_point)
     from .robotfile import load
 
     robot = load(args.robot)
@@ -174,6 +201,15 @@ def run(args, out) -> int:
     if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
         raise PkmstiffError(f"--plot writes .png, .svg or .pdf; got {args.plot!r}")
     points = _points(args, robot)
+    n_maps = 1 if robot_b is None else 2
+    outputs = [None, None]
+    if args.output is not None:                  # fail now rather than after a long computation
+        outputs = [args.output, _second(args.output)]
+        for path in outputs[:n_maps]:
+            _check_output(path, "map")
+    if args.csv is not None:
+        for path in [args.csv, _second(args.csv)][:n_maps]:
+            _check_output(path, "CSV")
     index = args.index or ("c_rx" if robot_b is not None else "c_tran_max")
     available = _index_names(args.wrench, args.loaded)[0]
     if index not in available:
@@ -195,16 +231,23 @@ def run(args, out) -> int:
         if args.chunk < 1:
             raise PkmstiffError(f"--chunk must be a positive integer, got {args.chunk}")
         options["chunk"] = args.chunk
+    if args.output is None:
+        need = len(points) * storage_per_point(
+            wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
+            dtype=options["dtype"], per_point_rotation=points.rotation is not None)
+        if need > 2e9:
+            print(f"pkmstiff: note: this map keeps {need / 1e9:.3g} GB of results in memory; "
+                  "-o OUT.npz streams them to disk instead", file=sys.stderr)
 
-    def evaluate(r):
+    def evaluate(r, path):
         bar = None if args.no_progress else ProgressBar(label=f"map {r.name}")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            return stiffness_map(r, points, progress=bar, **options)
+            return stiffness_map(r, points, progress=bar, out=path, **options)
 
-    maps = [evaluate(robot)]
+    maps = [evaluate(robot, outputs[0])]
     if robot_b is not None and not maps[0].interrupted:
-        maps.append(evaluate(robot_b))
+        maps.append(evaluate(robot_b, outputs[1]))
     for k, m in enumerate(maps):
         if k:
             print(file=out)
@@ -213,10 +256,8 @@ def run(args, out) -> int:
         print(file=out)
         print(_compare_table(*maps), file=out)
     for k, m in enumerate(maps):
-        if args.output is not None:
-            path = args.output if k == 0 else _second(args.output)
-            _write(m.save, path, "map")
-            print(f"wrote {path}", file=out)
+        if args.output is not None:                  # streamed there by stiffness_map
+            print(f"wrote {outputs[k]}", file=out)
         if args.csv is not None:
             path = args.csv if k == 0 else _second(args.csv)
             _write(lambda p, m=m: m.to_csv(p, matrices=args.csv_matrices), path, "CSV")

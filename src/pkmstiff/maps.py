@@ -19,6 +19,12 @@ boolean masks and a status code per point. Index values of points where an index
 are NaN *in the stored arrays only*; every statistic (:meth:`StiffnessMap.statistics`) is taken over
 the valid points by mask, so invalid points never poison a min/mean/max.
 
+Out of core: with ``out="map.npz"`` the results are streamed to the file chunk by chunk as they
+are computed (memory: the chunk's working set and a few bytes per point of masks, whatever is
+stored); the file equals what :meth:`StiffnessMap.save` writes for the in-memory map, and the map
+returned reads it (read-only memory-mapped arrays; statistics, summaries, CSV export and saving
+go through it block by block). :func:`load_map` with ``mmap=True`` reopens such a file the same way.
+
 Frames and units: positions, twists and wrenches are in the world frame at the tool point, in the
 robot file's units (``robot.units``, e.g. mm and N); rotations are rotation vectors in rad.
 Index definitions and units: :data:`INDEX_INFO` and ``docs/maps.md``.
@@ -30,9 +36,16 @@ import dataclasses
 import io
 import json
 import math
+import mmap
+import os
+import secrets
+import shutil
+import struct
 import sys
 import time
 import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -536,14 +549,19 @@ class StiffnessMap:
     def valid_mask(self, name: str) -> np.ndarray:
         """(N,) bool: where index (or vector, or matrix) ``name`` is defined and finite."""
         if name in self.indices:
-            return self._group_mask(INDEX_INFO[name][0]) & np.isfinite(self.indices[name])
-        if name in self.vectors:
-            return self._group_mask(VECTOR_INFO[name][0]) & np.isfinite(self.vectors[name]).all(1)
-        if name in self.matrices:
-            return self._group_mask(_MATRIX_GROUP[name]) & np.isfinite(
-                self.matrices[name]).all(axis=(1, 2))
-        raise PkmstiffError(f"no index named {name!r} in this map; indices: "
-                            f"{', '.join(self.indices)}")
+            a, group = self.indices[name], INDEX_INFO[name][0]
+        elif name in self.vectors:
+            a, group = self.vectors[name], VECTOR_INFO[name][0]
+        elif name in self.matrices:
+            a, group = self.matrices[name], _MATRIX_GROUP[name]
+        else:
+            raise PkmstiffError(f"no index named {name!r} in this map; indices: "
+                                f"{', '.join(self.indices)}")
+        mask = self._group_mask(group)
+        axes = tuple(range(1, a.ndim))
+        for s in _blocks(len(a), _block_rows(a)):        # blockwise: a may be a file's mapping
+            mask[s] &= np.isfinite(_rows(a, s)).all(axis=axes)
+        return mask
 
     # -- access -------------------------------------------------------------------------------------
     def unit(self, name: str) -> str:
@@ -569,26 +587,43 @@ class StiffnessMap:
         return np.ma.MaskedArray(values, mask=~self.valid_mask(name).reshape(self.shape))
 
     def statistics(self, names=None) -> dict:
-        """{name: :class:`IndexStatistics`} over the valid points of each index (float64 sums)."""
+        """{name: :class:`IndexStatistics`} over the valid points of each index (float64 sums).
+
+        Computed in blocks of 2^20 points (float64; 2^21 for float32), so that a map memory-mapped
+        from a file is read piecewise; the mean is the sum of the blocks' float64 sums (for at most
+        one block exactly ``values.mean()``)."""
         out = {}
         for name in (self.indices if names is None else names):
             v = self.index(name)
-            m = self.valid_mask(name)
+            group = self._group_mask(INDEX_INFO[name][0])
+            count, total = 0, 0.0
+            lo = hi = None                                 # (value, flat index)
+            for s in _blocks(len(v), _block_rows(v)):
+                block = _rows(v, s)
+                idx = np.nonzero(group[s] & np.isfinite(block))[0]
+                if not len(idx):
+                    continue
+                vals = block[idx].astype(np.float64)
+                count, total = count + len(idx), total + vals.sum()
+                i, j = int(np.argmin(vals)), int(np.argmax(vals))
+                if lo is None or vals[i] < lo[0]:          # strict: the first minimum wins
+                    lo = (float(vals[i]), s.start + int(idx[i]))
+                if hi is None or vals[j] > hi[0]:
+                    hi = (float(vals[j]), s.start + int(idx[j]))
             unit = self.unit(name)
-            if not m.any():
+            if not count:
                 out[name] = IndexStatistics(name, unit, 0, math.nan, math.nan, math.nan, -1, -1)
                 continue
-            idx = np.nonzero(m)[0]
-            vals = v[idx].astype(np.float64)
-            i_min, i_max = int(idx[np.argmin(vals)]), int(idx[np.argmax(vals)])
-            out[name] = IndexStatistics(name, unit, len(idx), float(vals.min()),
-                                        float(vals.mean()), float(vals.max()), i_min, i_max)
+            out[name] = IndexStatistics(name, unit, count, lo[0], float(total / count), hi[0],
+                                        lo[1], hi[1])
         return out
 
     def nearest(self, point, valid_only: bool = True) -> int:
         """Flat index of the map point nearest to ``point`` (3,), among valid points by default."""
         p = np.asarray(point, dtype=float).reshape(3)
-        d = np.linalg.norm(self.points - p, axis=1)
+        d = np.empty(len(self))
+        for s in _blocks(len(self), _block_rows(self.points)):
+            d[s] = np.linalg.norm(_rows(self.points, s) - p, axis=1)
         if valid_only:
             if not self.valid.any():
                 raise PkmstiffError("the map has no valid point")
@@ -700,11 +735,8 @@ class StiffnessMap:
             "index_units": {k: self.unit(k) for k in self.indices},
         }
 
-    def save(self, path) -> Path:
-        """Write the map to a ``.npz`` file (numpy, no pickles): arrays ``points``, ``rotation``,
-        the masks, ``rank``, ``index/<name>``, ``vector/<name>``, ``matrix/<name>``, and ``meta``
-        (a JSON string). Read it back with :func:`load_map`."""
-        path = Path(path)
+    def _arrays(self) -> dict:
+        """The members of the ``.npz`` file, in their order."""
         arrays = {"points": self.points, "rotation": self.rotation, "evaluated": self.evaluated,
                   "reachable": self.reachable, "singular": self.singular, "rank": self.rank,
                   "meta": np.array(json.dumps(self._meta()))}
@@ -714,21 +746,45 @@ class StiffnessMap:
         arrays.update({f"index/{k}": v for k, v in self.indices.items()})
         arrays.update({f"vector/{k}": v for k, v in self.vectors.items()})
         arrays.update({f"matrix/{k}": v for k, v in self.matrices.items()})
+        return arrays
+
+    def save(self, path) -> Path:
+        """Write the map to a ``.npz`` file (numpy, no pickles, uncompressed): arrays ``points``,
+        ``rotation``, the masks, ``rank``, ``index/<name>``, ``vector/<name>``, ``matrix/<name>``,
+        and ``meta`` (a JSON string). Read it back with :func:`load_map`.
+
+        A map whose arrays are memory-mapped from a file (a streamed map, ``load_map(...,
+        mmap=True)``) is copied block by block, through a temporary file renamed onto ``path`` at
+        the end, so that saving it (even onto the file it is mapped from) needs no more memory
+        than a block."""
+        path = Path(path)
+        arrays = self._arrays()
+        if any(isinstance(a, np.memmap) for a in arrays.values()):
+            writer = _NpzWriter(path)
+            try:
+                for name, a in arrays.items():
+                    writer.add(name, a)
+                return writer.close()
+            except BaseException:
+                writer.abort()
+                raise
         with open(path, "wb") as fh:
             np.savez(fh, **arrays)
         return path
 
     def _csv_columns(self, matrices: bool):
-        """[(header, unit, getter(idx) -> column values, kind)] with kind 'f', 'i'."""
+        """[(header, unit, getter(s, rows) -> column values, kind)] with kind 'f', 'i', 'p';
+        ``rows(a)`` gives the rows ``s`` of array ``a`` (read once per block)."""
         L, F = self.units["length"], self.units["force"]
-        cols = [("point", "", lambda s: np.arange(s.start, s.stop), "i")]
-        cols += [(a, L, (lambda s, k=k: self.points[s, k]), "p") for k, a in enumerate(_AXES)]
+        cols = [("point", "", lambda s, rows: np.arange(s.start, s.stop), "i")]
+        cols += [(a, L, (lambda s, rows, k=k: rows(self.points)[:, k]), "p")
+                 for k, a in enumerate(_AXES)]
         if self.rotation.ndim == 2:
-            cols += [(a, "rad", (lambda s, k=k: self.rotation[s, k]), "p")
+            cols += [(a, "rad", (lambda s, rows, k=k: rows(self.rotation)[:, k]), "p")
                      for k, a in enumerate(("rx", "ry", "rz"))]
         status = None
 
-        def get_status(s):
+        def get_status(s, rows):
             nonlocal status
             if status is None:
                 status = self.status
@@ -737,17 +793,19 @@ class StiffnessMap:
         cols.append(("status", "", get_status, "i"))
         masks = ["evaluated", "reachable", "singular"] + (["loaded_converged", "stable"]
                                                           if self.loaded else [])
-        cols += [(m, "", (lambda s, m=m: getattr(self, m)[s]), "i") for m in masks]
-        cols.append(("rank", "", lambda s: self.rank[s], "i"))
-        cols += [(k, self.unit(k), (lambda s, k=k: self.indices[k][s]), "f") for k in self.indices]
+        cols += [(m, "", (lambda s, rows, m=m: getattr(self, m)[s]), "i") for m in masks]
+        cols.append(("rank", "", lambda s, rows: self.rank[s], "i"))
+        cols += [(k, self.unit(k), (lambda s, rows, k=k: rows(self.indices[k])), "f")
+                 for k in self.indices]
         for k, v in self.vectors.items():
             _, comps, units = VECTOR_INFO[k]
-            cols += [(f"{k}_{c}", u.format(L=L, F=F), (lambda s, k=k, j=j: self.vectors[k][s, j]),
-                      "f") for j, (c, u) in enumerate(zip(comps, units))]
+            cols += [(f"{k}_{c}", u.format(L=L, F=F),
+                      (lambda s, rows, k=k, j=j: rows(self.vectors[k])[:, j]), "f")
+                     for j, (c, u) in enumerate(zip(comps, units))]
         if matrices:
             for k in self.matrices:
-                cols += [(f"{k}_{i + 1}{j + 1}", "", (lambda s, k=k, i=i, j=j:
-                                                       self.matrices[k][s, i, j]), "f")
+                cols += [(f"{k}_{i + 1}{j + 1}", "", (lambda s, rows, k=k, i=i, j=j:
+                                                       rows(self.matrices[k])[:, i, j]), "f")
                          for i in range(6) for j in range(6)]
         return cols
 
@@ -760,7 +818,9 @@ class StiffnessMap:
         (and ``rx ry rz`` for per-point rotations), ``status`` (code, :data:`STATUS`), the masks as
         0/1, ``rank``, the indices, the vectors' components, and, with ``matrices=True``, the kept
         6x6 matrices row by row (``compliance_11 ... compliance_66``). Undefined values are ``nan``.
-        Floats are written with enough digits to read back exactly.
+        Floats are written with enough digits to read back exactly. Rows are written ``block`` at
+        a time, reading each array's block once (from the file, for a memory-mapped map), so the
+        memory needed does not grow with the number of points.
         """
         path = Path(path)
         cols = self._csv_columns(matrices)
@@ -773,26 +833,43 @@ class StiffnessMap:
         with open(path, "w", newline="") as fh:
             fh.write(f"# {FORMAT} {json.dumps(meta)}\n{header}\n")
             fmt = ",".join(fmts[k] for *_, k in cols)
-            for start in range(0, len(self), block):
-                s = slice(start, min(len(self), start + block))
-                data = np.column_stack([np.asarray(g(s), dtype=np.float64) for _, _, g, _ in cols])
+            for s in _blocks(len(self), max(1, int(block))):
+                cache = {}
+
+                def rows(a, s=s, cache=cache):
+                    if id(a) not in cache:
+                        cache[id(a)] = _rows(a, s)
+                    return cache[id(a)]
+
+                data = np.column_stack([np.asarray(g(s, rows), dtype=np.float64)
+                                        for _, _, g, _ in cols])
                 np.savetxt(fh, data, fmt=fmt, delimiter=",")
         return path
 
 
-def load_map(path) -> StiffnessMap:
-    """Read a map written by :meth:`StiffnessMap.save` (``.npz``) or :meth:`StiffnessMap.to_csv`
-    (``.csv``; matrices only if it was written with ``matrices=True``)."""
+def load_map(path, *, mmap: bool = False) -> StiffnessMap:
+    """Read a map written by :meth:`StiffnessMap.save` or ``stiffness_map(..., out=path)``
+    (``.npz``) or by :meth:`StiffnessMap.to_csv` (``.csv``; matrices only if it was written with
+    ``matrices=True``).
+
+    With ``mmap=True`` (``.npz`` only) the arrays with a point axis (points, per-point rotations,
+    indices, vectors, matrices) are :class:`numpy.memmap` read-only views of the file instead of
+    being read into memory; the masks and ``rank`` (a few bytes per point) are read. Statistics,
+    summaries, CSV export and :meth:`StiffnessMap.save` then read the file in blocks, so a map far
+    larger than the memory can be summarized and converted. The file must stay in place while the
+    map is used (replacing it, e.g. by saving a map onto it, is safe: the old data stay mapped)."""
     path = Path(path)
     if not path.exists():
         raise PkmstiffError(f"{path}: map file not found")
     try:
         if path.suffix.lower() == ".npz":
-            return _load_npz(path)
+            return _load_npz(path, mmap=mmap)
+        if mmap:
+            raise PkmstiffError(f"{path}: mmap=True needs a .npz map")
         return _load_csv(path)
     except PkmstiffError:
         raise
-    except (ValueError, KeyError, OSError, json.JSONDecodeError) as exc:
+    except (ValueError, KeyError, OSError, json.JSONDecodeError, zipfile.BadZipFile) as exc:
         raise PkmstiffError(f"{path}: not a readable pkmstiff map: {exc}") from None
 
 
@@ -813,15 +890,22 @@ def _from_meta(meta, points, rotation, masks, rank, indices, vectors, matrices) 
         elapsed=meta["elapsed"], interrupted=meta["interrupted"], options=meta["options"])
 
 
-def _load_npz(path) -> StiffnessMap:
+def _load_npz(path, mmap: bool = False) -> StiffnessMap:
+    if mmap:
+        return _from_npz_arrays(_map_npz(path))
     with np.load(path, allow_pickle=False) as z:
-        meta = json.loads(str(z["meta"]))
-        masks = {k: z[k] for k in ("evaluated", "reachable", "singular", "loaded_converged",
-                                   "stable") if k in z}
-        return _from_meta(meta, z["points"], z["rotation"], masks, z["rank"],
-                          {k: z[f"index/{k}"] for k in meta["indices"]},
-                          {k: z[f"vector/{k}"] for k in meta["vectors"]},
-                          {k: z[f"matrix/{k}"] for k in meta["matrices"]})
+        return _from_npz_arrays(z)
+
+
+def _from_npz_arrays(z) -> StiffnessMap:
+    """The map from the members of a ``.npz`` (an open NpzFile or a dict of arrays)."""
+    meta = json.loads(str(z["meta"]))
+    masks = {k: z[k] for k in ("evaluated", "reachable", "singular", "loaded_converged",
+                               "stable") if k in z}
+    return _from_meta(meta, z["points"], z["rotation"], masks, z["rank"],
+                      {k: z[f"index/{k}"] for k in meta["indices"]},
+                      {k: z[f"vector/{k}"] for k in meta["vectors"]},
+                      {k: z[f"matrix/{k}"] for k in meta["matrices"]})
 
 
 def _load_csv(path) -> StiffnessMap:
@@ -853,12 +937,273 @@ def _load_csv(path) -> StiffnessMap:
 
 def index_ratio(a: StiffnessMap, b: StiffnessMap, name: str) -> np.ndarray:
     """(N,) ratio a / b of an index of two maps over the same points; NaN where either is invalid."""
-    if a.points.shape != b.points.shape or not np.array_equal(a.points, b.points):
+    if a.points.shape != b.points.shape or not all(
+            np.array_equal(_rows(a.points, s), _rows(b.points, s))
+            for s in _blocks(len(a), _block_rows(a.points))):
         raise PkmstiffError("the two maps are not over the same points")
-    va, vb = a.index(name).astype(np.float64), b.index(name).astype(np.float64)
-    m = a.valid_mask(name) & b.valid_mask(name) & (vb != 0)
+    ia, ib = a.index(name), b.index(name)
+    valid = a.valid_mask(name) & b.valid_mask(name)
     out = np.full(len(a), np.nan)
-    out[m] = va[m] / vb[m]
+    for s in _blocks(len(a), _block_rows(ia)):
+        va, vb = _rows(ia, s).astype(np.float64), _rows(ib, s).astype(np.float64)
+        m = valid[s] & (vb != 0)
+        out[s][m] = va[m] / vb[m]
+    return out
+
+
+# == .npz files written and read block by block ====================================================
+#: bytes per block when map arrays are read or written piecewise (statistics, CSV, saving a
+#: file-backed map, the fill of an interrupted streamed run): 8 MiB, so 2^20 float64 index values
+_BLOCK_BYTES = 1 << 23
+
+_ZIP64_LIMIT = 0xFFFFFFFF
+_LOCAL_HEADER = struct.Struct("<IHHHHHIIIHH")           # zip local file header, 30 bytes
+_CENTRAL_HEADER = struct.Struct("<IHHHHHHIIIHHHHHII")   # zip central directory header, 46 bytes
+_ALIGN = 64                                             # member data offsets in a written .npz
+
+
+def _block_rows(a) -> int:
+    """Rows of the (N, ...) array ``a`` in one block of about :data:`_BLOCK_BYTES`."""
+    row = a.dtype.itemsize * (int(np.prod(a.shape[1:])) if a.ndim > 1 else 1)
+    return max(1, _BLOCK_BYTES // max(1, row))
+
+
+def _blocks(n: int, rows: int):
+    """Consecutive slices of at most ``rows`` rows covering range(n)."""
+    for start in range(0, n, rows):
+        yield slice(start, min(n, start + rows))
+
+
+def _file_backed(a) -> bool:
+    """``a`` is a whole C-order array memory-mapped read-only from a file (not a view of one, nor a
+    writable or copy-on-write mapping, whose pages must not be dropped)."""
+    return (isinstance(a, np.memmap) and isinstance(a.base, mmap.mmap) and a.mode == "r"
+            and a.flags.c_contiguous)
+
+
+def _rows(a, s: slice):
+    """``a[s]`` for a slice of rows, as a copy where ``a`` is memory-mapped from a file
+    (:func:`load_map` with ``mmap=True``, a map streamed to disk): pages touched through a mapping
+    stay resident in the process (and count in its RSS) while the mapping lives, so after copying
+    the rows their pages (and the neighbours the kernel maps along on a fault) are released again
+    (``madvise(MADV_DONTNEED)``: for a read-only file mapping, the data stay in the file and the
+    page cache). Reading through the mapping, not the file's name, keeps this right when the file
+    has been replaced since."""
+    if not _file_backed(a) or a.ndim == 0 or not hasattr(mmap, "MADV_DONTNEED"):
+        return a[s]
+    view = a[s]
+    out = np.array(view)
+    mm = a.base
+    base = np.frombuffer(mm, dtype=np.uint8, count=1).ctypes.data   # the mapping's address
+    start = view.ctypes.data
+    lo = max(base, start & ~0xFFFF)                      # whole 64 KiB fault-around windows
+    hi = min(base + len(mm), (start + out.nbytes + 0xFFFF) & ~0xFFFF)
+    if hi > lo:
+        mm.madvise(mmap.MADV_DONTNEED, lo - base, hi - lo)
+    return out
+
+
+def _npy_header(dtype, shape) -> bytes:
+    """The ``.npy`` header (format 1.0 as :func:`numpy.save` writes it) of a C-order array."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": np.lib.format.dtype_to_descr(dtype),
+                                               "fortran_order": False, "shape": tuple(shape)})
+    return buf.getvalue()
+
+
+def _pwrite(fd: int, data, offset: int) -> None:
+    """Write all of ``data`` at ``offset`` of the file ``fd``."""
+    view = memoryview(data).cast("B")
+    while len(view):
+        if hasattr(os, "pwrite"):
+            n = os.pwrite(fd, view, offset)
+        else:                                            # Windows
+            os.lseek(fd, offset, os.SEEK_SET)
+            n = os.write(fd, view)
+        view, offset = view[n:], offset + n
+
+
+class _Member:
+    """One array of an :class:`_NpzWriter`: where it lies in the file, and ``state`` = (rows
+    written, CRC-32 of the member so far), replaced as one tuple so that an interrupt never leaves
+    the two inconsistent."""
+
+    __slots__ = ("name", "dtype", "shape", "rows", "row_bytes", "size", "header_offset",
+                 "data_offset", "state")
+
+    def __init__(self, name, dtype, shape, header_offset, data_offset, header):
+        self.name, self.dtype, self.shape = name, dtype, shape
+        self.rows = shape[0] if shape else 1
+        self.row_bytes = dtype.itemsize * (int(np.prod(shape[1:])) if len(shape) > 1 else 1)
+        self.size = len(header) + self.rows * self.row_bytes
+        self.header_offset, self.data_offset = header_offset, data_offset
+        self.state = (0, zlib.crc32(header))
+
+
+class _NpzWriter:
+    """An uncompressed zip64 ``.npz``, as :func:`numpy.savez` writes it, built in place.
+
+    Every member is laid out when it is reserved (its size follows from dtype and shape), so the
+    members' data can be written in any interleaving, each in row order: a streamed map appends each
+    chunk's rows to every result array. :meth:`close` writes the CRCs and the central directory.
+    The file is built under a temporary name next to ``path`` (``.NAME.XXXX.part``) and renamed onto
+    ``path`` by :meth:`close`, so ``path`` only ever holds a complete file (an existing one stays
+    until then, and maps memory-mapped from it stay readable); :meth:`abort` removes it. Member data
+    start on 64-byte boundaries of the file (a padding extra field in the local header), so arrays
+    memory-mapped from it are aligned.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise PkmstiffError(f"cannot write map {self.path}: it is a directory")
+        if self.path.exists() and not os.access(self.path, os.W_OK):
+            raise PkmstiffError(f"cannot write map {self.path}: permission denied")
+        self.tmp = self.path.with_name(f".{self.path.name}.{secrets.token_hex(4)}.part")
+        try:
+            self.fd = os.open(self.tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL
+                              | getattr(os, "O_BINARY", 0), 0o666)
+        except OSError as exc:
+            raise PkmstiffError(f"cannot write map {self.path}: {exc.strerror or exc}") from None
+        self.members: dict[str, _Member] = {}
+        self.end = 0
+        t = time.localtime()
+        self._dostime = (t.tm_hour << 11) | (t.tm_min << 5) | (t.tm_sec // 2)
+        self._dosdate = ((t.tm_year - 1980) << 9) | (t.tm_mon << 5) | t.tm_mday
+
+    def reserve(self, name: str, dtype, shape) -> _Member:
+        """Lay out member ``name`` (``name.npy`` in the zip) of the given dtype and shape at the end
+        of the file; writes its local header and ``.npy`` header."""
+        dtype, shape = np.dtype(dtype), tuple(int(n) for n in shape)
+        header = _npy_header(dtype, shape)
+        fname = f"{name}.npy".encode("ascii")
+        size = len(header) + (shape[0] if shape else 1) * dtype.itemsize * int(np.prod(shape[1:]))
+        zip64 = struct.pack("<HHQQ", 0x0001, 16, size, size)
+        before = self.end + _LOCAL_HEADER.size + len(fname) + len(zip64) + 4
+        pad = (-before) % _ALIGN
+        extra = zip64 + struct.pack("<HH", 0xA11E, pad) + b"\0" * pad   # alignment padding
+        local = _LOCAL_HEADER.pack(0x04034B50, 45, 0, 0, self._dostime, self._dosdate, 0,
+                                   _ZIP64_LIMIT, _ZIP64_LIMIT, len(fname), len(extra))
+        data_start = self.end + len(local) + len(fname) + len(extra)
+        _pwrite(self.fd, local + fname + extra + header, self.end)
+        m = _Member(name, dtype, shape, self.end, data_start + len(header), header)
+        self.members[name] = m
+        self.end = data_start + m.size
+        return m
+
+    def append(self, m: _Member, block) -> None:
+        """Write the next ``len(block)`` rows of member ``m`` (any array castable to its dtype with
+        the member's row shape; a 0-d member takes its one value)."""
+        rows, crc = m.state
+        data = np.ascontiguousarray(block, dtype=m.dtype).reshape(-1)
+        n = data.size * m.dtype.itemsize // m.row_bytes if m.row_bytes else 0
+        if rows + n > m.rows:
+            raise PkmstiffError(f"internal error: {m.name}: {rows + n} rows written of {m.rows}")
+        buf = data.view(np.uint8)
+        _pwrite(self.fd, buf, m.data_offset + rows * m.row_bytes)
+        m.state = (rows + n, zlib.crc32(buf, crc))
+
+    def fill(self, m: _Member, value) -> None:
+        """Write ``value`` into the rows of member ``m`` not written yet."""
+        todo = m.rows - m.state[0]
+        if todo <= 0:
+            return
+        step = max(1, min(todo, _BLOCK_BYTES // max(1, m.row_bytes)))
+        block = np.full((step,) + m.shape[1:], value, dtype=m.dtype)
+        while todo > 0:
+            k = min(step, todo)
+            self.append(m, block[:k])
+            todo -= k
+
+    def add(self, name: str, a) -> _Member:
+        """Reserve and write a whole array, block by block (read from its file if memory-mapped)."""
+        a = np.asanyarray(a)
+        m = self.reserve(name, a.dtype, a.shape)
+        if a.ndim == 0:
+            self.append(m, a)
+        else:
+            for s in _blocks(len(a), _block_rows(a)):
+                self.append(m, _rows(a, s))
+        return m
+
+    def close(self) -> Path:
+        """Write the CRCs and the central directory, and rename the file onto ``path``."""
+        central = []
+        for m in self.members.values():
+            rows, crc = m.state
+            if rows != m.rows:
+                raise PkmstiffError(f"internal error: {m.name}: {rows} rows written of {m.rows}")
+            _pwrite(self.fd, struct.pack("<I", crc), m.header_offset + 14)
+            fname = f"{m.name}.npy".encode("ascii")
+            extra = struct.pack("<HHQQQ", 0x0001, 24, m.size, m.size, m.header_offset)
+            central.append(_CENTRAL_HEADER.pack(
+                0x02014B50, (3 << 8) | 45, 45, 0, 0, self._dostime, self._dosdate, crc,
+                _ZIP64_LIMIT, _ZIP64_LIMIT, len(fname), len(extra), 0, 0, 0, 0o600 << 16,
+                _ZIP64_LIMIT) + fname + extra)
+        directory = b"".join(central)
+        n, at = len(central), self.end
+        end64 = at + len(directory)
+        tail = (struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, (3 << 8) | 45, 45, 0, 0, n, n,
+                            len(directory), at)
+                + struct.pack("<IIQI", 0x07064B50, 0, end64, 1)
+                + struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(n, 0xFFFF), min(n, 0xFFFF),
+                              min(len(directory), _ZIP64_LIMIT), min(at, _ZIP64_LIMIT), 0))
+        _pwrite(self.fd, directory + tail, at)
+        os.ftruncate(self.fd, end64 + len(tail))
+        os.close(self.fd)
+        self.fd = None
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Close and remove the temporary file (``path`` is left as it was)."""
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        try:
+            os.unlink(self.tmp)
+        except FileNotFoundError:
+            pass
+
+
+_SMALL_MEMBERS = ("evaluated", "reachable", "singular", "rank", "loaded_converged", "stable", "meta")
+
+
+def _map_npz(path, skip=()) -> dict:
+    """The arrays of an uncompressed ``.npz`` but those named in ``skip``: the masks, ``rank``,
+    ``meta`` and a constant ``rotation`` (3,) read into memory, the others (points, per-point
+    rotations, indices, vectors, matrices) memory-mapped read-only from the file."""
+    path = Path(path)
+    out = {}
+    with zipfile.ZipFile(path) as zf, open(path, "rb") as fh:
+        for info in zf.infolist():
+            name = info.filename[:-4]
+            if not info.filename.endswith(".npy") or name in skip:
+                continue
+            if info.compress_type != zipfile.ZIP_STORED:
+                raise PkmstiffError(f"{path}: member {info.filename} is compressed; memory "
+                                    "mapping needs an uncompressed .npz (as StiffnessMap.save and "
+                                    "stiffness_map(out=...) write)")
+            fh.seek(info.header_offset)
+            fields = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
+            fh.seek(info.header_offset + _LOCAL_HEADER.size + fields[-2] + fields[-1])
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            else:
+                raise PkmstiffError(f"{path}: member {info.filename}: unsupported .npy format "
+                                    f"{version}")
+            if dtype.hasobject:
+                raise PkmstiffError(f"{path}: member {info.filename} holds Python objects")
+            if (name in _SMALL_MEMBERS or (name == "rotation" and len(shape) < 2) or 0 in shape
+                    or not shape):
+                with zf.open(info) as member:
+                    out[name] = np.lib.format.read_array(member, allow_pickle=False)
+            else:
+                out[name] = np.memmap(path, dtype=dtype, mode="r", offset=fh.tell(), shape=shape,
+                                      order="F" if fortran else "C")
     return out
 
 
@@ -1025,10 +1370,114 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
     return r
 
 
+class _InMemory:
+    """The result arrays of :func:`stiffness_map` held in memory: {group: {name: (N, ...)}}, NaN
+    until a chunk is put."""
+
+    def __init__(self, n, layout, dtype):
+        self.arrays = {group: {k: np.full((n,) + shape, np.nan, dtype=dtype)
+                               for k, shape in members.items()}
+                       for group, members in layout.items()}
+
+    def put(self, s, r):
+        for group, arrays in self.arrays.items():
+            for k, a in arrays.items():
+                a[s] = r[group][k]
+
+    def discard(self, s):
+        for arrays in self.arrays.values():
+            for a in arrays.values():
+                a[s] = np.nan
+
+    def abort(self):
+        pass
+
+
+class _Streamed:
+    """The result arrays of :func:`stiffness_map` streamed to an ``.npz`` file: each chunk's rows
+    are appended to every result member as the chunk is done; :meth:`finish` fills the rows not
+    evaluated with NaN, writes points, masks and meta, and returns the map memory-mapped from the
+    file. Member order: points, rotation, the masks, rank, (loaded masks), index/, vector/, matrix/,
+    meta (last: its size is known only at the end)."""
+
+    _PREFIX = {"indices": "index", "vectors": "vector", "matrices": "matrix"}
+
+    def __init__(self, path, fixed, layout, dtype):
+        self.path = Path(path)
+        self.writer = _NpzWriter(self.path)
+        try:
+            self.fixed = {k: self.writer.reserve(k, dt, shape) for k, (dt, shape) in fixed.items()}
+            n = fixed["points"][1][0]
+            self.members = {group: {k: self.writer.reserve(f"{self._PREFIX[group]}/{k}", dtype,
+                                                           (n,) + shape)
+                                    for k, shape in members.items()}
+                            for group, members in layout.items()}
+            self._streamed = [m for members in self.members.values() for m in members.values()]
+            need = self.writer.end + (1 << 20)
+            free = shutil.disk_usage(self.path.parent).free
+            if need > free:
+                raise PkmstiffError(
+                    f"cannot write map {self.path}: it needs {need / 1e9:.3g} GB and "
+                    f"{self.path.parent.resolve()} has {free / 1e9:.3g} GB free; keep fewer "
+                    "matrices (matrices=(), --store indices), store float32, or write elsewhere")
+        except BaseException:
+            self.writer.abort()
+            raise
+        self._snapshot = (0, [m.state for m in self._streamed])
+
+    def _io(self, action, *args):
+        try:
+            action(*args)
+        except OSError as exc:
+            raise PkmstiffError(f"cannot write map {self.path}: {exc.strerror or exc}") from None
+
+    def put(self, s, r):
+        self._snapshot = (s.start, [m.state for m in self._streamed])
+        for group, members in self.members.items():
+            for k, m in members.items():
+                self._io(self.writer.append, m, r[group][k])
+
+    def discard(self, s):
+        """Forget rows from ``s.start`` on (the chunk in progress at an interrupt); they are
+        overwritten by the fill of :meth:`finish`."""
+        start, states = self._snapshot
+        for m, state in zip(self._streamed, states):
+            if m.state[0] > s.start:          # written past the chunk's start: back to before it
+                assert start == s.start
+                m.state = state
+
+    def finish(self, shell: StiffnessMap) -> StiffnessMap:
+        """Complete the file from ``shell`` (the map's masks, points and metadata; its index,
+        vector and matrix values are not used) and return the map: ``shell`` with its points and
+        results memory-mapped from the file (what ``load_map(path, mmap=True)`` gives, keeping the
+        masks already in memory)."""
+        try:
+            for m in self._streamed:
+                self._io(self.writer.fill, m, np.nan)
+            arrays = shell._arrays()
+            for k, m in self.fixed.items():
+                a = arrays[k]
+                for s in _blocks(len(a), _block_rows(a)):
+                    self._io(self.writer.append, m, _rows(a, s))
+            self._io(self.writer.add, "meta", arrays["meta"])
+            self._io(self.writer.close)
+        except BaseException:
+            self.writer.abort()
+            raise
+        z = _map_npz(self.path, skip=_SMALL_MEMBERS)
+        return dataclasses.replace(
+            shell, points=z["points"], rotation=z["rotation"],
+            **{group: {k: z[f"{self._PREFIX[group]}/{k}"] for k in members}
+               for group, members in self.members.items()})
+
+    def abort(self):
+        self.writer.abort()
+
+
 def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
                   chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
                   dtype="float64", ik_options=None, loaded_options=None,
-                  on_interrupt: str = "return") -> StiffnessMap:
+                  on_interrupt: str = "return", out=None) -> StiffnessMap:
     """Evaluate the stiffness model at every point of a point set.
 
     Parameters
@@ -1066,6 +1515,18 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         On KeyboardInterrupt (Ctrl-C, or raised by ``progress``): return the partial map (the chunk in
         progress and all later points marked not evaluated, ``interrupted`` True), or re-raise it
         after attaching the partial map as the exception's ``partial_map`` attribute.
+    out : path of a ``.npz`` file, optional
+        Stream the results to this file as the chunks are done instead of keeping them in memory
+        (out-of-core): memory is then the chunk's working set plus about 8 B per point of masks
+        (and the input points), whatever is stored. The file holds exactly the arrays
+        ``StiffnessMap.save(out)`` of the in-memory map would (same values, bit for bit; ``meta``
+        is the last member), is readable by :func:`load_map`, and is built under a temporary name
+        next to ``out`` (``.NAME.XXXX.part``), renamed onto ``out`` only when complete, also after
+        an interrupt (the points not evaluated are NaN in it). The directory must be writable and
+        have room for the whole map (checked before computing). The returned map's points,
+        indices, vectors and matrices are read-only :class:`numpy.memmap` views of ``out`` (as
+        ``load_map(out, mmap=True)``); its statistics, summary, CSV export and ``save`` read the
+        file in blocks.
 
     Returns
     -------
@@ -1115,6 +1576,20 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
     dt = np.dtype(dtype_name)
 
     names, vectors = _index_names(wrench, loaded)
+    layout = {"indices": {k: () for k in names},
+              "vectors": {k: (len(VECTOR_INFO[k][1]),) for k in vectors},
+              "matrices": {k: (6, 6) for k in keep}}
+    if out is not None:
+        out = Path(out)
+        if out.suffix.lower() != ".npz":
+            raise PkmstiffError(f"out must be a .npz path (load_map reads .npz by its suffix), "
+                                f"got {str(out)!r}")
+        fixed = {"points": (np.float64, (N, 3)), "rotation": (np.float64, np.shape(rot)),
+                 "evaluated": (bool, (N,)), "reachable": (bool, (N,)), "singular": (bool, (N,)),
+                 "rank": (np.int8, (N,))}
+        if loaded:
+            fixed.update(loaded_converged=(bool, (N,)), stable=(bool, (N,)))
+        results = _Streamed(out, fixed, layout, dt)        # fails here, before computing
     try:
         evaluated = np.zeros(N, dtype=bool)
         reach = np.zeros(N, dtype=bool)
@@ -1122,23 +1597,17 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         rank = np.full(N, -1, dtype=np.int8)
         conv = np.zeros(N, dtype=bool) if loaded else None
         stable = np.zeros(N, dtype=bool) if loaded else None
-        indices = {k: np.full(N, np.nan, dtype=dt) for k in names}
-        vecs = {k: np.full((N, len(VECTOR_INFO[k][1])), np.nan, dtype=dt) for k in vectors}
-        mats = {k: np.full((N, 6, 6), np.nan, dtype=dt) for k in keep}
+        if out is None:
+            results = _InMemory(N, layout, dt)
     except MemoryError:
+        if out is not None:
+            results.abort()
         need = N * storage_per_point(wrench=wrench is not None, loaded=loaded, matrices=keep,
                                      dtype=dtype_name, per_point_rotation=rot.ndim == 2)
         raise PkmstiffError(
-            f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); keep "
-            "fewer matrices (matrices=(), or --store indices) and/or store float32") from None
-
-    def clear(s):
-        reach[s] = singular[s] = False
-        rank[s] = -1
-        if loaded:
-            conv[s] = stable[s] = False
-        for a in (*indices.values(), *vecs.values(), *mats.values()):
-            a[s] = np.nan
+            f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); stream "
+            "it to disk (out='map.npz', pkmstiff map -o), keep fewer matrices (matrices=(), or "
+            "--store indices) and/or store float32") from None
 
     t0 = time.perf_counter()
     interrupted = None
@@ -1148,26 +1617,28 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
             current = slice(start, min(N, start + chunk))
             r = _evaluate_chunk(robot, ps.points[current], rot_all[current], wrench, loaded,
                                 ik_options, loaded_options, keep)
+            results.put(current, r)
             reach[current] = r["reachable"]
             singular[current] = r["singular"]
             rank[current] = r["rank"]
             if loaded:
                 conv[current] = r["loaded_converged"]
                 stable[current] = r["stable"]
-            for k in names:
-                indices[k][current] = r["indices"][k]
-            for k in vectors:
-                vecs[k][current] = r["vectors"][k]
-            for k in keep:
-                mats[k][current] = r["matrices"][k]
             evaluated[current] = True
             current_stop, current = current.stop, slice(0, 0)
             if progress is not None:
                 progress(current_stop, N)
     except KeyboardInterrupt as exc:
         interrupted = exc
-        clear(current)
-        evaluated[current] = False
+        if current.stop > current.start:                  # the chunk in progress: not evaluated
+            reach[current] = singular[current] = evaluated[current] = False
+            rank[current] = -1
+            if loaded:
+                conv[current] = stable[current] = False
+            results.discard(current)
+    except BaseException:
+        results.abort()
+        raise
     finally:
         if isinstance(progress, ProgressBar):
             progress.close()
@@ -1175,16 +1646,20 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
     options = {"chunk": chunk, "dtype": dtype_name, "matrices": list(keep),
                "ik_options": {k: v for k, v in ik_options.items() if k != "initial"},
                "loaded_options": loaded_options if loaded else None}
+    arrays = (results.arrays if out is None else   # a streamed map's values are in the file
+              {group: dict.fromkeys(members) for group, members in layout.items()})
     result = StiffnessMap(
         points=ps.points, rotation=np.array(rot, dtype=float), shape=tuple(ps.shape),
         kind=ps.kind, axes=tuple(ps.axes), axis_names=tuple(ps.axis_names), plane=ps.plane,
         evaluated=evaluated, reachable=reach, singular=singular, rank=rank,
-        indices=indices, vectors=vecs, matrices=mats,
+        indices=arrays["indices"], vectors=arrays["vectors"], matrices=arrays["matrices"],
         wrench=wrench, loaded=bool(loaded), loaded_converged=conv, stable=stable,
         robot_name=robot.name, robot_source=robot.source, units=dict(robot.units),
         elapsed=elapsed, interrupted=interrupted is not None, options=options)
+    if out is not None:
+        result = results.finish(result)
     if interrupted is not None:
-        done = int(evaluated.sum())
+        done = int(result.evaluated.sum())
         if on_interrupt == "raise":
             interrupted.partial_map = result
             raise interrupted
