@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-#: smallest pivot of :func:`_pivot_rows` (relative) for the null-space forms of the loaded mode
+#: smallest pivot of :func:`_pivot_columns` (relative) for the null-space forms of the loaded mode
 PIVOT_TOL = 1e-10
 #: small helpers called once or more per posture: inlined (a call passing a dozen arrays costs as
 #: much as a forward pass); the larger helpers (``_helper``) stay calls: inlining them too would
@@ -337,7 +337,7 @@ def chain_stiffness(axes, consts, moves, top, tvar, tcoef, theta, passive, col, 
     Jops = np.empty((n_ops, 6))
     Jv = np.empty((nv, 6))
     A = np.empty((nth, 6))      # (J_theta chol(C_theta))^T
-    Jq = np.empty((6, max(nq, 1)))
+    Jq = np.empty((max(nq, 1), 6))   # J_q^T, scaled
     if nq >= 6:
         for n in range(N):
             K_out[n] = 0.0
@@ -358,7 +358,7 @@ def chain_stiffness(axes, consts, moves, top, tvar, tcoef, theta, passive, col, 
         for i in range(nq):
             v = passive[i]
             for r in range(6):
-                Jq[r, i] = Jv[v, r] * D[r] * col[v]
+                Jq[i, r] = Jv[v, r] * D[r] * col[v]
         A[:, :] = 0.0
         for t in range(li.shape[0]):
             i, j = li[t], lj[t]
@@ -383,8 +383,8 @@ def chain_stiffness(axes, consts, moves, top, tvar, tcoef, theta, passive, col, 
         else:
             # a basis of the constraint wrenches (the complement of range J_q, not orthonormal:
             # K does not depend on the basis) from Gaussian elimination of J_q
-            ratio_q = _pivot_rows(Jq, permq)
-            _null_coefficients(Jq, Gq)
+            ratio_q = _pivot_columns(Jq, permq)
+            _null_coefficients_t(Jq, Gq)
             Q[:, :] = 0.0
             qn = 0.0
             for a in range(m):
@@ -662,46 +662,13 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
 
 
 @_helper
-def _pivot_rows(Jc, perm):
-    """Gaussian elimination with row pivoting of Jc (m, k), m > k, in place: P Jc = [L1; L2] U
-    with L1 (k, k) unit lower triangular (below the diagonal of Jc's first k rows), L2 (m - k, k)
-    (Jc's other rows) and U upper triangular (on and above the diagonal); perm (m,) the row
-    order (the first k: the pivot rows). Returns the smallest |pivot| over the largest entry of
-    Jc (0 where a column is (numerically) dependent on the ones before it)."""
-    m, k = Jc.shape
-    top = 0.0
-    for f in range(m):
-        perm[f] = f
-        for i in range(k):
-            top = max(top, abs(Jc[f, i]))
-    if not top > 0.0:
-        return 0.0
-    ratio = np.inf
-    for c in range(k):
-        piv, big = c, abs(Jc[c, c])
-        for f in range(c + 1, m):
-            if abs(Jc[f, c]) > big:
-                piv, big = f, abs(Jc[f, c])
-        ratio = min(ratio, big / top)
-        if not big > 1e-300:
-            return 0.0
-        if piv != c:
-            for i in range(k):
-                Jc[c, i], Jc[piv, i] = Jc[piv, i], Jc[c, i]
-            perm[c], perm[piv] = perm[piv], perm[c]
-        inv = 1.0 / Jc[c, c]
-        for f in range(c + 1, m):
-            l = Jc[f, c] * inv
-            Jc[f, c] = l
-            for i in range(c + 1, k):
-                Jc[f, i] -= l * Jc[c, i]
-    return ratio
-
-
-@_helper
 def _pivot_columns(Jr, perm):
-    """:func:`_pivot_rows` of Jc = Jr^T, working on Jr (k, m) = J itself (column pivoting of J,
-    long contiguous rows): afterwards Jr holds the transposed factors, Jr[i, f] = Jc[f, i]."""
+    """Gaussian elimination with column pivoting of Jr (k, m), k < m, in place: with Jc = Jr^T,
+    P Jc = [L1; L2] U, L1 (k, k) unit lower triangular, L2 (m - k, k), U (k, k) upper triangular,
+    perm (m,) the column order of Jr (the first k: the pivot columns). Afterwards Jr holds the
+    factors transposed: Jr[i, f] = L[f, i] for f > i (L = [L1; L2]), Jr[i, f] = U[f, i] for f <= i.
+    Returns the smallest |pivot| over the largest entry of Jr (0 where a row of Jr is
+    (numerically) dependent on the ones before it)."""
     k, m = Jr.shape
     top = 0.0
     for f in range(m):
@@ -737,7 +704,9 @@ def _pivot_columns(Jr, perm):
 
 @_helper
 def _null_coefficients_t(Jr, G):
-    """:func:`_null_coefficients` from the transposed factors of :func:`_pivot_columns`."""
+    """G = -L1^-T L2^T (k, m - k) from the factors of :func:`_pivot_columns`: the null space of
+    Jr (the complement of the column space of Jr^T) is spanned by the columns of
+    Z = P^T [G; I] (pivot columns first)."""
     k, m = Jr.shape
     for i in range(k - 1, -1, -1):
         for a in range(m - k):
@@ -747,19 +716,6 @@ def _null_coefficients_t(Jr, G):
             if lji != 0.0:
                 for a in range(m - k):
                     G[i, a] -= lji * G[j, a]
-
-
-@_helper
-def _null_coefficients(Jc, G):
-    """G = -L1^-T L2^T (k, m - k) from :func:`_pivot_rows`: the null space of Jc^T (the
-    complement of Jc's column space) is spanned by the columns of Z = P^T [G; I]."""
-    m, k = Jc.shape
-    for i in range(k - 1, -1, -1):
-        for a in range(m - k):
-            acc = -Jc[k + a, i]
-            for j in range(i + 1, k):
-                acc -= Jc[j, i] * G[j, a]
-            G[i, a] = acc
 
 
 @_helper
