@@ -95,3 +95,14 @@ def test_nonconvergence_is_a_one_line_error(capsys):
     err = capsys.readouterr().err
     assert status == 3
     assert err.startswith("pkmstiff: error:") and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_negative_numbers_with_exponents_are_numbers_not_options():
+    """`--wrench -1e3 ...` reads -1e3 as a value (argparse alone would take it for an option),
+    and gives the same result as the plain spelling."""
+    args = ["analyze", EXAMPLE, "--at", "-1e1", "0", "0", "--json", "--wrench"]
+    status, text = run(*args, "-1e3", "0", "-2E2", "0", "0", "-5.e3")
+    status_plain, text_plain = run(*args, "-1000", "0", "-200", "0", "0", "-5000")
+    assert status == status_plain == 0
+    assert json.loads(text) == json.loads(text_plain)
+    assert json.loads(text)["pose"]["position"] == [-10.0, 0.0, 0.0]

@@ -376,3 +376,35 @@ def test_batch_composition_does_not_change_a_bit(orthoglide):
             alone = orthoglide.loaded(orthoglide.posture(p), **kwargs)
             assert np.array_equal(batch.displacement[i], alone.displacement)
             assert np.array_equal(batch.stiffness[i], alone.stiffness)
+
+
+def test_a_halved_load_step_leaves_the_other_postures_alone(orthoglide, monkeypatch):
+    """Load-step halving is per posture: when one posture's increment fails (simulated here), it
+    alone takes two half steps; the other postures keep every bit of their results, the nominal
+    curve is unchanged in shape, and the halved posture reaches the same equilibrium."""
+    from pkmstiff import loaded
+
+    posture = orthoglide.posture([[0.0, 0.0, 0.0], [40.0, -30.0, 60.0]])
+    W = [3000.0, -1000.0, 2000.0, 0.0, 5e4, 0.0]
+    plain = orthoglide.loaded(posture, wrench=W, steps=2)
+    real, calls = loaded._platform_newton, []
+
+    def fail_first_posture_once(robot, solved, p, R, target, *args, **kwargs):
+        out = real(robot, solved, p, R, target, *args, **kwargs)
+        calls.append(len(p))
+        if len(calls) == 1:
+            out[3][0] = False
+        return out
+
+    monkeypatch.setattr(loaded, "_platform_newton", fail_first_posture_once)
+    halved = orthoglide.loaded(posture, wrench=W, steps=2)
+    # posture 0 retries alone with half increments (and keeps them): 0.25, 0.5 | 0.75, 1.0
+    assert calls == [2, 1, 1, 2, 1]
+    assert np.array_equal(halved.displacement[1], plain.displacement[1])
+    assert np.array_equal(halved.stiffness[1], plain.stiffness[1])
+    assert [s.load_factor for s in halved.curve] == [0.5, 1.0]
+    D = np.array([1, 1, 1, 430.0, 430.0, 430.0])
+    scale = np.abs(plain.displacement[0] / D).max()
+    assert np.abs((halved.displacement[0] - plain.displacement[0]) / D).max() <= 1e-8 * scale
+    alone = orthoglide.loaded(posture.select([1]), wrench=W, steps=2)
+    assert np.array_equal(alone.displacement[0], plain.displacement[1])

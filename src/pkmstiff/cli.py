@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 
 import numpy as np
@@ -60,7 +61,22 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(run=_analyze)
     for register in _command_modules():
         register(sub)
+    _accept_negative_numbers(parser)
     return parser
+
+
+#: what argparse takes for a negative number rather than an option: with exponents (-1e3, -2.5E-4)
+_NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$")
+
+
+def _accept_negative_numbers(parser) -> None:
+    """Let every (sub)parser read ``-1e3`` as a number (argparse's own pattern knows only -12 and
+    -1.5, so ``--wrench -1e3 0 0 0 0 0`` would fail with "expected 6 arguments")."""
+    parser._negative_number_matcher = _NEGATIVE_NUMBER
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _accept_negative_numbers(child)
 
 
 def _command_modules():

@@ -240,13 +240,20 @@ def _mv(M, v):
 
 
 def _solve(M, rhs):
-    """Batched solve, falling back to least squares for (numerically) singular systems."""
+    """Batched solve of (N, k, k) systems, falling back to least squares for the (numerically)
+    singular ones, matrix by matrix (so that a singular posture does not change the others)."""
     vector = rhs.ndim == M.ndim - 1
     b = rhs[..., None] if vector else rhs
     try:
         z = np.linalg.solve(M, b)
     except np.linalg.LinAlgError:
-        z = np.linalg.pinv(M) @ b
+        z = np.empty(np.broadcast_shapes(M.shape[:-2], b.shape[:-2]) + b.shape[-2:])
+        M, b = np.broadcast_to(M, z.shape[:-2] + M.shape[-2:]), np.broadcast_to(b, z.shape)
+        for i in np.ndindex(z.shape[:-2]):
+            try:
+                z[i] = np.linalg.solve(M[i], b[i])
+            except np.linalg.LinAlgError:
+                z[i] = np.linalg.pinv(M[i]) @ b[i]
     return z[..., 0] if vector else z
 
 
@@ -626,62 +633,106 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
                          on_unstable, states, p0, R0, springs)
 
 
+#: halvings of a load increment before the load stepping gives up (per posture)
+_MAX_HALVINGS = 12
+
+
 def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,
                   springs):
+    """The direct problem with load stepping, each posture on its own path: every posture reaches
+    each nominal load factor k/steps, through increments that are halved for that posture alone
+    when its equilibrium does not converge, so that a posture's result never depends on the others
+    in the batch. The force-deflection curve lists the nominal load factors."""
     L = robot.length_scale
     D = _twist_scale(L)
+    N = len(p0)
+    unit = 1 << _MAX_HALVINGS                  # load factors as integers over steps * unit: exact
+    total = steps * unit
     p, R = p0.copy(), R0.copy()
-    solved = [(x, W, np.zeros(len(p0), int), np.zeros(len(p0)), np.ones(len(p0), bool))
-              for x, W in states]
+    solved = [(x, W, np.zeros(N, int), np.zeros(N), np.ones(N, bool)) for x, W in states]
+    done = np.zeros(N, dtype=np.int64)
+    increment = np.full(N, unit, dtype=np.int64)
     curve = []
-    lam_done, increment, halvings = 0.0, 1.0 / steps, 0
-    step_no = 0
-    while lam_done < 1.0 - 1e-15:
-        lam = min(1.0, lam_done + increment)
-        if _is_serial(robot):
-            trial = _serial_equilibrium(robot, solved, lam * wrench, method, tol, max_iter, springs)
-        else:
-            trial = _platform_newton(robot, solved, p, R, lam * wrench, method, tol, max_iter, D,
-                                     springs)
-        if trial is None:
-            halvings += 1
-            if halvings > 12:
-                raise ConvergenceError(
-                    f"load stepping stalled at load factor {lam_done:.6g}: the platform equilibrium "
-                    f"for the next increment did not converge even with the increment reduced to "
-                    f"{increment:.3g}", iterations=halvings)
-            increment /= 2.0
-            continue
-        solved, p, R = trial
-        lam_done = lam
-        step_no += 1
+    for k in range(1, steps + 1):
+        goal = k * unit
+        while True:
+            active = np.nonzero(done < goal)[0]
+            if not active.size:
+                break
+            lam = np.minimum(done[active] + increment[active], goal)
+            target = (lam / total)[:, None] * wrench[active]
+            sub, sub_springs = _rows_of(solved, active), _springs_of(springs, active)
+            if _is_serial(robot):
+                trial, tp, tR, ok = _serial_equilibrium(robot, sub, target, method, tol, max_iter,
+                                                        sub_springs)
+            else:
+                trial, tp, tR, ok = _platform_newton(robot, sub, p[active], R[active], target,
+                                                     method, tol, max_iter, D, sub_springs)
+            good, bad = active[ok], active[~ok]
+            for full, part in zip(solved, trial):
+                for a, b in zip(full, part):
+                    a[good] = b[ok]
+            p[good], R[good], done[good] = tp[ok], tR[ok], lam[ok]
+            if bad.size:
+                stalled = bad[increment[bad] == 1]
+                if stalled.size:
+                    i = int(stalled[0])
+                    raise ConvergenceError(
+                        f"load stepping stalled at load factor {done[i] / total:.6g} (posture "
+                        f"index {i}): the platform equilibrium for the next increment did not "
+                        f"converge even with the increment reduced to {1 / total:.3g} of the load",
+                        iterations=_MAX_HALVINGS, indices=stalled)
+                increment[bad] //= 2
+            between = good[done[good] < goal]    # after a reduced increment: stable so far?
+            if between.size and on_unstable == "raise":
+                sub = _package(robot, posture.select(between), _rows_of(solved, between),
+                               p[between], R[between], method, None, _springs_of(springs, between))
+                _check_stable(sub, between, k, done[between] / total, curve)
         result = _package(robot, posture, solved, p, R, method, None, springs)
-        stable = np.ravel(result.stable)
-        curve.append(LoadStep(lam, result.wrench.copy(), result.displacement.copy(), result.stable))
-        if not stable.all() and on_unstable == "raise":
-            i = int(np.nonzero(~stable)[0][0])
-            eig = float(np.ravel(result.min_eigenvalue)[i])
-            direction = result.weakest_direction.reshape(-1, 6)[i]
-            from .stiffness import describe_twist
-
-            raise InstabilityError(
-                f"the loaded equilibrium is unstable at load step {step_no} (load factor {lam:.6g}, "
-                f"posture index {i}): the tangent stiffness is not positive definite, smallest "
-                f"eigenvalue {eig:.4g} (scaled, force/length) along {describe_twist(direction)}; "
-                "the structure buckles or snaps through before the full load",
-                step=step_no, load_factor=lam, eigenvalue=eig, direction=direction, curve=curve,
-                indices=np.nonzero(~stable)[0])
+        curve.append(LoadStep(k / steps, result.wrench.copy(), result.displacement.copy(),
+                              result.stable))
+        if on_unstable == "raise":
+            _check_stable(result, np.arange(N), k, np.full(N, k / steps), curve)
     return LoadedResult(result.displacement, result.wrench, result.stiffness, result.stable,
                         result.min_eigenvalue, result.weakest_direction, method, result.chains,
                         result.iterations, result.residual, curve, result.batch_shape, L,
                         result.serial_compliance)
 
 
+def _rows_of(solved, idx):
+    """The chain states (x, W, iterations, residual, ok) at the postures idx."""
+    return [tuple(a[idx] for a in s) for s in solved]
+
+
+def _springs_of(springs, idx):
+    return [None if Kt is None else Kt[idx] for Kt in springs]
+
+
+def _check_stable(result, idx, step, load, curve):
+    """Raise InstabilityError at the first unstable posture of ``result`` (flat indices idx of the
+    batch, load factors ``load``)."""
+    stable = np.ravel(result.stable)
+    if stable.all():
+        return
+    j = int(np.nonzero(~stable)[0][0])
+    eig = float(np.ravel(result.min_eigenvalue)[j])
+    direction = result.weakest_direction.reshape(-1, 6)[j]
+    from .stiffness import describe_twist
+
+    raise InstabilityError(
+        f"the loaded equilibrium is unstable at load step {step} (load factor {load[j]:.6g}, "
+        f"posture index {int(idx[j])}): the tangent stiffness is not positive definite, smallest "
+        f"eigenvalue {eig:.4g} (scaled, force/length) along {describe_twist(direction)}; "
+        "the structure buckles or snaps through before the full load",
+        step=step, load_factor=float(load[j]), eigenvalue=eig, direction=direction, curve=curve,
+        indices=np.asarray(idx)[~stable])
+
+
 def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
-    """Prescribed wrench on a serial robot (one chain, no passive joints): the tool pose is free,
-    so the equilibrium is K_theta theta = J_theta(theta)^T W alone, solved for theta by Newton
-    (tangent K_theta - H_theta_theta) or by the fixed point theta = K_theta^-1 J_theta^T W.
-    Returns (solved, p, R) or None if it does not converge."""
+    """Prescribed wrench (N, 6) on a serial robot (one chain, no passive joints): the tool pose is
+    free, so the equilibrium is K_theta theta = J_theta(theta)^T W alone, solved for theta by
+    Newton (tangent K_theta - H_theta_theta) or by the fixed point theta = K_theta^-1 J_theta^T W,
+    each posture until its own residual is small. Returns (solved, p, R, converged (N,))."""
     chain, Kt = robot.chains[0], springs[0]
     sc = _Scaled(chain, robot.length_scale, _k_theta(chain, solved[0][0], Kt))
     th, col = chain.theta, sc.col
@@ -692,36 +743,43 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
     max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
     size = np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol * sc.L)
     Kts = np.broadcast_to(sc.K_theta_s, (N,) + sc.K_theta_s.shape[1:])
+    iterations, residual = np.zeros(N, dtype=int), np.full(N, np.inf)
+    converged = np.zeros(N, dtype=bool)
+    active = np.arange(N)
     for it in range(max_iter + 1):
-        frames, J = jacobian(chain, x)
+        xa = x[active]
+        frames, J = jacobian(chain, xa)
         Jt = J[:, :, th] * sc.D[:, None] * col[th]
-        theta_s = x[:, th] / col[th]
-        r = _mv(np.swapaxes(Jt, 1, 2), Ws) - _mv(Kts, theta_s)
+        r = _mv(np.swapaxes(Jt, 1, 2), Ws[active]) - _mv(Kts[active], xa[:, th] / col[th])
         res = np.abs(r).max(axis=1)
-        if not np.isfinite(res).all():
-            return None
-        if np.all(res <= tol * size) and it > 0:
-            frames = forward(chain, x)
-            out = [(x, W.copy(), np.full(N, it), res, np.ones(N, bool))]
-            return out, frames.position, frames.rotation
+        iterations[active], residual[active] = it, res
+        done = np.isfinite(res) & (res <= tol * size[active]) & (it > 0)
+        converged[active[done]] = True
+        keep = ~done & np.isfinite(res)
+        if not keep.any() or it == max_iter:
+            break
+        active, xa, Jt, r = active[keep], xa[keep], Jt[keep], r[keep]
         if method == "newton":
-            H = load_hessian(chain, frames, W)[:, th][:, :, th] * np.outer(col[th], col[th])
-            dtheta = _solve(Kts - H, r)
-            x[:, th] += dtheta * col[th]
+            H = load_hessian(chain, forward(chain, xa), W[active])[:, th][:, :, th]
+            xa[:, th] += _solve(Kts[active] - H * np.outer(col[th], col[th]), r) * col[th]
         else:
-            x[:, th] = _solve(Kts, _mv(np.swapaxes(Jt, 1, 2), Ws)) * col[th]
-    return None
+            xa[:, th] = _solve(Kts[active], _mv(np.swapaxes(Jt, 1, 2), Ws[active])) * col[th]
+        x[active] = xa
+    frames = forward(chain, x)
+    return ([(x, W.copy(), iterations, residual, converged)], frames.position, frames.rotation,
+            converged)
 
 
 def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30):
-    """Newton on the platform pose until the chain wrenches sum to ``target``; None on failure.
+    """Newton on the platform pose until the chain wrenches sum to ``target`` (N, 6).
 
     Each posture iterates on its own (its own convergence test), so that a posture's result does
     not depend on the others in the batch. A posture has converged when its wrench error is below
     ``tol`` relative to the load, or, once the pose correction has fallen below the pose resolution
     ``tol * L`` (very stiff structures, where a pose error at round-off level is already a sizeable
     force), when a further correction no longer halves the error; then its iterate with the
-    smallest wrench error is kept."""
+    smallest wrench error is kept. Returns (solved, p, R, converged (N,)): a posture fails when a
+    chain's equilibrium or the pose correction fails, or after ``max_outer`` corrections."""
     L = robot.length_scale
     N = len(p)
     xs = [s[0].copy() for s in solved]
@@ -732,15 +790,16 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
     best = {"x": [x.copy() for x in xs], "W": [W.copy() for W in Ws], "p": p.copy(), "R": R.copy()}
     best_err = np.full(N, np.inf)
     resolved = np.zeros(N, dtype=bool)
+    converged = np.zeros(N, dtype=bool)
     active = np.arange(N)
     for _ in range(max_outer):
         W = sum(Wc[active] for Wc in Ws)
         rs = (target[active] - W) / D
         err = np.abs(rs).max(axis=1)
         size = np.maximum(np.abs(target[active] / D).max(axis=1), np.abs(W / D).max(axis=1))
-        converged = err <= tol * size
-        stalled = ~converged & resolved[active] & ~(err < 0.5 * best_err[active])
-        better = ~converged & ~stalled & (err < best_err[active])
+        done = err <= tol * size
+        stalled = ~done & resolved[active] & ~(err < 0.5 * best_err[active])
+        better = ~done & ~stalled & (err < best_err[active])
         if better.any():
             b = active[better]
             for k in range(len(xs)):
@@ -752,24 +811,26 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
             for k in range(len(xs)):
                 xs[k][b], Ws[k][b] = best["x"][k][b], best["W"][k][b]
             p[b], R[b] = best["p"][b], best["R"][b]
-        keep = ~(converged | stalled)
+        converged[active[done | stalled]] = True
+        keep = ~(done | stalled)
         active, rs = active[keep], rs[keep]
         if not active.size:
-            return [(x, W, it, r, np.ones(N, dtype=bool)) for x, W, it, r in zip(xs, Ws, its, res)], p, R
-        sub_springs = [None if Kt is None else Kt[active] for Kt in springs]
+            break
+        sub_springs = _springs_of(springs, active)
         K = sum(chain_loaded_stiffness(c, x[active], W[active], L, Kt)
                 for c, x, W, Kt in zip(robot.chains, xs, Ws, sub_springs))
         dts = _solve(K / np.outer(D, D), rs)
-        if not np.isfinite(dts).all():
-            return None
+        finite = np.isfinite(dts).all(axis=1)
+        active, dts = active[finite], dts[finite]
+        sub_springs = _springs_of(springs, active)
         resolved[active] = np.abs(dts).max(axis=1) <= tol * L
         dt = dts / D
         p[active] = p[active] + dt[:, :3]
         R[active] = matrix_from_rotvec(dt[:, 3:]) @ R[active]
         out = _equilibria(robot, [(x[active], W[active]) for x, W in zip(xs, Ws)], p[active],
                           R[active], method, tol, max_iter, sub_springs, min_iter=1)
-        if not all(o[4].all() for o in out):
-            return None
         for k, o in enumerate(out):
             xs[k][active], Ws[k][active], its[k][active], res[k][active] = o[0], o[1], o[2], o[3]
-    return None
+        active = active[np.all([o[4] for o in out], axis=0)]
+    return ([(x, W, it, r, converged.copy()) for x, W, it, r in zip(xs, Ws, its, res)], p, R,
+            converged)
