@@ -705,7 +705,8 @@ def _rows_of(solved, idx):
 
 
 def _springs_of(springs, idx):
-    return [None if Kt is None else Kt[idx] for Kt in springs]
+    """Each chain's per-posture spring stiffness (or None) at the postures idx."""
+    return [_rows(Kt, idx) for Kt in springs]
 
 
 def _check_stable(result, idx, step, load, curve):
