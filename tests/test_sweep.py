@@ -3,7 +3,9 @@ per-variant statistics, determinism in-process vs on a Dask LocalCluster of work
 
 The reference values are computed here without the sweep module: the robot file is read with
 ``yaml.safe_load``, the design values are written into the dict by hand, and the indices are taken
-from ``robot.stiffness(robot.posture(p)).compliance`` (one pose at a time) with numpy.
+from ``robot.stiffness(robot.posture(p)).compliance`` (one pose at a time) with numpy. A study's
+result arrays are also pinned, bit for bit, to :func:`pkmstiff.maps.stiffness_map` of each variant,
+whose index table (:data:`pkmstiff.maps.INDEX_INFO`) and box grid the study format shares.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pkmstiff import UnreachablePoseError, robot_from_dict
+from pkmstiff import PkmstiffError, UnreachablePoseError, robot_from_dict
+from pkmstiff import maps
+from pkmstiff import sweep as S
 from pkmstiff.cli import main
 from pkmstiff.sweep import (
     DaskUnavailableError,
@@ -120,6 +124,80 @@ def test_box_grid_order_and_degenerate_axis():
     assert pts.shape == (2 * 3 * 1, 3)  # z0 == z1: one value
     assert pts[:3].tolist() == [[0, 10, 5], [0, 15, 5], [0, 20, 5]]  # x slowest, z fastest
     assert pts[3].tolist() == [1, 10, 5]
+
+
+def test_box_grid_is_the_maps_grid_with_one_point_on_flat_axes():
+    box, n = [-100, 100, -50, 80, -30, 0], [5, 4, 3]
+    assert box_grid(box, n).tobytes() == maps.box_grid(*box, n).points.tobytes()
+    assert box_grid(box, 4).tobytes() == maps.box_grid(*box, 4).points.tobytes()
+    # an axis with x0 == x1: one value whatever its n (maps.box_grid repeats it n times)
+    flat = [-100, 100, 7, 7, -30, 0]
+    assert box_grid(flat, 5).tobytes() == maps.box_grid(*flat, [5, 1, 5]).points.tobytes()
+    assert len(maps.box_grid(*flat, 5)) == 125 and len(box_grid(flat, 5)) == 25
+    # n = 1 on an axis with x0 < x1: its lower bound, as in maps.box_grid
+    assert box_grid(box, [1, 1, 1]).tolist() == [[-100, -50, -30]]
+    # the study's box is this grid
+    s = study_from_dict(study_dict(points={"box": flat, "n": [3, 4, 2]}))
+    assert s.points.tobytes() == box_grid(flat, [3, 4, 2]).tobytes()
+    assert s.points.tolist() == maps.box_grid(*flat, [3, 1, 2]).points.tolist()
+
+
+# -- the index table, shared with pkmstiff.maps ----------------------------------------------------
+def test_study_indices_are_the_maps_table():
+    assert set(S.INDICES) == set(INDICES)  # every name the study format documents
+    for name, (meaning, unit, needs_wrench) in S.INDICES.items():
+        group, maps_unit, maps_meaning = maps.INDEX_INFO[name]
+        assert (meaning, unit, needs_wrench) == (maps_meaning, maps_unit, group == "wrench")
+    assert not [k for k, (g, _, _) in maps.INDEX_INFO.items()
+                if g in ("unloaded", "wrench") and k not in S.INDICES]
+    assert set(S.DEFAULT_INDICES) | set(S.DEFAULT_WRENCH_INDICES) <= set(S.INDICES)
+    assert all(S.INDICES[k][2] for k in S.DEFAULT_WRENCH_INDICES)
+    assert S.STATUS == {0: "ok", 1: "not evaluated", 2: "unreachable", 3: "singular"}
+    assert all(maps.STATUS[code] == name for code, name in S.STATUS.items())
+    s = study_from_dict(study_dict(robot=str(ROOT / "examples" / "gough_stewart_6ups.yaml"),
+                                   variables=[]))
+    assert s.index_units() == tuple(maps.index_unit(k, {"length": "mm", "force": "N"})
+                                    for k in INDICES)
+    assert dict(zip(INDICES, s.index_units()))["k_rot_min"] == "N mm/rad"
+
+
+def test_optional_indices_of_a_map(puu):
+    pts = np.array(POINTS[:3] + POINTS[UNREACHABLE:])
+    plain = maps.stiffness_map(puu, pts, wrench=WRENCH)
+    assert not set(maps.OPTIONAL_INDICES) & set(plain.indices)   # a map keeps them only on request
+    m = maps.stiffness_map(puu, pts, wrench=WRENCH, extra_indices=maps.OPTIONAL_INDICES)
+    assert list(m.indices) == [k for k in maps.INDEX_INFO if k in plain.indices
+                               or k in maps.OPTIONAL_INDICES]
+    for k in plain.indices:
+        assert m.indices[k].tobytes() == plain.indices[k].tobytes(), k
+    for j, c in enumerate(("tx", "ty", "tz", "rx", "ry", "rz")):
+        assert m.indices[f"defl_{c}"].tobytes() == m.vectors["deflection"][:, j].tobytes()
+    ok = m.valid
+    K = m.matrices["stiffness"][ok]
+    assert np.array_equal(m.indices["k_rot_min"][ok], np.linalg.eigvalsh(K[:, 3:, 3:])[:, 0])
+    np.testing.assert_allclose(m.indices["k_rot_min"][ok],
+                               [np.linalg.eigvals(k[3:, 3:]).real.min() for k in K], rtol=1e-12)
+    assert np.isnan(m.indices["k_rot_min"][~ok]).all() and (~ok).sum() == 1
+    assert m.unit("k_rot_min") == "N mm/rad" and m.unit("defl_rz") == "rad"
+    assert maps.storage_per_point(wrench=True, extra_indices=maps.OPTIONAL_INDICES) == \
+        maps.storage_per_point(wrench=True) + 8 * len(maps.OPTIONAL_INDICES)
+    with pytest.raises(PkmstiffError, match="index 'defl_tx' needs a wrench"):
+        maps.stiffness_map(puu, pts, extra_indices=["defl_tx"])
+    with pytest.raises(PkmstiffError, match="'c_tx' is not an index computed on request"):
+        maps.stiffness_map(puu, pts, extra_indices=["c_tx"])
+
+
+def test_evaluate_points_checks_index_names(puu):
+    with pytest.raises(SweepError, match="unknown index 'loaded_defl_t'; known: c_tx, c_ty"):
+        S.evaluate_points(puu, POINTS[:1], indices=["loaded_defl_t"])
+    with pytest.raises(SweepError, match="index 'defl_r' needs a wrench"):
+        S.evaluate_points(puu, POINTS[:1], indices=["c_tx", "defl_r"])
+    values, status = S.evaluate_points(puu, np.zeros((0, 3)), wrench=WRENCH, indices=INDICES)
+    assert values.shape == (0, len(INDICES)) and status.shape == (0,) and status.dtype == np.int8
+    values, status = S.evaluate_points(puu, POINTS, rotation=np.zeros((len(POINTS), 3)),
+                                       indices=["k_rot_min"])
+    assert status.tolist() == [0, 0, 0, 0, 0, 2] and values.dtype == np.float64
+    assert np.isfinite(values[:UNREACHABLE]).all() and np.isnan(values[UNREACHABLE]).all()
 
 
 def test_zip_and_rotation_and_points_file(tmp_path):
@@ -259,6 +337,66 @@ def test_in_process_values_equal_direct_library_calls(study, local):
                     if name.startswith("defl_") else 0.0
                 np.testing.assert_allclose(got[name], ref[name], rtol=1e-9, atol=atol,
                                            err_msg=f"variant {v}, point {p}, {name}")
+
+
+def test_result_arrays_are_those_of_stiffness_map_bit_for_bit(study, local, tmp_path):
+    """Every result array of the study (values, status, the summary statistics, the .npz) is what
+    maps.stiffness_map gives for each variant's robot at the study's points."""
+    local.save_npz(tmp_path / "r.npz")
+    expected = np.full_like(local.values, np.nan)
+    with np.load(tmp_path / "r.npz") as npz:
+        for v, variant in enumerate(local.variants):
+            m = maps.stiffness_map(study.robot(variant), study.points, rotation=study.rotation,
+                                   wrench=study.wrench, matrices=("compliance",),
+                                   extra_indices=["k_rot_min"] + INDICES[11:17])
+            assert np.array_equal(npz["status"][v], m.status) and npz["status"].dtype == np.int8
+            for j, name in enumerate(INDICES):
+                expected[v, :, j] = m.indices[name]
+                assert npz["values"][v, :, j].tobytes() == m.indices[name].tobytes(), name
+                assert npz["units"][j] == m.unit(name)
+            for j, c in enumerate(("tx", "ty", "tz", "rx", "ry", "rz")):   # C w, as maps keeps it
+                col = local.values[v, :, INDICES.index(f"defl_{c}")]
+                assert col.tobytes() == m.vectors["deflection"][:, j].tobytes()
+            # the eigenvalue of c_tran_max is numpy's eigvalsh of C[:3, :3], to the bit
+            ok = m.valid
+            C = m.matrices["compliance"][ok]
+            assert np.array_equal(local.values[v, ok, INDICES.index("c_tran_max")],
+                                  np.linalg.eigvalsh(C[:, :3, :3])[:, -1])
+            stats = m.statistics(INDICES)
+            for j, name in enumerate(INDICES):
+                assert npz["summary_min"][v, j] == stats[name].min
+                assert npz["summary_max"][v, j] == stats[name].max
+                np.testing.assert_allclose(npz["summary_mean"][v, j], stats[name].mean,
+                                           rtol=1e-14)
+            assert npz["valid_fraction"][v] == stats["c_tx"].count / len(POINTS)
+        assert npz["values"].tobytes() == expected.tobytes() == local.values.tobytes()
+
+
+def test_result_files_keep_their_keys_and_names(local, tmp_path):
+    """The .npz members, CSV columns and JSON keys of docs/sweep.md, spelled out."""
+    local.save_npz(tmp_path / "r.npz")
+    with np.load(tmp_path / "r.npz") as npz:
+        assert npz.files == ["values", "status", "points", "rotation", "indices", "units",
+                             "variables", "paths", "variants", "variant_labels", "wrench",
+                             "summary_min", "summary_mean", "summary_max", "reachable_fraction",
+                             "valid_fraction", "study_json", "versions"]
+        assert npz["indices"].tolist() == INDICES
+        assert npz["units"].tolist()[:11] == ["mm/N"] * 3 + ["rad/(N mm)"] * 3 + [
+            "mm/N", "rad/(N mm)", "N/mm", "N mm/rad", "1"]
+        assert npz["units"].tolist()[11:] == ["mm"] * 3 + ["rad"] * 3 + ["mm", "rad"]
+        assert json.loads(str(npz["study_json"]))["indices"] == INDICES
+    local.save_csv(tmp_path / "r.csv")
+    with open(tmp_path / "r.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert header == (["variant", "leg_d", "k_act", "point", "x", "y", "z", "rx", "ry", "rz",
+                       "status"] + INDICES)
+    doc = local.to_json()
+    assert list(doc) == ["study", "source", "robot", "scheduler", "chunk", "elapsed_s", "n_points",
+                         "variables", "indices", "units", "variants"]
+    assert list(doc["variants"][0]) == ["index", "values", "n_evaluated", "n_valid",
+                                        "n_unreachable", "n_singular", "reachable_fraction",
+                                        "valid_fraction", "stats"]
+    assert list(doc["variants"][0]["stats"]) == INDICES
 
 
 def test_unreachable_points_are_marked_not_dropped(local):

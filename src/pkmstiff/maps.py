@@ -66,8 +66,10 @@ __all__ = [
     "ProgressBar",
     "load_map",
     "index_ratio",
+    "index_unit",
     "storage_per_point",
     "INDEX_INFO",
+    "OPTIONAL_INDICES",
     "STATUS",
     "MATRICES",
     "DEFAULT_CHUNK",
@@ -92,7 +94,8 @@ MATRICES = ("compliance", "stiffness", "loaded_compliance", "loaded_stiffness")
 
 # name: (group, unit template, description). Groups: "unloaded" (valid where evaluated, reachable,
 # not singular), "wrench" (the same, and needs a wrench), "loaded" (also a stable loaded equilibrium).
-# Unit templates use {L} (length), {F} (force).
+# Unit templates use {L} (length), {F} (force). This is the package's one index table: a design
+# study (pkmstiff.sweep) offers its "unloaded" and "wrench" indices, with these units and meanings.
 INDEX_INFO = {
     "c_tx": ("unloaded", "{L}/{F}", "translational compliance along x: C[0,0]"),
     "c_ty": ("unloaded", "{L}/{F}", "translational compliance along y: C[1,1]"),
@@ -110,6 +113,15 @@ INDEX_INFO = {
                    "held fixed)"),
     "k_tran_cond": ("unloaded", "1",
                     "condition number of K[:3,:3]: largest over smallest eigenvalue"),
+    "k_rot_min": ("unloaded", "{F} {L}/rad",
+                  "smallest eigenvalue of the rotational stiffness block K[3:,3:] (translations "
+                  "held fixed)"),
+    "defl_tx": ("wrench", "{L}", "linear deflection C w: translation along x, deflection[:, 0]"),
+    "defl_ty": ("wrench", "{L}", "linear deflection C w: translation along y, deflection[:, 1]"),
+    "defl_tz": ("wrench", "{L}", "linear deflection C w: translation along z, deflection[:, 2]"),
+    "defl_rx": ("wrench", "rad", "linear deflection C w: rotation about x, deflection[:, 3]"),
+    "defl_ry": ("wrench", "rad", "linear deflection C w: rotation about y, deflection[:, 4]"),
+    "defl_rz": ("wrench", "rad", "linear deflection C w: rotation about z, deflection[:, 5]"),
     "defl_t": ("wrench", "{L}", "translational deflection |(C w)[:3]| under the wrench w"),
     "defl_r": ("wrench", "rad", "rotational deflection |(C w)[3:]| under the wrench w"),
     "loaded_defl_t": ("loaded", "{L}",
@@ -125,6 +137,11 @@ INDEX_INFO = {
                        "smallest eigenvalue of the symmetric part of the scaled loaded stiffness "
                        "(stability margin; rotations weighed by the robot length scale)"),
 }
+
+#: indices of :data:`INDEX_INFO` that a map computes only when asked for
+#: (``stiffness_map(..., extra_indices=...)``); a design study asks for them by name. The ``defl_*``
+#: components repeat the vector ``deflection``, which a map with a wrench always keeps.
+OPTIONAL_INDICES = ("k_rot_min", "defl_tx", "defl_ty", "defl_tz", "defl_rx", "defl_ry", "defl_rz")
 
 #: per-point vectors: name -> (group, component suffixes, unit templates per component)
 VECTOR_INFO = {
@@ -566,10 +583,7 @@ class StiffnessMap:
     # -- access -------------------------------------------------------------------------------------
     def unit(self, name: str) -> str:
         """Unit of an index, e.g. ``"mm/N"``."""
-        L, F = self.units.get("length", "length"), self.units.get("force", "force")
-        if name in INDEX_INFO:
-            return INDEX_INFO[name][1].format(L=L, F=F)
-        raise PkmstiffError(f"unknown index {name!r}")
+        return index_unit(name, self.units)
 
     def index(self, name: str) -> np.ndarray:
         """(N,) values of an index (NaN where undefined)."""
@@ -935,6 +949,15 @@ def _load_csv(path) -> StiffnessMap:
                       vectors, matrices)
 
 
+def index_unit(name: str, units: dict) -> str:
+    """Unit of index ``name`` (:data:`INDEX_INFO`) for the robot units ``units``, e.g. ``"mm/N"``
+    for ``{"length": "mm", "force": "N"}`` (a missing unit reads ``length`` or ``force``)."""
+    if name not in INDEX_INFO:
+        raise PkmstiffError(f"unknown index {name!r}")
+    return INDEX_INFO[name][1].format(L=units.get("length", "length"),
+                                      F=units.get("force", "force"))
+
+
 def index_ratio(a: StiffnessMap, b: StiffnessMap, name: str) -> np.ndarray:
     """(N,) ratio a / b of an index of two maps over the same points; NaN where either is invalid."""
     if a.points.shape != b.points.shape or not all(
@@ -1208,46 +1231,75 @@ def _map_npz(path, skip=()) -> dict:
 
 
 # == evaluation ====================================================================================
-def _top_eig(A):
-    """Largest eigenvalue (n,) and its unit eigenvector (n, 3) of symmetric (n, 3, 3) matrices, the
-    vector's largest component made positive."""
-    w, v = np.linalg.eigh(A)
-    vec = v[:, :, -1]
+def _top_eigvector(A):
+    """Unit eigenvector (n, 3) of the largest eigenvalue of symmetric (n, 3, 3) matrices, its
+    largest component made positive."""
+    vec = np.linalg.eigh(A)[1][:, :, -1]
     k = np.argmax(np.abs(vec), axis=1)
     sign = np.where(vec[np.arange(len(vec)), k] < 0, -1.0, 1.0)
-    return w[:, -1], vec * sign[:, None]
+    return vec * sign[:, None]
 
 
-def _unloaded_indices(C, K):
-    """Index values from compliance C and stiffness K (n, 6, 6) at regular postures."""
+def _eigvalsh_sym(A):
+    """Ascending eigenvalues (n, 3) of the symmetric part of (n, 3, 3) matrices."""
+    return np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, 1, 2)))
+
+
+def _unloaded_indices(C, K, names):
+    """Index values from compliance C and stiffness K (n, 6, 6) at regular postures: the indices of
+    group "unloaded" (the optional ones only if in ``names``), and the direction of ``c_tran_max``
+    (n, 3).
+
+    Eigenvalues are those of ``numpy.linalg.eigvalsh`` (``eigh`` agrees to round-off, not bit for
+    bit): a design study's result files hold these bits."""
     out = {}
     for i, name in enumerate(("c_tx", "c_ty", "c_tz", "c_rx", "c_ry", "c_rz")):
         out[name] = C[:, i, i]
-    out["c_tran_max"], direction = _top_eig(C[:, :3, :3])
+    out["c_tran_max"] = np.linalg.eigvalsh(C[:, :3, :3])[:, -1]
+    direction = _top_eigvector(C[:, :3, :3])
     out["c_rot_max"] = np.linalg.eigvalsh(C[:, 3:, 3:])[:, -1]
-    kw = np.linalg.eigvalsh(0.5 * (K[:, :3, :3] + np.swapaxes(K[:, :3, :3], 1, 2)))
+    kw = _eigvalsh_sym(K[:, :3, :3])
     out["k_tran_min"] = kw[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         out["k_tran_cond"] = np.where(kw[:, 0] > 0, kw[:, -1] / kw[:, 0], np.inf)
+    if "k_rot_min" in names:
+        out["k_rot_min"] = _eigvalsh_sym(K[:, 3:, 3:])[:, 0]
     return out, direction
 
 
-def _index_names(wrench, loaded):
+def _check_extra_indices(extra, wrench) -> tuple:
+    extra = tuple(dict.fromkeys(extra or ()))
+    for k in extra:
+        if k not in OPTIONAL_INDICES:
+            raise PkmstiffError(f"{k!r} is not an index computed on request; choose from "
+                                f"{', '.join(OPTIONAL_INDICES)} (the others are always computed)")
+        if INDEX_INFO[k][0] == "wrench" and wrench is None:
+            raise PkmstiffError(f"index {k!r} needs a wrench")
+    return extra
+
+
+def _index_names(wrench, loaded, extra=()):
+    """Names of the indices and vectors a map with these options keeps, in table order: those of
+    the groups the options enable, less the optional indices not in ``extra``."""
+    def enabled(g):
+        return (g == "unloaded" or (g == "wrench" and wrench is not None)
+                or (g == "loaded" and loaded))
+
     names = [k for k, (g, _, _) in INDEX_INFO.items()
-             if g == "unloaded" or (g == "wrench" and wrench is not None) or (g == "loaded" and loaded)]
-    vectors = [k for k, (g, _, _) in VECTOR_INFO.items()
-               if g == "unloaded" or (g == "wrench" and wrench is not None) or (g == "loaded" and loaded)]
+             if enabled(g) and (k not in OPTIONAL_INDICES or k in extra)]
+    vectors = [k for k, (g, _, _) in VECTOR_INFO.items() if enabled(g)]
     return names, vectors
 
 
 def storage_per_point(*, wrench: bool = False, loaded: bool = False,
                       matrices=("compliance", "stiffness"), dtype="float64",
-                      per_point_rotation: bool = False) -> int:
+                      per_point_rotation: bool = False, extra_indices=()) -> int:
     """Bytes a :class:`StiffnessMap` keeps per point (points, masks, rank, indices, vectors and
     matrices), for the options of :func:`stiffness_map`; the evaluation itself needs in addition a
     working memory proportional to ``chunk`` (not to the number of points)."""
     item = np.dtype(dtype).itemsize
-    names, vectors = _index_names(np.zeros(6) if (wrench or loaded) else None, loaded)
+    names, vectors = _index_names(np.zeros(6) if (wrench or loaded) else None, loaded,
+                                  tuple(extra_indices))
     n = 24 + (24 if per_point_rotation else 0) + 3 + 1 + (2 if loaded else 0)
     n += item * (len(names) + sum(len(VECTOR_INFO[k][1]) for k in vectors) + 36 * len(matrices))
     return int(n)
@@ -1289,7 +1341,7 @@ def _loaded_compliance(res):
         return out
 
 
-def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options, keep):
+def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options, keep, extra=()):
     """Everything at the n points of one chunk, float64; values NaN where undefined."""
     from .posture import solve_posture
     from .stiffness import manipulator_stiffness
@@ -1303,7 +1355,7 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
     for name in keep:
         r["matrices"][name] = np.full((n, 6, 6), np.nan)
     ok = np.nonzero(reachable)[0]
-    names, vectors = _index_names(wrench, loaded)
+    names, vectors = _index_names(wrench, loaded, extra)
     for k in names:
         r["indices"][k] = np.full(n, np.nan)
     for k in vectors:
@@ -1328,13 +1380,16 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
         Cr, Kr = C[~singular], K[~singular]
         if "compliance" in keep:
             r["matrices"]["compliance"][reg] = Cr
-        vals, direction = _unloaded_indices(Cr, Kr)
+        vals, direction = _unloaded_indices(Cr, Kr, names)
         for k, v in vals.items():
             r["indices"][k][reg] = v
         r["vectors"]["c_tran_max_dir"][reg] = direction
         if wrench is not None:
             d = Cr @ wrench
             r["vectors"]["deflection"][reg] = d
+            for j, c in enumerate(VECTOR_INFO["deflection"][1]):
+                if f"defl_{c}" in r["indices"]:
+                    r["indices"][f"defl_{c}"][reg] = d[:, j]
             r["indices"]["defl_t"][reg] = np.linalg.norm(d[:, :3], axis=1)
             r["indices"]["defl_r"][reg] = np.linalg.norm(d[:, 3:], axis=1)
     if loaded:
@@ -1477,7 +1532,7 @@ class _Streamed:
 def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
                   chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
                   dtype="float64", ik_options=None, loaded_options=None,
-                  on_interrupt: str = "return", out=None) -> StiffnessMap:
+                  on_interrupt: str = "return", out=None, extra_indices=()) -> StiffnessMap:
     """Evaluate the stiffness model at every point of a point set.
 
     Parameters
@@ -1527,6 +1582,10 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         indices, vectors and matrices are read-only :class:`numpy.memmap` views of ``out`` (as
         ``load_map(out, mmap=True)``); its statistics, summary, CSV export and ``save`` read the
         file in blocks.
+    extra_indices : iterable of str
+        Indices computed only on request (:data:`OPTIONAL_INDICES`): ``k_rot_min``, and, with a
+        wrench, the components ``defl_tx`` ... ``defl_rz`` of the vector ``deflection``. Kept
+        after the other indices of their group, in :data:`INDEX_INFO` order.
 
     Returns
     -------
@@ -1555,6 +1614,7 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
             raise PkmstiffError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)")
     if loaded and wrench is None:
         raise PkmstiffError("the loaded mode needs a wrench")
+    extra = _check_extra_indices(extra_indices, wrench)
     chunk = int(chunk)
     if chunk < 1:
         raise PkmstiffError(f"chunk must be a positive integer, got {chunk}")
@@ -1575,7 +1635,7 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         progress = ProgressBar()
     dt = np.dtype(dtype_name)
 
-    names, vectors = _index_names(wrench, loaded)
+    names, vectors = _index_names(wrench, loaded, extra)
     layout = {"indices": {k: () for k in names},
               "vectors": {k: (len(VECTOR_INFO[k][1]),) for k in vectors},
               "matrices": {k: (6, 6) for k in keep}}
@@ -1603,7 +1663,8 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         if out is not None:
             results.abort()
         need = N * storage_per_point(wrench=wrench is not None, loaded=loaded, matrices=keep,
-                                     dtype=dtype_name, per_point_rotation=rot.ndim == 2)
+                                     dtype=dtype_name, per_point_rotation=rot.ndim == 2,
+                                     extra_indices=extra)
         raise PkmstiffError(
             f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); stream "
             "it to disk (out='map.npz', pkmstiff map -o), keep fewer matrices (matrices=(), or "
@@ -1616,7 +1677,7 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         for start in range(0, N, chunk):
             current = slice(start, min(N, start + chunk))
             r = _evaluate_chunk(robot, ps.points[current], rot_all[current], wrench, loaded,
-                                ik_options, loaded_options, keep)
+                                ik_options, loaded_options, keep, extra)
             results.put(current, r)
             reach[current] = r["reachable"]
             singular[current] = r["singular"]

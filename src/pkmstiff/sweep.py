@@ -4,9 +4,9 @@ A *study* (YAML, format ``pkmstiff-study/1``, documented in ``docs/sweep.md``) n
 file, design variables (parameter paths into the robot file's contents, each with a list of values),
 how to combine them (full factorial grid or ``zip``), a set of workspace points, an optional platform
 rotation and wrench, and the stiffness indices to keep. :func:`run_study` evaluates every
-(variant, chunk of points) task -- each builds the robot from the modified file contents and runs
-inverse kinematics and the unloaded stiffness on the chunk -- in-process by default, or on a
-``dask.distributed`` cluster::
+(variant, chunk of points) task -- each builds the robot from the modified file contents and
+evaluates a stiffness map (:func:`pkmstiff.maps.stiffness_map`: inverse kinematics and the unloaded
+stiffness) on the chunk -- in-process by default, or on a ``dask.distributed`` cluster::
 
     from pkmstiff.sweep import load_study, run_study
     study = load_study("examples/study_leg_diameter.yaml")
@@ -20,6 +20,10 @@ Determinism: the tasks, their chunks of points and their order are a function of
 ``chunk`` only, each task is a pure function of its inputs, and results are put back by task index;
 so the same study gives bit-for-bit identical results in-process and on any number of worker
 processes (with the same numpy/scipy builds and CPU type, see ``docs/sweep.md``).
+
+Index names, units, meanings and status codes are those of :mod:`pkmstiff.maps`
+(:data:`pkmstiff.maps.INDEX_INFO`, :data:`pkmstiff.maps.STATUS`); this module only selects which of
+them a study offers (:data:`INDICES`) and what a study keeps by default (:data:`DEFAULT_INDICES`).
 
 Dask is optional (``pip install 'pkmstiff[dask]'``) and imported only when a scheduler or workers are
 asked for. The core needs numpy, scipy and pyyaml only.
@@ -40,7 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import maps
 from .errors import ModelError, PkmstiffError
+from .maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
 
 __all__ = [
     "FORMAT",
@@ -72,39 +78,21 @@ TOP_KEYS = {"format", "name", "description", "robot", "variables", "combine", "p
 VARIABLE_KEYS = {"name", "path", "values"}
 POINTS_KEYS = {"box", "n", "file", "list"}
 COMBINE = ("product", "zip")
-#: points per task unless the study or the caller says otherwise
+#: points per task unless the study or the caller says otherwise (a task's stiffness map is
+#: evaluated in batches of :data:`pkmstiff.maps.DEFAULT_CHUNK` points)
 DEFAULT_CHUNK = 1024
-#: status codes of ``StudyResult.status``
-#: (the same codes as :mod:`pkmstiff.maps`)
-STATUS = {0: "ok", 1: "not evaluated", 2: "unreachable", 3: "singular"}
-OK, NOT_EVALUATED, UNREACHABLE, SINGULAR = 0, 1, 2, 3
+#: status codes of ``StudyResult.status``: those of :data:`pkmstiff.maps.STATUS` that an unloaded
+#: evaluation gives
+STATUS = {code: maps.STATUS[code] for code in (OK, NOT_EVALUATED, UNREACHABLE, SINGULAR)}
 
-#: index name -> (description, unit template, needs a wrench); units use {L} (length) and {F} (force)
-INDICES = {
-    "c_tx": ("translational compliance along x, C[0,0]", "{L}/{F}", False),
-    "c_ty": ("translational compliance along y, C[1,1]", "{L}/{F}", False),
-    "c_tz": ("translational compliance along z, C[2,2]", "{L}/{F}", False),
-    "c_rx": ("rotational compliance about x, C[3,3]", "rad/({F} {L})", False),
-    "c_ry": ("rotational compliance about y, C[4,4]", "rad/({F} {L})", False),
-    "c_rz": ("rotational compliance about z, C[5,5]", "rad/({F} {L})", False),
-    "c_tran_max": ("largest eigenvalue of the translational compliance block C[:3,:3]: the largest "
-                   "translation per unit force (moments zero)", "{L}/{F}", False),
-    "c_rot_max": ("largest eigenvalue of the rotational compliance block C[3:,3:]",
-                  "rad/({F} {L})", False),
-    "k_tran_min": ("smallest eigenvalue of the translational stiffness block K[:3,:3] (rotations "
-                   "held fixed)", "{F}/{L}", False),
-    "k_tran_cond": ("condition number of K[:3,:3]: largest over smallest eigenvalue", "1", False),
-    "k_rot_min": ("smallest eigenvalue of the rotational stiffness block K[3:,3:]",
-                  "{F} {L}/rad", False),
-    "defl_tx": ("linear deflection C w: translation along x", "{L}", True),
-    "defl_ty": ("linear deflection C w: translation along y", "{L}", True),
-    "defl_tz": ("linear deflection C w: translation along z", "{L}", True),
-    "defl_rx": ("linear deflection C w: rotation about x", "rad", True),
-    "defl_ry": ("linear deflection C w: rotation about y", "rad", True),
-    "defl_rz": ("linear deflection C w: rotation about z", "rad", True),
-    "defl_t": ("translational deflection |(C w)[:3]| under the wrench w", "{L}", True),
-    "defl_r": ("rotational deflection |(C w)[3:]| under the wrench w", "rad", True),
-}
+#: the indices a study can ask for: the unloaded and linear-deflection indices of
+#: :data:`pkmstiff.maps.INDEX_INFO` (not the loaded ones), in its order;
+#: name -> (description, unit template, needs a wrench); units use {L} (length) and {F} (force)
+INDICES = {name: (meaning, unit, group == "wrench")
+           for name, (group, unit, meaning) in maps.INDEX_INFO.items()
+           if group in ("unloaded", "wrench")}
+#: what a study keeps without an ``indices`` key (part of the study format, so spelled out here
+#: rather than derived from what a map computes by default)
 DEFAULT_INDICES = ("c_tx", "c_ty", "c_tz", "c_rx", "c_ry", "c_rz",
                    "c_tran_max", "k_tran_min", "k_tran_cond")
 DEFAULT_WRENCH_INDICES = ("defl_t", "defl_r")
@@ -363,7 +351,7 @@ class Study:
 
     def index_units(self) -> tuple:
         u = self.units()
-        return tuple(INDICES[i][1].format(L=u["length"], F=u["force"]) for i in self.indices)
+        return tuple(maps.index_unit(i, u) for i in self.indices)
 
     def to_dict(self) -> dict:
         """A JSON-able description of the study (for provenance in the results)."""
@@ -482,15 +470,16 @@ def _read_points_file(path: Path, file, key):
 
 
 def box_grid(box, n) -> np.ndarray:
-    """Points of a box grid, shape (nx * ny * nz, 3), x varying slowest and z fastest.
+    """Points of a study's ``points: box:`` grid, shape (nx * ny * nz, 3), x varying slowest and z
+    fastest: :func:`pkmstiff.maps.box_grid` with one point on every axis with x0 == x1.
 
-    box : (x0, x1, y0, y1, z0, z1) in the robot length unit; an axis with x0 == x1 gets one value.
-    n : int or (nx, ny, nz), values per axis (end points included)."""
+    box : (x0, x1, y0, y1, z0, z1) in the robot length unit; an axis with x0 == x1 gets one value
+    (whatever its n), the others n values, end points included.
+    n : int or (nx, ny, nz), values per axis."""
     box = np.asarray(box, dtype=float).reshape(3, 2)
-    n = np.broadcast_to(np.asarray(n, dtype=int), (3,))
-    axes = [np.array([lo]) if lo == hi else np.linspace(lo, hi, k) for (lo, hi), k in zip(box, n)]
-    grid = np.meshgrid(*axes, indexing="ij")
-    return np.stack(grid, axis=-1).reshape(-1, 3)
+    n = np.broadcast_to(np.asarray(n), (3,))
+    counts = [1 if lo == hi else k for (lo, hi), k in zip(box, n)]
+    return maps.box_grid(*box.ravel(), counts).points
 
 
 def _points(spec, base: Path, file):
@@ -667,7 +656,9 @@ def load_study(path) -> Study:
 
 # -- evaluation ---------------------------------------------------------------------------------------
 def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_INDICES):
-    """Stiffness indices of one robot at a batch of tool poses.
+    """Stiffness indices of one robot at a batch of tool poses: the columns ``indices`` of
+    :func:`pkmstiff.maps.stiffness_map` (which computes the optional ones, ``k_rot_min`` and
+    ``defl_tx`` ... ``defl_rz``, on request).
 
     Parameters
     ----------
@@ -682,77 +673,26 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     -------
     values : (n, len(indices)) float64, NaN where status is not 0.
     status : (n,) int8, 0 ok, 2 unreachable (IK found no exact solution), 3 singular stiffness.
+
+    Raises :class:`SweepError` for a name not in :data:`INDICES` or a ``defl_*`` index without a
+    wrench.
     """
-    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-    n = len(points)
-    rotation = np.zeros_like(points) if rotation is None else \
-        np.ascontiguousarray(np.broadcast_to(np.asarray(rotation, dtype=float), points.shape))
-    values = np.full((n, len(indices)), np.nan)
-    status = np.full(n, UNREACHABLE, dtype=np.int8)
-    if n == 0:
-        return values, status
-    posture = robot.posture(points, rotation, on_unreachable="mark")
-    ok = np.asarray(posture.reachable, dtype=bool).reshape(n)
-    if not ok.any():
-        return values, status
-    if not ok.all():
-        posture = posture.select(ok)
-    result = robot.stiffness(posture)
-    singular = np.asarray(result.singular, dtype=bool).reshape(-1)
-    idx = np.nonzero(ok)[0]
-    status[idx] = np.where(singular, SINGULAR, OK)
-    regular = ~singular
-    if regular.any():
-        K = np.asarray(result.stiffness).reshape(-1, 6, 6)[regular]
-        C = np.asarray(np.ma.getdata(result.compliance_masked())).reshape(-1, 6, 6)[regular]
-        values[idx[regular]] = _indices(K, C, wrench, indices)
-    return values, status
-
-
-_DIAGONAL = {"c_tx": 0, "c_ty": 1, "c_tz": 2, "c_rx": 3, "c_ry": 4, "c_rz": 5}
-_DEFLECTION = {"defl_tx": 0, "defl_ty": 1, "defl_tz": 2, "defl_rx": 3, "defl_ry": 4, "defl_rz": 5}
-
-
-def _indices(K, C, wrench, names):
-    """Index values (m, k) from stiffness and compliance matrices (m, 6, 6)."""
-    cache = {}
-
-    def eig(which):
-        if which not in cache:
-            M = {"Ct": C[:, :3, :3], "Cr": C[:, 3:, 3:], "Kt": K[:, :3, :3], "Kr": K[:, 3:, 3:]}[which]
-            cache[which] = np.linalg.eigvalsh(M)  # ascending
-        return cache[which]
-
-    d = None if wrench is None else C @ np.asarray(wrench, dtype=float)
-    out = np.empty((len(K), len(names)))
-    for j, name in enumerate(names):
-        if name in _DIAGONAL:
-            k = _DIAGONAL[name]
-            v = C[:, k, k]
-        elif name == "c_tran_max":
-            v = eig("Ct")[:, -1]
-        elif name == "c_rot_max":
-            v = eig("Cr")[:, -1]
-        elif name == "k_tran_min":
-            v = eig("Kt")[:, 0]
-        elif name == "k_rot_min":
-            v = eig("Kr")[:, 0]
-        elif name == "k_tran_cond":
-            e = eig("Kt")
-            v = e[:, -1] / e[:, 0]
-        elif name in _DEFLECTION or name in ("defl_t", "defl_r"):
-            if d is None:
-                raise SweepError(f"index {name!r} needs a wrench")
-            if name == "defl_t":
-                v = np.linalg.norm(d[:, :3], axis=1)
-            elif name == "defl_r":
-                v = np.linalg.norm(d[:, 3:], axis=1)
-            else:
-                v = d[:, _DEFLECTION[name]]
-        else:
+    names = tuple(indices)
+    for name in names:
+        if name not in INDICES:
             raise SweepError(f"unknown index {name!r}; known: {', '.join(INDICES)}")
-        out[:, j] = v
-    return out
+        if INDICES[name][2] and wrench is None:
+            raise SweepError(f"index {name!r} needs a wrench")
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if rotation is not None and np.shape(rotation) != (3,):
+        rotation = np.broadcast_to(np.asarray(rotation, dtype=float), points.shape)
+    m = maps.stiffness_map(robot, points, rotation=rotation, wrench=wrench, matrices=(),
+                           on_interrupt="raise",
+                           extra_indices=[k for k in names if k in maps.OPTIONAL_INDICES])
+    values = np.full((len(points), len(names)), np.nan)
+    for j, name in enumerate(names):
+        values[:, j] = m.indices[name]
+    return values, m.status.astype(np.int8)
 
 
 def evaluate_task(robot_data, robot_source, assignments, points, rotation, wrench, indices):
