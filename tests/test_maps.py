@@ -693,6 +693,22 @@ def test_cli_points_file_and_plane(puu, tmp_path):
     assert "grid on the plane y = 10" in text
 
 
+def test_cli_index_computed_on_request(puu, tmp_path, capsys):
+    """`--index k_rot_min` asks for an index maps compute only on request: it is in the file and
+    equals the smallest eigenvalue of the rotational block of K from the library; a wrench index
+    without --wrench is refused with a hint."""
+    code, _ = run_cli("map", PUU, "--box", -20, 20, -20, 20, -20, 20, "--n", 2, "--index",
+                      "k_rot_min", "--no-progress", "-o", tmp_path / "k.npz")
+    assert code == 0
+    m = load_map(tmp_path / "k.npz")
+    K = puu.stiffness(puu.posture(m.points)).stiffness
+    expected = np.linalg.eigvalsh(0.5 * (K[:, 3:, 3:] + np.swapaxes(K[:, 3:, 3:], 1, 2)))[:, 0]
+    np.testing.assert_allclose(m.index("k_rot_min"), expected, rtol=1e-12)
+    code, _ = run_cli("map", PUU, "--box", -1, 1, -1, 1, -1, 1, "--n", 2, "--index", "defl_tx",
+                      "--no-progress")
+    assert code == 2 and "add --wrench" in capsys.readouterr().err
+
+
 def test_cli_progress_goes_to_stderr(tmp_path, capsys):
     code, _ = run_cli("map", PUU, "--plane", "z=0", "--extent", -10, 10, -10, 10, "--n", 2)
     assert code == 0

@@ -186,8 +186,8 @@ def run(args, out) -> int:
     import numpy as np
 
     from .errors import PkmstiffError
-    from .maps import (INDEX_INFO, MATRICES, ProgressBar, _index_names, stiffness_map,
-                       storage_per_point)
+    from .maps import (INDEX_INFO, MATRICES, OPTIONAL_INDICES, ProgressBar, _index_names,
+                       stiffness_map, storage_per_point)
     from .robotfile import load
 
     robot = load(args.robot)
@@ -211,7 +211,8 @@ def run(args, out) -> int:
         for path in [args.csv, _second(args.csv)][:n_maps]:
             _check_output(path, "CSV")
     index = args.index or ("c_rx" if robot_b is not None else "c_tran_max")
-    available = _index_names(args.wrench, args.loaded)[0]
+    extra = (index,) if index in OPTIONAL_INDICES else ()   # computed on request only
+    available = _index_names(args.wrench, args.loaded, extra)[0]
     if index not in available:
         raise PkmstiffError(f"no index {index!r} in this map; indices: {', '.join(available)}"
                             + (" (add --wrench / --loaded for the deflection indices)"
@@ -226,7 +227,8 @@ def run(args, out) -> int:
                 "all": MATRICES if args.loaded else ("compliance", "stiffness")}[args.store]
     options = dict(rotation=args.rotation, wrench=args.wrench, loaded=args.loaded,
                    matrices=matrices, dtype="float32" if args.float32 else "float64",
-                   loaded_options={"steps": args.steps, "method": args.method})
+                   loaded_options={"steps": args.steps, "method": args.method},
+                   extra_indices=extra)
     if args.chunk is not None:
         if args.chunk < 1:
             raise PkmstiffError(f"--chunk must be a positive integer, got {args.chunk}")
@@ -234,7 +236,8 @@ def run(args, out) -> int:
     if args.output is None:
         need = len(points) * storage_per_point(
             wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
-            dtype=options["dtype"], per_point_rotation=points.rotation is not None)
+            dtype=options["dtype"], per_point_rotation=points.rotation is not None,
+            extra_indices=extra)
         if need > 2e9:
             print(f"pkmstiff: note: this map keeps {need / 1e9:.3g} GB of results in memory; "
                   "-o OUT.npz streams them to disk instead", file=sys.stderr)
