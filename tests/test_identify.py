@@ -33,6 +33,7 @@ from pkmstiff.identify import (
     ComplianceMeasurement,
     MeasurementError,
     MissingDependencyError,
+    Target,
     compliance_measurement,
     fit_actuator_stiffness,
     fit_compliance_matrix,
@@ -656,3 +657,277 @@ def test_cli_fit_actuator(tmp_path, capsys):
     if pytest.importorskip("matplotlib"):
         code, text = run(["fit-actuator", str(data), "--plot", str(tmp_path / "p.png")])
         assert code == 0 and (tmp_path / "p.png").exists()
+
+
+# =================================================================================================
+# several robots in one fit (identify(targets=...))
+# =================================================================================================
+DIAMETER = "springs.leg.beam.section.circle.diameter"
+ACT_Y = "chains[0].elements[1].stiffness"
+POSES_B = np.array([[150.0, 50.0, 0.0], [170.0, 20.0, 30.0], [140.0, 70.0, -25.0]])
+
+
+def gantry_b():
+    """A second gantry: a shorter beam, another tool offset (plain dict edits of the first)."""
+    data = gantry()
+    data["name"] = "short gantry"
+    data["chains"][0]["elements"][3]["fixed"]["tx"] = 150.0
+    data["springs"]["leg"]["beam"]["length"] = 150.0
+    data["chains"][0]["elements"][5]["fixed"]["ty"] = 50.0
+    return data
+
+
+def two_truths(diameter=22.0, k_a=2500.0, k_b=4500.0):
+    """The truth of both gantries: the leg diameter in both, A's x actuator, B's y actuator."""
+    a, b = gantry(), gantry_b()
+    a["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] = diameter
+    b["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] = diameter
+    a["chains"][0]["elements"][0]["stiffness"] = k_a
+    b["chains"][0]["elements"][1]["stiffness"] = k_b
+    return a, b
+
+
+def full(data, poses, rng=None, rel=0.0):
+    """Compliance measurements (all three blocks) of the library's forward model, optionally
+    with seeded noise of relative size ``rel``."""
+    out = []
+    for i, (p, c) in enumerate(zip(poses, compliances(data, poses))):
+        if rng is not None:
+            c = noisy(c, rng, rel, list(BLOCK_SLICES))
+        out.append(compliance_measurement(p, c, name=f"P{i}"))
+    return out
+
+
+def test_two_robots_sharing_a_parameter_recover_the_truth():
+    from pkmstiff.identify import Parameter
+
+    a, b = two_truths()
+    targets = {"A": (gantry(), full(a, GANTRY_POSES)), "B": (gantry_b(), full(b, POSES_B))}
+    params = [DIAMETER, Parameter((ACT,), robots=("A",)), "B:" + ACT_Y]
+    res = identify(targets=targets, parameters=params)
+    assert res.values == pytest.approx({DIAMETER: 22.0, ACT: 2500.0, "B:" + ACT_Y: 4500.0},
+                                       rel=1e-6)
+    assert res.rms < 1e-8 and res.initial_rms > 0.05
+    assert res.dof == 2 * 21 + 3 * 21 - 3 and all(res.identifiable)
+    assert [p.initial for p in res.parameters] == [25.0, 3000.0, 4000.0]  # the files' values
+    assert [p.robots for p in res.parameters] == [("A", "B"), ("A",), ("B",)]
+    assert res.parameters[0].paths == ("A:" + DIAMETER, "B:" + DIAMETER)
+    assert res.robot is None and res.data is None
+    # each robot's fit: its own data, measurements and rows of the residual vector
+    A, B = res.target("A"), res.target("B")
+    assert [r.target for r in res.residuals] == ["A"] * 2 + ["B"] * 3
+    assert [r.index for r in B.residuals] == [0, 1, 2]
+    assert (A.rows.start, A.rows.stop, B.rows.stop) == (0, 42, 105)
+    assert [p.name for p in A.parameters] == [DIAMETER, ACT]
+    for t, truth, poses in ((A, a, GANTRY_POSES), (B, b, POSES_B)):
+        C = compliances(truth, poses)
+        np.testing.assert_allclose(t.robot.stiffness(t.robot.posture(poses)).compliance, C,
+                                   rtol=1e-6, atol=1e-6 * np.abs(C).max())
+        assert t.data["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] == \
+            pytest.approx(22.0, rel=1e-6)
+    # the private parameters changed their own robot only (the other keeps its file's value)
+    assert B.data["chains"][0]["elements"][0]["stiffness"] == 3000.0
+    assert A.data["chains"][0]["elements"][1]["stiffness"] == 4000.0
+    assert "A, B" in res.summary() and "applies to A only" in res.summary()
+    doc = json.loads(json.dumps(res.to_dict()))
+    assert [t["name"] for t in doc["targets"]] == ["A", "B"]
+    assert doc["parameters"][1]["robots"] == ["A"]
+
+
+def test_a_shared_parameter_takes_one_value_in_both_robots():
+    """Robot A's data say diameter 22, robot B's say 24: shared, the fit settles between them and
+    both fitted files hold that one value; each robot alone gives its own truth."""
+    a, _ = two_truths(diameter=22.0)
+    _, b = two_truths(diameter=24.0)
+    targets = [Target(gantry(), full(a, GANTRY_POSES), "A"),
+               Target(gantry_b(), full(b, POSES_B), "B")]
+    res = identify(targets=targets, parameters=[DIAMETER, "A:" + ACT, "B:" + ACT_Y])
+    d = res.values[DIAMETER]
+    assert 22.0 + 1e-3 < d < 24.0 - 1e-3
+    for t in res.targets:
+        assert t.data["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] == d
+    assert res.target("A").rms > 1e-4 and res.target("B").rms > 1e-4
+    alone = identify(gantry_b(), [DIAMETER, ACT_Y], full(b, POSES_B))
+    assert alone.values[DIAMETER] == pytest.approx(24.0, rel=1e-6)
+
+
+def test_two_robots_with_noise_intervals_cover_the_truth():
+    """Fresh 1 % noise on both robots' compliances, repeated: the residual std estimates the noise,
+    the reported standard errors match the spread of the estimates and the 95 % intervals cover
+    the truth about 95 % of the time (36 intervals: 34 expected, fewer than 30 has probability
+    0.2 %)."""
+    rng = np.random.default_rng(7)
+    a, b = two_truths()
+    rel = 0.01
+    poses_a = np.array([[200.0, 30.0, 0.0], [215.0, 50.0, -20.0], [180.0, 10.0, 40.0],
+                        [230.0, 40.0, 15.0]])
+    truth = {DIAMETER: 22.0, "A:" + ACT: 2500.0, "B:" + ACT_Y: 4500.0}
+    est, se, covered, reps = [], [], 0, 12
+    for rep in range(reps):
+        targets = {"A": (gantry(), full(a, poses_a, rng, rel)),
+                   "B": (gantry_b(), full(b, POSES_B, rng, rel))}
+        res = identify(targets=targets, parameters=list(truth))
+        assert res.dof == 7 * 21 - 3
+        assert res.s == pytest.approx(rel, rel=0.3)
+        est.append([p.value for p in res.parameters])
+        se.append([p.std_error for p in res.parameters])
+        covered += sum(p.interval[0] <= t <= p.interval[1]
+                       for p, t in zip(res.parameters, truth.values()))
+        if rep == 0:
+            # the shared diameter is determined by both robots: better than by either alone
+            alone = identify(gantry_b(), [DIAMETER, ACT_Y], targets["B"][1])
+            assert res.parameters[0].std_error < alone.parameters[0].std_error
+    assert covered >= 30, covered
+    est, se = np.array(est), np.array(se)
+    ratio = se.mean(axis=0) / est.std(axis=0, ddof=1)
+    assert np.all((0.6 < ratio) & (ratio < 1.6)), ratio  # sd of a 12-sample sd is ~21 %
+    assert np.all(np.abs(est.mean(axis=0) - list(truth.values())) < 4 * se.mean(axis=0)
+                  / math.sqrt(reps))
+
+
+def test_per_robot_paths_with_factors(tmp_path):
+    """One value, written as factor * value: B's beam has half A's diameter; a tool offset that
+    is +v in A and -v in B (factor -1, the parameter itself stays positive)."""
+    from pkmstiff.identify import Parameter
+
+    a, b = gantry(), gantry_b()
+    a["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] = 24.0
+    b["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] = 12.0
+    a["chains"][0]["elements"][5]["fixed"]["ty"] = 40.0
+    b["chains"][0]["elements"][5]["fixed"]["ty"] = -40.0
+    start_b = gantry_b()
+    start_b["chains"][0]["elements"][5]["fixed"]["ty"] = -30.0
+    offset = "chains[0].elements[5].fixed.ty"
+    params = [Parameter({"A": (DIAMETER,), "B": ((DIAMETER, 0.5),)}, name="diameter"),
+              {"name": "offset", "paths": {"A": offset, "B": [[offset, -1]]}}]
+    res = identify(targets={"A": (gantry(), full(a, GANTRY_POSES)),
+                            "B": (start_b, full(b, POSES_B))}, parameters=params)
+    assert res.values == pytest.approx({"diameter": 24.0, "offset": 40.0}, rel=1e-6)
+    assert res.parameters[0].factors == (1.0, 0.5)
+    assert res.parameters[1].factors == (1.0, -1.0)
+    B = res.target("B")
+    assert B.data["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] == \
+        pytest.approx(12.0, rel=1e-6)
+    assert B.data["chains"][0]["elements"][5]["fixed"]["ty"] == pytest.approx(-40.0, rel=1e-6)
+    # a fit of several robots writes each robot's file
+    with pytest.raises(ModelError, match="result.target"):
+        res.write(tmp_path / "both.yaml")
+    path = B.write(tmp_path / "b.yaml")
+    assert path.read_text().startswith("# fitted by pkmstiff identify")
+    again = pkmstiff.load(path)
+    np.testing.assert_allclose(again.stiffness(again.posture(POSES_B)).compliance,
+                               compliances(b, POSES_B), rtol=1e-6, atol=1e-12)
+
+
+def test_one_target_is_the_single_robot_fit():
+    C = compliances(gantry(), GANTRY_POSES)
+    ms = [compliance_measurement(p, c) for p, c in zip(GANTRY_POSES, C)]
+    one = identify(gantry(), [ACT, DIAMETER], ms, initial=[2000.0, 20.0])
+    also = identify(targets=[(gantry(), ms)], parameters=[ACT, DIAMETER], initial=[2000.0, 20.0])
+    assert also.values == pytest.approx(one.values, rel=1e-12)
+    assert also.robot is not None and also.data == one.data
+    assert also.to_dict() == one.to_dict()
+    assert len(one.targets) == 1 and one.targets[0].rms == pytest.approx(one.rms)
+
+
+def test_several_robots_errors():
+    from pkmstiff.identify import Parameter
+
+    a, b = two_truths()
+    ma, mb = full(a, GANTRY_POSES), full(b, POSES_B)
+    matrix = gantry_b()
+    matrix["springs"]["leg"] = {"stiffness": np.diag([2e5, 5e3, 5e3, 5e7, 8e7, 8e7]).tolist()}
+    # a shared path that one robot lacks: names the robot and the path
+    with pytest.raises(ModelError, match=r"robot 'B'.*no key 'beam'") as info:
+        identify(targets={"A": (gantry(), ma), "B": (matrix, mb)}, parameters=[DIAMETER])
+    assert info.value.key == DIAMETER
+    targets = {"A": (gantry(), ma), "B": (gantry_b(), mb)}
+    with pytest.raises(ModelError, match="not a robot of this fit.*did you mean 'B'"):
+        identify(targets=targets, parameters=[Parameter((ACT,), robots=("b",))])
+    with pytest.raises(ModelError, match="'C' is not a robot"):
+        identify(targets=targets, parameters=["C:" + ACT])
+    with pytest.raises(ModelError, match="every path names its robot"):
+        identify(targets=targets, parameters=[f"A:{ACT},{ACT_Y}"])
+    with pytest.raises(ModelError, match="give no robots as well"):
+        identify(targets=targets, parameters=[Parameter({"A": (ACT,)}, robots=("A",))])
+    with pytest.raises(ModelError, match="factor"):
+        identify(targets=targets, parameters=[Parameter({"B": ((ACT, 0),)})])
+    # mismatched measurement shapes, a malformed target, a target without measurements
+    bad = [{"at": [150, 50, 0], "compliance": np.eye(5).tolist()}]
+    with pytest.raises(MeasurementError, match=r"robot 'B'.*expected shape 6x6, got shape 5x5"):
+        identify(targets={"A": (gantry(), ma), "B": (gantry_b(), bad)}, parameters=[ACT])
+    with pytest.raises(ModelError, match=r"targets\[1\].*pair.*tuple of 3 items"):
+        identify(targets=[(gantry(), ma), (gantry_b(), mb, "B")], parameters=[ACT])
+    with pytest.raises(MeasurementError, match="robot 'B'.*list of measurements"):
+        identify(targets={"A": (gantry(), ma), "B": (gantry_b(), 3)}, parameters=[ACT])
+    with pytest.raises(ModelError, match="both named 'A'"):
+        identify(targets=[Target(gantry(), ma, "A"), Target(gantry_b(), mb, "A")],
+                 parameters=[ACT])
+    with pytest.raises(ModelError, match="not both"):
+        identify(gantry(), [ACT], ma, targets=targets)
+    with pytest.raises(ModelError, match="empty"):
+        identify(targets=[], parameters=[ACT])
+    # two parameters on one value of one robot; a model failure names the robot
+    with pytest.raises(ModelError, match=r"robot 'A'.*same value"):
+        identify(targets=targets, parameters=[ACT, "A:" + ACT])
+    far = [compliance_measurement([150, 50, 0], c) for c in compliances(b, POSES_B)[:1]]
+    broken = gantry_b()
+    broken["chains"][0]["elements"][0]["stiffness"] = -1.0
+    with pytest.raises(PkmstiffError, match="robot 'B'"):
+        identify(targets={"A": (gantry(), ma), "B": (broken, far)}, parameters=["A:" + ACT])
+
+
+def test_default_robot_names():
+    a, b = two_truths()
+    ma, mb = full(a, GANTRY_POSES), full(b, POSES_B)
+    res = identify(targets=[(gantry(), ma), (gantry_b(), mb)], parameters=[DIAMETER])
+    assert [t.name for t in res.targets] == ["gantry with a beam", "short gantry"]
+    twice = identify(targets=[(gantry(), ma), (gantry(), ma)], parameters=[DIAMETER])
+    assert [t.name for t in twice.targets] == ["gantry with a beam #0", "gantry with a beam #1"]
+    assert identify(targets=[(PUU, [compliance_measurement([0, 0, 0], translational=np.eye(3)
+                                                           * 3e-4)])],
+                    parameters=[ACT]).targets[0].name == "orthoglide_3puu"
+
+
+def test_cli_identify_several_robots(tmp_path, capsys):
+    a, b = two_truths()
+    files = {}
+    for name, data, truth, poses in (("A", gantry(), a, GANTRY_POSES),
+                                     ("B", gantry_b(), b, POSES_B)):
+        robot = tmp_path / f"{name}.yaml"
+        robot.write_text(yaml.safe_dump(data))
+        items = [{"name": f"{name} {i}", "at": p.tolist(), "compliance": c.tolist()}
+                 for i, (p, c) in enumerate(zip(poses, compliances(truth, poses)))]
+        meas = tmp_path / f"{name}_meas.yaml"
+        meas.write_text(yaml.safe_dump({"measurements": items}))
+        files[name] = (str(robot), str(meas))
+    out = tmp_path / "fitted"
+    argv = ["identify", "--target", "A", *files["A"], "--target", "B", *files["B"],
+            "-p", DIAMETER, "-p", "A:" + ACT, "-p", "B:" + ACT_Y]
+    code, text = run(argv + ["--bound", "B:" + ACT_Y, "100", "none", "--json", "-o", str(out)])
+    assert code == 0
+    doc = json.loads(text)
+    assert [p["value"] for p in doc["parameters"]] == pytest.approx([22.0, 2500.0, 4500.0],
+                                                                    rel=1e-6)
+    assert [r["name"] for r in doc["robots"]] == ["A", "B"]
+    assert doc["robots"][1]["file"] == files["B"][0]
+    for name, truth, poses in (("A", a, GANTRY_POSES), ("B", b, POSES_B)):
+        again = pkmstiff.load(doc["robots"][0 if name == "A" else 1]["output"])
+        assert Path(doc["robots"][0 if name == "A" else 1]["output"]) == out / f"{name}.yaml"
+        C = compliances(truth, poses)
+        np.testing.assert_allclose(again.stiffness(again.posture(poses)).compliance, C,
+                                   rtol=1e-6, atol=1e-12)
+    code, text = run(argv)
+    assert code == 0 and "2 robots (A, B)" in text and "applies to B only" in text
+    # errors: one line on stderr, exit status 2
+    code, _ = run(["identify", *files["A"], "--target", "B", *files["B"], "-p", ACT])
+    assert code == 2 and "not both" in capsys.readouterr().err
+    code, _ = run(["identify", "--target", "A", *files["A"], "--target", "A", *files["B"],
+                   "-p", ACT])
+    assert code == 2 and "both named 'A'" in capsys.readouterr().err
+    code, _ = run(["identify", "-p", ACT])
+    assert code == 2 and "ROBOT MEASUREMENTS" in capsys.readouterr().err
+    code, _ = run(["identify", "--target", "A", *files["A"], "--target", "B", *files["B"],
+                   "-p", "Q:" + ACT])
+    err = capsys.readouterr().err
+    assert code == 2 and "'Q' is not a robot" in err and err.count("\n") == 1

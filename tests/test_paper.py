@@ -292,6 +292,35 @@ def test_fit_residuals_and_tables_are_the_fitted_models(fit, tmp_path):
     assert "condition number" in text and "held fixed" in text
 
 
+def test_joint_fit_is_one_identify_over_both_robots(fit):
+    """The fit is pkmstiff.identify's (targets=both robots): its numbers are those of the
+    IdentificationResult, the shared values are written into both fitted dicts with the FitParameter factors (the
+    3-PRPaR's bars 1/sqrt(2) of the limb), the parallelogram width belongs to the 3-PRPaR only."""
+    res = fit.identification
+    assert [t.name for t in res.targets] == list(FILES)
+    assert fit.values == res.values and fit.rms == res.rms and fit.dof == res.dof
+    assert fit.rms_by_robot == {t.name: t.rms for t in res.targets}
+    assert fit.nfev == res.evaluations
+    for p, est in zip(fit.parameters, res.parameters):
+        assert (p["name"], p["value"], p["std_error"]) == (est.name, est.value, est.std_error)
+        par = next(q for q in paper.FIT_PARAMETERS if q.name == p["name"])
+        assert list(est.robots) == list(par.paths)
+        for robot, slots in par.paths.items():
+            for path, factor in slots:
+                assert get_value(fit.data[robot], path) == pytest.approx(factor * p["value"],
+                                                                         rel=1e-12), (robot, path)
+    bar = get_value(fit.data["3-PRPaR"], "springs.bar.beam.section.circle.diameter")
+    assert bar == pytest.approx(fit.values["leg diameter"] / np.sqrt(2.0), rel=1e-12)
+    width = next(e for e in res.parameters if e.name == "parallelogram width")
+    assert width.robots == ("3-PRPaR",)
+    # the per-block residuals are identify's per-measurement blocks
+    for t in res.targets:
+        for q, m in zip(paper.POINTS, t.residuals):
+            assert fit.residuals[t.name][q]["k_tran"] == m.blocks["translational"]
+            np.testing.assert_allclose(fit.tables[t.name][q]["k_rot"][0],
+                                       paper._block_values(m.model, "k_rot")[:2])
+
+
 def test_cli_identify_json_from_the_files(fit, tmp_path):
     """--identify --start files starts at the shipped values and stays there; --write writes."""
     doc = json.loads(run("--identify", "--start", "files", "--json", "--write", tmp_path))

@@ -1,7 +1,8 @@
 """The ``pkmstiff identify`` and ``pkmstiff fit-actuator`` commands (stiffness identification).
 
 ``identify ROBOT MEASUREMENTS --param PATH ...`` fits numbers of a robot file to measured
-compliances or displacements (:func:`pkmstiff.identify.identify`); ``fit-actuator DATA.csv`` fits an
+compliances or displacements (:func:`pkmstiff.identify.identify`), ``identify --target NAME ROBOT
+MEASUREMENTS ...`` several robots sharing parameters at once; ``fit-actuator DATA.csv`` fits an
 actuator's stiffness to static load experiments (:func:`pkmstiff.identify.fit_actuator_stiffness`).
 Both print a text report or, with ``--json``, one JSON object; see ``docs/identification.md``.
 The heavy modules are imported only when a command runs.
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from pathlib import Path
 
 
 from .cli import _finite  # noqa: E402  (argparse type: a finite float)
@@ -40,12 +42,19 @@ def register(subparsers) -> None:
                     "(wrench, displacement) pairs by nonlinear least squares, and report the "
                     "fitted values with standard errors, confidence intervals, identifiability "
                     "and the residual at each measurement. See docs/identification.md.")
-    p.add_argument("robot", help="robot file (format pkmstiff/1)")
-    p.add_argument("measurements", help="measurements file (YAML, see docs/identification.md)")
+    p.add_argument("robot", nargs="?", help="robot file (format pkmstiff/1)")
+    p.add_argument("measurements", nargs="?",
+                   help="measurements file (YAML, see docs/identification.md)")
+    p.add_argument("--target", nargs=3, action="append", default=[],
+                   metavar=("NAME", "ROBOT", "MEASUREMENTS"),
+                   help="instead of ROBOT MEASUREMENTS: one robot of a joint fit of several robots, "
+                        "with its name, robot file and measurements file (repeat for each robot); "
+                        "a --param PATH then applies to every robot, NAME:PATH to that robot only")
     p.add_argument("--param", "-p", action="append", required=True, metavar="PATH",
                    help="a number of the robot file to fit, by its path, e.g. springs.leg.scale, "
                         "chains[0].elements[0].stiffness, springs.leg.beam.section.circle.diameter "
-                        "(repeat for several; PATH1,PATH2 ties several paths to one value)")
+                        "(repeat for several; PATH1,PATH2 ties several paths to one value; with "
+                        "--target, NAME:PATH is a path of robot NAME)")
     p.add_argument("--bound", nargs=3, action="append", default=[], metavar=("PARAM", "LO", "HI"),
                    help="bounds of a parameter (its PATH as given to --param); 'none' for no bound")
     p.add_argument("--initial", nargs=2, action="append", default=[], metavar=("PARAM", "VALUE"),
@@ -58,7 +67,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-evaluations", type=int, default=None, metavar="N",
                    help="limit of model evaluations of the optimizer")
     p.add_argument("-o", "--output", metavar="FITTED.yaml",
-                   help="write the fitted robot file here")
+                   help="write the fitted robot file here (with several --target: a folder, "
+                        "receiving NAME.yaml for each robot)")
     p.add_argument("--plot", metavar="FILE", help="write a residual plot (needs pkmstiff[plot])")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(run=_identify)
@@ -118,19 +128,60 @@ def _identify(args, out) -> int:
             initial[params[i].label] = _finite(value)
         except argparse.ArgumentTypeError as exc:
             raise ModelError(f"--initial {key}: {exc}", key=key) from None
-    result = identify(args.robot, params, args.measurements, bounds=bounds or None,
-                      initial=initial or None, confidence=args.confidence,
-                      max_nfev=args.max_evaluations)
-    written = str(result.write(args.output)) if args.output else None
+    options = dict(bounds=bounds or None, initial=initial or None, confidence=args.confidence,
+                   max_nfev=args.max_evaluations)
+    if args.target:
+        if args.robot is not None or args.measurements is not None:
+            raise ModelError("give either ROBOT MEASUREMENTS or --target NAME ROBOT MEASUREMENTS "
+                             "(for each robot), not both")
+        names = [name for name, _, _ in args.target]
+        for name in names:
+            if not name.strip() or Path(name).name != name or name in (".", ".."):
+                raise ModelError(f"--target {name!r}: a robot's name must be usable as a file "
+                                 "name (no folders)", key=name)
+        if len(set(names)) != len(names):
+            dup = next(n for n in names if names.count(n) > 1)
+            raise ModelError(f"--target {dup}: two robots are both named {dup!r}; each robot "
+                             "needs its own name", key=dup)
+        result = identify(targets={name: (robot, meas) for name, robot, meas in args.target},
+                          parameters=params, **options)
+    else:
+        if args.robot is None or args.measurements is None:
+            raise ModelError("give a robot file and a measurements file (ROBOT MEASUREMENTS), or "
+                             "--target NAME ROBOT MEASUREMENTS for each robot of a joint fit")
+        result = identify(args.robot, params, args.measurements, **options)
+    several = len(result.targets) > 1
+    if args.output and several:
+        folder = Path(args.output)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ModelError(f"cannot create the output folder: {exc.strerror or exc}",
+                             file=str(folder)) from None
+        files = {t.name: str(t.write(folder / f"{t.name}.yaml")) for t in result.targets}
+        written = str(folder)
+    else:
+        files = {}
+        written = str(result.write(args.output)) if args.output else None
     plotted = str(plot_residuals(result, args.plot)) if args.plot else None
     if args.json:
-        doc = {"robot": result.robot.name, "units": dict(result.robot.units), **result.to_dict(),
-               "output": written, "plot": plotted}
+        if several:
+            doc = {"robots": [{"name": t.name, "robot": t.robot.name, "file": t.source,
+                               "units": dict(t.robot.units), "output": files.get(t.name)}
+                              for t in result.targets],
+                   **result.to_dict(), "output": written, "plot": plotted}
+        else:
+            doc = {"robot": result.robot.name, "units": dict(result.robot.units),
+                   **result.to_dict(), "output": written, "plot": plotted}
         json.dump(doc, out, indent=2, allow_nan=False)
         print(file=out)
     else:
         print(result.summary(), file=out)
-        if written:
+        if files:
+            print("", file=out)
+            for name, path in files.items():
+                print(f"wrote the fitted robot file of {name}: {path}", file=out)
+        elif written:
             print(f"\nwrote the fitted robot file {written}", file=out)
         if plotted:
             print(f"wrote the residual plot {plotted}", file=out)

@@ -17,6 +17,9 @@ Two tools, documented in ``docs/identification.md``:
    several postures. The result reports the fitted values with standard errors and confidence
    intervals from the Jacobian at the optimum, the correlation matrix, an identifiability
    diagnostic, the residual at each posture and the fitted robot (writable back to YAML).
+   ``identify(targets=[(robot, measurements), ...], parameters=...)`` fits several robots at once
+   (each with its own file and measurements), with parameters shared by all of them, private to
+   some (``Parameter.robots``, ``"NAME:path"``) or with per-robot paths and factors.
 
 Nothing here imports matplotlib unless a plot is asked for.
 """
@@ -60,6 +63,8 @@ __all__ = [
     "ParameterEstimate",
     "MeasurementResidual",
     "IdentificationResult",
+    "Target",
+    "TargetFit",
     "identify",
     "BLOCKS",
 ]
@@ -577,7 +582,9 @@ def plot_residuals(fit, path, *, title: str | None = None) -> Path:
         for i, m in enumerate(fit.residuals):
             a.plot(np.full(len(m.entries), i), m.entries, "o", alpha=0.7)
         a.set_xticks(range(len(fit.residuals)))
-        a.set_xticklabels([m.name for m in fit.residuals], rotation=30, ha="right")
+        several = len(fit.targets) > 1
+        a.set_xticklabels([f"{m.target}: {m.name}" if several else m.name for m in fit.residuals],
+                          rotation=30, ha="right")
         a.set_ylabel("relative residual (weighted)")
         a.grid(True, alpha=0.3)
         fig.suptitle(title or f"identification: rms relative residual {fit.rms:.3g}")
@@ -773,15 +780,23 @@ def set_value(data, path: str, value: float) -> None:
 class Parameter:
     """A parameter to identify.
 
-    paths : tuple of str, the places in the robot dict that take its value (several paths tie
-        values that are not already shared by a YAML alias; see the docs).
+    paths : the places in the robot dict that take its value: a tuple of path strings (several
+        paths tie values that are not already shared by a YAML alias; see the docs), or, in a fit of
+        several robots, a dict ``{robot name: paths}`` giving each robot its own paths. A path may
+        be a pair ``(path, factor)``: the number there is ``factor * value`` (e.g. a bar diameter
+        that is a fixed fraction of another robot's limb diameter); default factor 1. In a fit of
+        several robots a path string ``"NAME:path"`` is that robot's path.
     name : str, for reports (default: the paths joined by commas).
     lower, upper : bounds in the parameter's own units (default: (0, inf) in log mode, unbounded
         in linear mode).
     log : fit log(p) (p stays positive) or p itself; None takes :func:`identify`'s ``log``.
-    initial : starting value (default: the value in the file).
+    initial : starting value (default: the value in the file, at the first path of the first robot
+        it applies to, divided by its factor).
     scale : typical magnitude of a linear parameter (the optimizer's unit step); default |initial|,
         or for an initial 0 sqrt(|M_ii M_jj|) of an off-diagonal matrix entry M_ij, else 1.
+    robots : in a fit of several robots (:func:`identify` ``targets=``), the names of the robots
+        whose files hold the (plain) paths; None: every robot. Not with a ``paths`` dict or
+        ``"NAME:path"`` strings, which name their robots themselves.
     """
 
     paths: tuple
@@ -791,33 +806,92 @@ class Parameter:
     log: bool | None = None
     initial: float | None = None
     scale: float | None = None
+    robots: tuple | None = None
 
     @property
     def label(self) -> str:
-        return self.name or ",".join(self.paths)
+        if self.name:
+            return self.name
+        if isinstance(self.paths, dict):
+            return ",".join(f"{robot}:{_entry_text(e)}" for robot, entries in self.paths.items()
+                            for e in entries)
+        return ",".join(_entry_text(e) for e in self.paths)
+
+
+def _entry_text(entry) -> str:
+    """A path entry as text: the path, or ``factor*path``."""
+    if isinstance(entry, str):
+        return entry
+    path, factor = _entry(entry)
+    return path if factor == 1.0 else f"{factor:g}*{path}"
+
+
+def _entry(entry) -> tuple:
+    """(path, factor) of a path entry: a path string, a (path, factor) pair or {path, factor}."""
+    if isinstance(entry, str):
+        return entry, 1.0
+    if isinstance(entry, dict) and set(entry) <= {"path", "factor"} and "path" in entry:
+        path, factor = entry["path"], entry.get("factor", 1.0)
+    elif isinstance(entry, (list, tuple)) and len(entry) == 2 and isinstance(entry[0], str):
+        path, factor = entry
+    else:
+        raise ModelError(f"a parameter path is a string, a (path, factor) pair or "
+                         f"{{path, factor}}, got {entry!r}")
+    f = _scalar(factor)
+    if f is None or f == 0 or not math.isfinite(f):
+        raise ModelError(f"the factor of {path!r} must be a finite non-zero number, got {factor!r}",
+                         key=path)
+    return path, f
+
+
+def _entries(paths) -> tuple:
+    """Path entries as given (a string, or a list of strings / pairs) as a tuple."""
+    if isinstance(paths, str) or (isinstance(paths, (list, tuple)) and len(paths) == 2
+                                  and isinstance(paths[0], str)
+                                  and not isinstance(paths[1], str)):
+        return (paths if isinstance(paths, str) else tuple(paths),)
+    if isinstance(paths, dict) and "path" in paths:
+        return (paths,)
+    try:
+        return tuple(tuple(e) if isinstance(e, list) else e for e in paths)
+    except TypeError:
+        raise ModelError(f"a parameter's paths are a path string or a list of paths, got "
+                         f"{paths!r}") from None
+
+
+def _normal_paths(paths):
+    """A Parameter's ``paths`` normalised: a tuple of entries, or a dict robot -> tuple."""
+    if isinstance(paths, dict) and "path" not in paths:
+        if not paths:
+            raise ModelError("a parameter's paths dict {robot: paths} is empty")
+        return {str(robot): _entries(p) for robot, p in paths.items()}
+    return _entries(paths)
 
 
 def _as_parameter(spec) -> Parameter:
     if isinstance(spec, Parameter):
-        paths = (spec.paths,) if isinstance(spec.paths, str) else tuple(spec.paths)
-        return Parameter(paths, spec.name, spec.lower, spec.upper, spec.log, spec.initial,
-                         spec.scale)
+        robots = None if spec.robots is None else (
+            (spec.robots,) if isinstance(spec.robots, str) else tuple(spec.robots))
+        return Parameter(_normal_paths(spec.paths), spec.name, spec.lower, spec.upper, spec.log,
+                         spec.initial, spec.scale, robots)
     if isinstance(spec, str):
         parts = tuple(p.strip() for p in spec.split(",")) if "," in spec else (spec,)
         return Parameter(parts, name=spec if "," in spec else None)
     if isinstance(spec, dict):
         unknown = set(spec) - {"path", "paths", "name", "lower", "upper", "log", "initial", "bounds",
-                               "scale"}
+                               "scale", "robots"}
         if unknown:
             raise ModelError(f"unknown parameter keys {sorted(unknown)}; allowed: path or paths, "
-                             "name, lower, upper (or bounds: [lo, hi]), log, initial, scale")
+                             "name, lower, upper (or bounds: [lo, hi]), log, initial, scale, robots")
         paths = spec.get("paths", spec.get("path"))
         if paths is None:
             raise ModelError(f"parameter {spec!r} needs a path")
-        paths = (paths,) if isinstance(paths, str) else tuple(paths)
         lo, hi = spec.get("bounds", (spec.get("lower"), spec.get("upper")))
-        return Parameter(paths, spec.get("name"), lo, hi, spec.get("log"), spec.get("initial"),
-                         spec.get("scale"))
+        robots = spec.get("robots")
+        return Parameter(_normal_paths(paths), spec.get("name"), lo, hi, spec.get("log"),
+                         spec.get("initial"), spec.get("scale"),
+                         None if robots is None else
+                         ((robots,) if isinstance(robots, str) else tuple(robots)))
     if isinstance(spec, (list, tuple)) and spec and all(isinstance(p, str) for p in spec):
         return Parameter(tuple(spec))
     raise ModelError(f"a parameter is a path string, a list of paths (tied), a dict or a "
@@ -1191,6 +1265,8 @@ class ParameterEstimate:
     identifiable : False if the data do not determine it (see IdentificationResult).
     at_bound : the fitted value sits on a bound (the interval is then not meaningful).
     log : fitted in log space.
+    robots : names of the robots it applies to (in a fit of several robots ``paths`` are then
+        ``"robot:path"``); factors : per path, the number there is ``factor * value``.
     """
 
     name: str
@@ -1203,6 +1279,8 @@ class ParameterEstimate:
     identifiable: bool
     at_bound: bool
     log: bool
+    robots: tuple = ()
+    factors: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -1215,6 +1293,7 @@ class MeasurementResidual:
         of the measurement's entries (upper triangle, row-major) or components.
     rms, max : rms and largest |.| of the unweighted relative residuals.
     blocks : dict block name -> rms relative residual (compliance), or {"translation", "rotation"}.
+    target : the name of the robot it belongs to (index counts that robot's measurements).
     """
 
     index: int
@@ -1228,6 +1307,37 @@ class MeasurementResidual:
     rms: float
     max: float
     blocks: dict
+    target: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class TargetFit:
+    """One robot of a fit (see :func:`identify`, ``targets=``).
+
+    name, source : the robot's name in the fit and its file (None for a dict).
+    robot, data : the fitted Robot and robot dict (aliases preserved).
+    parameters : the ParameterEstimate of each parameter that applies to this robot.
+    residuals : tuple of MeasurementResidual, one per measurement of this robot.
+    rows : slice of IdentificationResult.residual_vector (and of its Jacobian's rows) holding this
+        robot's residuals; rms, initial_rms : their rms at the optimum and at the start.
+    confidence : level of the intervals.
+    """
+
+    name: str
+    source: str | None
+    robot: object
+    data: dict
+    parameters: tuple
+    residuals: tuple
+    rows: slice
+    rms: float
+    initial_rms: float
+    confidence: float
+
+    def write(self, path) -> Path:
+        """Write this robot's fitted file (YAML, format pkmstiff/1), as
+        :meth:`IdentificationResult.write` does for a fit of one robot."""
+        return _write_fitted(path, self.data, self.source, self.parameters, self.confidence)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1252,8 +1362,13 @@ class IdentificationResult:
     s : residual standard deviation sqrt(|r|^2 / dof) (estimates the relative noise).
     dof : m - n; confidence; t_value : Student t quantile used.
     nfev, status, message : from scipy's least_squares.
-    robot : the fitted Robot; data : the fitted robot dict (aliases preserved).
+    robot : the fitted Robot; data : the fitted robot dict (aliases preserved); source : its file;
+        for a fit of several robots all three are None: see ``targets``.
     warnings : list of str.
+    targets : tuple of TargetFit, one per robot (one for a fit of one robot); :meth:`target`
+        finds one by name.
+    evaluations : model evaluations in all (the optimizer's, its finite-difference Jacobians, the
+        start, the optimum and the final Jacobian); ``nfev`` counts the optimizer's own only.
     """
 
     parameters: tuple
@@ -1279,38 +1394,50 @@ class IdentificationResult:
     data: dict
     source: str | None
     warnings: list
+    targets: tuple = ()
+    evaluations: int = 0
 
     @property
     def identifiable(self) -> np.ndarray:
         return np.array([p.identifiable for p in self.parameters])
 
+    def target(self, name: str) -> TargetFit:
+        """The :class:`TargetFit` of the robot called ``name``."""
+        for t in self.targets:
+            if t.name == name:
+                return t
+        raise ModelError(f"no robot {name!r} in this fit (robots: "
+                         f"{', '.join(t.name for t in self.targets)})", key=name)
+
     def write(self, path) -> Path:
         """Write the fitted robot file (YAML, format pkmstiff/1). Comments and anchor names of the
         original are not kept; shared (aliased) objects are written once with an anchor, so ties
-        survive. Relative ``file:`` spring paths are relative to the new file's folder."""
-        path = Path(path)
-        header = ["# fitted by pkmstiff identify" + (f" from {self.source}" if self.source else "")]
-        for p in self.parameters:
-            lo, hi = p.interval
-            header.append(f"#   {p.name} = {p.value:.8g}  (std error {p.std_error:.3g}, "
-                          f"{100 * self.confidence:g}% interval [{lo:.6g}, {hi:.6g}])")
-        text = "\n".join(header) + "\n" + yaml.safe_dump(self.data, sort_keys=False,
-                                                         default_flow_style=None, width=100)
-        try:
-            path.write_text(text, encoding="utf-8")
-        except OSError as exc:
-            raise ModelError(f"cannot write the fitted robot file: {exc.strerror or exc}",
-                             file=str(path)) from None
-        return path
+        survive. Relative ``file:`` spring paths are relative to the new file's folder. A fit of
+        several robots writes each with ``result.target(name).write(path)``."""
+        if len(self.targets) > 1:
+            raise ModelError(f"this fit spans {len(self.targets)} robots "
+                             f"({', '.join(t.name for t in self.targets)}): write each with "
+                             "result.target(name).write(path)", file=str(path))
+        return _write_fitted(path, self.data, self.source, self.parameters, self.confidence)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (no robot objects; inf and nan as null)."""
-        return _jsonable({
+        """JSON-ready summary (no robot objects; inf and nan as null). A fit of several robots adds
+        ``robots`` and ``factors`` to each parameter, ``target`` to each residual and a
+        ``targets`` list (name, source, parameters, rms, initial_rms, measurements)."""
+        several = len(self.targets) > 1
+
+        def extra(p):
+            out = {"robots": list(p.robots)} if several else {}
+            if several or any(f != 1.0 for f in p.factors):
+                out["factors"] = list(p.factors)
+            return out
+
+        doc = _jsonable({
             "parameters": [
                 {"name": p.name, "paths": list(p.paths), "initial": p.initial, "value": p.value,
                  "std_error": p.std_error, "interval": list(p.interval),
                  "relative_std_error": p.relative_std_error, "identifiable": p.identifiable,
-                 "at_bound": p.at_bound, "log": p.log}
+                 "at_bound": p.at_bound, "log": p.log, **extra(p)}
                 for p in self.parameters],
             "confidence": self.confidence,
             "covariance": self.covariance,
@@ -1323,17 +1450,27 @@ class IdentificationResult:
             "residuals": [
                 {"index": m.index, "name": m.name, "kind": m.kind, "position": m.position,
                  "rotation": m.rotation, "rms": m.rms, "max": m.max, "blocks": m.blocks,
-                 "model": m.model, "measured": m.measured}
+                 "model": m.model, "measured": m.measured,
+                 **({"target": m.target} if several else {})}
                 for m in self.residuals],
             "nfev": self.nfev, "status": self.status, "message": self.message,
             "warnings": list(self.warnings),
         })
+        if several:
+            doc["targets"] = _jsonable([
+                {"name": t.name, "source": t.source, "parameters": [p.name for p in t.parameters],
+                 "rms": t.rms, "initial_rms": t.initial_rms, "measurements": len(t.residuals)}
+                for t in self.targets])
+        return doc
 
     def summary(self) -> str:
         """A text report (what ``pkmstiff identify`` prints)."""
         n, m = len(self.parameters), len(self.residual_vector)
         pct = f"{100 * self.confidence:g}%"
-        out = [f"{getattr(self.robot, 'name', 'robot')}: {n} parameter{'s' * (n != 1)} from "
+        several = len(self.targets) > 1
+        what = (f"{len(self.targets)} robots ({', '.join(t.name for t in self.targets)})"
+                if several else getattr(self.robot, 'name', 'robot'))
+        out = [f"{what}: {n} parameter{'s' * (n != 1)} from "
                f"{len(self.residuals)} measurement{'s' * (len(self.residuals) != 1)} "
                f"({m} residuals, {self.dof} degrees of freedom)",
                f"{self.nfev} model evaluations: rms relative residual {self.rms:.4g} "
@@ -1347,6 +1484,11 @@ class IdentificationResult:
             flag += "  (at bound)" if p.at_bound else ""
             out.append(f"{p.name:{width}s}  {p.initial:12.6g}  {p.value:12.6g}  {p.std_error:10.3g}  "
                        f"{p.relative_std_error:7.2%}  [{lo:11.5g}, {hi:11.5g}]{flag}")
+        if several:
+            every = [t.name for t in self.targets]
+            for p in self.parameters:
+                if list(p.robots) != every:
+                    out.append(f"  {p.name} applies to {', '.join(p.robots)} only")
         out.append("")
         out.append("identifiability: singular values of the column-scaled Jacobian "
                    + ", ".join(f"{v:.3g}" for v in self.singular_values)
@@ -1365,14 +1507,35 @@ class IdentificationResult:
                     "    nan" if not np.isfinite(v) else f"{v:+7.3f}" for v in row))
         out.append("")
         out.append("residuals per measurement (relative, unweighted):")
-        for r in self.residuals:
-            pos = ", ".join(f"{v:g}" for v in r.position)
-            blocks = "  ".join(f"{k} {v:.3g}" for k, v in r.blocks.items())
-            out.append(f"  {r.index:3d} {r.name:12s} at ({pos})  rms {r.rms:.3g}  max {r.max:.3g}"
-                       f"   {blocks}")
+        for t in self.targets if several else [None]:
+            if t is not None:
+                out.append(f"  {t.name}: rms {t.rms:.4g} (initial {t.initial_rms:.4g})")
+            for r in self.residuals if t is None else t.residuals:
+                pos = ", ".join(f"{v:g}" for v in r.position)
+                blocks = "  ".join(f"{k} {v:.3g}" for k, v in r.blocks.items())
+                out.append(f"  {r.index:3d} {r.name:12s} at ({pos})  rms {r.rms:.3g}  "
+                           f"max {r.max:.3g}   {blocks}")
         for w in self.warnings:
             out.append(f"warning: {w}")
         return "\n".join(out)
+
+
+def _write_fitted(path, data, source, parameters, confidence) -> Path:
+    """Write a fitted robot dict to YAML with a comment listing the fitted values."""
+    path = Path(path)
+    header = ["# fitted by pkmstiff identify" + (f" from {source}" if source else "")]
+    for p in parameters:
+        lo, hi = p.interval
+        header.append(f"#   {p.name} = {p.value:.8g}  (std error {p.std_error:.3g}, "
+                      f"{100 * confidence:g}% interval [{lo:.6g}, {hi:.6g}])")
+    text = "\n".join(header) + "\n" + yaml.safe_dump(data, sort_keys=False,
+                                                     default_flow_style=None, width=100)
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ModelError(f"cannot write the fitted robot file: {exc.strerror or exc}",
+                         file=str(path)) from None
+    return path
 
 
 def _jsonable(obj):
@@ -1404,17 +1567,22 @@ def _geometry_key(robot):
 
 
 class _Problem:
-    """The model: parameter values -> robot -> predictions -> residual vector."""
+    """One robot of a fit: parameter values -> robot -> predictions -> residual vector.
 
-    def __init__(self, data, source, params, values0, measurements):
+    ``entries[i]`` lists the (path, factor) places of parameter i in this robot's dict (empty where
+    the parameter does not apply to it); the number at a place is factor * value. ``label`` names
+    the robot in messages (None for a fit of one robot)."""
+
+    def __init__(self, data, source, params, entries, values0, measurements, label=None):
         self.data = copy.deepcopy(data)  # a working copy; deepcopy keeps aliases shared
         self.source = source
+        self.label = label
         self.params = params
         self.slots = []
         seen = {}
-        for i, par in enumerate(params):
+        for i, (par, here) in enumerate(zip(params, entries)):
             slots = []
-            for path in par.paths:
+            for path, factor in here:
                 container, key = _locate(self.data, path, file=source)
                 tokens = parse_path(path)
                 places = [(container, key)]
@@ -1431,7 +1599,7 @@ class _Problem:
                             "it, or a symmetric matrix entry mirrors it): list it once",
                             file=source, key=path)
                     seen[address] = (i, path)
-                slots.extend(places)
+                slots.extend((c, k, factor) for c, k in places)
             self.slots.append(slots)
         self.measurements = measurements
         self.positions = np.array([m.position for m in measurements])
@@ -1448,8 +1616,8 @@ class _Problem:
 
     def set(self, values):
         for slots, v in zip(self.slots, values):
-            for c, k in slots:
-                c[k] = float(v)
+            for c, k, factor in slots:
+                c[k] = factor * float(v)
 
     def robot(self, values):
         from .robotfile import robot_from_dict
@@ -1481,9 +1649,10 @@ class _Problem:
                     from .errors import SingularStiffnessError
 
                     m = self.measurements[i]
+                    robot_name = f"robot {self.label!r}, " if self.label else ""
                     raise SingularStiffnessError(
-                        f"measurement {m.name!r} at {m.position.tolist()}: the robot's stiffness is "
-                        f"singular there (rank {int(result.rank[i])})", indices=[i])
+                        f"{robot_name}measurement {m.name!r} at {m.position.tolist()}: the robot's "
+                        f"stiffness is singular there (rank {int(result.rank[i])})", indices=[i])
             C = result.compliance_masked().data
             for i in self.need_C:
                 m = self.measurements[i]
@@ -1505,8 +1674,9 @@ class _Problem:
         D = np.array([1.0, 1.0, 1.0, self.L, self.L, self.L])
         norm = float(np.linalg.norm((D * np.nan_to_num(m.displacement))[m.mask]))
         if norm == 0:
-            raise MeasurementError(f"measurement {m.name!r}: the measured displacement is zero, so "
-                                   "it cannot scale relative residuals; give sigma")
+            robot_name = f"robot {self.label!r}, " if self.label else ""
+            raise MeasurementError(f"{robot_name}measurement {m.name!r}: the measured displacement "
+                                   "is zero, so it cannot scale relative residuals; give sigma")
         return norm / D
 
     def pieces(self, outputs):
@@ -1539,15 +1709,16 @@ def _bounds(par, p0, default_log):
     return log, lo, hi
 
 
-def _typical(par, v0, data, source) -> float:
-    """The unit step of a linear parameter (see Parameter.scale)."""
+def _typical(par, v0, path, factor, data, source) -> float:
+    """The unit step of a linear parameter (see Parameter.scale); ``path`` (with ``factor``) is
+    its first place, in ``data``."""
     if par.scale is not None:
         if not float(par.scale) > 0:
             raise ModelError(f"parameter {par.label!r}: scale must be positive, got {par.scale!r}")
         return float(par.scale)
     if v0 != 0:
         return abs(v0)
-    tokens = parse_path(par.paths[0])
+    tokens = parse_path(path)
     if len(tokens) >= 3 and all(isinstance(t, int) for t in tokens[-2:]):
         owner, key = _locate(data, _format_tokens(tokens[:-2]), file=source)
         M = owner[key]
@@ -1557,14 +1728,197 @@ def _typical(par, v0, data, source) -> float:
         except (TypeError, IndexError):
             g = 0.0
         if g > 0:
-            return g
+            return g / abs(factor)
     return 1.0
 
 
-def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=None,
-             confidence: float = 0.95, max_nfev: int | None = None,
+@dataclass(frozen=True)
+class Target:
+    """One robot of a fit of several robots (:func:`identify` ``targets=``).
+
+    robot : a robot file's path, its parsed dict or a Robot read from a file (as for identify).
+    measurements : its measurements (objects, a measurements file's path or its parsed contents).
+    name : how parameters refer to it (``Parameter.robots``, ``"NAME:path"``); default the file's
+        stem, else the dict's ``name``, else ``robot i``.
+    """
+
+    robot: object
+    measurements: object
+    name: str | None = None
+
+
+@dataclass
+class _Robot:
+    name: str
+    data: dict
+    source: str | None
+    measurements: list
+
+
+def _read_robot(robot):
+    """(parsed dict, source file or None) of a robot file's path, its dict or a Robot from a file."""
+    from .model import Robot
+
+    if isinstance(robot, Robot):
+        if not robot.source:
+            raise ModelError("identify needs the robot file (or its parsed dict) to change its "
+                             "numbers; this Robot was not read from a file")
+        robot = robot.source
+    if isinstance(robot, (str, Path)):
+        return _read_robot_dict(robot), str(robot)
+    if isinstance(robot, dict):
+        return robot, None
+    raise ModelError(f"identify expects a robot file path, its parsed dict or a Robot read from "
+                     f"a file, got {type(robot).__name__}")
+
+
+def _read_measurements(measurements) -> list:
+    if isinstance(measurements, (str, Path)):
+        return load_measurements(measurements)
+    if isinstance(measurements, dict):
+        return measurements_from_list(measurements)
+    if not isinstance(measurements, (list, tuple)):
+        raise MeasurementError(f"expected a list of measurements, a measurements file or its parsed "
+                               f"contents, got {type(measurements).__name__}")
+    return measurements_from_list(list(measurements))
+
+
+def _for_robot(exc, name):
+    """The same error (ModelError or MeasurementError) with its message naming the robot."""
+    if type(exc) not in (ModelError, MeasurementError):
+        return exc
+    return type(exc)(f"robot {name!r}: {exc.reason}", file=exc.file, chain=exc.chain,
+                     element=exc.element, key=exc.key)
+
+
+def _default_name(robot, i) -> str:
+    """A robot's name in a fit when none is given: its file's stem, its dict's name or robot i."""
+    source = getattr(robot, "source", None) if not isinstance(robot, (str, Path, dict)) else robot
+    if isinstance(source, (str, Path)):
+        return Path(source).stem
+    if isinstance(robot, dict) and isinstance(robot.get("name"), str) and robot["name"]:
+        return robot["name"]
+    return f"robot {i}"
+
+
+def _robots(targets) -> list:
+    """The robots of ``identify(targets=...)``, read, named and checked."""
+    if isinstance(targets, dict):
+        items = [(name, v) for name, v in targets.items()]
+    elif isinstance(targets, (list, tuple)):
+        items = [(None, v) for v in targets]
+    else:
+        raise ModelError(f"targets is a list of (robot, measurements) pairs or a dict {{name: "
+                         f"(robot, measurements)}}, got {type(targets).__name__}")
+    if not items:
+        raise ModelError("targets is empty: give at least one (robot, measurements) pair")
+    given = []
+    for i, (name, t) in enumerate(items):
+        where = f"targets[{name!r}]" if name is not None else f"targets[{i}]"
+        if isinstance(t, Target):
+            robot, meas, name = t.robot, t.measurements, t.name if name is None else name
+        elif isinstance(t, dict) and "robot" in t and "measurements" in t:
+            extra = set(t) - {"robot", "measurements", "name"}
+            if extra:
+                raise ModelError(f"{where}: unknown keys {sorted(extra)}; a target has robot, "
+                                 "measurements and name", key=where)
+            robot, meas, name = t["robot"], t["measurements"], t.get("name", name)
+        elif isinstance(t, (list, tuple)) and len(t) == 2:
+            robot, meas = t
+        else:
+            got = (f"a {type(t).__name__} of {len(t)} items" if isinstance(t, (list, tuple))
+                   else type(t).__name__)
+            raise ModelError(f"{where}: a target is a (robot, measurements) pair, a Target or "
+                             f"{{robot, measurements, name}}, got {got}", key=where)
+        given.append((name, robot, meas))
+    names, defaults = [], []
+    for i, (name, robot, _) in enumerate(given):
+        if name is not None:
+            if not isinstance(name, str) or not name.strip():
+                raise ModelError(f"targets[{i}]: a robot's name is a non-empty string, got "
+                                 f"{name!r}")
+            names.append(name)
+            defaults.append(False)
+            continue
+        names.append(_default_name(robot, i))
+        defaults.append(True)
+    given_names = [n for n, d in zip(names, defaults) if not d]
+    for name in given_names:
+        if given_names.count(name) > 1:
+            raise ModelError(f"two robots are both named {name!r}: give each its own name",
+                             key=name)
+    repeated = {name for name in names if names.count(name) > 1}
+    names = [f"{name} #{i}" if d and name in repeated else name  # default names made unique
+             for i, (name, d) in enumerate(zip(names, defaults))]
+    out = []
+    for name, (_, robot, meas) in zip(names, given):
+        try:
+            data, source = _read_robot(robot)
+            ms = _read_measurements(meas)
+        except (ModelError, MeasurementError) as exc:
+            raise _for_robot(exc, name) from None
+        out.append(_Robot(name, data, source, ms))
+    return out
+
+
+def _places(par, robots, prefixed) -> list:
+    """Per robot, the (path, factor) places of a parameter (an empty list where it does not
+    apply). ``prefixed``: paths ``"NAME:path"`` name their robot (a fit given ``targets``)."""
+    names = [r.name for r in robots]
+    out = [[] for _ in robots]
+
+    def index(name):
+        if name in names:
+            return names.index(name)
+        lower = {n.lower(): n for n in names}
+        close = difflib.get_close_matches(str(name).lower(), list(lower), n=1)
+        hint = f"; did you mean {lower[close[0]]!r}?" if close else ""
+        raise ModelError(f"parameter {par.label!r}: {name!r} is not a robot of this fit "
+                         f"(robots: {', '.join(names)}){hint}", key=str(name))
+
+    if isinstance(par.paths, dict):
+        if par.robots is not None:
+            raise ModelError(f"parameter {par.label!r}: its paths {{robot: paths}} name the robots; "
+                             "give no robots as well", key=par.label)
+        for name, entries in par.paths.items():
+            out[index(name)].extend(_entry(e) for e in entries)
+        return out
+    entries = [_entry(e) for e in par.paths]
+    if prefixed:
+        split = []
+        for path, factor in entries:
+            robot = next((n for n in sorted(names, key=len, reverse=True)
+                          if path.startswith(n + ":")), None)
+            if robot is None and ":" in re.split(r"[.\[]", path, maxsplit=1)[0]:
+                index(path.split(":", 1)[0])
+            split.append((robot, path[len(robot) + 1:].strip() if robot else path, factor))
+        if any(r is not None for r, _, _ in split):
+            if not all(r is not None for r, _, _ in split):
+                raise ModelError(f"parameter {par.label!r}: either every path names its robot "
+                                 "('NAME:path') or none does", key=par.label)
+            if par.robots is not None:
+                raise ModelError(f"parameter {par.label!r}: its 'NAME:path' paths name the robots; "
+                                 "give no robots as well", key=par.label)
+            for robot, path, factor in split:
+                out[names.index(robot)].append((path, factor))
+            return out
+    if par.robots is None:
+        which = range(len(robots))
+    else:
+        if not par.robots:
+            raise ModelError(f"parameter {par.label!r} applies to no robot (robots is empty)",
+                             key=par.label)
+        which = [index(r) for r in par.robots]
+    for k in which:
+        out[k].extend(entries)
+    return out
+
+
+def identify(robot=None, parameters=None, measurements=None, *, targets=None, bounds=None,
+             log=True, initial=None, confidence: float = 0.95, max_nfev: int | None = None,
              identifiability_tol: float = 1e-6, diff_step: float = 1e-5) -> IdentificationResult:
-    """Fit selected numbers of a robot file to measured compliances or displacements.
+    """Fit selected numbers of a robot file (or of several robots at once) to measured compliances
+    or displacements.
 
     Parameters
     ----------
@@ -1573,11 +1927,18 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     parameters : list of parameter specs: a path string (``"springs.leg.scale"``,
         ``"chains[0].elements[0].stiffness"``, ``"springs.leg.beam.section.circle.diameter"``,
         ``"springs.foot.stiffness[3][3]"``), a comma-separated string or list of paths tied to
-        one value, a dict ``{path, name, lower, upper, log, initial}``, or a :class:`Parameter`.
-        A value shared by a YAML alias (``elements: *chain``) is one parameter for every chain that
-        uses it. A spring's ``scale`` may be fitted where the file has none (it starts at 1).
+        one value, a dict ``{path, name, lower, upper, log, initial, robots}``, or a
+        :class:`Parameter`. A value shared by a YAML alias (``elements: *chain``) is one parameter
+        for every chain that uses it. A spring's ``scale`` may be fitted where the file has none
+        (it starts at 1).
     measurements : list of :class:`ComplianceMeasurement` / :class:`LoadMeasurement`, or a path of
         a measurements file, or its parsed list (see :func:`measurements_from_list`).
+    targets : instead of ``robot`` and ``measurements``, several robots fitted together: a list of
+        ``(robot, measurements)`` pairs (or :class:`Target`), or a dict ``{name: (robot,
+        measurements)}``. Every robot has its own file and measurements; a parameter applies to
+        every robot (its paths must exist in each), to those named by ``Parameter.robots``, or has
+        per-robot paths (``Parameter(paths={name: paths})`` or ``"NAME:path"`` strings). The
+        residuals of all robots form one least-squares problem.
     bounds : optional, ``{name or path: (lo, hi)}`` or a list of (lo, hi) per parameter, in
         parameter units (None for no bound); overrides the Parameter's own.
     log : fit log-parameters (default; every value must be positive and stays positive), or the
@@ -1593,40 +1954,31 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     Returns
     -------
     IdentificationResult
+        With ``targets`` of several robots its ``robot``, ``data`` and ``source`` are None; each
+        robot's fit is ``result.target(name)``.
 
     Raises
     ------
     ModelError
-        A bad path (named), a value that is not a number, a non-positive value in log mode,
-        an initial value outside its bounds, measurements that do not fit the robot.
+        A bad path (named; with several robots, the robot too), a value that is not a number, a
+        non-positive value in log mode, an initial value outside its bounds, measurements that do
+        not fit the robot, a bad target or robot name.
     ConvergenceError
         The fit fails: the evaluation limit, or the model fails (unreachable pose, singular
         stiffness, an invalid robot) at parameter values the optimizer tries.
     """
     from scipy.optimize import least_squares
 
-    from .model import Robot
-
-    source = None
-    if isinstance(robot, Robot):
-        if not robot.source:
-            raise ModelError("identify needs the robot file (or its parsed dict) to change its "
-                             "numbers; this Robot was not read from a file")
-        robot = robot.source
-    if isinstance(robot, (str, Path)):
-        source = str(robot)
-        data = _read_robot_dict(robot)
-    elif isinstance(robot, dict):
-        data = robot
+    if targets is not None:
+        if robot is not None or measurements is not None:
+            raise ModelError("give either robot and measurements or targets, not both")
+        robots = _robots(targets)
     else:
-        raise ModelError(f"identify expects a robot file path, its parsed dict or a Robot read from "
-                         f"a file, got {type(robot).__name__}")
-    if isinstance(measurements, (str, Path)):
-        measurements = load_measurements(measurements)
-    elif isinstance(measurements, dict):
-        measurements = measurements_from_list(measurements)
-    else:
-        measurements = measurements_from_list(list(measurements))
+        if robot is None or measurements is None:
+            raise ModelError("identify needs a robot and its measurements (or targets)")
+        data, source = _read_robot(robot)
+        robots = [_Robot(_default_name(robot, 0), data, source, _read_measurements(measurements))]
+    several = len(robots) > 1
     if not parameters:
         raise ModelError("give at least one parameter to identify")
     params = [_as_parameter(p) for p in parameters]
@@ -1634,6 +1986,17 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
         raise ModelError(f"parameter listed twice: {', '.join(dup)}", key=dup[0])
+    # places[i][k]: the (path, factor) places of parameter i in robot k
+    places = [_places(par, robots, targets is not None) for par in params]
+    for par, where in zip(params, places):
+        if not any(where):
+            raise ModelError(f"parameter {par.label!r} has no paths", key=par.label)
+    if several:
+        paths_of = [tuple(f"{r.name}:{path}" for r, here in zip(robots, where) for path, _ in here)
+                    for where in places]
+    else:
+        paths_of = [tuple(path for path, _ in where[0]) for where in places]
+    factors_of = [tuple(f for here in where for _, f in here) for where in places]
 
     def per_param(arg, what):
         if arg is None:
@@ -1641,7 +2004,10 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
         if isinstance(arg, dict):
             lookup = {}
             for k, v in arg.items():
-                hits = [i for i, p in enumerate(params) if k == p.label or k in p.paths]
+                hits = [i for i, p in enumerate(params)
+                        if k == p.label or k in paths_of[i]
+                        or (not isinstance(p.paths, dict)
+                            and k in [_entry(e)[0] for e in p.paths])]
                 if not hits:
                     raise ModelError(f"{what} given for {k!r}, which is not a parameter "
                                      f"(parameters: {', '.join(labels)})", key=k)
@@ -1659,39 +2025,46 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
             params[i] = dataclasses.replace(params[i], lower=lo, upper=hi)
     starts = per_param(initial, "initial")
 
-    # -- values in the file, checks --------------------------------------------------------------
-    p0 = []
+    # -- values in the files, checks -------------------------------------------------------------
+    p0, first = [], []
     for i, par in enumerate(params):
         vals = []
-        for path in par.paths:
-            container, key = _locate(data, path, file=source)
-            if isinstance(container, dict) and key not in container:
-                vals.append(1.0)  # a spring without scale
-                continue
-            v = _scalar(container[key])
-            if v is None:
-                raise ModelError(f"parameter {par.label!r}: the value at {path!r} is not a number "
-                                 f"but {_describe(container[key])}", file=source, key=path)
-            vals.append(v)
+        for rb, here in zip(robots, places[i]):
+            for path, factor in here:
+                try:
+                    container, key = _locate(rb.data, path, file=rb.source)
+                except ModelError as exc:
+                    raise (_for_robot(exc, rb.name) if several else exc) from None
+                if isinstance(container, dict) and key not in container:
+                    vals.append(1.0 / factor)  # a spring without scale
+                    continue
+                v = _scalar(container[key])
+                if v is None:
+                    raise ModelError(f"{f'robot {rb.name!r}: ' if several else ''}parameter "
+                                     f"{par.label!r}: the value at {path!r} is not a number but "
+                                     f"{_describe(container[key])}", file=rb.source, key=path)
+                vals.append(v / factor)
+        k = next(k for k, here in enumerate(places[i]) if here)
+        first.append((robots[k], *places[i][k][0]))
         start = starts[i] if starts[i] is not None else par.initial
-        v0 = float(start) if start is not None else vals[0]
-        p0.append(v0)
+        p0.append(float(start) if start is not None else vals[0])
     p0 = np.array(p0, dtype=float)
     logs, lows, highs = [], [], []
-    for par, v0 in zip(params, p0):
+    for par, v0, (rb, path, _) in zip(params, p0, first):
         lg, lo, hi = _bounds(par, v0, log)
         if lg and v0 <= 0:
             raise ModelError(f"parameter {par.label!r} starts at {v0:g}, but a log-parameter must "
                              "be positive; fit it with log=False (CLI --linear PATH)",
-                             file=source, key=par.paths[0])
+                             file=rb.source, key=path)
         if not lo <= v0 <= hi:
             raise ModelError(f"parameter {par.label!r} starts at {v0:g}, outside its bounds "
-                             f"[{lo:g}, {hi:g}]", file=source, key=par.paths[0])
+                             f"[{lo:g}, {hi:g}]", file=rb.source, key=path)
         logs.append(lg)
         lows.append(lo)
         highs.append(hi)
     logs = np.array(logs)
-    lin_scale = np.array([_typical(par, v0, data, source) for par, v0 in zip(params, p0)])
+    lin_scale = np.array([_typical(par, v0, path, factor, rb.data, rb.source)
+                          for par, v0, (rb, path, factor) in zip(params, p0, first)])
 
     def to_p(z):
         return np.where(logs, p0 * np.exp(np.where(logs, z, 0.0)), p0 + lin_scale * z)
@@ -1705,8 +2078,29 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     zlo = np.where(np.isnan(zlo), -np.inf, zlo)
 
     # -- the model at the start (errors here are the user's) -------------------------------------
-    problem = _Problem(data, source, params, p0, measurements)
-    r0 = problem.residuals(p0)  # errors here (a bad pose, a bad robot) are reported as they are
+    problems = []
+    for k, rb in enumerate(robots):
+        try:
+            problems.append(_Problem(rb.data, rb.source, params, [where[k] for where in places],
+                                     p0, rb.measurements, rb.name if several else None))
+        except ModelError as exc:
+            raise (_for_robot(exc, rb.name) if several else exc) from None
+    evaluations = 0
+
+    def residuals(p):
+        nonlocal evaluations
+        evaluations += 1
+        out = []
+        for problem in problems:
+            try:
+                out.append(problem.residuals(p))
+            except PkmstiffError as exc:
+                if several and exc.args and isinstance(exc.args[0], str):
+                    exc.args = (f"robot {problem.label!r}: {exc.args[0]}",) + exc.args[1:]
+                raise
+        return np.concatenate(out)
+
+    r0 = residuals(p0)  # errors here (a bad pose, a bad robot) are reported as they are
     initial_rms = float(np.sqrt(np.mean(r0 ** 2)))
     m, n = len(r0), len(params)
 
@@ -1715,7 +2109,7 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     def fun(z):
         p = to_p(z)
         try:
-            return problem.residuals(p)
+            return residuals(p)
         except PkmstiffError as exc:
             failures.append((p, exc))
             raise ConvergenceError(
@@ -1728,12 +2122,8 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     span = np.isfinite(zlo) & np.isfinite(zhi)
     nudge = 1e-10 * np.where(span, zhi - zlo, 1.0)
     z0 = np.clip(z0, zlo + nudge, zhi - nudge)
-    try:
-        sol = least_squares(fun, z0, bounds=(zlo, zhi), method="trf", x_scale=X_SCALE,
-                            xtol=XTOL, ftol=FTOL, gtol=GTOL,
-                            max_nfev=max_nfev or 100 * (n + 1))
-    except ConvergenceError:
-        raise
+    sol = least_squares(fun, z0, bounds=(zlo, zhi), method="trf", x_scale=X_SCALE,
+                        xtol=XTOL, ftol=FTOL, gtol=GTOL, max_nfev=max_nfev or 100 * (n + 1))
     if sol.status == 0:
         raise ConvergenceError(
             f"the fit did not converge within {sol.nfev} model evaluations (rms relative residual "
@@ -1744,9 +2134,10 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
         raise ConvergenceError(f"the fit failed: {sol.message}", iterations=int(sol.nfev))
     z = sol.x
     p = to_p(z)
-    robot_fit, outputs = problem.predict(p)
-    pieces = problem.pieces(outputs)
-    r = np.concatenate([pc[0] for pc in pieces])
+    evaluations += 1
+    fitted = [problem.predict(p) for problem in problems]
+    pieces = [problem.pieces(outputs) for problem, (_, outputs) in zip(problems, fitted)]
+    r = np.concatenate([pc[0] for per in pieces for pc in per])
 
     # -- Jacobian at the optimum, central differences (one-sided next to a bound) ---------------
     J = np.empty((m, n))
@@ -1758,13 +2149,13 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
         try:
             if up[k] > zhi[k]:
                 raise ConvergenceError("at bound")
-            rp = problem.residuals(to_p(up))
+            rp = residuals(to_p(up))
         except PkmstiffError:
             rp = None
         try:
             if down[k] < zlo[k]:
                 raise ConvergenceError("at bound")
-            rm = problem.residuals(to_p(down))
+            rm = residuals(to_p(down))
         except PkmstiffError:
             rm = None
         if rp is not None and rm is not None:
@@ -1777,9 +2168,105 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
             raise ConvergenceError(f"cannot differentiate the residuals with respect to "
                                    f"{params[k].label!r} at the optimum: the model fails on both "
                                    "sides")
-    problem.set(p)  # leave the working dict at the optimum
+    for problem in problems:
+        problem.set(p)  # leave the working dicts at the optimum
 
     # -- statistics ------------------------------------------------------------------------------
+    stats = _statistics(J, r, identifiability_tol, confidence)
+    ident, no_effect, cov_z, se_z, t = (stats[k] for k in ("ident", "no_effect", "cov_z", "se_z",
+                                                           "t"))
+    warnings = list(stats["warnings"])
+    g = dp_dz(z)
+    cov_p = cov_z * np.outer(g, g)
+    estimates, values = [], {}
+    for k, par in enumerate(params):
+        at_bound = bool(z[k] - zlo[k] < 1e-6 or zhi[k] - z[k] < 1e-6)
+        if logs[k]:
+            se = p[k] * se_z[k]
+            with np.errstate(over="ignore"):
+                lo_, hi_ = p[k] * np.exp(-t * se_z[k]), p[k] * np.exp(t * se_z[k])
+            if not ident[k]:
+                lo_, hi_ = 0.0, math.inf
+        else:
+            se = lin_scale[k] * se_z[k]
+            lo_, hi_ = (p[k] - t * se, p[k] + t * se) if ident[k] else (-math.inf, math.inf)
+        if at_bound:
+            warnings.append(f"{par.label} = {p[k]:.6g} sits on a bound: its interval assumes an "
+                            "interior optimum and is not meaningful")
+        estimates.append(ParameterEstimate(
+            name=par.label, paths=paths_of[k], initial=float(p0[k]), value=float(p[k]),
+            std_error=float(se), interval=(float(lo_), float(hi_)),
+            relative_std_error=float(se / abs(p[k])) if p[k] != 0 else math.inf,
+            identifiable=bool(ident[k]), at_bound=at_bound, log=bool(logs[k]),
+            robots=tuple(rb.name for rb, here in zip(robots, places[k]) if here),
+            factors=factors_of[k]))
+        values[par.label] = float(p[k])
+    for k in np.nonzero(no_effect)[0]:
+        warnings.append(f"{params[k].label} has no effect on the measured quantities")
+    for est in estimates:
+        if est.identifiable and est.relative_std_error > 0.5:
+            warnings.append(f"{est.name} is poorly determined (relative standard error "
+                            f"{est.relative_std_error:.0%}): its effect is small against the "
+                            "residuals; fix it or add measurements where it matters")
+    units = [dict(getattr(robot_fit, "units", {})) for robot_fit, _ in fitted]
+    for est in estimates:
+        mine = {tuple(sorted(units[k].items())) for k, rb in enumerate(robots)
+                if rb.name in est.robots}
+        if len(mine) > 1:
+            warnings.append(f"{est.name} applies to robots with different units ("
+                            + "; ".join(f"{rb.name}: {', '.join(units[k].values())}"
+                                        for k, rb in enumerate(robots) if rb.name in est.robots)
+                            + "): the same number goes into each file unless a factor converts it")
+    if stats["null_directions"]:
+        names = ", ".join(params[k].label for k in np.nonzero(~ident & ~no_effect)[0])
+        if names:
+            warnings.append(f"not identifiable from these measurements: {names} (their effects "
+                            "cancel along a combination; fix all but one, or add measurements)")
+
+    # -- per robot and measurement ---------------------------------------------------------------
+    reports, fits, row = [], [], 0
+    for k, (rb, problem, (robot_fit, outputs), per) in enumerate(zip(robots, problems, fitted,
+                                                                     pieces)):
+        mine = []
+        for i, (meas, model, (wrel, rel, labels)) in enumerate(zip(rb.measurements, outputs, per)):
+            blocks = {}
+            for b in dict.fromkeys(labels.tolist()):
+                sel = labels == b
+                blocks[b] = float(np.sqrt(np.mean(rel[sel] ** 2)))
+            measured = meas.compliance if meas.kind == "compliance" else meas.displacement
+            mine.append(MeasurementResidual(
+                index=i, name=meas.name or f"#{i}", kind=meas.kind, position=meas.position,
+                rotation=meas.rotation, model=np.array(model), measured=np.array(measured),
+                entries=wrel, rms=float(np.sqrt(np.mean(rel ** 2))),
+                max=float(np.max(np.abs(rel))), blocks=blocks, target=rb.name))
+        rows = slice(row, row + sum(len(pc[0]) for pc in per))
+        row = rows.stop
+        fits.append(TargetFit(
+            name=rb.name, source=rb.source, robot=robot_fit, data=copy.deepcopy(problem.data),
+            parameters=tuple(e for e, where in zip(estimates, places) if where[k]),
+            residuals=tuple(mine), rows=rows, rms=float(np.sqrt(np.mean(r[rows] ** 2))),
+            initial_rms=float(np.sqrt(np.mean(r0[rows] ** 2))), confidence=float(confidence)))
+        reports.extend(mine)
+    one = fits[0] if not several else None
+    dof = stats["dof"]
+    return IdentificationResult(
+        parameters=tuple(estimates), values=values, covariance=cov_p, correlation=stats["corr"],
+        singular_values=stats["sv"], condition_number=stats["cond"],
+        null_directions=stats["null_directions"], jacobian=J, residual_vector=r,
+        residuals=tuple(reports), rms=float(np.sqrt(np.mean(r ** 2))), initial_rms=initial_rms,
+        s=math.sqrt(stats["s2"]) if dof > 0 else math.nan, dof=dof, confidence=float(confidence),
+        t_value=t, nfev=int(sol.nfev), status=int(sol.status), message=str(sol.message),
+        robot=one.robot if one else None, data=one.data if one else None,
+        source=one.source if one else None, warnings=warnings, targets=tuple(fits),
+        evaluations=evaluations)
+
+
+def _statistics(J, r, identifiability_tol, confidence) -> dict:
+    """Linearised statistics of a least-squares fit in coordinates z from the Jacobian J (m, n)
+    and the residuals r (m,) at the optimum: s^2, the column-scaled singular values, the null
+    directions, identifiability, cov(z) = s^2 (J^T J)^-1 on the determined directions, the
+    standard errors, the correlation and the Student t quantile."""
+    m, n = J.shape
     warnings = []
     dof = m - n
     s2 = float(r @ r) / dof if dof > 0 else math.nan
@@ -1810,64 +2297,10 @@ def identify(robot, parameters, measurements, *, bounds=None, log=True, initial=
     cov_z[:, bad] = np.nan
     cov_z[bad, bad] = math.inf
     se_z = np.sqrt(np.diag(cov_z))
-    g = dp_dz(z)
-    cov_p = cov_z * np.outer(g, g)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_z / np.sqrt(np.outer(np.diag(cov_z), np.diag(cov_z)))
     corr[bad, :] = np.nan
     corr[:, bad] = np.nan
-    estimates, values = [], {}
-    for k, par in enumerate(params):
-        at_bound = bool(z[k] - zlo[k] < 1e-6 or zhi[k] - z[k] < 1e-6)
-        if logs[k]:
-            se = p[k] * se_z[k]
-            with np.errstate(over="ignore"):
-                lo_, hi_ = p[k] * np.exp(-t * se_z[k]), p[k] * np.exp(t * se_z[k])
-            if not ident[k]:
-                lo_, hi_ = 0.0, math.inf
-        else:
-            se = lin_scale[k] * se_z[k]
-            lo_, hi_ = (p[k] - t * se, p[k] + t * se) if ident[k] else (-math.inf, math.inf)
-        if at_bound:
-            warnings.append(f"{par.label} = {p[k]:.6g} sits on a bound: its interval assumes an "
-                            "interior optimum and is not meaningful")
-        estimates.append(ParameterEstimate(
-            name=par.label, paths=tuple(par.paths), initial=float(p0[k]), value=float(p[k]),
-            std_error=float(se), interval=(float(lo_), float(hi_)),
-            relative_std_error=float(se / abs(p[k])) if p[k] != 0 else math.inf,
-            identifiable=bool(ident[k]), at_bound=at_bound, log=bool(logs[k])))
-        values[par.label] = float(p[k])
-    for k in np.nonzero(no_effect)[0]:
-        warnings.append(f"{params[k].label} has no effect on the measured quantities")
-    for est in estimates:
-        if est.identifiable and est.relative_std_error > 0.5:
-            warnings.append(f"{est.name} is poorly determined (relative standard error "
-                            f"{est.relative_std_error:.0%}): its effect is small against the "
-                            "residuals; fix it or add measurements where it matters")
-    if null_dirs:
-        names = ", ".join(params[k].label for k in np.nonzero(~ident & ~no_effect)[0])
-        if names:
-            warnings.append(f"not identifiable from these measurements: {names} (their effects "
-                            "cancel along a combination; fix all but one, or add measurements)")
-
-    # -- per-measurement report ------------------------------------------------------------------
-    reports = []
-    for i, (meas, model, (wrel, rel, labels)) in enumerate(zip(measurements, outputs, pieces)):
-        blocks = {}
-        for b in dict.fromkeys(labels.tolist()):
-            sel = labels == b
-            blocks[b] = float(np.sqrt(np.mean(rel[sel] ** 2)))
-        measured = meas.compliance if meas.kind == "compliance" else meas.displacement
-        reports.append(MeasurementResidual(
-            index=i, name=meas.name or f"#{i}", kind=meas.kind, position=meas.position,
-            rotation=meas.rotation, model=np.array(model), measured=np.array(measured),
-            entries=wrel, rms=float(np.sqrt(np.mean(rel ** 2))), max=float(np.max(np.abs(rel))),
-            blocks=blocks))
-    return IdentificationResult(
-        parameters=tuple(estimates), values=values, covariance=cov_p, correlation=corr,
-        singular_values=sv, condition_number=cond, null_directions=null_dirs, jacobian=J,
-        residual_vector=r, residuals=tuple(reports), rms=float(np.sqrt(np.mean(r ** 2))),
-        initial_rms=initial_rms, s=math.sqrt(s2) if dof > 0 else math.nan, dof=dof,
-        confidence=float(confidence), t_value=t, nfev=int(sol.nfev), status=int(sol.status),
-        message=str(sol.message), robot=robot_fit, data=copy.deepcopy(problem.data),
-        source=source, warnings=warnings)
+    return {"dof": dof, "s2": s2, "t": t, "sv": sv, "cond": cond, "null_directions": null_dirs,
+            "no_effect": no_effect, "ident": ident, "cov_z": cov_z, "se_z": se_z, "corr": corr,
+            "warnings": warnings}

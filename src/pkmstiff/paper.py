@@ -14,8 +14,9 @@ Two parts:
 * :func:`identify_paper` re-identifies the examples' unknown physical parameters from the paper's
   **unloaded** compliance blocks only (Table 1 and Table 2, unloaded rows), jointly for both robots
   (the actuators, feet, leg length and platform are shared; the 3-PRPaR's bars have half the 3-PUU
-  limb's cross-section area), with the residuals and statistics of :func:`pkmstiff.identify.identify`
-  and, per robot, the library's own ``identify`` diagnostics (:attr:`PaperFit.per_robot`).
+  limb's cross-section area) by one :func:`pkmstiff.identify.identify` over both robots
+  (``targets=``) and, per robot, the same ``identify`` on that robot alone
+  (:attr:`PaperFit.per_robot`).
 
 Run ``pkmstiff paper`` (``--identify`` for the fit) or ``python -m pkmstiff.paper``.
 """
@@ -638,40 +639,6 @@ def paper_measurements(robot: str, mode: str = "unloaded") -> list:
     return out
 
 
-class _RobotModel:
-    """One robot of the joint fit: its dict, the measurements and the parameter slots."""
-
-    def __init__(self, name, path, data, measurements, parameters):
-        self.name, self.path = name, str(path)
-        self.data = copy.deepcopy(data)       # keeps YAML aliases shared
-        self.measurements = measurements
-        self.slots = [par.paths.get(name, ()) for par in parameters]
-        self.points = np.array([m.position for m in measurements])
-
-    def set(self, values):
-        from .identify import set_value
-
-        for slots, v in zip(self.slots, values):
-            for path, factor in slots:
-                set_value(self.data, path, factor * float(v))
-
-    def compliance(self, values):
-        from .robotfile import robot_from_dict
-
-        self.set(values)
-        robot = robot_from_dict(self.data, source=self.path)
-        posture = robot.posture(self.points, tol=1e-12 * robot.length_scale)
-        return robot.stiffness(posture).compliance
-
-    def residuals(self, values):
-        C = self.compliance(values)
-        r = []
-        for m, Cm in zip(self.measurements, C):
-            i, j = m.entries
-            r.append(m.weight * (Cm[i, j] - m.compliance[i, j]) / m.scale[i, j])
-        return np.concatenate(r)
-
-
 @dataclass
 class PaperFit:
     """Result of :func:`identify_paper`.
@@ -683,7 +650,9 @@ class PaperFit:
     the relative residuals; tables[robot] = the fitted blocks (diag, off) beside the paper's;
     per_robot[robot] = the library's :class:`pkmstiff.identify.IdentificationResult` of that
     robot's parameters from its own table only, started at the joint values (None if not run);
-    data[robot] = the fitted robot dicts; shipped[robot] = the values in the files given.
+    data[robot] = the fitted robot dicts; shipped[robot] = the values in the files given;
+    nfev = model evaluations in all (each evaluates both robots); identification = the joint fit's
+    :class:`pkmstiff.identify.IdentificationResult` (its ``targets`` hold each robot's fit).
     """
 
     parameters: list
@@ -704,6 +673,7 @@ class PaperFit:
     data: dict
     nfev: int
     warnings: list
+    identification: object = None
 
     def summary(self) -> str:
         pct = f"{100 * self.confidence:g}%"
@@ -827,6 +797,19 @@ def _file_values(data_by_robot, parameters):
     return out
 
 
+def _identify_parameter(par, robots, start):
+    """The :class:`pkmstiff.identify.Parameter` of a :class:`FitParameter` for the given robots
+    (None if it applies to none of them): per-robot paths with their factors, log p within the
+    bounds, started at ``start``."""
+    from .identify import Parameter
+
+    paths = {r: tuple(slots) for r, slots in par.paths.items() if r in robots and slots}
+    if not paths:
+        return None
+    return Parameter(paths, name=par.name, lower=par.bounds[0], upper=par.bounds[1], log=True,
+                     initial=float(start))
+
+
 def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_PARAMETERS,
                    confidence: float = 0.95, per_robot: bool = False, diff_step: float = 1e-4,
                    identifiability_tol: float = 1e-6) -> PaperFit:
@@ -840,21 +823,25 @@ def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_P
     per_robot: also run :func:`pkmstiff.identify.identify` on each robot alone (its own table and
         parameters, started at the joint values), for its identifiability diagnostics.
 
-    The residuals and statistics are those of :func:`pkmstiff.identify.identify` (relative residuals
-    per block, ``least_squares`` in log p within the bounds, central-difference Jacobian at the
-    optimum, column-scaled singular values, ``cov = s^2 (J^T J)^-1``, Student-t intervals in log p).
-    """
-    import yaml
-    from scipy import stats
-    from scipy.optimize import least_squares
+    The fit is one :func:`pkmstiff.identify.identify` over both robots (``targets=``, each robot
+    with its own table; the shared parameters written into both files, with the factors of
+    :class:`FitParameter`): relative residuals per block, ``least_squares`` in log p within the
+    bounds, central-difference Jacobian at the optimum, column-scaled singular values,
+    ``cov = s^2 (J^T J)^-1``, Student-t intervals in log p.
 
-    from .errors import ConvergenceError, ModelError, PkmstiffError
-    from .identify import Parameter, identify
+    Raises
+    ------
+    ModelError
+        A bad start or a path missing in a file; ConvergenceError: the fit fails (see
+        :func:`pkmstiff.identify.identify`).
+    """
+    from .errors import ModelError, PkmstiffError
+    from .identify import identify
+    from .robotfile import read_robot_dict
 
     files = files or default_examples()
     parameters = tuple(parameters)
-    datas = {r: yaml.safe_load(Path(p).read_text(encoding="utf-8")) for r, p in files.items()}
-    models = [_RobotModel(r, files[r], datas[r], paper_measurements(r), parameters) for r in files]
+    datas = {r: read_robot_dict(p) for r, p in files.items()}
     shipped = _file_values(datas, parameters)
     if isinstance(start, dict):
         p0 = {**FIT_START, **start}
@@ -865,125 +852,45 @@ def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_P
     else:
         raise ModelError(f"start must be 'guess', 'files' or a dict, got {start!r}")
     used = [par for par in parameters if any(r in par.paths for r in files)]
-    p0 = np.array([float(p0[par.name]) for par in used])
-    lo = np.log([par.bounds[0] for par in used])
-    hi = np.log([par.bounds[1] for par in used])
-    z0 = np.clip(np.log(p0), lo + 1e-9, hi - 1e-9)
-
-    nfev = [0]
-
-    def fun(z):
-        nfev[0] += 1
-        try:
-            return np.concatenate([m.residuals(np.exp(z)) for m in models])
-        except PkmstiffError as exc:
-            raise ConvergenceError(
-                "the fit tried values where the model fails ("
-                + ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(used, np.exp(z))) + f"): {exc}"
-            ) from None
-
-    r0 = fun(z0)
-    n_by = [sum(len(m.entries[0]) for m in model.measurements) for model in models]
-    sol = least_squares(fun, z0, bounds=(lo, hi), method="trf", x_scale=1.0, xtol=1e-10,
-                        ftol=1e-10, gtol=1e-10, max_nfev=100 * (len(used) + 1))
-    z = sol.x
-    p = np.exp(z)
-    r = fun(z)
-    m_, n = len(r), len(used)
-    J = np.empty((m_, n))
-    for k in range(n):
-        up, down = z.copy(), z.copy()
-        up[k] = min(z[k] + diff_step, hi[k])
-        down[k] = max(z[k] - diff_step, lo[k])
-        J[:, k] = (fun(up) - fun(down)) / (up[k] - down[k])
-    dof = m_ - n
-    s2 = float(r @ r) / dof
-    t = float(stats.t.ppf(0.5 + confidence / 2, dof))
-    colnorm = np.linalg.norm(J, axis=0)
-    no_effect = colnorm <= 1e-12 * max(colnorm.max(), 1e-300)
-    colnorm = np.where(no_effect, 1.0, colnorm)
-    Js = J / colnorm
-    _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
-    null = sv <= identifiability_tol * sv[0]
-    V = Vt.T
-    loading = np.sum(V[:, null] ** 2, axis=1) if null.any() else np.zeros(n)
-    ident = (loading < 1e-2) & ~no_effect
-    keep = ~null
-    cov_z = s2 * ((V[:, keep] / sv[keep] ** 2) @ V[:, keep].T) / np.outer(colnorm, colnorm)
-    cov_z[~ident, :] = np.nan
-    cov_z[:, ~ident] = np.nan
-    cov_z[~ident, ~ident] = math.inf
-    se_z = np.sqrt(np.diag(cov_z))
-    with np.errstate(invalid="ignore"):
-        corr = cov_z / np.sqrt(np.outer(np.diag(cov_z), np.diag(cov_z)))
-    warnings = []
-    if sol.status == 0:
-        warnings.append(f"the fit stopped at the evaluation limit ({sol.nfev}) before converging")
-    estimates = []
-    for k, par in enumerate(used):
-        at_bound = bool(z[k] - lo[k] < 1e-6 or hi[k] - z[k] < 1e-6)
-        interval = ((float(p[k] * np.exp(-t * se_z[k])), float(p[k] * np.exp(t * se_z[k])))
-                    if ident[k] else (0.0, math.inf))
-        estimates.append({"name": par.name, "unit": par.unit, "bounds": list(par.bounds),
-                          "start": float(p0[k]), "value": float(p[k]),
-                          "std_error": float(p[k] * se_z[k]), "interval": list(interval),
-                          "relative_std_error": float(se_z[k]), "identifiable": bool(ident[k]),
-                          "at_bound": at_bound, "note": par.note, "robots": list(par.paths)})
-        if at_bound:
-            warnings.append(f"{par.name} = {p[k]:.6g} sits on a bound: its interval assumes an "
-                            "interior optimum")
-        if not ident[k]:
-            warnings.append(f"{par.name} is not identifiable from these data")
-        elif se_z[k] > 0.5:
-            warnings.append(f"{par.name} is poorly determined (relative standard error "
-                            f"{se_z[k]:.0%})")
-    values = {par.name: float(v) for par, v in zip(used, p)}
+    measurements = {r: paper_measurements(r) for r in files}
+    res = identify(targets={r: (files[r], measurements[r]) for r in files},
+                   parameters=[_identify_parameter(par, files, p0[par.name]) for par in used],
+                   confidence=confidence, diff_step=diff_step,
+                   identifiability_tol=identifiability_tol)
+    estimates = [{"name": e.name, "unit": par.unit, "bounds": list(par.bounds), "start": e.initial,
+                  "value": e.value, "std_error": e.std_error, "interval": list(e.interval),
+                  "relative_std_error": e.relative_std_error, "identifiable": e.identifiable,
+                  "at_bound": e.at_bound, "note": par.note, "robots": list(e.robots)}
+                 for par, e in zip(used, res.parameters)]
 
     # per robot and block: rms of the relative residuals; fitted blocks beside the paper's
-    residuals, tables, data_fit = {}, {}, {}
-    for model in models:
-        C = model.compliance(p)
-        data_fit[model.name] = copy.deepcopy(model.data)
-        residuals[model.name], tables[model.name] = {}, {}
-        for q, meas, Cq in zip(POINTS, model.measurements, C):
-            residuals[model.name][q], tables[model.name][q] = {}, {}
-            for b, sl in (("k_tran", slice(0, 3)), ("k_rot", slice(3, 6))):
-                iu = np.triu_indices(3)
-                rel = ((Cq[sl, sl] - meas.compliance[sl, sl]) / meas.scale[sl, sl])[iu]
-                residuals[model.name][q][b] = float(np.sqrt(np.mean(rel ** 2)))
-                tables[model.name][q][b] = (_block_values(Cq, b)[:2], PAPER[model.name]["unloaded"][q][b])
-    offsets = np.cumsum([0] + n_by)
-    rms_by = {m.name: float(np.sqrt(np.mean(r[a:b] ** 2)))
-              for m, a, b in zip(models, offsets[:-1], offsets[1:])}
+    blocks = {"k_tran": "translational", "k_rot": "rotational"}
+    residuals, tables = {}, {}
+    for t in res.targets:
+        residuals[t.name] = {q: {b: m.blocks[blocks[b]] for b in SCALE}
+                             for q, m in zip(POINTS, t.residuals)}
+        tables[t.name] = {q: {b: (_block_values(m.model, b)[:2], PAPER[t.name]["unloaded"][q][b])
+                              for b in SCALE} for q, m in zip(POINTS, t.residuals)}
 
-    per = {m.name: None for m in models}
+    warnings = list(res.warnings)
+    per = {r: None for r in files}
     if per_robot:
-        for model in models:
-            specs = []
-            for par, v in zip(used, p):
-                slots = par.paths.get(model.name, ())
-                if not slots:
-                    continue
-                path_list = [s for s, _ in slots]
-                if any(f != slots[0][1] for _, f in slots):
-                    continue      # a factor inside one file cannot be tied by identify
-                f0 = slots[0][1]
-                label = par.name if f0 == 1.0 else f"{par.name} x {f0:.4g}"
-                specs.append(Parameter(tuple(path_list), name=label,
-                                       lower=par.bounds[0] * f0, upper=par.bounds[1] * f0,
-                                       initial=float(v) * f0))
+        for r in files:
+            alone = [_identify_parameter(par, (r,), res.values[par.name]) for par in used]
             try:
-                per[model.name] = identify(data_fit[model.name], specs, model.measurements,
-                                           diff_step=diff_step)
+                per[r] = identify(targets={r: (res.target(r).data, measurements[r])},
+                                  parameters=[a for a in alone if a is not None],
+                                  confidence=confidence, diff_step=diff_step)
             except PkmstiffError as exc:      # pragma: no cover - reported, not fatal
-                warnings.append(f"{model.name} alone: {exc}")
-    return PaperFit(parameters=estimates, values=values, singular_values=sv,
-                    condition_number=float(sv[0] / sv[-1]), correlation=corr,
-                    rms=float(np.sqrt(np.mean(r ** 2))), rms_by_robot=rms_by,
-                    initial_rms=float(np.sqrt(np.mean(r0 ** 2))), s=math.sqrt(s2), dof=dof,
-                    confidence=confidence, residuals=residuals, tables=tables, shipped=shipped,
-                    per_robot=per, data=data_fit, nfev=nfev[0],
-                    warnings=warnings)
+                warnings.append(f"{r} alone: {exc}")
+    return PaperFit(parameters=estimates, values=dict(res.values),
+                    singular_values=res.singular_values, condition_number=res.condition_number,
+                    correlation=res.correlation, rms=res.rms,
+                    rms_by_robot={t.name: t.rms for t in res.targets},
+                    initial_rms=res.initial_rms, s=res.s, dof=res.dof, confidence=res.confidence,
+                    residuals=residuals, tables=tables, shipped=shipped, per_robot=per,
+                    data={t.name: t.data for t in res.targets}, nfev=res.evaluations,
+                    warnings=warnings, identification=res)
 
 
 def main(argv=None) -> int:  # pragma: no cover - thin wrapper, tested through the CLI
