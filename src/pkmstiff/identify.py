@@ -40,6 +40,7 @@ import numpy as np
 import yaml
 
 from .errors import ConvergenceError, ModelError, PkmstiffError
+from .paths import format_path, parse_path
 
 __all__ = [
     "MeasurementError",
@@ -602,77 +603,8 @@ def plot_residuals(fit, path, *, title: str | None = None) -> Path:
 # =================================================================================================
 # 2. parameter paths into a robot file's parsed dict
 # =================================================================================================
-def parse_path(path: str) -> tuple:
-    """Split a parameter path into keys (str) and list indices (int).
-
-    Grammar: keys separated by dots, list indices in brackets, quoted keys in brackets for names
-    with dots: ``springs.leg.scale``, ``chains[0].elements[0].stiffness``,
-    ``springs.foot.stiffness[3][3]``, ``springs["odd.name"].scale``.
-
-    Raises
-    ------
-    ModelError
-        A malformed path (the ``key`` attribute is the path).
-    """
-    def bad(why):
-        return ModelError(f"malformed parameter path: {why}", key=path)
-
-    if not isinstance(path, str) or not path.strip():
-        raise ModelError(f"a parameter path is a non-empty string like 'springs.leg.scale', got "
-                         f"{path!r}", key=path if isinstance(path, str) else None)
-    s = path.strip()
-    i, tokens, after_dot = 0, [], False
-    while i < len(s):
-        c = s[i]
-        if c == "[":
-            if after_dot:
-                raise bad(f"'.' followed by '[' at character {i + 1}")
-            j = s.find("]", i)
-            if j < 0:
-                raise bad(f"'[' at character {i + 1} is not closed")
-            inner = s[i + 1:j].strip()
-            if len(inner) >= 2 and inner[0] in "'\"" and inner[-1] == inner[0]:
-                tokens.append(inner[1:-1])
-            elif re.fullmatch(r"\d+", inner):
-                tokens.append(int(inner))
-            else:
-                raise bad(f"[{inner}] is neither a non-negative list index nor a quoted key")
-            i = j + 1
-        elif c == ".":
-            if not tokens or after_dot:
-                raise bad(f"empty key before the '.' at character {i + 1}")
-            after_dot = True
-            i += 1
-            continue
-        elif c == "]":
-            raise bad(f"unmatched ']' at character {i + 1}")
-        else:
-            if tokens and not after_dot:
-                raise bad(f"expected '.' or '[' at character {i + 1}")
-            j = i
-            while j < len(s) and s[j] not in ".[]":
-                j += 1
-            key = s[i:j].strip()
-            if not key:
-                raise bad(f"empty key at character {i + 1}")
-            tokens.append(key)
-            i = j
-        after_dot = False
-    if after_dot:
-        raise bad("it ends with '.'")
-    return tuple(tokens)
-
-
 def _format_tokens(tokens) -> str:
-    out = ""
-    for t in tokens:
-        if isinstance(t, int):
-            out += f"[{t}]"
-        elif re.fullmatch(r"[^.\[\]\s]+", t):
-            out += ("." if out else "") + t
-        else:
-            out += f"[{t!r}]"
-    return out or "(the top level)"
+    return format_path(tokens) or "(the top level)"
 
 
 def _describe(node) -> str:

@@ -47,6 +47,7 @@ import numpy as np
 from . import maps
 from .errors import ModelError, PkmstiffError
 from .maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
+from .paths import format_path, parse_path
 
 __all__ = [
     "FORMAT",
@@ -99,7 +100,6 @@ DEFAULT_WRENCH_INDICES = ("defl_t", "defl_r")
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _FLOAT = re.compile(rf"^\s*{_NUMBER}\s*$")  # YAML 1.1 reads 7e4 and 2.1e5 as strings
-_PATH_TOKEN = re.compile(r"([^.\[\]]+)|\[(-?\d+)\]")
 
 
 # -- errors -------------------------------------------------------------------------------------------
@@ -154,42 +154,6 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 # -- parameter paths ----------------------------------------------------------------------------------
-def parse_path(path: str) -> tuple:
-    """Split a parameter path like ``chains[0].elements[2].stiffness`` into keys and list indices.
-
-    Returns a tuple of str (mapping keys) and int (list indices), e.g.
-    ``("chains", 0, "elements", 2, "stiffness")``. Raises ``ValueError`` on a malformed path."""
-    if not isinstance(path, str) or not path.strip():
-        raise ValueError(f"a parameter path is a non-empty string like "
-                         f"'springs.leg.beam.section.circle.diameter', got {path!r}")
-    tokens, pos, expect_key = [], 0, True
-    while pos < len(path):
-        if path[pos] == "." and tokens and not expect_key:
-            pos += 1
-            expect_key = True
-            continue
-        m = _PATH_TOKEN.match(path, pos)
-        key_out_of_place = m is not None and m.group(1) is not None and not expect_key
-        index_first = m is not None and m.group(2) is not None and not tokens
-        if m is None or key_out_of_place or index_first:
-            raise ValueError(f"malformed parameter path {path!r} at character {pos + 1}: write "
-                             "keys separated by dots and list indices in brackets, e.g. "
-                             "'chains[0].elements[0].stiffness'")
-        tokens.append(m.group(1).strip() if m.group(1) is not None else int(m.group(2)))
-        pos = m.end()
-        expect_key = False
-    if expect_key:
-        raise ValueError(f"malformed parameter path {path!r}: it ends with a dot")
-    return tuple(tokens)
-
-
-def _format_path(tokens) -> str:
-    out = ""
-    for t in tokens:
-        out += f"[{t}]" if isinstance(t, int) else (f".{t}" if out else t)
-    return out
-
-
 def _walk(data, tokens, path: str, where: dict):
     """The container holding the last token of ``tokens`` (every earlier step must exist)."""
     node = data
@@ -200,13 +164,13 @@ def _walk(data, tokens, path: str, where: dict):
         _step(node, last, tokens[:-1], path, where, last=False)
     elif not isinstance(node, dict):
         raise ParameterPathError(
-            f"parameter path {path!r}: {_format_path(tokens[:-1]) or 'the robot file'} is a "
+            f"parameter path {path!r}: {format_path(tokens[:-1]) or 'the robot file'} is a "
             f"{type(node).__name__}, not a mapping, so it has no key {last!r}", path=path, **where)
     return node
 
 
 def _step(node, t, before, path, where, last):
-    at = _format_path(before) or "the robot file"
+    at = format_path(before) or "the robot file"
     if isinstance(t, int):
         if not isinstance(node, list):
             raise ParameterPathError(f"parameter path {path!r}: {at} is a "
@@ -239,7 +203,7 @@ def set_parameter(data, path, value, *, where=None):
     Raises :class:`ParameterPathError` naming the path."""
     where = where or {}
     tokens = parse_path(path) if isinstance(path, str) else tuple(path)
-    text = path if isinstance(path, str) else _format_path(tokens)
+    text = path if isinstance(path, str) else format_path(tokens)
     parent = _walk(data, tokens, text, where)
     parent[tokens[-1]] = value
     return data
