@@ -10,12 +10,10 @@ whose index table (:data:`pkmstiff.maps.INDEX_INFO`) and box grid the study form
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import json
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np

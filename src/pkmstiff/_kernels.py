@@ -135,7 +135,7 @@ def op_trig(chain, x, skip_zero=True):
 
 
 def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
-    """Chain stiffness (scaled coordinates) by the compiled kernel.
+    """Chain stiffness by the compiled kernel (eq. 9, null-space elimination).
 
     x : (N, n_vars); spring_compliance_s : (N, m, m) scaled K_theta^-1 for posture-dependent springs
     (default: the chain's constant compliance). Writes K into out (N, 6, 6), unscaled (world frame,
@@ -157,7 +157,8 @@ def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
     N = len(x)
     ok = np.empty(N, dtype=bool)
     nb().chain_stiffness(*pack(chain), th.astype(np.int64), chain.passive.astype(np.int64), col, D,
-                         np.ascontiguousarray(Lc), li.astype(np.int64), lj.astype(np.int64), x, *op_trig(chain, x), FAST_PIVOT_TOL, out, ok)
+                         np.ascontiguousarray(Lc), li.astype(np.int64), lj.astype(np.int64), x,
+                         *op_trig(chain, x), FAST_PIVOT_TOL, out, ok)
     return ok
 
 

@@ -348,9 +348,6 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
             f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
             "the reachable ones before computing stiffness: posture.select(posture.reachable)",
             indices=np.nonzero(~posture.reachable)[0])
-    L = robot.length_scale
-    scale = _twist_scale(L)
-    outer = np.outer(scale, scale)
     N = len(posture)
     n_chain = len(robot.chains)
     K_chain = np.empty((n_chain, N, 6, 6))
