@@ -111,27 +111,56 @@ def pack(chain) -> tuple:
     return packed
 
 
+def _trig_terms(chain) -> list:
+    """[(op, [(variable, coefficient), ...])] for the rotation ops driven by some variable
+    (cached on the chain)."""
+    terms = chain.__dict__.get("_kernel_trig_terms")
+    if terms is None:
+        axes, _, _, top, tvar, tcoef = pack(chain)
+        terms = [(k, [(int(tvar[t]), float(tcoef[t])) for t in np.nonzero(top == k)[0]])
+                 for k in range(len(axes)) if axes[k] >= 3 and np.any(top == k)]
+        object.__setattr__(chain, "_kernel_trig_terms", terms)
+    return terms
+
+
 def op_trig(chain, x, skip_zero=True):
     """Cosines and sines (n_ops, N) of the rotation ops' values s = P x for chain variables x
     (N, n_vars), by numpy's vectorized functions (each value computed on its own, so independent
     of the batch size). With ``skip_zero``, ops whose value is zero in the whole batch (the virtual
     springs of the unloaded posture) are left uninitialised: the kernels skip zero values."""
-    axes, _, _, top, tvar, tcoef = pack(chain)
-    N = len(x)
-    CS, SN = np.empty((len(axes), N)), np.empty((len(axes), N))
-    for k in range(len(axes)):
-        if axes[k] < 3:
-            continue
-        terms = np.nonzero(top == k)[0]
+    n_ops, N = len(pack(chain)[0]), len(x)
+    CS, SN = np.empty((n_ops, N)), np.empty((n_ops, N))
+    for k, terms in _trig_terms(chain):
         s = None
-        for t in terms:
-            term = tcoef[t] * x[:, tvar[t]]
+        for v, c in terms:
+            term = c * x[:, v]
             s = term if s is None else s + term
-        if s is None or (skip_zero and not s.any()):
+        if skip_zero and not s.any():
             continue
         np.cos(s, out=CS[k])
         np.sin(s, out=SN[k])
     return CS, SN
+
+
+def _spring_factor(chain, length_scale):
+    """(Lc (1, m, m), li, lj) of the chain's constant spring compliance for the unloaded kernel
+    (cached on the chain per length scale): see :func:`chain_stiffness`."""
+    cache = chain.__dict__.setdefault("_kernel_spring_factor", {})
+    L = float(length_scale)
+    if L not in cache:
+        col = np.where(chain.var_prismatic, 1.0, 1.0 / L)[chain.theta]
+        Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col, col))[None]
+        cache[L] = _sparse_factor(Lc, col)
+    return cache[L]
+
+
+def _sparse_factor(Lc, col):
+    """Cholesky factors Lc (M, m, m) of the scaled compliance with their rows multiplied by the
+    springs' col (the kernel takes J_theta unscaled in its columns), and the (row, column) lists of
+    their nonzero pattern (the springs' block structure)."""
+    Lc = np.ascontiguousarray(Lc * col[:, None])
+    li, lj = np.nonzero(np.any(Lc != 0.0, axis=0))
+    return Lc, li.astype(np.int64), lj.astype(np.int64)
 
 
 def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
@@ -140,25 +169,20 @@ def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
     x : (N, n_vars); spring_compliance_s : (N, m, m) scaled K_theta^-1 for posture-dependent springs
     (default: the chain's constant compliance). Writes K into out (N, 6, 6), unscaled (world frame,
     tool point), exactly symmetric; returns ok (N,) as :func:`pkmstiff.stiffness.chain_stiffness_fast`."""
+    from .stiffness import FAST_PIVOT_TOL
+
     L = float(length_scale)
     col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
     D = np.array([1.0, 1.0, 1.0, L, L, L])
     th = chain.theta
     if spring_compliance_s is None:
-        Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))[None]
+        Lc, li, lj = _spring_factor(chain, L)
     else:
-        Lc = np.linalg.cholesky(spring_compliance_s)
-    from .stiffness import FAST_PIVOT_TOL
-
-    Lc = Lc * col[th][:, None]  # rows times col: the kernel takes J_theta unscaled in its columns
-    li, lj = np.nonzero(np.any(Lc != 0.0, axis=0))
-
+        Lc, li, lj = _sparse_factor(np.linalg.cholesky(spring_compliance_s), col[th])
     x = np.ascontiguousarray(x, dtype=float)
-    N = len(x)
-    ok = np.empty(N, dtype=bool)
+    ok = np.empty(len(x), dtype=bool)
     nb().chain_stiffness(*pack(chain), th.astype(np.int64), chain.passive.astype(np.int64), col, D,
-                         np.ascontiguousarray(Lc), li.astype(np.int64), lj.astype(np.int64), x,
-                         *op_trig(chain, x), FAST_PIVOT_TOL, out, ok)
+                         Lc, li, lj, x, *op_trig(chain, x), FAST_PIVOT_TOL, out, ok)
     return ok
 
 
