@@ -252,6 +252,31 @@ def test_singular_newton_matrices_are_redone_by_the_numpy_path(puu, monkeypatch)
         assert np.array_equal(cm.variables[0], ck.variables[0])
 
 
+@needs_numba
+def test_postures_the_stability_kernel_gives_up_on_are_redone_by_numpy(puu, monkeypatch):
+    """Postures the eq. 21 / stability kernel flags (a singular matrix, or J without 6 good
+    pivots) get the numpy path's stiffness and internal stability; the others keep the kernel's."""
+    posture = puu.posture(grid(2))
+    real = _kernels.loaded_stiffness
+
+    def flag_first(*args, **kwargs):
+        K, internal, fail = real(*args, **kwargs)
+        fail[0] = True
+        return K, internal, fail
+
+    reference = on("numpy", puu.loaded, posture, displacement=PAPER_DT)
+    kernel = on("numba", puu.loaded, posture, displacement=PAPER_DT)
+    monkeypatch.setattr(_kernels, "loaded_stiffness", flag_first)
+    mixed = on("numba", puu.loaded, posture, displacement=PAPER_DT)
+    L = puu.length_scale
+    for cm, cr, ck in zip(mixed.chains, reference.chains, kernel.chains):
+        K_numpy = on("numpy", chain_loaded_stiffness, cm.chain, cm.variables[:1], cm.wrench[:1], L)
+        assert np.array_equal(cm.stiffness[0], K_numpy[0])
+        assert scaled_error(cm.stiffness[:1], cr.stiffness[:1], L) <= 1e-10
+        assert np.array_equal(cm.stiffness[1:], ck.stiffness[1:])
+    assert np.array_equal(mixed.stable, kernel.stable)
+
+
 # -- choosing the backend ------------------------------------------------------------------------
 def test_backend_choice_and_errors(monkeypatch):
     with _kernels.backend("numpy"):

@@ -217,56 +217,6 @@ def _spd_inverse(L, X, Y):
 
 
 @_helper
-def _complement(A, Q, V, beta, d):
-    """Orthonormal basis Q (m, m - n) of the complement of the column space of A (m, n), n < m,
-    by Householder QR (A is overwritten; scratch V (n, m), beta (n,), d (m - n,)). Returns the
-    smallest |R_kk| / max(|column k|, 1)."""
-    m, n = A.shape
-    ratio = np.inf
-    V[:, :] = 0.0
-    for k in range(n):
-        norm = 0.0
-        for i in range(m):
-            norm += A[i, k] * A[i, k]
-        norm = max(sqrt(norm), 1.0)
-        nx = 0.0
-        for i in range(k, m):
-            nx += A[i, k] * A[i, k]
-        nx = sqrt(nx)
-        if nx / norm < ratio:
-            ratio = nx / norm
-        alpha = -nx if A[k, k] >= 0.0 else nx
-        vv = 0.0
-        for i in range(k, m):
-            V[k, i] = A[i, k]
-        V[k, k] -= alpha
-        for i in range(k, m):
-            vv += V[k, i] * V[k, i]
-        beta[k] = 2.0 / vv if vv > 0.0 else 0.0
-        for j in range(k + 1, n):
-            dot = 0.0
-            for i in range(k, m):
-                dot += V[k, i] * A[i, j]
-            dot *= beta[k]
-            for i in range(k, m):
-                A[i, j] -= V[k, i] * dot
-    Q[:, :] = 0.0
-    for j in range(m - n):
-        Q[n + j, j] = 1.0
-    for k in range(n - 1, -1, -1):
-        d[:] = 0.0               # d = beta v_k^T Q[k:], row by row (independent accumulators)
-        for i in range(k, m):
-            vi = V[k, i]
-            for j in range(m - n):
-                d[j] += vi * Q[i, j]
-        for i in range(k, m):
-            vi = V[k, i] * beta[k]
-            for j in range(m - n):
-                Q[i, j] -= vi * d[j]
-    return ratio
-
-
-@_helper
 def _lu_solve(M, B, prow):
     """Solve M Z = B in place (B (k, r) becomes Z) by Gaussian elimination with partial pivoting;
     M (k, k) is destroyed, prow (k,) scratch. Returns False if a pivot is exactly zero (B is then
@@ -836,8 +786,9 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
     tpos, qpos : positions of the springs and passive joints among the free variables;
     Kfs (1 or N, nf, nf) scaled spring stiffness; X (N, n_vars), W (N, 6) the equilibrium.
     K_out (N, 6, 6) unscaled; internal_out (N,) Cholesky pivot ratio (+inf if nf <= 6);
-    fail_out (N,): a matrix of eq. 21 was exactly singular (the numpy path, which falls back to
-    least squares, must redo these postures).
+    fail_out (N,): a matrix of eq. 21 was exactly singular, or J has no 6 well-conditioned pivot
+    columns for the basis of the internal motions: the numpy path (least squares, an orthonormal
+    basis) must redo these postures.
     """
     N = X.shape[0]
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
@@ -864,13 +815,7 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
     rhs = np.empty((6 + nq, 6))
     prow = np.empty(max(nth, 6 + nq))
     nz = max(nf - 6, 1)
-    Jc = np.empty((nf, 6))
     Jr = np.empty((6, nf))
-    Z = np.empty((nf, nz))
-    V = np.empty((6, nf))
-    beta = np.empty(6)
-    dz = np.empty(nz)
-    T = np.empty((nf, nz))
     Sf = np.empty((nf, nf))
     perm = np.empty(nf, dtype=np.int64)
     G6 = np.empty((6, nz))
@@ -939,23 +884,8 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
             for i in range(6):
                 Jr[i, f] = Jf[f, i]
         if not _reduced_hessian(Jr, Sf, perm, G6, SG, Mz):
-            # J^T without 6 well-conditioned pivot rows: orthonormal basis of the null space
-            for f in range(nf):
-                for i in range(6):
-                    Jc[f, i] = Jf[f, i]
-            _complement(Jc, Z, V, beta, dz)
-            T[:, :] = 0.0             # T = sym(K - H) Z
-            for f in range(nf):
-                for g in range(nf):
-                    v = Sf[f, g]
-                    for c in range(nz):
-                        T[f, c] += v * Z[g, c]
-            Mz[:, :] = 0.0            # Z^T T
-            for f in range(nf):
-                for a in range(nz):
-                    v = Z[f, a]
-                    for b in range(nz):
-                        Mz[a, b] += v * T[f, b]
+            fail_out[n] = True   # J without 6 well-conditioned pivots: the numpy path (QR basis)
+            continue
         for a in range(nz):
             for b in range(a):
                 v = 0.5 * (Mz[a, b] + Mz[b, a])
