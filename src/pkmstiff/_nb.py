@@ -409,6 +409,22 @@ def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
 # -- loaded mode (eq. 11-21) -----------------------------------------------------------------------
 
 @_inline
+def _kinematics_scratch(n_ops, nv):
+    """Work arrays of one posture's forward pass and Jacobian (one set per kernel call): op values
+    s, trig values CS, SN (n_ops, 1), op origins and axes, tool frame R, p, Jops, Jv."""
+    return (np.empty(n_ops), np.empty((n_ops, 1)), np.empty((n_ops, 1)), np.empty((n_ops, 3)),
+            np.empty((n_ops, 3)), np.empty((3, 3)), np.empty(3), np.empty((n_ops, 6)),
+            np.empty((nv, 6)))
+
+
+@_inline
+def _hessian_scratch(n_ops, nf):
+    """Work arrays of :func:`_load_hessian`: G, U, Fw, JT, Gv and the Hessian H (nf, nf)."""
+    return (np.empty((n_ops, n_ops)), np.empty((n_ops, 3)), np.empty((n_ops, 3)),
+            np.empty((6, n_ops)), np.empty((n_ops, nf)), np.empty((nf, nf)))
+
+
+@_inline
 def _trig(axes, top, tvar, tcoef, x, s, CS, SN):
     """Cosines and sines (column 0 of CS, SN) of the rotation ops' values at variables x."""
     for k in range(axes.shape[0]):
@@ -484,21 +500,8 @@ def newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, col, D
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     L = D[3]
     tol_len = tol * L
-    s = np.empty(n_ops)
-    CS = np.empty((n_ops, 1))
-    SN = np.empty((n_ops, 1))
-    org = np.empty((n_ops, 3))
-    ax = np.empty((n_ops, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    Jops = np.empty((n_ops, 6))
-    Jv = np.empty((nv, 6))
-    G = np.empty((n_ops, n_ops))
-    U = np.empty((n_ops, 3))
-    Fw = np.empty((n_ops, 3))
-    JT = np.empty((6, n_ops))
-    Gv = np.empty((n_ops, nf))
-    H = np.empty((nf, nf))
+    s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
+    G, U, Fw, JT, Gv, H = _hessian_scratch(n_ops, nf)
     E = np.empty((3, 3))
     e = np.empty(6)
     r = np.empty(nf)
@@ -793,21 +796,8 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, tpos, qp
     N = X.shape[0]
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     nth, nq = tpos.shape[0], qpos.shape[0]
-    s = np.empty(n_ops)
-    CS = np.empty((n_ops, 1))
-    SN = np.empty((n_ops, 1))
-    org = np.empty((n_ops, 3))
-    ax = np.empty((n_ops, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    Jops = np.empty((n_ops, 6))
-    Jv = np.empty((nv, 6))
-    G = np.empty((n_ops, n_ops))
-    U = np.empty((n_ops, 3))
-    Fw = np.empty((n_ops, 3))
-    JT = np.empty((6, n_ops))
-    Gv = np.empty((n_ops, nf))
-    H = np.empty((nf, nf))
+    s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
+    G, U, Fw, JT, Gv, H = _hessian_scratch(n_ops, nf)
     Jf = np.empty((nf, 6))            # scaled J over the free variables, one row per variable
     A = np.empty((nth, nth))
     kJH = np.empty((nth, 6 + nq))
@@ -930,15 +920,7 @@ def inverse_kinematics(axes, consts, moves, top, tvar, tcoef, unknown, col, D, X
     """
     N = X.shape[0]
     n_ops, nv, nu = axes.shape[0], X.shape[1], unknown.shape[0]
-    s = np.empty(n_ops)
-    CS = np.empty((n_ops, 1))
-    SN = np.empty((n_ops, 1))
-    org = np.empty((n_ops, 3))
-    ax = np.empty((n_ops, 3))
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    Jops = np.empty((n_ops, 6))
-    Jv = np.empty((nv, 6))
+    s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
     E = np.empty((3, 3))
     e = np.empty(6)
     Js = np.empty((nu, 6))
