@@ -14,7 +14,7 @@ import sys
 import numpy as np
 
 from . import __version__
-from .errors import ConvergenceError, PkmstiffError, SingularStiffnessError
+from .errors import ConvergenceError, NumericalError, PkmstiffError, SingularStiffnessError
 
 __all__ = ["main", "build_parser"]
 
@@ -262,11 +262,20 @@ def main(argv=None, out=None) -> int:
         return args.run(args, out)
     except BrokenPipeError:  # e.g. piped into `head`
         return 0
-    except ConvergenceError as exc:
+    except (ConvergenceError, NumericalError) as exc:
         print(f"pkmstiff: error: {exc}", file=sys.stderr)
         return 3
     except PkmstiffError as exc:
         print(f"pkmstiff: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        # last line of defence: every size the library can predict is checked before the work
+        # starts (ResourceLimitError); this catches what could not be predicted
+        print("pkmstiff: error: out of memory: the problem is too large for this machine "
+              "(use fewer points, a coarser mesh or smaller chunks)", file=sys.stderr)
+        return 2
+    except RecursionError:
+        print("pkmstiff: error: input nested too deeply to be read", file=sys.stderr)
         return 2
 
 

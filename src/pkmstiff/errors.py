@@ -10,6 +10,9 @@ from __future__ import annotations
 
 __all__ = [
     "PkmstiffError",
+    "InputError",
+    "ResourceLimitError",
+    "NumericalError",
     "ModelError",
     "RobotFileError",
     "ChainRigidityError",
@@ -34,6 +37,43 @@ def _location(file=None, chain=None, element=None, key=None) -> str:
     if key is not None:
         parts.append(f"key {key!r}")
     return ", ".join(parts)
+
+
+class InputError(PkmstiffError, ValueError):
+    """An invalid argument to a library function or command: a wrong shape, type or range.
+
+    Subclasses :class:`ValueError` too, so that code written as ``except ValueError`` keeps
+    catching it. The message names the argument (and, for batches, the row) and says what would be
+    accepted. ``argument`` holds the argument's name, ``rows`` the offending flat batch rows where
+    relevant.
+    """
+
+    def __init__(self, message: str, *, argument=None, rows=None):
+        self.argument = argument
+        self.rows = rows
+        super().__init__(message)
+
+
+class ResourceLimitError(InputError):
+    """Work that would not fit: its estimated memory, disk or size exceeds what is available or
+    allowed. The message gives the estimate and how to make the work smaller; ``estimate`` holds the
+    estimated number of bytes (or of items, as the message says)."""
+
+    def __init__(self, message: str, *, estimate=None, **kw):
+        self.estimate = estimate
+        super().__init__(message, **kw)
+
+
+class NumericalError(PkmstiffError, ArithmeticError):
+    """A computation that lost its accuracy: overflow, underflow into NaN, or a result whose scaled
+    conditioning leaves no significant digit (for example a stiffness matrix that comes out
+    indefinite). Raised rather than returning a number that no spring system can have.
+    ``indices`` holds the failing postures of a batch (flat indices) where relevant."""
+
+    def __init__(self, message: str, *, indices=None, chain=None):
+        self.indices = indices
+        self.chain = chain
+        super().__init__(message)
 
 
 class ModelError(PkmstiffError, ValueError):
