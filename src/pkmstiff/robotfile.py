@@ -1,29 +1,58 @@
 """Reader and validator of robot description files, format ``pkmstiff/1`` (YAML).
 
-The format is documented in ``docs/robot-file.md``. Files are read with ``yaml.safe_load``: nothing in a
-file is executed. Every problem is reported as a :class:`RobotFileError` naming the file, the chain,
+The format is documented in ``docs/robot-file.md``. Files are read with a safe YAML loader: nothing in
+a file is executed. Every problem is reported as a :class:`RobotFileError` naming the file, the chain,
 the element index (0-based, as in the ``elements:`` list) and the key.
+
+Hostile or broken files are refused before they can cost much time or memory: a file is read in
+bounded chunks up to :data:`MAX_FILE_BYTES` (devices such as ``/dev/zero`` are refused), lists and
+mappings may nest at most :data:`MAX_DEPTH` levels (checked while composing, before any recursion
+gets deep), YAML aliases may add at most :data:`MAX_ALIAS_EXPANSION` values to the document (an
+"alias bomb" is refused as it is composed), a chain may have at most :data:`MAX_CHAIN_VARIABLES`
+variables and all chains' model matrices at most :data:`MAX_MODEL_BYTES`. Error messages echo a
+user's value through :func:`~pkmstiff._checks.short_repr`, so they stay short whatever the value.
 """
 
 from __future__ import annotations
 
 import difflib
+import math
+import os
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from .errors import ChainRigidityError, RobotFileError
+from ._checks import short_repr
+from .errors import ChainRigidityError, ModelError, PkmstiffError, RobotFileError
 from .links import sections as sec
 from .links.beams import BEAM_MODELS, beam_compliance, shear_modulus
 from .links.multibeam import BeamSegment, multibeam_compliance
 from .model import ChainBuilder, Robot
 from .transforms import AXES, elementary
 
-__all__ = ["load", "robot_from_dict", "read_robot_dict", "read_yaml", "parse_transform", "FORMAT"]
+__all__ = ["load", "robot_from_dict", "read_robot_dict", "read_yaml", "read_text", "parse_transform",
+           "FORMAT", "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_ALIAS_EXPANSION", "MAX_CHAIN_VARIABLES",
+           "MAX_MODEL_BYTES"]
 
 FORMAT = "pkmstiff/1"
+
+#: the largest robot (or spring, study) file read, in bytes: a robot file is a few kB, and PyYAML
+#: reads about 0.1-1 MB/s, so a larger file is a mistake (or /dev/zero), not a robot
+MAX_FILE_BYTES = 64 * 2**20
+#: the deepest nesting of lists and mappings in a file (a robot file needs about 10 levels)
+MAX_DEPTH = 64
+#: how many values YAML aliases may add to a document, counting every alias as written out in full
+#: (the shipped examples add about 100; a 10,000-chain file reusing one element list, 550,000)
+MAX_ALIAS_EXPANSION = 2_000_000
+#: the most variables (joint and spring coordinates) of one chain: a chain's model matrices grow
+#: with the square of this (a 6-dof spring element adds 6)
+MAX_CHAIN_VARIABLES = 1000
+#: the most memory that all chains' dense model matrices may take together (estimated before building)
+MAX_MODEL_BYTES = 2**30
+
 TOP_KEYS = {"format", "name", "description", "units", "materials", "springs", "chains"}
 CHAIN_KEYS = {"name", "base", "elements", "tool"}
 ELEMENT_KINDS = {
@@ -35,6 +64,9 @@ ELEMENT_KINDS = {
     "passive": (set(), {"initial", "name"}),
     "parallelogram": (set(), {"initial", "name"}),
 }
+#: kind: (elementary ops, variables, spring variables) that an element adds to its chain
+_ELEMENT_SIZE = {"actuator": (1, 2, 1), "fixed": (0, 0, 0), "spring": (6, 6, 6),
+                 "spring1": (1, 1, 1), "parallelogram": (8, 7, 6)}
 PARALLELOGRAM_KEYS = {"axis", "length", "width", "bar", "free_stiffness"}
 SECTIONS = {
     # kind: (factory, required parameters, optional parameters)
@@ -50,11 +82,186 @@ _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _ANGLE = re.compile(rf"^\s*({_NUMBER})\s*(deg|rad)\s*$")
 # PyYAML follows YAML 1.1, where 7e4 and 2.1e5 (no dot, or no exponent sign) are strings, not numbers
 _FLOAT = re.compile(rf"^\s*{_NUMBER}\s*$")
+#: longer strings are not tried as numbers (the patterns above backtrack quadratically on a long
+#: run of digits that does not match; no sensible number needs more characters)
+_MAX_NUMBER_TEXT = 400
+_FLOAT_MAX = np.finfo(float).max
 
 
-class _Loader(yaml.SafeLoader):
-    """The safe loader (no tags that build Python objects) that also rejects repeated keys, which
-    plain YAML silently resolves by keeping the last one."""
+# -- reading files ----------------------------------------------------------------------------------
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n:,} bytes"
+
+
+def read_bytes(path, what: str = "robot file", error=RobotFileError, *,
+               limit: int | None = None) -> bytes:
+    """The contents of ``path``, read in bounded chunks, at most ``limit`` bytes (default
+    :data:`MAX_FILE_BYTES`).
+
+    A file larger than ``limit``, a device (``/dev/zero`` never ends) or anything unreadable is an
+    ``error`` naming the file; pipes (``<(...)``, ``/dev/stdin`` from a pipe) are read up to the
+    limit."""
+    path = Path(path)
+    limit = MAX_FILE_BYTES if limit is None else limit
+    too_big = (f"cannot read {what}: it is larger than {_mib(limit)}, the limit of pkmstiff's file "
+               "reader (pkmstiff.robotfile.MAX_FILE_BYTES; robot files are a few kB)")
+    try:
+        with open(path, "rb") as fh:
+            mode = os.fstat(fh.fileno())
+            if stat.S_ISCHR(mode.st_mode) or stat.S_ISBLK(mode.st_mode):
+                raise error(f"cannot read {what}: it is a device, not a file", file=str(path))
+            if stat.S_ISREG(mode.st_mode) and mode.st_size > limit:
+                raise error(too_big.replace("it is larger", f"it has {_mib(mode.st_size)}, more"),
+                            file=str(path))
+            chunks, total = [], 0
+            while True:
+                chunk = fh.read(min(2**20, limit + 1 - total))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                total += len(chunk)
+                if total > limit:
+                    raise error(too_big, file=str(path))
+    except OSError as exc:
+        raise error(f"cannot read {what}: {exc.strerror or exc}", file=str(path)) from None
+    return b"".join(chunks)
+
+
+def read_text(path, what: str = "robot file", error=RobotFileError, *,
+              limit: int | None = None, hint: str | None = None) -> str:
+    """The UTF-8 text of ``path`` (see :func:`read_bytes` for the limits); ``hint`` ends the
+    message about a file that is not UTF-8 text (default: "a <what> is a YAML text file")."""
+    data = read_bytes(path, what, error, limit=limit)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        hint = f"a {what} is a YAML text file" if hint is None else hint
+        raise error(f"cannot read {what}: not UTF-8 text (byte {exc.start}, line {line}); {hint}",
+                    file=str(path)) from None
+
+
+def _line_column(text: str, index: int) -> tuple:
+    line = text.count("\n", 0, index) + 1
+    return line, index - (text.rfind("\n", 0, index) + 1) + 1
+
+
+def _character(c: str) -> str:
+    names = {"\0": "a NUL byte", "\x1b": "an escape character", "\x7f": "a DEL character"}
+    code = f"U+{ord(c):04X}"
+    return f"{code} ({names[c]})" if c in names else f"the control character {code}"
+
+
+# -- the YAML loader --------------------------------------------------------------------------------
+class _LimitError(yaml.YAMLError):
+    """A limit of the reader exceeded while composing (nesting depth, alias expansion)."""
+
+    def __init__(self, message: str, mark):
+        self.message, self.problem_mark = message, mark
+        super().__init__(message)
+
+
+class _OutOfRange(float):
+    """A number literal whose magnitude is beyond the float range (an integer of more digits than
+    Python converts, a ``1.0e999``): its value is +-inf, its repr the (summarised) literal, so that
+    the reader can say *which* number is out of range rather than "got inf"."""
+
+    def __new__(cls, negative: bool, text: str):
+        self = super().__new__(cls, -math.inf if negative else math.inf)
+        self.text = text
+        return self
+
+    def __repr__(self):
+        return self.text
+
+    __str__ = __repr__
+
+    def __getnewargs__(self):  # copy.deepcopy and pickle (identification copies robot dicts)
+        return (self < 0, self.text)
+
+
+class _BoundedComposer(yaml.composer.Composer):
+    """PyYAML's composer (events to nodes) bounding what a document may cost: nesting depth
+    (:data:`MAX_DEPTH`), alias expansion (:data:`MAX_ALIAS_EXPANSION`) and recursive aliases."""
+
+    def __init__(self):
+        super().__init__()
+        self._depth = 0
+        self._values = 0  # nodes of the document so far, every alias counted as written out
+        self._composed = 0  # nodes actually in the file so far
+        self._expanded_size = {}  # id(anchored node) -> its size with aliases written out
+
+    def compose_node(self, parent, index):
+        # Composer.compose_node recurses once per level of nesting (the parser and the constructor
+        # do not), so this bounds the recursion before it can get deep
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            target = self.anchors.get(event.anchor)
+            if target is not None:  # an undefined alias is reported by the Composer
+                size = self._expanded_size.get(id(target))
+                if size is None:
+                    raise _LimitError(
+                        f"invalid YAML at {{at}}: alias *{event.anchor} is used inside the value of "
+                        f"its own anchor &{event.anchor} (a recursive structure, which no robot "
+                        "file needs)", event.start_mark)
+                self._values += size
+                if self._values - self._composed > MAX_ALIAS_EXPANSION:
+                    raise _LimitError(
+                        f"YAML aliases expand to more than {MAX_ALIAS_EXPANSION:,} values at "
+                        f"{{at}} (alias *{event.anchor} alone stands for {size:,}); a robot file "
+                        "reuses a few lists, it is not an alias bomb", event.start_mark)
+            return super().compose_node(parent, index)
+        event = self.peek_event()
+        if self._depth >= MAX_DEPTH and not isinstance(event, yaml.ScalarEvent):
+            raise _LimitError(
+                f"lists and mappings are nested too deeply at {{at}} (more than {MAX_DEPTH} levels; "
+                "a robot file needs about 10): is a bracket left open?", event.start_mark)
+        anchor = event.anchor
+        before = self._values
+        self._values += 1
+        self._composed += 1
+        self._depth += 1
+        try:
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        if anchor is not None:
+            self._expanded_size[id(node)] = self._values - before
+        return node
+
+
+class _Constructor(yaml.constructor.SafeConstructor):
+    """PyYAML's safe constructor (no tags that build Python objects) that reports a value its
+    constructors cannot read (``!!float abc``, a date ``2001-02-30``, ``!!bool maybe``) as a YAML
+    error at the value's line and column, not as a Python ValueError or KeyError."""
+
+    def construct_object(self, node, deep=False):
+        try:
+            return super().construct_object(node, deep=deep)
+        except yaml.YAMLError:
+            raise
+        except (ValueError, TypeError, KeyError, AttributeError, IndexError, OverflowError) as exc:
+            tag = str(node.tag).rsplit(":", 1)[-1]
+            what = short_repr(node.value, 60) if isinstance(node, yaml.ScalarNode) else "a value"
+            detail = (f" ({' '.join(str(exc).split())[:120]})"
+                      if isinstance(exc, (ValueError, OverflowError)) else "")
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read {what} as !!{tag}{detail}", node.start_mark) from None
+
+
+class _Loader(yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser, _BoundedComposer,
+              _Constructor, yaml.resolver.Resolver):
+    """The safe loader with the bounded composer, that also rejects repeated keys, which plain
+    YAML silently resolves by keeping the last one, and reads integers too long for Python to
+    convert, or floats that overflow, as out-of-range markers."""
+
+    def __init__(self, stream):
+        yaml.reader.Reader.__init__(self, stream)
+        yaml.scanner.Scanner.__init__(self)
+        yaml.parser.Parser.__init__(self)
+        _BoundedComposer.__init__(self)
+        _Constructor.__init__(self)
+        yaml.resolver.Resolver.__init__(self)
 
 
 def _construct_mapping(loader, node, deep=False):
@@ -69,12 +276,65 @@ def _construct_mapping(loader, node, deep=False):
             continue  # unhashable key: construct_mapping reports it
         if first is not key_node:
             raise yaml.constructor.ConstructorError(
-                None, None, f"key {key!r} appears twice (first at line {first.start_mark.line + 1})",
-                key_node.start_mark)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+                None, None, f"key {short_repr(key, 60)} appears twice (first at line "
+                            f"{first.start_mark.line + 1})", key_node.start_mark)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
 
 
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+def _literal(text: str) -> str:
+    text = text.strip()
+    return text if len(text) <= 40 else f"{text[:20]}...{text[-10:]} ({len(text)} characters)"
+
+
+_DECIMAL = re.compile(r"[-+]?[1-9][0-9_]*")
+_BASE60 = re.compile(r"[-+]?[1-9][0-9_]*(?::[0-5]?[0-9])+")
+#: decimal digits that Python's int() converts by default (sys.get_int_max_str_digits); more is
+#: far beyond the float range (309 digits) anyway, and int() is quadratic in the digits
+_INT_DIGITS = 4300
+
+
+def _construct_int(loader, node):
+    text = loader.construct_scalar(node)
+    if len(text) > 300:
+        negative = text.lstrip().startswith("-")
+        if _BASE60.fullmatch(text):  # YAML 1.1 "1:30:00": each part multiplies by 60 (quadratic)
+            return _OutOfRange(negative, f"<base-60 integer of {len(text)} characters>")
+        digits = sum(c.isdigit() for c in text)
+        if _DECIMAL.fullmatch(text) and digits > _INT_DIGITS:
+            return _OutOfRange(negative, f"<integer of {digits} digits>")
+    return yaml.constructor.SafeConstructor.construct_yaml_int(loader, node)
+
+
+def _construct_float(loader, node):
+    value = yaml.constructor.SafeConstructor.construct_yaml_float(loader, node)
+    if math.isinf(value) and ".inf" not in node.value.lower():
+        return _OutOfRange(value < 0, _literal(node.value))  # e.g. 1.0e999: overflows, not .inf
+    return value
+
+
+_Constructor.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_Constructor.add_constructor("tag:yaml.org,2002:int", _construct_int)
+_Constructor.add_constructor("tag:yaml.org,2002:float", _construct_float)
+
+try:  # libyaml's parser (C), when PyYAML was built with it: 3-4x faster on large files
+    from yaml._yaml import CParser as _CParser
+except ImportError:  # pragma: no cover - PyYAML without libyaml
+    _CParser = None
+
+if _CParser is not None:
+    class _FastLoader(_BoundedComposer, _CParser, _Constructor, yaml.resolver.Resolver):
+        """:class:`_Loader` with libyaml's parser producing the events; composing (with its
+        bounds) and constructing stay the same Python code."""
+
+        def __init__(self, stream):
+            _CParser.__init__(self, stream)
+            _BoundedComposer.__init__(self)
+            _Constructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+
+    _LOADER = _FastLoader
+else:  # pragma: no cover
+    _LOADER = _Loader
 
 
 class _Where:
@@ -94,19 +354,49 @@ class _Where:
 
 
 # -- scalars and matrices -------------------------------------------------------------------------
+def _got(value) -> str:
+    """A user's value as error messages echo it: bounded, and a YAML null said in words."""
+    if value is None:
+        return "an empty value (null)"
+    return short_repr(value)
+
+
+def _kind_of(value) -> str:
+    """What a value is, for "expected a mapping, got ..." messages: its type and a bounded repr
+    (``float 1000.0``, ``list [1, 2]``), a YAML null in words."""
+    if value is None:
+        return "an empty value (null)"
+    return f"{type(value).__name__} {short_repr(value, 60)}"
+
+
+def _out_of_range(text: str, where: _Where) -> RobotFileError:
+    return where.error(f"the number {text} is out of the float range (a number's magnitude must be "
+                       f"below about {_FLOAT_MAX:.3g})")
+
+
 def _number(value, where: _Where, *, positive=False, angle=False) -> float:
-    if isinstance(value, str) and _FLOAT.match(value):
-        value = float(value)  # e.g. 7e4, which YAML 1.1 reads as a string
+    if isinstance(value, str) and len(value) <= _MAX_NUMBER_TEXT and _FLOAT.match(value):
+        text, value = value, float(value)  # e.g. 7e4, which YAML 1.1 reads as a string
+        if math.isinf(value):
+            raise _out_of_range(_literal(text), where)
     if isinstance(value, str) and angle:
-        m = _ANGLE.match(value)
+        m = _ANGLE.match(value) if len(value) <= _MAX_NUMBER_TEXT else None
         if not m:
-            raise where.error(f"cannot read angle {value!r}; write a number in rad or e.g. '90deg'")
+            raise where.error(f"cannot read angle {short_repr(value)}; write a number in rad or e.g. "
+                              "'90deg'")
         v = float(m.group(1))
+        if math.isinf(v):
+            raise _out_of_range(_literal(m.group(1)), where)
         value = np.deg2rad(v) if m.group(2) == "deg" else v
+    if isinstance(value, _OutOfRange):
+        raise _out_of_range(value.text, where)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         kind = "an angle (number in rad or e.g. '90deg')" if angle else "a number"
-        raise where.error(f"expected {kind}, got {value!r}")
-    value = float(value)
+        raise where.error(f"expected {kind}, got {_got(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer of more than 308 digits (at most 4,300: see _construct_int)
+        raise _out_of_range(f"<integer of {len(str(abs(value)))} digits>", where) from None
     if not np.isfinite(value):
         raise where.error(f"expected a finite number, got {value!r}")
     if positive and value <= 0:
@@ -119,9 +409,11 @@ def _matrix(value, shape, where: _Where) -> np.ndarray:
     if rows is None or len(rows) != shape[0] or any(not isinstance(r, list) or len(r) != shape[1]
                                                      for r in rows):
         if rows is None:
-            got = type(value).__name__
+            got = _kind_of(value)
         elif not all(isinstance(r, list) for r in rows):
             got = f"a list of {len(rows)} items that are not all rows (lists of numbers)"
+        elif len(rows) > 12:
+            got = f"{len(rows)} rows"
         else:
             got = f"{len(rows)} rows of lengths {[len(r) for r in rows]}"
         raise where.error(f"expected a {shape[0]}x{shape[1]} matrix (list of {shape[0]} rows of "
@@ -134,7 +426,8 @@ def _spd(M: np.ndarray, where: _Where, what: str) -> np.ndarray:
     d = np.sqrt(np.abs(np.diag(M)))
     scale = np.outer(d, d)
     scale[scale == 0] = 1.0
-    asym = np.abs(M - M.T) / scale
+    with np.errstate(over="ignore", invalid="ignore"):
+        asym = np.abs(M - M.T) / scale  # inf where M - M.T overflows: asymmetric then
     if asym.max() > 1e-9:
         i, j = np.unravel_index(np.argmax(asym), asym.shape)
         raise where.error(f"{what} must be symmetric; element [{i}][{j}] = {M[i, j]:.6g} but "
@@ -143,49 +436,117 @@ def _spd(M: np.ndarray, where: _Where, what: str) -> np.ndarray:
     if np.any(np.diag(M) <= 0):
         raise where.error(f"{what} must be positive definite; its diagonal has non-positive "
                           f"entries {np.diag(M).tolist()}")
-    Ms = M / np.outer(d, d)
-    eig = np.linalg.eigvalsh(Ms)
-    if eig[0] <= 1e-12 * eig[-1]:
+    with np.errstate(over="ignore"):
+        Ms = M / np.outer(d, d)
+    if not np.isfinite(Ms).all():
+        # an entry overflowed when scaled by the diagonal (eigvalsh would turn it into NaN): a
+        # positive definite matrix scaled by its diagonal has |entries| <= 1, so this one is not
+        i, j = np.unravel_index(np.argmax(~np.isfinite(Ms)), Ms.shape)
+        raise where.error(f"{what} must be positive definite; its element [{i}][{j}] = "
+                          f"{M[i, j]:.6g} exceeds sqrt([{i}][{i}] [{j}][{j}]) = "
+                          f"{np.sqrt(M[i, i]) * np.sqrt(M[j, j]):.6g}")
+    try:
+        eig = np.linalg.eigvalsh(Ms)
+    except np.linalg.LinAlgError:
+        eig = np.array([np.nan])
+    if not eig[0] > 1e-12 * eig[-1]:
         raise where.error(f"{what} must be positive definite; its smallest eigenvalue (after "
                           f"scaling by the diagonal) is {eig[0]:.3g}")
     return M
 
 
+def _usable_stiffness(K: np.ndarray, where: _Where, what: str, compliance_known=False) -> np.ndarray:
+    """Check that a computed 6x6 stiffness (from a beam, multibeam, compliance, scale) is finite and
+    can be factored (Cholesky) and, unless its finite compliance is known, inverted in floating
+    point, as the model will; extreme but finite inputs (E: 5e-324, a length of 1e300) would
+    otherwise give NaN or a LinAlgError later."""
+    problem = None
+    if not np.isfinite(K).all():
+        problem = "is not finite (a value overflowed or underflowed the float range)"
+    else:
+        try:
+            L = np.linalg.cholesky(K)
+            if not compliance_known:
+                Li = np.linalg.inv(L)
+                if not np.isfinite(Li.T @ Li).all():
+                    problem = "has an inverse (compliance) that overflows the float range"
+        except np.linalg.LinAlgError:
+            problem = "is not numerically positive definite (its Cholesky factorisation fails)"
+    if problem:
+        d = np.abs(np.diag(K))
+        span = f"; its diagonal spans {d.min():.3g} to {d.max():.3g}" if np.isfinite(d).all() else ""
+        raise where.error(f"{what} {problem}{span}: check the values it comes from for extreme "
+                          "magnitudes")
+    return K
+
+
 def _mapping(value, where: _Where, what: str) -> dict:
     if not isinstance(value, dict):
-        raise where.error(f"{what} must be a mapping (key: value), got {type(value).__name__}")
+        raise where.error(f"{what} must be a mapping (key: value), got {_kind_of(value)}")
     return value
 
 
+def _name(key) -> str:
+    """A user's key (a name) as it appears in a dotted key path: bounded."""
+    text = key if isinstance(key, str) else short_repr(key, 60)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _label(name) -> str:
+    """A user's name quoted for a message (``'leg'``), bounded."""
+    return repr(name) if isinstance(name, str) and len(name) <= 60 else short_repr(name, 60)
+
+
+def _names(names, limit: int = 12) -> str:
+    """``a, b, c`` for a message, at most ``limit`` names (a file may define 100,000 springs)."""
+    names = list(names)
+    shown = ", ".join(_name(n) for n in names[:limit])
+    if len(names) > limit:
+        shown += f", ... ({len(names)} in all)"
+    return shown or "(none)"
+
+
+def _unknown_name(value, defined, what: str) -> str:
+    """"unknown spring 'lge'; defined springs: foot, leg", bounded."""
+    return f"unknown {what} {_got(value)}; defined {what}s: {_names(defined)}"
+
+
 def _known_keys(data: dict, allowed, where: _Where, what: str):
-    unknown = [str(k) for k in data if k not in allowed]
+    unknown = [k for k in data if k not in allowed]
     if unknown:
-        key = f"{where.key}.{unknown[0]}" if where.key else unknown[0]
+        key = f"{where.key}.{_name(unknown[0])}" if where.key else _name(unknown[0])
         names = []
-        for k in unknown:
-            close = difflib.get_close_matches(k, sorted(allowed), n=1)
-            names.append(f"{k!r} (did you mean {close[0]!r}?)" if close else repr(k))
+        for k in unknown[:6]:
+            close = (difflib.get_close_matches(k, sorted(allowed), n=1)
+                     if isinstance(k, str) and len(k) <= 60 else None)
+            names.append(f"{short_repr(k, 60)} (did you mean {close[0]!r}?)" if close
+                         else short_repr(k, 60))
+        if len(unknown) > 6:
+            names.append(f"... ({len(unknown)} in all)")
         s = "s" if len(unknown) > 1 else ""
         raise where.at(key=key).error(
             f"unknown key{s} {', '.join(names)} in {what}; allowed keys: {', '.join(sorted(allowed))}")
 
 
 # -- transforms -----------------------------------------------------------------------------------
-def parse_transform(value, where: _Where | None = None) -> np.ndarray:
+def parse_transform(value, where: _Where | None = None, _depth: int = 0) -> np.ndarray:
     """A TRANSFORM: ``{tx: 1.0}``, a list of such one-key mappings (left to right), ``{matrix: 4x4}``,
     ``[]`` or null (identity). Returns a 4x4 rigid transform."""
     where = where or _Where(None)
     if value is None:
         return np.eye(4)
     if isinstance(value, list):
+        if _depth >= MAX_DEPTH:  # lists of lists of ops (aliases of op lists); a dict may be deeper
+            raise where.error(f"transform lists are nested more than {MAX_DEPTH} deep")
         T = np.eye(4)
         for i, op in enumerate(value):
-            T = T @ parse_transform(op, where.at(key=f"{where.key}[{i}]" if where.key else f"[{i}]"))
+            T = T @ parse_transform(op, where.at(key=f"{where.key}[{i}]" if where.key else f"[{i}]"),
+                                    _depth + 1)
         return T
     if not isinstance(value, dict) or len(value) != 1:
         raise where.error("a transform is one mapping like {tx: 10.0} or {rz: '90deg'} or "
                           "{matrix: [[..4 rows..]]}, or a list of them applied left to right; got "
-                          f"{value!r}")
+                          f"{_got(value)}")
     (op, arg), = value.items()
     if op == "matrix":
         T = _matrix(arg, (4, 4), where)
@@ -203,7 +564,8 @@ def parse_transform(value, where: _Where | None = None) -> np.ndarray:
                               f"determinant +1 and last row [0, 0, 0, 1]): {problem}")
         return T
     if op not in AXES:
-        raise where.error(f"unknown transform {op!r}; expected one of {', '.join(AXES)} or matrix")
+        raise where.error(f"unknown transform {short_repr(op, 60)}; expected one of "
+                          f"{', '.join(AXES)} or matrix")
     a = AXES.index(op)
     return elementary(a, _number(arg, where, angle=a >= 3))
 
@@ -212,20 +574,20 @@ def parse_transform(value, where: _Where | None = None) -> np.ndarray:
 def _materials(data, where: _Where) -> dict:
     out = {}
     for name, m in _mapping(data, where, "materials").items():
-        w = where.at(key=f"materials.{name}")
-        m = _mapping(m, w, f"material {name!r}")
-        _known_keys(m, {"E", "G", "nu"}, w, f"material {name!r}")
+        w = where.at(key=f"materials.{_name(name)}")
+        m = _mapping(m, w, f"material {_label(name)}")
+        _known_keys(m, {"E", "G", "nu"}, w, f"material {_label(name)}")
         if "E" not in m:
             raise w.error("material needs Young's modulus E and one of G or nu")
-        E = _number(m["E"], w.at(key=f"materials.{name}.E"), positive=True)
+        E = _number(m["E"], w.at(key=f"{w.key}.E"), positive=True)
         if ("G" in m) == ("nu" in m):
             raise w.error("give exactly one of G (shear modulus) or nu (Poisson's ratio)")
         if "G" in m:
-            G = _number(m["G"], w.at(key=f"materials.{name}.G"), positive=True)
+            G = _number(m["G"], w.at(key=f"{w.key}.G"), positive=True)
         else:
-            nu = _number(m["nu"], w.at(key=f"materials.{name}.nu"))
+            nu = _number(m["nu"], w.at(key=f"{w.key}.nu"))
             if not -1.0 < nu < 0.5:
-                raise w.at(key=f"materials.{name}.nu").error(
+                raise w.at(key=f"{w.key}.nu").error(
                     f"Poisson's ratio must lie in (-1, 0.5), got {nu}")
             G = shear_modulus(E, nu)
         out[name] = (E, G)
@@ -235,11 +597,12 @@ def _materials(data, where: _Where) -> dict:
 def _section(data, where: _Where) -> sec.Section:
     if not isinstance(data, dict) or len(data) != 1:
         raise where.error(f"section must be one of {', '.join(SECTIONS)}, e.g. "
-                          "{circle: {diameter: 20}}")
+                          f"{{circle: {{diameter: 20}}}}; got {_got(data)}")
     (kind, params), = data.items()
-    w = where.at(key=f"{where.key}.{kind}")
+    w = where.at(key=f"{where.key}.{_name(kind)}")
     if kind not in SECTIONS:
-        raise w.error(f"unknown section {kind!r}; expected one of {', '.join(SECTIONS)}")
+        raise w.error(f"unknown section {short_repr(kind, 60)}; expected one of "
+                      f"{', '.join(SECTIONS)}")
     factory, names, optional = SECTIONS[kind]
     params = _mapping(params, w, f"section {kind}")
     _known_keys(params, set(names) | set(optional), w, f"section {kind}")
@@ -250,8 +613,9 @@ def _section(data, where: _Where) -> sec.Section:
               if n in params}
     try:
         return factory(**values)
-    except ValueError as exc:
-        raise w.error(str(exc)) from None
+    except (ValueError, ArithmeticError) as exc:
+        given = ", ".join(f"{n} = {v:.6g}" for n, v in values.items())
+        raise w.error(f"{_reason(exc)} (from {given})") from None
 
 
 def _beam(data, materials, where: _Where) -> np.ndarray:
@@ -263,20 +627,30 @@ def _beam(data, materials, where: _Where) -> np.ndarray:
             raise where.error(f"beam needs length, material and section; missing {k}")
     length = _number(data["length"], where.at(key=f"{where.key}.length"), positive=True)
     mat = data["material"]
-    if mat not in materials:
+    if not isinstance(mat, str):
+        # a material is referred to by name; an inline {E: ..., G: ...} is not part of the format
         raise where.at(key=f"{where.key}.material").error(
-            f"unknown material {mat!r}; defined materials: {', '.join(materials) or '(none)'}")
+            f"material must be the name of a material defined under materials: (a string), got "
+            f"{_kind_of(mat)}; defined materials: {_names(materials)}")
+    if mat not in materials:
+        raise where.at(key=f"{where.key}.material").error(_unknown_name(mat, materials, "material"))
     E, G = materials[mat]
     section = _section(data["section"], where.at(key=f"{where.key}.section"))
     model = data.get("model", "euler-bernoulli")
-    if model not in BEAM_MODELS:
+    if not isinstance(model, str) or model not in BEAM_MODELS:
         raise where.at(key=f"{where.key}.model").error(
-            f"unknown beam model {model!r}; expected one of {', '.join(BEAM_MODELS)}")
+            f"unknown beam model {_got(model)}; expected one of {', '.join(BEAM_MODELS)}")
     rotation = _number(data.get("rotation", 0.0), where.at(key=f"{where.key}.rotation"), angle=True)
     try:
-        return beam_compliance(length, E, G, section, model=model, rotation=rotation)
-    except ValueError as exc:
-        raise where.error(str(exc)) from None
+        C = beam_compliance(length, E, G, section, model=model, rotation=rotation)
+    except (ValueError, ArithmeticError) as exc:
+        raise where.error(_reason(exc)) from None
+    if not np.isfinite(C).all():
+        raise where.error(f"the beam's compliance is not finite (L = {length:.6g}, E = {E:.6g}, "
+                          f"G = {G:.6g}, A = {section.A:.6g}, Iy = {section.Iy:.6g}, Iz = "
+                          f"{section.Iz:.6g}, J = {section.J:.6g} overflow or underflow the float "
+                          "range): check these for extreme magnitudes")
+    return C
 
 
 def _multibeam(data, materials, where: _Where) -> np.ndarray:
@@ -284,12 +658,13 @@ def _multibeam(data, materials, where: _Where) -> np.ndarray:
     ``{fixed: TRANSFORM}`` items from the link's root to its end (paper section 4.2)."""
     if not isinstance(data, list) or not data:
         raise where.error("multibeam is a non-empty list of {beam: {...}} and {fixed: TRANSFORM} "
-                          "items, from the link's root to its end")
+                          f"items, from the link's root to its end; got {_got(data)}")
     segments, before = [], np.eye(4)
     for i, item in enumerate(data):
         wi = where.at(key=f"{where.key}[{i}]")
         if not isinstance(item, dict) or len(item) != 1 or next(iter(item)) not in ("beam", "fixed"):
-            raise wi.error("each multibeam item is {beam: {...}} or {fixed: TRANSFORM}")
+            raise wi.error("each multibeam item is {beam: {...}} or {fixed: TRANSFORM}, got "
+                           f"{_got(item)}")
         (kind, value), = item.items()
         if kind == "fixed":
             before = before @ parse_transform(value, wi.at(key=f"{wi.key}.fixed"))
@@ -300,10 +675,47 @@ def _multibeam(data, materials, where: _Where) -> np.ndarray:
         before = np.eye(4)
     if not segments:
         raise where.error("multibeam needs at least one beam")
-    return multibeam_compliance(segments, after=before)[0]
+    try:
+        C = multibeam_compliance(segments, after=before)[0]
+    except (ValueError, ArithmeticError) as exc:
+        raise where.error(_reason(exc)) from None
+    if not np.isfinite(C).all():
+        raise where.error("the multibeam's compliance is not finite (overflow): check its "
+                          "segments' values for extreme magnitudes")
+    return C
 
 
 SPRING_KINDS = ("stiffness", "compliance", "beam", "multibeam", "file")
+
+
+def _json_int(text: str):
+    try:
+        return int(text)
+    except ValueError:  # more digits than Python converts
+        return _OutOfRange(text.startswith("-"), f"<integer of {len(text.lstrip('-'))} digits>")
+
+
+def _json_float(text: str):
+    value = float(text)
+    return _OutOfRange(value < 0, _literal(text)) if math.isinf(value) else value
+
+
+def _json_depth(text: str) -> int:
+    """The deepest nesting of [ and { in JSON text, outside strings: vectorised, linear in the text
+    (a quote is a string's end unless an odd number of backslashes precedes it)."""
+    b = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    if not len(b):
+        return 0
+    idx = np.arange(len(b))
+    backslash = b == ord("\\")
+    last_other = np.maximum.accumulate(np.where(backslash, -1, idx))  # last non-backslash <= i
+    run = np.concatenate(([0], idx[:-1] - last_other[:-1]))  # backslashes just before i
+    quote = (b == ord('"')) & (run % 2 == 0)
+    outside = np.cumsum(quote) % 2 == 0  # not inside a string (closing quotes count as outside)
+    step = np.zeros(len(b), dtype=np.int64)
+    step[((b == ord("[")) | (b == ord("{"))) & outside] = 1
+    step[((b == ord("]")) | (b == ord("}"))) & outside] = -1
+    return int(np.cumsum(step).max())
 
 
 def _spring_file(value, where: _Where) -> np.ndarray:
@@ -313,65 +725,112 @@ def _spring_file(value, where: _Where) -> np.ndarray:
     import json
 
     if not isinstance(value, str):
-        raise where.error(f"file must be a path (string), got {value!r}")
+        raise where.error(f"file must be a path (string), got {_got(value)}")
     base = Path(where.file).parent if where.file else Path.cwd()
     path = (base / value) if not Path(value).is_absolute() else Path(value)
+    shown = short_repr(str(path))
+    text = read_text(path, f"spring file {shown}", lambda message, file=None: where.error(message),
+                     hint="a spring file is a JSON text file")
+    # json.loads recurses once per level (RecursionError at ~1,000); check before it does
+    if _json_depth(text) > MAX_DEPTH:
+        raise where.error(f"spring file {shown} is nested too deeply (more than {MAX_DEPTH} levels "
+                          "of [ and {); a spring file holds a 6x6 matrix")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise where.error(f"cannot read spring file {str(path)!r}: {exc.strerror or exc}") from None
+        doc = json.loads(text, parse_int=_json_int, parse_float=_json_float)
     except ValueError as exc:
-        raise where.error(f"spring file {str(path)!r} is not valid JSON: {exc}") from None
+        raise where.error(f"spring file {shown} is not valid JSON: {exc}") from None
+    except RecursionError:  # not reached after the depth check; a last line of defence
+        raise where.error(f"spring file {shown} is nested too deeply") from None
     if not isinstance(doc, dict) or not ({"stiffness", "compliance"} & set(doc)):
-        raise where.error(f"spring file {str(path)!r} needs a 'stiffness' or 'compliance' 6x6 matrix")
+        raise where.error(f"spring file {shown} needs a 'stiffness' or 'compliance' 6x6 matrix")
     kind = "stiffness" if "stiffness" in doc else "compliance"
-    M = _spd(_matrix(doc[kind], (6, 6), where), where, f"{kind} matrix of {str(path)!r}")
-    return M if kind == "stiffness" else np.linalg.inv(M)
+    M = _spd(_matrix(doc[kind], (6, 6), where), where, f"{kind} matrix of {shown}")
+    return M if kind == "stiffness" else _inverse(M, where, f"the compliance matrix of {shown}")
+
+
+def _inverse(M, where: _Where, what: str) -> np.ndarray:
+    try:
+        K = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        raise where.error(f"{what} cannot be inverted in floating point (numerically singular): "
+                          "check the values it comes from for extreme magnitudes") from None
+    if not np.isfinite(K).all():
+        raise where.error(f"{what} has an inverse that overflows the float range: check the values "
+                          "it comes from for extreme magnitudes")
+    return K
 
 
 def _spring(name, s, materials, where: _Where) -> np.ndarray:
-    s = _mapping(s, where, f"spring {name!r}")
-    _known_keys(s, set(SPRING_KINDS) | {"scale"}, where, f"spring {name!r}")
+    label = f"spring {_label(name)}"
+    s = _mapping(s, where, label)
+    _known_keys(s, set(SPRING_KINDS) | {"scale"}, where, label)
     kinds = [k for k in s if k in SPRING_KINDS]
     if len(kinds) != 1:
         raise where.error(f"a spring is given by exactly one of {', '.join(SPRING_KINDS)}; "
                           f"found {', '.join(kinds) or 'none'}")
     kind, value = kinds[0], s[kinds[0]]
     wk = where.at(key=f"{where.key}.{kind}")
+    from_compliance = kind in ("beam", "multibeam", "compliance")  # a finite compliance, inverted
     if kind == "beam":
-        K = np.linalg.inv(_beam(value, materials, wk))
+        K = _inverse(_beam(value, materials, wk), wk, "the beam's compliance")
     elif kind == "multibeam":
-        K = np.linalg.inv(_multibeam(value, materials, wk))
+        K = _inverse(_multibeam(value, materials, wk), wk, "the multibeam's compliance")
     elif kind == "file":
         K = _spring_file(value, wk)
     else:
         M = _spd(_matrix(value, (6, 6), wk), wk, f"{kind} matrix")
-        K = M if kind == "stiffness" else np.linalg.inv(M)
+        K = M if kind == "stiffness" else _inverse(M, wk, "the compliance matrix")
     if "scale" in s:
-        K = K * _number(s["scale"], where.at(key=f"{where.key}.scale"), positive=True)
-    return 0.5 * (K + K.T)
+        scale = _number(s["scale"], where.at(key=f"{where.key}.scale"), positive=True)
+        K = K * scale
+        from_compliance = from_compliance and scale >= 1.0  # dividing a finite compliance by < 1
+    K = 0.5 * (K + K.T)
+    return _usable_stiffness(K, where, f"the stiffness of {label}", compliance_known=from_compliance)
 
 
 def _springs(data, materials, where: _Where) -> dict:
-    return {name: _spring(name, s, materials, where.at(key=f"springs.{name}"))
-            for name, s in _mapping(data, where, "springs").items()}
+    # numpy only warns on overflow; every result is checked, so its warnings would only be noise
+    with np.errstate(all="ignore"):
+        return {name: _spring(name, s, materials, where.at(key=f"springs.{_name(name)}"))
+                for name, s in _mapping(data, where, "springs").items()}
 
 
 # -- chains ---------------------------------------------------------------------------------------
 def _axis(value, where: _Where) -> str:
-    if value not in AXES:
-        raise where.error(f"unknown axis {value!r}; expected one of {', '.join(AXES)}")
+    if not isinstance(value, str) or value not in AXES:
+        raise where.error(f"unknown axis {_got(value)}; expected one of {', '.join(AXES)}")
     return value
+
+
+def _reason(exc: BaseException) -> str:
+    """The message of an error raised by the model or link code, without its own place prefix
+    (``chain 'x', element 5: ``; the reader names the place itself), on one line."""
+    text = exc.reason if isinstance(exc, ModelError) else str(exc)
+    text = re.sub(r"^chain .*?, element \d+(, key '[^']*')?: ", "", " ".join(text.split()))
+    if isinstance(exc, OverflowError):  # math on Python floats: "(34, 'Numerical result ...')"
+        text = "a result overflows the float range"
+    if isinstance(exc, (np.linalg.LinAlgError, ArithmeticError)) and not isinstance(
+            exc, PkmstiffError):  # numpy's "Singular matrix", "SVD did not converge", ...
+        text = f"{text} ({type(exc).__name__}); check its values for extreme magnitudes"
+    return text
+
+
+def _element_key(data):
+    if isinstance(data, dict):
+        kinds = [k for k in data if k in ELEMENT_KINDS]
+        if len(kinds) == 1:
+            return kinds[0]
+    return None
 
 
 def _element(builder: ChainBuilder, data, springs, where: _Where):
     if not isinstance(data, dict):
         raise where.error(f"an element must be a mapping with one of the keys "
-                          f"{', '.join(ELEMENT_KINDS)}, got {data!r}")
+                          f"{', '.join(ELEMENT_KINDS)}, got {_got(data)}")
     kinds = [k for k in data if k in ELEMENT_KINDS]
     if len(kinds) != 1:
         unknown = [k for k in data if k not in ELEMENT_KINDS]
-        hint = f" (unknown keys: {', '.join(map(str, unknown))})" if unknown else ""
+        hint = f" (unknown keys: {_names(unknown, 6)})" if unknown else ""
         raise where.error(f"an element needs exactly one of the keys {', '.join(ELEMENT_KINDS)}, "
                           f"found {', '.join(kinds) or 'none'}{hint}")
     kind = kinds[0]
@@ -384,7 +843,7 @@ def _element(builder: ChainBuilder, data, springs, where: _Where):
     value = data[kind]
     name = data.get("name")
     if name is not None and not isinstance(name, str):
-        raise where.at(key="name").error(f"name must be a string, got {name!r}")
+        raise where.at(key="name").error(f"name must be a string, got {_got(name)}")
     if kind == "fixed":
         builder.fixed(parse_transform(value, wk))
     elif kind == "actuator":
@@ -398,8 +857,7 @@ def _element(builder: ChainBuilder, data, springs, where: _Where):
                         name=name)
     elif kind == "spring":
         if not isinstance(value, str) or value not in springs:
-            raise wk.error(f"unknown spring {value!r}; defined springs: "
-                           f"{', '.join(springs) or '(none)'}")
+            raise wk.error(_unknown_name(value, springs, "spring"))
         builder.spring(value, springs[value])
     elif kind == "passive":
         axes = value if isinstance(value, list) else [value]
@@ -426,41 +884,128 @@ def _parallelogram(builder, value, data, springs, name, where, wk):
         if k not in value:
             raise wk.error(f"parallelogram needs axis, length, width and bar; missing {k}")
     axis = value["axis"]
-    if axis not in PARALLELOGRAM_AXES:
+    if not isinstance(axis, str) or axis not in PARALLELOGRAM_AXES:
         raise wk.at(key="parallelogram.axis").error(
-            f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, got {axis!r}")
+            f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, got {_got(axis)}")
     bar = value["bar"]
     if not isinstance(bar, str) or bar not in springs:
-        raise wk.at(key="parallelogram.bar").error(
-            f"unknown spring {bar!r}; defined springs: {', '.join(springs) or '(none)'}")
+        raise wk.at(key="parallelogram.bar").error(_unknown_name(bar, springs, "spring"))
     length = _number(value["length"], wk.at(key="parallelogram.length"), positive=True)
     width = _number(value["width"], wk.at(key="parallelogram.width"), positive=True)
     free = value.get("free_stiffness")
     if free is not None:
         free = _number(free, wk.at(key="parallelogram.free_stiffness"), positive=True)
     q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=True)
-    builder.parallelogram(axis, length, width, springs[bar], initial=q0, free_stiffness=free,
-                          name=name or "parallelogram")
+    try:
+        builder.parallelogram(axis, length, width, springs[bar], initial=q0, free_stiffness=free,
+                              name=name or "parallelogram")
+    except (ValueError, ArithmeticError) as exc:
+        reason = _reason(exc)
+        if "bar stiffness" in reason:  # the model's check of the bar's matrix
+            raise wk.at(key="parallelogram.bar").error(f"{reason} (spring {short_repr(bar, 60)})"
+                                                       ) from exc
+        raise wk.error(f"cannot compute the parallelogram's stiffness: {reason}") from exc
+
+
+def _chain_size(elements) -> tuple:
+    """(elementary ops, variables, spring variables) that a chain's ``elements`` will have,
+    estimated from the raw data before building (malformed elements count 0: building reports
+    them)."""
+    ops = n_vars = n_theta = 0
+    for e in elements:
+        if not isinstance(e, dict):
+            continue
+        for kind in e:
+            if kind == "passive":
+                k = len(e[kind]) if isinstance(e[kind], list) else 1
+                ops, n_vars = ops + k, n_vars + k
+            elif kind in _ELEMENT_SIZE:
+                o, v, t = _ELEMENT_SIZE[kind]
+                ops, n_vars, n_theta = ops + o, n_vars + v, n_theta + t
+    return ops, n_vars, n_theta
+
+
+def _model_bytes(ops: int, n_vars: int, n_theta: int) -> int:
+    """Memory of a chain's dense model arrays (Chain: constants, incidence, spring K and C), plus
+    about 500 bytes of Python objects per variable."""
+    return 8 * (16 * (ops + 1) + ops * n_vars + 2 * n_theta**2) + 500 * n_vars
+
+
+def _check_sizes(chains_data, source):
+    """Refuse chains whose model would not fit before building any (a short file can describe a
+    chain of 10^5 springs, whose dense matrices would take 10^11 bytes)."""
+    total, largest = 0, None
+    for i, c in enumerate(chains_data):
+        if not isinstance(c, dict) or not isinstance(c.get("elements"), list):
+            continue
+        ops, n_vars, n_theta = _chain_size(c["elements"])
+        name = c.get("name") if isinstance(c.get("name"), str) and c.get("name") else f"chains[{i}]"
+        if n_vars > MAX_CHAIN_VARIABLES:
+            raise _Where(source, chain=_name(name), key="elements").error(
+                f"the chain would have {n_vars:,} variables (joint and spring coordinates; a 6-dof "
+                f"spring adds 6), more than the limit of {MAX_CHAIN_VARIABLES:,}: its model "
+                "matrices grow with the square of that number")
+        size = _model_bytes(ops, n_vars, n_theta)
+        total += size
+        if largest is None or size > largest[0]:
+            largest = (size, name, n_vars)
+    if total > MAX_MODEL_BYTES:
+        raise _Where(source, key="chains").error(
+            f"the chains' model matrices would take about {total / 2**30:.1f} GiB, more than the "
+            f"limit of {MAX_MODEL_BYTES / 2**30:.0f} GiB ({len(chains_data):,} chains; the largest, "
+            f"{short_repr(largest[1], 60)}, has {largest[2]:,} variables)")
 
 
 def _chain(data, springs, where: _Where):
     data = _mapping(data, where, "a chain")
     name = data.get("name")
     if not isinstance(name, str) or not name:
-        got = "it has none" if name is None else f"got {name!r}"
+        got = "it has none" if name is None else f"got {_got(name)}"
         raise where.at(key="name").error(f"every chain needs a name (a non-empty string); {got}")
-    w = where.at(chain=name)
+    w = where.at(chain=_name(name))
     _known_keys(data, CHAIN_KEYS, w, "a chain")
     elements = data.get("elements")
     if not isinstance(elements, list) or not elements:
-        raise w.at(key="elements").error("a chain needs a non-empty list of elements")
+        raise w.at(key="elements").error("a chain needs a non-empty list of elements, got "
+                                         f"{_kind_of(elements)}")
     builder = ChainBuilder(name, parse_transform(data.get("base"), w.at(key="base")))
     for i, element in enumerate(elements):
-        _element(builder, element, springs, w.at(element=i))
-    chain = builder.build(tool=parse_transform(data.get("tool"), w.at(key="tool")))
+        wi = w.at(element=i)
+        try:
+            _element(builder, element, springs, wi)
+        except RobotFileError:
+            raise
+        except (ValueError, ArithmeticError) as exc:
+            # ModelError/InputError of the model and link code, numpy's LinAlgError: give them
+            # the file, the chain, the element and the key
+            key = _element_key(element)
+            raise (wi.at(key=key) if key else wi).error(_reason(exc)) from exc
+    tool = parse_transform(data.get("tool"), w.at(key="tool"))
+    try:
+        chain = builder.build(tool=tool)
+    except (ValueError, ArithmeticError) as exc:
+        # the model inverts every spring (Cholesky); name the element whose spring fails
+        element = _failing_spring(builder)
+        wf = w if element is None else w.at(element=element, key=_element_key(elements[element]))
+        raise wf.error(f"cannot build the chain's model: {_reason(exc)}") from exc
     if chain.n_vars == 0:
         raise w.error("chain has no joints or springs: it would be rigid")
     return chain
+
+
+def _failing_spring(builder):
+    """The element index of the first spring block of ``builder`` whose stiffness is not finite or
+    not Cholesky-factorable (what Chain's construction needs), or None."""
+    for block in getattr(builder, "_springs", ()):
+        K = np.asarray(block.stiffness, dtype=float)
+        try:
+            if np.isfinite(K).all():
+                np.linalg.cholesky(K)
+                continue
+        except np.linalg.LinAlgError:
+            pass
+        return block.element
+    return None
 
 
 def _check_structure(chain, length_scale, where: _Where):
@@ -472,7 +1017,12 @@ def _check_structure(chain, length_scale, where: _Where):
     rng = np.random.default_rng(12345)
     x = np.tile(chain.initial, (2, 1))  # [initial values, a generic configuration near them]
     x[1, chain.ik_unknowns] += rng.uniform(-0.7, 0.7, len(chain.ik_unknowns))
-    rank, missing = span_rank(chain, x, length_scale)
+    try:
+        rank, missing = span_rank(chain, x, length_scale)
+    except (ValueError, ArithmeticError) as exc:
+        if isinstance(exc, ModelError):
+            raise
+        raise where.error(f"cannot check the chain's structure: {_reason(exc)}") from exc
     if rank[1] >= 6:
         return
     at = 0 if rank[0] == rank[1] else 1
@@ -496,11 +1046,11 @@ def robot_from_dict(data, source=None) -> Robot:
         raise where.at(key="format").error(f"missing; a robot file starts with 'format: {FORMAT}'")
     fmt = data["format"]
     if fmt != FORMAT:
-        raise where.at(key="format").error(f"expected format: {FORMAT}, got {fmt!r} "
+        raise where.at(key="format").error(f"expected format: {FORMAT}, got {_got(fmt)} "
                                            "(this version of pkmstiff reads only that format)")
     name = data.get("name", Path(source).stem if source else "robot")
     if not isinstance(name, str):
-        raise where.at(key="name").error(f"name must be a string, got {name!r}")
+        raise where.at(key="name").error(f"name must be a string, got {_got(name)}")
     units = data.get("units", {"length": "mm", "force": "N"})
     units = _mapping(units, where.at(key="units"), "units")
     _known_keys(units, {"length", "force"}, where.at(key="units"), "units")
@@ -512,39 +1062,79 @@ def robot_from_dict(data, source=None) -> Robot:
     chains_data = data.get("chains")
     if not isinstance(chains_data, list) or not chains_data:
         raise where.at(key="chains").error("the robot file needs a non-empty list of chains")
-    chains = tuple(_chain(c, springs, _Where(source, chain=f"chains[{i}]"))
-                   for i, c in enumerate(chains_data))
-    names = [c.name for c in chains]
-    for i, n in enumerate(names):
-        if names.index(n) != i:
-            raise _Where(source, chain=n, key="name").error(
-                f"chain names must be unique; chains[{names.index(n)}] and chains[{i}] are both "
-                f"named {n!r}")
-    robot = Robot(name=name, chains=chains, units=units, source=source)
-    for chain in chains:
-        _check_structure(chain, robot.length_scale, _Where(source, chain=chain.name))
+    _check_sizes(chains_data, source)
+    chains, first = [], {}
+    # numpy only warns on overflow; extreme values are reported as errors, the warnings are noise
+    with np.errstate(all="ignore"):
+        for i, c in enumerate(chains_data):
+            chain = _chain(c, springs, _Where(source, chain=f"chains[{i}]"))
+            j = first.setdefault(chain.name, i)
+            if j != i:
+                raise _Where(source, chain=_name(chain.name), key="name").error(
+                    f"chain names must be unique; chains[{j}] and chains[{i}] are both named "
+                    f"{short_repr(chain.name, 60)}")
+            chains.append(chain)
+        robot = Robot(name=name, chains=tuple(chains), units=units, source=source)
+        length_scale = robot.length_scale  # a property over all chains: once, not once per chain
+        for chain in chains:
+            _check_structure(chain, length_scale, _Where(source, chain=_name(chain.name)))
     return robot
+
+
+# characters YAML does not allow in a file (control characters but tab, LF, CR, NEL), as PyYAML's
+# reader checks them; found first, to say where in words rather than as a character offset
+_NON_PRINTABLE = yaml.reader.Reader.NON_PRINTABLE
 
 
 def read_yaml(path, what: str = "robot file", error=RobotFileError):
     """The parsed YAML of a file, with the robot-file reader's safe loader (nothing in the file is
     executed, repeated keys are errors); YAML aliases stay shared objects. ``error`` is the
-    exception type raised (with the file named) when the file cannot be read or parsed."""
+    exception type raised (with the file named) when the file cannot be read or parsed. The file
+    is read in bounded chunks up to :data:`MAX_FILE_BYTES`; nesting and alias expansion are
+    bounded (:data:`MAX_DEPTH`, :data:`MAX_ALIAS_EXPANSION`)."""
     path = Path(path)
+    text = read_text(path, what, error)
+    bad = _NON_PRINTABLE.search(text)
+    if bad:
+        line, column = _line_column(text, bad.start())
+        raise error(f"invalid YAML at line {line}, column {column}: {_character(bad.group()[0])} "
+                    f"is not allowed in a YAML file (is it a binary file?)", file=str(path))
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(f"cannot read {what}: {exc.strerror or exc}", file=str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise error(f"cannot read {what}: not UTF-8 text (byte {exc.start}); a {what} is a YAML "
-                    "text file", file=str(path)) from None
-    try:
-        return yaml.load(text, Loader=_Loader)
+        return yaml.load(text, Loader=_LOADER)
+    except _LimitError as exc:
+        mark = exc.problem_mark
+        raise error(exc.message.replace("{at}", f"line {mark.line + 1}, column {mark.column + 1}"),
+                    file=str(path)) from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise error(f"invalid YAML{at}: {problem}", file=str(path)) from None
+        raise error(_yaml_message(exc, text), file=str(path)) from None
+    except RecursionError:  # not reached with the depth limit; a last line of defence
+        raise error(f"the {what} is nested too deeply to read", file=str(path)) from None
+
+
+def _yaml_message(exc: yaml.YAMLError, text: str) -> str:
+    """One line: ``invalid YAML at line L, column C: <problem> (<context> at line ...)``."""
+    if isinstance(exc, yaml.reader.ReaderError):  # a character the reader refuses (offset only)
+        line, column = _line_column(text, exc.position)
+        return (f"invalid YAML at line {line}, column {column}: "
+                + (f"{_character(chr(exc.character))} is not allowed in a YAML file"
+                   if isinstance(exc.character, int) else " ".join(str(exc.reason).split())))
+    mark = getattr(exc, "problem_mark", None)
+    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = str(getattr(exc, "problem", None) or exc)
+    context, cmark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+    where = f" at line {cmark.line + 1}, column {cmark.column + 1}" if cmark is not None else ""
+    if isinstance(exc, yaml.composer.ComposerError) and context:
+        # "found duplicate anchor 'a'; first occurrence" + "second occurrence",
+        # "expected a single document in the stream" + "but found another document"
+        problem = f"{context}{where}, {problem} here"
+    elif context:
+        problem += f" ({context}{where if cmark is not None and cmark.line != mark.line else ''})"
+    if mark is not None and "cannot start any token" in problem:
+        lines = text.split("\n", mark.line + 1)
+        row = lines[mark.line] if mark.line < len(lines) else ""
+        if row[mark.column:mark.column + 1] == "\t":
+            problem += "; it is a tab, and YAML indents with spaces only"
+    return f"invalid YAML{at}: {' '.join(problem.split())}"
 
 
 def read_robot_dict(path) -> dict:
@@ -567,7 +1157,9 @@ def load(path) -> Robot:
     ------
     RobotFileError
         If the file cannot be read or does not describe a valid robot; the message names the
-        file, chain, element index and key.
+        file, chain, element index and key. Files larger than :data:`MAX_FILE_BYTES`, nested
+        deeper than :data:`MAX_DEPTH` or whose aliases expand beyond :data:`MAX_ALIAS_EXPANSION`
+        are refused with such an error too.
     """
     data = read_yaml(path)
     if data is None:
