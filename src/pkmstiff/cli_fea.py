@@ -4,14 +4,17 @@
 
     pkmstiff link-fea cylinder --length 300 --diameter 20 --E 70000 --nu 0.33 --json
     pkmstiff link-fea bar --length 300 --width 15 --height 10 --E 210000 --nu 0.3 --output leg.json
-    pkmstiff link-fea tube --length 300 --outer 20 --inner 14 --E 70000 --nu 0.33 --refine 2
+    pkmstiff link-fea tube --length 300 --outer 20 --inner 14 --E 70000 --nu 0.33 --refine 1
     pkmstiff link-fea l-bracket --length 200 --height 150 --width 10 --thickness 10 --E ... --nu ...
     pkmstiff link-fea mesh link.msh --fixed root --interface tip --E 70000 --nu 0.33
 
 The FEA itself is :func:`pkmstiff.links.fea.link_compliance_fea`; scikit-fem and gmsh are
 imported only when the command runs. ``--output FILE.json`` writes
 ``{"compliance", "stiffness", "mesh", ...}``, which a robot file uses as
-``springs: NAME: {file: FILE.json}``. Documented in docs/fea.md.
+``springs: NAME: {file: FILE.json}``. The FEA is sized before it runs and refused (exit 2, with
+the estimate and how to coarsen it) when it would not fit in the memory available or
+``--max-memory``; progress lines go to stderr (``--no-progress``), never to stdout. Documented in
+docs/fea.md.
 """
 
 from __future__ import annotations
@@ -57,6 +60,13 @@ def register(subparsers) -> None:
                         help="write the result as JSON (a robot file's springs: NAME: "
                              "{file: FILE.json})")
         sp.add_argument("--json", action="store_true", help="print the result as JSON")
+        sp.add_argument("--max-memory", metavar="SIZE", default=None,
+                        help="the most memory the FEA may use, e.g. 8G or 500M (default: the "
+                             "memory available); work estimated to need more is refused, "
+                             "before meshing where the estimate tells, with how to coarsen it")
+        sp.add_argument("--no-progress", action="store_true",
+                        help="no progress lines on stderr (shown by default when the FEA is "
+                             "expected to take more than a second or two)")
         sp.set_defaults(run=_link_fea)
 
     c = shapes.add_parser("cylinder", help="solid cylinder along x")
@@ -118,10 +128,14 @@ def _link_fea(args, out):
 
     if args.output and not Path(args.output).resolve().parent.is_dir():
         raise PkmstiffError(f"cannot write {args.output!r}: its folder does not exist")
+    max_memory = None
+    if args.max_memory is not None:
+        max_memory = fea._parse_memory(args.max_memory, "--max-memory")
     geometry = _geometry(args)
     result = fea.link_compliance_fea(geometry, args.E, args.nu, mesh_size=args.size,
                                      order=args.order, refine=args.refine,
-                                     refine_factor=args.refine_factor)
+                                     refine_factor=args.refine_factor, max_memory=max_memory,
+                                     progress=None if args.no_progress else "auto")
     doc = result.to_dict()
     if args.output:
         try:

@@ -26,6 +26,16 @@ geometry's unit, ``E`` in force / length^2, so that translational compliance com
 length / force, rotational in rad / (force length). For the default millimetres and MPa (= N/mm^2)
 the result is in mm/N, rad/N, rad/(N mm).
 
+Sizes and memory
+----------------
+The sparse direct solve's memory grows about as h^-5 (DOFs as h^-3, the band of the ordered system
+as h^-2), so every FEA is sized first (:func:`estimate_fea`): from the geometry before meshing, from
+the real counts after meshing, from the real envelope of the ordered system before factorizing.
+Work whose estimate exceeds the memory available (:func:`available_memory`) or ``max_memory`` is
+refused with :class:`~pkmstiff.errors.ResourceLimitError`, giving the estimate and sizes that fit;
+a MemoryError all the same becomes that error too, naming the stage reached. ``progress`` writes
+status lines and a bar on stderr.
+
 The heavy dependencies (scikit-fem, gmsh) are optional: ``pip install pkmstiff[fea]``. They are
 imported only when an FEA is run.
 """
@@ -42,7 +52,9 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ..errors import ModelError
+from .._checks import short_repr
+from .._progress import ProgressBar, status
+from ..errors import InputError, ModelError, ResourceLimitError
 
 __all__ = [
     "FEAError",
@@ -56,7 +68,10 @@ __all__ = [
     "LBracket",
     "MeshFile",
     "LinkFEAResult",
+    "FEAEstimate",
     "link_compliance_fea",
+    "estimate_fea",
+    "available_memory",
     "rigid_body_matrix",
     "significant_terms",
 ]
@@ -297,6 +312,8 @@ class MeshFile:
 
 
 PARAMETRIC = (Bar, Cylinder, Tube, LBracket)
+#: the most refinements of a convergence study (each multiplies the DOFs by ~f^3)
+MAX_REFINE = 20
 SURFACE_FORMATS = (".stl", ".ply2")
 VOLUME_FORMATS = (".msh", ".vtk", ".mesh", ".unv", ".med", ".inp", ".bdf")
 
@@ -411,6 +428,650 @@ def _check_material(E, nu):
         raise FEAError(f"Poisson's ratio nu must lie in (-1, 0.5), got {nu!r}")
 
 
+# -- size estimate, memory limit and progress -----------------------------------------------------
+#
+# The direct solver's memory grows much faster than the mesh: the reverse Cuthill-McKee ordered
+# system is factorized within its envelope, a band about as wide as the DOFs of one element layer
+# across the link, so that halving the size multiplies the DOFs by ~8 and the factor's memory by
+# ~32. Every FEA is therefore sized before it runs: from the geometry (volume V, surface S, longest
+# extent, thinnest wall) before meshing, from the real node counts after meshing, and from the real
+# envelope of the ordered matrix before factorizing; work that would not fit is refused
+# (ResourceLimitError) with the estimate and how to coarsen it.
+#
+# Calibration (docs/fea.md, "Sizes, memory and limits"): 15 gmsh meshes of the parametric solids
+# (cylinders, bars, tubes, L-brackets, a 40 x 20 x 20 block, a 100 x 100 x 5 plate; 3,600 to 79,000
+# DOFs, P2 and P1), counted and measured (peak RSS per stage) on the 2-core development machine.
+# Each constant is a least-squares fit, raised by the margin stated where the fit alone falls below
+# a measured mesh, so that the estimate before meshing is at or above every measured mesh (DOFs
+# 1.00-1.39 times, peak memory 1.07-1.92 times, over these and 12 held-out meshes): conservative,
+# not absurd. The checks after meshing and before factorizing use the real counts and envelope.
+
+#: FE nodes ~ a V / (h^2 min(h, t)) + b S / h^2 (t the thinnest wall: a wall thinner than h still
+#: gets elements across it). Fit (P2: 5.90, 3.81; P1 vertices: 0.684, 0.870) within 0.87-1.20 of
+#: the measured counts, raised by 1.15.
+_NODE_FIT = {2: (6.8, 4.4), 1: (0.79, 1.0)}
+#: tetrahedra, same form: fit (4.34, 0.95) within 0.82-1.27, raised by 1.2
+_ELEMENT_FIT = (5.2, 1.15)
+#: stiffness-matrix entries per DOF: measured 63-76 (P2), 34-36 (P1)
+_NNZ_PER_DOF = {2: 80.0, 1: 40.0}
+#: half-band (in DOFs) of the RCM-ordered system ~ 3 c h x (nodes per unit of the longest extent):
+#: measured c = 0.45-0.65 for P2 (0.37-0.41 for the L-bracket, whose longest extent undercounts its
+#: length), 1.12 for P1
+_BAND_FIT = {2: 0.7, 1: 1.25}
+#: SuperLU's L and U factors: bytes per envelope entry (fit 15.2)
+_FACTOR_BYTES = 17.0
+#: held during the factorization: K, T^T K T and its permuted copy (bytes per stiffness entry, fit
+#: 90), and the basis per element (fit 2,000)
+_HELD_BYTES_PER_NNZ = 90.0
+_ELEMENT_BYTES = 2000.0
+#: assembly: element matrices of one chunk (bytes per entry, fit 70 below a chunk, 50-60 above)
+#: and the sum of the chunks' sparse matrices (bytes per stiffness entry)
+_CHUNK_ENTRY_BYTES = 70.0
+_ASSEMBLY_BYTES_PER_NNZ = 40.0
+_ASSEMBLY_CHUNK = 8000
+#: gmsh's mesh, the extracted arrays and scikit-fem's basis: bytes per tetrahedron (measured 3-7 k)
+_MESH_BYTES = 8000.0
+#: rough seconds on the 2-core machine: meshing and assembly per tetrahedron (P2 measured 72-140
+#: and 130-314 us, P1 76 and 23 us), factorization flops (envelope^2 / DOFs) per second
+#: (measured 0.6-1.6e9)
+_MESH_SECONDS = {2: 150e-6, 1: 80e-6}
+_ASSEMBLY_SECONDS = {2: 250e-6, 1: 25e-6}
+_FLOPS = 1.2e9
+#: "auto" progress shows stages when the whole FEA is expected to take longer than this
+_AUTO_PROGRESS_SECONDS = 1.5
+
+
+@dataclass(frozen=True)
+class FEAEstimate:
+    """Predicted size and cost of the FEA of one mesh (:func:`estimate_fea`).
+
+    size : mesh size h (for a mesh file used as it is, the size equivalent to its mean element).
+    elements, nodes, dofs : tetrahedra, finite-element nodes, displacement DOFs (3 per node).
+    stiffness_entries : stored entries of the stiffness matrix.
+    factor_entries : entries of one triangular factor of the reduced system in reverse
+        Cuthill-McKee order (its envelope, which the LU factorization fills).
+    memory_mesh, memory_assembly, memory_factor : peak bytes of meshing, of the assembly, and of the
+        factorization (with the matrices it keeps alive); ``memory`` the largest: the FEA's peak on
+        top of what the process held before it.
+    seconds : rough wall time of meshing, assembly and solve on a 2-core machine.
+    source : what the estimate is based on: ``"geometry"`` (before meshing: volume, surface, extent,
+        mesh size), ``"mesh"`` (real node and element counts) or ``"matrix"`` (the real envelope).
+
+    All counts are floats (an estimate, and finite but possibly huge for an absurd size).
+    """
+
+    size: Optional[float]
+    elements: float
+    nodes: float
+    dofs: float
+    stiffness_entries: float
+    factor_entries: float
+    memory_mesh: float
+    memory_assembly: float
+    memory_factor: float
+    memory: float
+    seconds: float
+    source: str
+
+    def describe(self) -> str:
+        """``about N DOFs, X GB and ~T`` (for a message)."""
+        if self.dofs >= 1e300:
+            return "more than 1e300 DOFs"
+        return (f"about {_count(self.dofs)} DOFs, {_bytes(self.memory)} and "
+                f"~{_seconds(self.seconds)}")
+
+
+def _count(x: float) -> str:
+    """An estimated count for a message: two significant digits, thousands separated."""
+    if not math.isfinite(x) or x >= 1e300:
+        return "over 1e300"
+    if x < 1e4:
+        return f"{x:,.0f}"
+    if x < 1e15:
+        return f"{float(f'{x:.2g}'):,.0f}"
+    return f"{x:.1e}"
+
+
+def _bytes(b: float) -> str:
+    if not math.isfinite(b) or b >= 1e300:
+        return "over 1e291 GB"
+    if b < 1e9:
+        return f"{max(b, 1e6) / 1e6:.0f} MB"
+    return f"{b / 1e9:.3g} GB"
+
+
+def _seconds(s: float) -> str:
+    if not math.isfinite(s) or s > 3600 * 24 * 365:
+        return "years"
+    if s < 100:
+        return f"{s:.2g} s"
+    if s < 7200:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.0f} h"
+
+
+def _finite_or_huge(x: float) -> float:
+    return float(x) if math.isfinite(x) and x < 1e300 else 1e300
+
+
+def _estimate(elements, nodes, order, h, lmax, source, size) -> FEAEstimate:
+    """Counts, memory and time of one mesh of ``elements`` tetrahedra and ``nodes`` FE nodes, mesh
+    size ``h``, longest extent ``lmax`` (all floats; overflow-safe for absurd sizes)."""
+    elements, nodes = _finite_or_huge(elements), _finite_or_huge(nodes)
+    dofs = _finite_or_huge(3.0 * nodes)
+    nnz = _finite_or_huge(_NNZ_PER_DOF[order] * dofs)
+    band = min(dofs, _ratio(3.0 * _BAND_FIT[order] * nodes * h, lmax))
+    factor = _finite_or_huge(dofs * band)
+    return _costs(elements, nodes, dofs, nnz, factor, order, source, size)
+
+
+def _costs(elements, nodes, dofs, nnz, factor, order, source, size) -> FEAEstimate:
+    nb = 10 if order == 2 else 4
+    chunk = min(elements, _ASSEMBLY_CHUNK) * (3 * nb) ** 2
+    mesh = _MESH_BYTES * elements
+    assembly = (_CHUNK_ENTRY_BYTES * chunk + _ELEMENT_BYTES * elements
+                + _ASSEMBLY_BYTES_PER_NNZ * nnz)
+    fact = _FACTOR_BYTES * factor + _HELD_BYTES_PER_NNZ * nnz + _ELEMENT_BYTES * elements
+    seconds = ((_MESH_SECONDS[order] + _ASSEMBLY_SECONDS[order]) * elements
+               + _finite_or_huge(factor * (factor / max(dofs, 1.0))) / _FLOPS)
+    fl = _finite_or_huge
+    return FEAEstimate(size=None if size is None else float(size), elements=fl(elements),
+                       nodes=fl(nodes), dofs=fl(dofs), stiffness_entries=fl(nnz),
+                       factor_entries=fl(factor), memory_mesh=fl(mesh),
+                       memory_assembly=fl(assembly),
+                       memory_factor=fl(fact), memory=fl(max(mesh, assembly, fact)),
+                       seconds=fl(seconds), source=source)
+
+
+def _estimate_geometry(measures, h, order) -> FEAEstimate:
+    """Estimate before meshing from (volume, surface, longest extent, thinnest wall) at size h."""
+    V, S, lmax, tmin = measures
+    vol = _ratio(V, h * h * min(h, tmin))
+    surf = _ratio(S, h * h)
+    a, b = _NODE_FIT[order]
+    ea, eb = _ELEMENT_FIT
+    return _estimate(ea * vol + eb * surf, a * vol + b * surf, order, h, lmax, "geometry", h)
+
+
+def _ratio(a, b):
+    """a / b for the estimate, huge (not a ZeroDivisionError) when b underflowed to 0."""
+    return _finite_or_huge(a / b) if b > 0 else 1e300
+
+
+def _level_size(h0, factor, k):
+    """The size of mesh k of a study, h0 / factor^k (0.0 where factor^k overflows)."""
+    try:
+        return h0 / factor**k
+    except OverflowError:
+        return 0.0
+
+
+def _estimate_counts(nv, nt, nbf, order, h, lmax, size, source="mesh") -> FEAEstimate:
+    """Estimate from a tetrahedral mesh's real counts: nv vertices, nt tetrahedra, nbf boundary
+    triangles. P2 nodes are the vertices and the edges, E = nv + nt + nbf / 2 - 1 (Euler's formula
+    of a solid without holes; off by one per handle)."""
+    nodes = nv + (nv + nt + nbf / 2.0 - 1.0) if order == 2 else float(nv)
+    return _estimate(float(nt), float(nodes), order, h, lmax, source, size)
+
+
+def _split_counts(nv, nt, nbf):
+    """Counts after one 1:8 split: the vertices are the old vertices and edge midpoints."""
+    return nv + (nv + nt + nbf / 2.0 - 1.0), 8.0 * nt, 4.0 * nbf
+
+
+def _measures(geometry):
+    """(volume, surface, longest extent, thinnest wall) of a parametric solid."""
+    pi = math.pi
+    if isinstance(geometry, Bar):
+        L, w, h = geometry.length, geometry.width, geometry.height
+        return L * w * h, 2 * (w * h + L * w + L * h), max(L, w, h), min(w, h)
+    if isinstance(geometry, Cylinder):
+        L, r = geometry.length, geometry.diameter / 2
+        return pi * r * r * L, 2 * pi * r * (r + L), max(L, 2 * r), 2 * r
+    if isinstance(geometry, Tube):
+        L, R, r = geometry.length, geometry.outer / 2, geometry.inner / 2
+        return (pi * (R * R - r * r) * L, 2 * pi * (R * R - r * r) + 2 * pi * (R + r) * L,
+                max(L, 2 * R), R - r)
+    g = geometry  # LBracket: an L-shaped profile (area t (a + b), perimeter 2 (a + b + t)) x width
+    a, b, w, t = g.length, g.height, g.width, g.thickness
+    return (w * t * (a + b), 2 * t * (a + b) + 2 * (a + b + t) * w,
+            max(a + t / 2, b + t / 2, w), min(w, t))
+
+
+def _plan_geometry(measures, h0, order, refine, factor):
+    return [_estimate_geometry(measures, _level_size(h0, factor, k), order)
+            for k in range(refine + 1)]
+
+
+def _plan_counts(nv, nt, nbf, order, h, lmax, refine):
+    """Estimates of a mesh file's mesh and of its ``refine`` 1:8 splits."""
+    plan = []
+    for k in range(refine + 1):
+        plan.append(_estimate_counts(nv, nt, nbf, order, h / 2**k, lmax, h / 2**k))
+        nv, nt, nbf = _split_counts(nv, nt, nbf)
+    return plan
+
+
+def _file_measures(gmsh, path):
+    """(volume, surface, longest extent, thinnest wall) of a CAD or surface model read into gmsh,
+    before meshing: OpenCASCADE's volumes and areas, or the closed triangulation of an STL;
+    the bounding box where neither is known. The thinnest wall is not known (the extent's smallest
+    side stands in for it)."""
+    x0, y0, z0, x1, y1, z1 = gmsh.model.getBoundingBox(-1, -1)
+    ext = np.array([x1 - x0, y1 - y0, z1 - z0], dtype=float)
+    ext = ext[ext > 0]
+    if not ext.size:
+        raise MeshFileError(f"{str(path)!r}: the geometry is empty")
+    lmax, tmin = float(ext.max()), float(ext.min())
+    V = S = None
+    try:
+        vols = gmsh.model.occ.getEntities(3)
+        if vols:
+            V = sum(gmsh.model.occ.getMass(3, tag) for _, tag in vols)
+            S = sum(gmsh.model.occ.getMass(2, tag) for _, tag in gmsh.model.occ.getEntities(2))
+    except Exception:  # noqa: BLE001 - not an OpenCASCADE model: estimate from the triangles
+        V = S = None
+    if V is None:
+        tri_types = [t for t in gmsh.model.mesh.getElementTypes(2) if t in (2, 9)]
+        if tri_types:
+            tags, coords, _ = gmsh.model.mesh.getNodes()
+            index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
+            index[tags.astype(np.int64)] = np.arange(tags.size)
+            pts = coords.reshape(-1, 3)
+            tris = np.vstack([gmsh.model.mesh.getElementsByType(t)[1].reshape(
+                -1, 3 if t == 2 else 6)[:, :3] for t in tri_types]).astype(np.int64)
+            a, b, c = (pts[index[tris[:, k]]] for k in range(3))
+            cr = np.cross(b - a, c - a)
+            S = float(0.5 * np.linalg.norm(cr, axis=1).sum())
+            V = float(abs(np.einsum("ij,ij->i", a, cr).sum()) / 6.0)
+    box = float(np.prod(ext)) if ext.size == 3 else 0.0
+    if not V or not math.isfinite(V) or V <= 0:
+        V = box
+    if not S or not math.isfinite(S) or S <= 0:
+        S = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2]) if ext.size == 3 else 0.0
+    return float(V), float(S), lmax, tmin
+
+
+def estimate_fea(geometry, *, mesh_size: Optional[float] = None, order: int = 2, refine: int = 0,
+                 refine_factor: float = 2.0) -> list:
+    """Predicted size, memory and time of :func:`link_compliance_fea` with the same arguments,
+    without meshing: one :class:`FEAEstimate` per mesh of the refinement study, coarsest first
+    (the finest is the largest).
+
+    For the parametric solids the estimate is arithmetic on the geometry (no dependencies needed).
+    A CAD or surface file is read into gmsh (not meshed) for its volume and area; a ``.msh`` file
+    used as it is gives its real counts. See docs/fea.md for the model and its calibration.
+    """
+    h0, _ = _check_options(geometry, order, refine, refine_factor, mesh_size)
+    if not isinstance(geometry, MeshFile):
+        return _plan_geometry(_measures(geometry), h0, order, int(refine), refine_factor)
+    _require()
+    plans = []
+
+    def stop(plan):
+        plans.append(plan)
+        raise _Stop
+
+    guard = _Guard(geometry, order, refine, refine_factor, h0, None, None)
+    guard.check_plan = stop
+    try:
+        with _Gmsh() as gmsh:
+            used = _load_file(gmsh, geometry, h0, order, 1.0, guard=guard)
+            if used is None and not plans:
+                points, t, _, _ = _extract(gmsh)
+                guard.file_mesh(points, t, _boundary_facets(t).shape[0])
+    except _Stop:
+        pass
+    return plans[0]
+
+
+class _Stop(Exception):
+    """Internal: stop reading a file once its estimate is known (estimate_fea)."""
+
+
+_MEMORY_UNITS = {"": None, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9,
+                 "t": 1e12, "tb": 1e12, "kib": 2.0**10, "mib": 2.0**20, "gib": 2.0**30,
+                 "tib": 2.0**40}
+
+
+def _parse_memory(value, name="max_memory") -> float:
+    """A memory size in bytes: a positive number (bytes) or a text with a unit, "8G", "500 MB",
+    "1.5GiB" (k, M, G, T are powers of 1000, KiB, MiB, GiB, TiB of 1024)."""
+    if isinstance(value, str):
+        m = re.match(r"^\s*(\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?\s*([a-zA-Z]*)\s*$", value)
+        unit = m.group(2).lower() if m else None
+        if not m or unit not in _MEMORY_UNITS or _MEMORY_UNITS[unit] is None:
+            raise InputError(f"{name} must be a size with a unit such as 8G, 500M or 2.5GB, got "
+                             f"{short_repr(value)}", argument=name)
+        number = float(value.strip()[: len(value.strip()) - len(m.group(2))])
+        value = number * _MEMORY_UNITS[unit]
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(float(value)) or value <= 0:
+        raise InputError(f"{name} must be a positive number of bytes or a size such as 8G, got "
+                         f"{short_repr(value)}", argument=name)
+    return float(value)
+
+
+def _rss() -> float:
+    """Resident memory of this process in bytes (0 where it cannot be read)."""
+    try:
+        import psutil
+
+        return float(psutil.Process().memory_info().rss)
+    except Exception:  # noqa: BLE001 - psutil missing or failing: /proc
+        pass
+    try:
+        with open("/proc/self/statm") as fh:
+            return float(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0.0
+
+
+def _read_number(path):
+    try:
+        with open(path) as fh:
+            text = fh.read().strip()
+    except OSError:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def available_memory():
+    """Memory this process can still allocate, in bytes, and where the figure comes from.
+
+    The smallest of: the system's available memory (psutil where installed, else /proc/meminfo's
+    MemAvailable, else ``os.sysconf``), the room left under a cgroup memory limit (containers), and
+    the room left under an address-space limit (``ulimit -v``). ``(inf, "unknown")`` where none
+    can be read.
+    """
+    found = []
+    try:
+        import psutil
+
+        found.append((float(psutil.virtual_memory().available), "available memory"))
+    except Exception:  # noqa: BLE001 - psutil is optional
+        try:
+            with open("/proc/meminfo") as fh:
+                for line in fh:
+                    if line.startswith("MemAvailable:"):
+                        found.append((float(line.split()[1]) * 1024, "available memory"))
+                        break
+        except (OSError, ValueError, IndexError):
+            pass
+        if not found:
+            try:
+                found.append((float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")),
+                              "available memory"))
+            except (ValueError, OSError, AttributeError):
+                pass
+    # cgroup v2 (the process's own group, or the namespace root), then v1
+    group = ""
+    try:
+        with open("/proc/self/cgroup") as fh:
+            for line in fh:
+                if line.startswith("0::"):
+                    group = line[3:].strip().lstrip("/")
+    except OSError:
+        pass
+    for base in dict.fromkeys([os.path.join("/sys/fs/cgroup", group), "/sys/fs/cgroup"]):
+        limit = _read_number(os.path.join(base, "memory.max"))
+        if limit is not None:
+            used = _read_number(os.path.join(base, "memory.current")) or 0.0
+            found.append((limit - used, "room under the container's memory limit"))
+            break
+    else:
+        limit = _read_number("/sys/fs/cgroup/memory/memory.limit_in_bytes")
+        if limit is not None and limit < 2.0**60:
+            used = _read_number("/sys/fs/cgroup/memory/memory.usage_in_bytes") or 0.0
+            found.append((limit - used, "room under the container's memory limit"))
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            size = 0.0
+            with open("/proc/self/statm") as fh:
+                size = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            found.append((soft - size, "room under the address-space limit (ulimit -v)"))
+    except (ImportError, OSError, ValueError, AttributeError):
+        pass
+    if not found:
+        return math.inf, "unknown"
+    room, where = min(found)
+    return max(room, 0.0), where
+
+
+class _Guard:
+    """The memory limit and the progress of one :func:`link_compliance_fea` call.
+
+    Checks each estimate against the room left (``max_memory`` minus what the FEA already holds, or
+    the memory available now), raises ResourceLimitError with suggestions, tracks the stage for an
+    out-of-memory message, and writes the progress lines.
+    """
+
+    def __init__(self, geometry, order, refine, factor, h0, max_memory, progress):
+        self.geometry, self.order, self.refine, self.factor = geometry, order, int(refine), factor
+        self.h0 = h0
+        self.max_memory = max_memory
+        self.rss0 = _rss()
+        self.t0 = time.perf_counter()
+        self.plan = None
+        self.measures = None      # (V, S, lmax, tmin) once known: suggestions of sizes
+        self.counts = None        # (nv, nt, nbf, h, lmax) of a mesh file's mesh: fewer splits
+        self.level = 0
+        self.stage = "starting"
+        self.estimate = None      # the current level's latest estimate
+        if progress is None or progress is False:
+            self.mode = None
+        elif progress is True:
+            self.mode = "on"
+        elif isinstance(progress, str) and progress == "auto":
+            self.mode = "auto"
+        elif callable(progress):
+            self.mode = "callback"
+        else:
+            raise InputError("progress must be None, True, 'auto' or a callable(done, total), "
+                             f"got {short_repr(progress)}", argument="progress")
+        self.progress = progress
+        self.show = self.mode == "on"
+        self.bar = None
+
+    # -- the limit ------------------------------------------------------------------------------
+    def room(self):
+        """(bytes the FEA may still allocate, a phrase saying which limit)."""
+        if self.max_memory is not None:
+            held = max(_rss() - self.rss0, 0.0)
+            return self.max_memory - held, f"the limit max_memory = {_bytes(self.max_memory)}"
+        room, where = available_memory()
+        return room, f"the {_bytes(room)} of {where}" if math.isfinite(room) else where
+
+    def _where(self, level=None):
+        level = self.level if level is None else level
+        est = self.plan[level] if self.plan else None
+        size = est.size if est is not None else None
+        text = self.geometry.describe()
+        if size is not None:
+            text += f" at mesh size {size:.4g}"
+        if self.refine:
+            text += f" (mesh {level + 1} of {self.refine + 1})"
+        return text
+
+    def _refuse(self, est, need, room, where, when):
+        raise ResourceLimitError(
+            f"link FEA too large: {self._where(self._level_of(est))} needs {est.describe()} "
+            f"({when}), more than {where}. {self._suggest(room, est)}",
+            estimate=est.memory)
+
+    def _level_of(self, est):
+        if self.plan and est in self.plan:
+            return self.plan.index(est)
+        return self.level
+
+    def check_plan(self, plan):
+        """Before meshing: the finest mesh (the largest) must fit."""
+        self.plan = plan
+        finest = plan[-1]          # the smallest size: the largest estimate
+        room, where = self.room()
+        if finest.memory > room:
+            self._refuse(finest, finest.memory, room, where, "estimate before meshing")
+        self.expect(sum(e.seconds for e in plan))
+
+    def geometry_read(self, measures, size):
+        """A CAD or surface file read (before meshing it at ``size``): plan from its volume and
+        area at the first mesh, then the meshing line."""
+        if self.level == 0:
+            self.measures, self.h0 = measures, size
+            self.check_plan(_plan_geometry(measures, size, self.order, self.refine,
+                                           self.factor))
+        self.meshing(size)
+
+    def meshing(self, size):
+        est = self.plan[self.level] if self.plan else None
+        self.stage = f"meshing {self._where()}"
+        self.estimate = est
+        about = f", about {_count(est.elements)} tetrahedra" if est is not None else ""
+        self.status(f"meshing {self._where()}{about}")
+
+    def file_mesh(self, points, t, nbf):
+        """A mesh file used as it is (``nbf`` boundary triangles): plan from its counts (its 1:8
+        splits for ``refine``)."""
+        ext = points.max(axis=0) - points.min(axis=0)
+        h = _equivalent_size(points, t)
+        self.counts = (points.shape[0], t.shape[0], nbf, h, float(ext.max()))
+        self.check_plan(_plan_counts(*self.counts[:3], self.order, h, self.counts[4],
+                                     self.refine))
+
+    def meshed(self, points, t, nbf, size, seconds):
+        """After meshing (``nbf`` boundary triangles), with the real counts: check again before
+        assembling."""
+        ext = points.max(axis=0) - points.min(axis=0)
+        h = size if size is not None else _equivalent_size(points, t)
+        est = _estimate_counts(points.shape[0], t.shape[0], nbf, self.order, h,
+                               float(ext.max()), size)
+        self.estimate = est
+        self.expect(est.seconds)
+        self.status(f"meshed in {seconds:.1f} s: {t.shape[0]:,} tetrahedra, {points.shape[0]:,} "
+                    f"vertices, {est.dofs:,.0f} DOFs")
+        room, where = self.room()
+        need = est.memory - est.memory_mesh   # the mesh is held already
+        if need > room:
+            self._refuse(est, need, room, where, "after meshing")
+        self.stage = (f"assembling the stiffness matrix of {t.shape[0]:,} tetrahedra and "
+                      f"{est.dofs:,.0f} DOFs ({self._where()})")
+
+    def before_factor(self, n, nnz, envelope, elements):
+        """Before the factorization, with the real envelope of the ordered system."""
+        est = _costs(elements, n / 3.0, float(n), float(nnz), float(envelope), self.order,
+                     "matrix", self.estimate.size if self.estimate else None)
+        self.estimate = est
+        self.stage = f"factorizing the {n:,}-DOF system ({self._where()})"
+        need = _FACTOR_BYTES * envelope      # the matrices are held already
+        self.expect(est.seconds)
+        self.status(f"solving 6 load cases, {n:,} DOFs, ~{_seconds(envelope**2 / n / _FLOPS)}, "
+                    f"~{_bytes(need)} for the factor")
+        room, where = self.room()
+        if need > room:
+            self._refuse(est, need, room, where, "with the real envelope of the ordered system")
+
+    def _suggest(self, room, est):
+        """How to coarsen: fewer refinements and/or a larger size, each with its estimate."""
+        tips = []
+        # a correction when the real counts came out above the geometric model
+        plan_est = self.plan[self._level_of(est)] if self.plan else None
+        scale = max(1.0, est.memory / plan_est.memory) if plan_est is not None and \
+            plan_est.memory > 0 else 1.0
+        fits = lambda e: e.memory * scale <= room  # noqa: E731
+        if self.measures is not None and self.h0 is not None:
+            for r in range(min(self.refine, self._level_of(est)) - 1, -1, -1):
+                e = _estimate_geometry(self.measures, _level_size(self.h0, self.factor, r),
+                                       self.order)
+                if fits(e):
+                    tips.append(f"--refine {r} (refine={r}): {e.describe()}")
+                    break
+            # from h0 (or from a millionth of the extent: a finer mesh has over 10^18 elements)
+            lmax = self.measures[2]
+            for size in _nice_sizes(max(self.h0, 1e-6 * lmax), max(1000 * self.h0, lmax)):
+                e = _estimate_geometry(self.measures, _level_size(size, self.factor, self.refine),
+                                       self.order)
+                if fits(e):
+                    tips.insert(0, f"--size {size:g} (mesh_size={size:g}): {e.describe()}"
+                                + (" at the finest mesh" if self.refine else ""))
+                    break
+        elif self.counts is not None:
+            nv, nt, nbf, h, lmax = self.counts
+            for r in range(min(self.refine, self._level_of(est)) - 1, -1, -1):
+                e = _plan_counts(nv, nt, nbf, self.order, h, lmax, r)[-1]
+                if fits(e):
+                    tips.append(f"--refine {r} (refine={r}): {e.describe()}")
+                    break
+            tips.append("a coarser mesh in the file")
+        text = "Coarsen it: " + "; or ".join(tips) + "." if tips else \
+            "Use a coarser mesh or a machine with more memory."
+        if self.max_memory is None:
+            text += " (--max-memory / max_memory= sets the limit instead of the available memory.)"
+        return text
+
+    # -- out of memory ---------------------------------------------------------------------------
+    def out_of_memory(self):
+        """The ResourceLimitError for a MemoryError that happened all the same: the stage reached,
+        the estimate, the memory left, and meshes estimated at most half as large."""
+        est = self.estimate
+        reached = f" (estimated {est.describe()})" if est is not None else ""
+        room, where = self.room()
+        tips = self._suggest(min(room, est.memory / 2), est) if est is not None else \
+            "Use a coarser mesh."
+        return ResourceLimitError(f"out of memory while {self.stage}{reached}; {where} now. "
+                                  f"{tips}", estimate=None if est is None else est.memory)
+
+    # -- progress --------------------------------------------------------------------------------
+    def expect(self, seconds):
+        if self.mode == "auto" and seconds > _AUTO_PROGRESS_SECONDS:
+            self.show = True
+
+    def status(self, text):
+        if self.show:
+            if self.bar is not None:
+                self.bar.close()
+            status(text)
+
+    def level_done(self, done):
+        """After mesh ``done`` of the study: the callback gets (meshes done, meshes); the bar
+        shows the share of the estimated work done (the finest mesh costs most), so that its ETA
+        is weighted."""
+        total = self.refine + 1
+        if self.mode == "callback":
+            self.progress(done, total)
+        elif self.show and total > 1:
+            if self.bar is None:
+                self.bar = ProgressBar(label="link-fea, % of the estimated work")
+                self.bar.start = self.t0
+            w = [e.seconds for e in self.plan] if self.plan and len(self.plan) == total \
+                else [8.0**k for k in range(total)]
+            pct = 100 if done >= total else int(round(100 * sum(w[:done]) / sum(w)))
+            self.bar(min(max(pct, 0), 100), 100)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _nice_sizes(h0, upto):
+    """Sizes above h0 from the series 1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k, up to ``upto``
+    (at most 10 decades)."""
+    k = math.floor(math.log10(h0)) - 1
+    out = []
+    for _ in range(12):
+        for m in (1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8):
+            s = float(f"{m * 10.0**k:.6g}")
+            if h0 * (1 + 1e-9) < s <= upto:
+                out.append(s)
+        k += 1
+    return out
+
+
 # -- gmsh: build or read, mesh, extract -----------------------------------------------------------
 
 class _Gmsh:
@@ -471,13 +1132,19 @@ def _generate(gmsh, size, order, what):
                 if quality(tags, "minSJ").min() > 0:
                     break  # every curved element valid (minimum scaled Jacobian > 0)
                 gmsh.model.mesh.optimize(method)
+    except MemoryError:
+        raise
     except Exception as exc:
+        if "bad_alloc" in str(exc) or "out of memory" in str(exc).lower():
+            raise MemoryError(str(exc)) from None  # gmsh's C++ allocation failed
         raise MeshFileError(f"meshing {what} failed: {exc}") from None
 
 
-def _load_file(gmsh, geom: MeshFile, size: Optional[float], order: int, scale: float = 1.0):
+def _load_file(gmsh, geom: MeshFile, size: Optional[float], order: int, scale: float = 1.0,
+               guard=None):
     """Read the file into the current model and make sure it holds a volume mesh.
-    Returns the mesh size used (None when the file's own mesh is used)."""
+    Returns the mesh size used (None when the file's own mesh is used). With a ``guard``
+    (:class:`_Guard`), a CAD or surface model is sized from its volume and area before meshing."""
     path = Path(os.fspath(geom.path))
     if not path.is_file():
         raise MeshFileError(f"mesh file {str(path)!r} does not exist")
@@ -496,11 +1163,15 @@ def _load_file(gmsh, geom: MeshFile, size: Optional[float], order: int, scale: f
         return None  # use the file's mesh as it is
     if gmsh.model.getEntities(3) and ext not in SURFACE_FORMATS and ext not in VOLUME_FORMATS:
         size = size if size is not None else _default_size_from_bbox(gmsh) / scale
+        if guard is not None:
+            guard.geometry_read(_file_measures(gmsh, path), size)
         _mesh_options(gmsh, size, order)
         _generate(gmsh, size, order, repr(str(path)))
         return size
     if ext in SURFACE_FORMATS and gmsh.model.getEntities(2):
         size = size if size is not None else _default_size_from_bbox(gmsh) / scale
+        if guard is not None:
+            guard.geometry_read(_file_measures(gmsh, path), size)
         try:
             gmsh.model.mesh.classifySurfaces(40 * math.pi / 180, True, True, math.pi)
             gmsh.model.mesh.createGeometry()
@@ -753,10 +1424,25 @@ def _assemble_elasticity(basis, lam, mu, chunk=8000):
     return K
 
 
+def _envelope(A) -> int:
+    """Envelope of a symmetric sparse matrix with a full diagonal: sum over columns j of j minus
+    the first row stored in column j (the entries an LU without pivoting fills, per factor)."""
+    A = A.tocsc()
+    n = A.shape[0]
+    j = np.arange(n)
+    first = j.copy()
+    nonempty = np.diff(A.indptr) > 0
+    if n and nonempty.any():
+        mins = np.minimum.reduceat(A.indices, A.indptr[:-1][nonempty])
+        first[nonempty] = np.minimum(mins, j[nonempty])
+    return int(np.sum(j - first))
+
+
 def _solve(points, t, mid, fixed_tri, iface_tri, reference, E, nu, order,
-           keep_fields):
+           keep_fields, guard=None):
     """One linear-elastic solve. Returns compliance (6, 6), asymmetry, mesh counts, timings and
-    fields."""
+    fields. With a ``guard`` (:class:`_Guard`) the factorization is sized from the real envelope
+    of the ordered system first (and refused when it would not fit)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
     from scipy.sparse.linalg import splu
@@ -854,6 +1540,8 @@ def _solve(points, t, mid, fixed_tri, iface_tri, reference, E, nu, order,
     # band for slender links, and faster than SuperLU's own orderings on these meshes
     perm = reverse_cuthill_mckee(Kr.tocsr(), symmetric_mode=True)
     Kp = Kr[perm][:, perm].tocsc()
+    if guard is not None:
+        guard.before_factor(Kp.shape[0], K.nnz, _envelope(Kp), t.shape[0])
     try:
         lu = splu(Kp, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
@@ -902,40 +1590,76 @@ def _equivalent_size(points, t):
     return float((6 * np.sqrt(2) * v) ** (1 / 3))
 
 
-def _run_once(geometry, E, nu, size, order, keep_fields, refine_level=0, scale=1.0):
-    """Mesh (or read) the geometry once and solve."""
+def _run_once(geometry, E, nu, size, order, keep_fields, refine_level=0, scale=1.0, guard=None):
+    """Mesh (or read) the geometry once and solve; ``guard`` (:class:`_Guard`) checks the sizes
+    and reports progress."""
+    if guard is None:
+        guard = _Guard(geometry, order, refine_level, 2.0, size, None, None)
+        guard.level = refine_level
     t0 = time.perf_counter()
     with _Gmsh() as gmsh:
         if isinstance(geometry, MeshFile):
-            used = _load_file(gmsh, geometry, size, order, scale)
+            guard.stage = f"reading {geometry.describe()}"
+            used = _load_file(gmsh, geometry, size, order, scale, guard=guard)
             fixed_sel, iface_sel, reference = geometry.fixed, geometry.interface, geometry.reference
         else:
             fixed_sel, iface_sel, reference = geometry._build(gmsh)
             gmsh.model.occ.synchronize()
             used = size
+            guard.meshing(size)
             _mesh_options(gmsh, size, order)
             _generate(gmsh, size, order, geometry.describe())
         points, t, mid, vindex = _extract(gmsh)
         boundary = _boundary_facets(t)
+        if used is None and refine_level == 0:
+            guard.file_mesh(points, t, boundary.shape[0])
         fixed_tri = _select(gmsh, fixed_sel, points, boundary, vindex, "fixed")
         iface_tri = _select(gmsh, iface_sel, points, boundary, vindex, "interface")
+    nbf = boundary.shape[0]
+    del boundary
     if used is None:  # a mesh file used as it is: refine by splitting
         for _ in range(refine_level):
             points, t, mid, (fixed_tri, iface_tri) = _split(points, t, mid, [fixed_tri, iface_tri])
+            nbf *= 4
     if order == 1:
         mid = None
     ref = _area_centroid(points, iface_tri) if reference is None else np.asarray(reference, float)
     t1 = time.perf_counter()
+    guard.meshed(points, t, nbf, used, t1 - t0)
     C, asym, info, times, fields = _solve(points, t, mid, fixed_tri, iface_tri, ref,
-                                          float(E), float(nu), order, keep_fields)
+                                          float(E), float(nu), order, keep_fields, guard)
     info["size"] = float(used) if used is not None else _equivalent_size(points, t)
     times = {"mesh": t1 - t0, **times}
     return C, asym, info, times, fields, ref
 
 
+def _check_options(geometry, order, refine, refine_factor, mesh_size):
+    """Validate the mesh options; returns the first mesh size (None: from a file's extent, or a
+    mesh file used as it is)."""
+    if order not in (1, 2) or isinstance(order, bool):
+        raise FEAError(f"element order must be 1 or 2, got {short_repr(order)}")
+    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0 \
+            or refine > MAX_REFINE:
+        raise FEAError(f"refine must be a non-negative integer, at most {MAX_REFINE}, got "
+                       f"{short_repr(refine)}")
+    _positive(refine_factor=refine_factor)
+    if refine and refine_factor <= 1:
+        raise FEAError(f"refine_factor must be greater than 1, got {refine_factor!r}")
+    if mesh_size is not None:
+        _positive(mesh_size=mesh_size)
+    if not isinstance(geometry, PARAMETRIC + (MeshFile,)):
+        raise FEAError(f"unknown geometry {short_repr(geometry)}; expected Bar, Cylinder, Tube, "
+                       "LBracket or MeshFile")
+    h0 = mesh_size
+    if h0 is None and not isinstance(geometry, MeshFile):
+        h0 = geometry.default_size()
+    return h0, int(refine)
+
+
 def link_compliance_fea(geometry, E: float, nu: float, *, mesh_size: Optional[float] = None,
                         order: int = 2, refine: int = 0, refine_factor: float = 2.0,
-                        keep_fields: bool = False) -> LinkFEAResult:
+                        keep_fields: bool = False, max_memory=None,
+                        progress=None) -> LinkFEAResult:
     """6x6 compliance of a link by FEA with a rigid reference body at its interface.
 
     Parameters
@@ -954,6 +1678,17 @@ def link_compliance_fea(geometry, E: float, nu: float, *, mesh_size: Optional[fl
         h, h/f, ..., h/f^refine (f = ``refine_factor``; a ``.msh`` mesh is split uniformly, f = 2);
         the result is that of the finest mesh, ``convergence`` lists all.
     keep_fields : also return vertex displacements and fixed-face reactions (``fields``).
+    max_memory : the most memory the FEA may use, in bytes or as a text such as ``"8G"``; default
+        the memory available (:func:`available_memory`). The FEA is sized before meshing (from
+        the geometry, :func:`estimate_fea`), after meshing (real counts) and before factorizing
+        (the real envelope of the ordered system); work whose estimate exceeds the limit is
+        refused with ResourceLimitError, saying how to coarsen it. A larger ``max_memory`` than
+        the memory available overrides the check.
+    progress : None (silent, default), True (status lines on stderr before meshing, after
+        meshing and before each solve, and a progress bar over the meshes of a refinement
+        study), ``"auto"`` (the same when the FEA is expected to take more than ~1.5 s; the
+        command line's default) or a callable ``progress(done, total)`` called after each mesh
+        of the study (``total = refine + 1``).
 
     Returns
     -------
@@ -962,44 +1697,47 @@ def link_compliance_fea(geometry, E: float, nu: float, *, mesh_size: Optional[fl
     Raises
     ------
     FEADependencyError, FEAError (bad material or options), MeshFileError,
-    InterfaceNotFoundError, SingularFEAError.
+    InterfaceNotFoundError, SingularFEAError; ResourceLimitError (``pkmstiff.errors``) when the
+    estimate exceeds the memory limit, or when memory runs out all the same (with what was
+    reached); InputError for a bad ``max_memory`` or ``progress``.
     """
     _check_material(E, nu)
-    if order not in (1, 2) or isinstance(order, bool):
-        raise FEAError(f"element order must be 1 or 2, got {order!r}")
-    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
-        raise FEAError(f"refine must be a non-negative integer, got {refine!r}")
-    _positive(refine_factor=refine_factor)
-    if refine and refine_factor <= 1:
-        raise FEAError(f"refine_factor must be greater than 1, got {refine_factor!r}")
-    if mesh_size is not None:
-        _positive(mesh_size=mesh_size)
-    if not isinstance(geometry, PARAMETRIC + (MeshFile,)):
-        raise FEAError(f"unknown geometry {geometry!r}; expected Bar, Cylinder, Tube, LBracket "
-                       "or MeshFile")
+    h0, refine = _check_options(geometry, order, refine, refine_factor, mesh_size)
+    limit = None if max_memory is None else _parse_memory(max_memory)
+    guard = _Guard(geometry, order, refine, refine_factor, h0, limit, progress)
+    if not isinstance(geometry, MeshFile):
+        guard.measures = _measures(geometry)
+        guard.check_plan(_plan_geometry(guard.measures, h0, order, refine, refine_factor))
     _require()
-    h0 = mesh_size
-    if h0 is None and not isinstance(geometry, MeshFile):
-        h0 = geometry.default_size()
     start = time.perf_counter()
     timings = {"mesh": 0.0, "assemble": 0.0, "solve": 0.0}
     convergence, previous = [], None
-    for level in range(int(refine) + 1):
-        if isinstance(geometry, MeshFile) and h0 is None:
-            size = None
-        else:
-            size = h0 / refine_factor**level if h0 is not None else None
-        last = level == refine
-        C, asym, info, times, fields, ref = _run_once(geometry, E, nu, size, order,
-                                                      keep_fields and last, level,
-                                                      refine_factor**level)
-        for k in timings:
-            timings[k] += times[k]
-        change = None if previous is None else _max_relative_change(previous, C)
-        convergence.append({"size": info["size"], "nodes": info["nodes"],
-                            "elements": info["elements"], "compliance": C.tolist(),
-                            "change": change})
-        previous = C
+    try:
+        for level in range(refine + 1):
+            if isinstance(geometry, MeshFile) and h0 is None:
+                size = None
+            else:
+                size = _level_size(h0, refine_factor, level) if h0 is not None else None
+            last = level == refine
+            guard.level = level
+            try:
+                scale = refine_factor**level if level * math.log(refine_factor) < 700 \
+                    else math.inf       # divides a file's default size (refused before if huge)
+                C, asym, info, times, fields, ref = _run_once(geometry, E, nu, size, order,
+                                                              keep_fields and last, level,
+                                                              scale, guard)
+            except MemoryError:
+                raise guard.out_of_memory() from None
+            for k in timings:
+                timings[k] += times[k]
+            change = None if previous is None else _max_relative_change(previous, C)
+            convergence.append({"size": info["size"], "nodes": info["nodes"],
+                                "elements": info["elements"], "compliance": C.tolist(),
+                                "change": change})
+            previous = C
+            guard.level_done(level + 1)
+    finally:
+        guard.close()
     timings["total"] = time.perf_counter() - start
     K = np.linalg.inv(C)
     return LinkFEAResult(compliance=C, stiffness=0.5 * (K + K.T), asymmetry=asym,
