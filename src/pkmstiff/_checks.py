@@ -136,3 +136,71 @@ def _bad_rows(a, trailing):
         return None
     flat = a.reshape((-1,) + a.shape[a.ndim - trailing:])
     return np.flatnonzero(~np.isfinite(flat).reshape(len(flat), -1).all(axis=1))
+
+
+def _read_int(path):
+    try:
+        with open(path, encoding="ascii") as fh:
+            text = fh.read().strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return int(text) if text.isdigit() else None
+
+
+def available_memory():
+    """Bytes this process may still allocate, as far as the system says (None if unknown).
+
+    The smallest of: the kernel's ``MemAvailable`` (/proc/meminfo), the room left under a cgroup
+    memory limit (v2 ``memory.max``, v1 ``memory.limit_in_bytes``; containers, batch jobs) and
+    under ``RLIMIT_AS`` / ``RLIMIT_DATA`` (``ulimit -v``). An estimate for refusing work that
+    cannot fit before it starts, not a promise that smaller work will.
+    """
+    limits = []
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        limit, usage = _read_int(limit_file), _read_int(usage_file)
+        if limit is not None and usage is not None and limit < 1 << 60:
+            limits.append(max(limit - usage, 0))
+    try:
+        import resource
+
+        vm = 0
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    vm = int(line.split()[1]) * 1024
+        for which in (resource.RLIMIT_AS, getattr(resource, "RLIMIT_DATA", None)):
+            if which is None:
+                continue
+            soft = resource.getrlimit(which)[0]
+            if soft != resource.RLIM_INFINITY and soft > 0:
+                limits.append(max(soft - vm, 0))
+    except (ImportError, OSError, ValueError, IndexError):
+        pass
+    if not limits:
+        import os
+
+        try:
+            limits.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            return None
+    return min(limits)
+
+
+def format_bytes(n) -> str:
+    """``1.23 GB`` style (powers of 1000), for estimates in error messages."""
+    n = float(n)
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"  # pragma: no cover

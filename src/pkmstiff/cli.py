@@ -30,6 +30,31 @@ def _finite(text: str) -> float:
     return value
 
 
+def _int_range(minimum: int = 1, maximum: int | None = None):
+    """argparse type factory: an integer in [minimum, maximum] written in decimal digits; 0 or a
+    negative count, 2.5, nan, 1e3 and numbers too long to read are usage errors (exit 2)."""
+    def parse(text: str) -> int:
+        digits = text.strip().lstrip("+-")
+        if not digits.isdigit():
+            raise argparse.ArgumentTypeError(f"not an integer: {text[:40]!r}")
+        if len(digits) > 30:
+            raise argparse.ArgumentTypeError(f"too large: an integer of {len(digits)} digits"
+                                             + (f" (at most {maximum})" if maximum else ""))
+        value = int(text)
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+#: argparse type: a count (an integer >= 1)
+_positive_int = _int_range(1)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pkmstiff",
@@ -55,8 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
                    help="equilibrium solver of the loaded mode (default newton; fixed-point is the "
                         "paper's eq. 14-15 scheme)")
-    a.add_argument("--steps", type=int, default=None,
-                   help="load steps of the loaded mode (default 1 for a displacement, 5 for a wrench)")
+    a.add_argument("--steps", type=_positive_int, default=None, metavar="N",
+                   help="load steps of the loaded mode, a positive integer (default 1 for a "
+                        "displacement, 5 for a wrench)")
     a.add_argument("--json", action="store_true", help="print the result as JSON")
     a.set_defaults(run=_analyze)
     for register in _command_modules():
@@ -184,9 +210,41 @@ def _loaded_json(robot, loaded) -> dict:
     return out
 
 
-def _relative_change(before, after):
-    """Element-wise after / before - 1 as text; '-' where before is round-off small."""
-    small = np.abs(before) < 1e-9 * np.abs(before).max()
+#: the solvers' relative accuracy behind a computed compliance: the posture (IK) and the loaded
+#: equilibrium are solved to 1e-10 of the length scale / relative (their default tolerances)
+_SOLVE_ACCURACY = 1e-10
+
+
+def _change_threshold(*matrices) -> float:
+    """Fraction of a block's largest entry below which an entry's relative change is not printed.
+
+    An entry c of a computed compliance carries an absolute error of about kappa * delta * M,
+    where M is the largest entry of its block, delta the relative accuracy of the solves behind it
+    (the IK of the posture and the loaded equilibrium, 1e-10; round-off, about eps, is far
+    smaller) and kappa the condition number of the equilibrated compliance D C D
+    (D = diag(C)^-1/2; scale-free, 1 at the Orthoglide's isotropic Q0, 71 at its Q2). Its change
+    ratio after/before - 1 is then uncertain by about kappa * delta * M / |c|; requiring that to be
+    at most 1 % (a change printed to the nearest 0.01 % is then right in its leading digits) gives
+    |c| >= 100 * kappa * delta * M. The floor 1e-6 (about 100 sqrt(eps)) is two orders below
+    what the table's 3 significant digits of the block can show, and hides entries that are zero
+    by symmetry but come out at ~1e-9 M (the Gough-Stewart example's x-z coupling at
+    (0, 0, 600): 4e-9 M, a "change" of +14,920,000 %): such ratios mean nothing.
+    """
+    kappa = 1.0
+    for C in matrices:
+        C = np.asarray(C, dtype=float)
+        d = np.sqrt(np.abs(np.diag(C)))
+        if not np.all(d > 0) or not np.all(np.isfinite(C)):
+            return np.inf                           # no accuracy to speak of: print no change
+        kappa = max(kappa, float(np.linalg.cond(C / np.outer(d, d))))
+    return max(1e-6, 100.0 * kappa * _SOLVE_ACCURACY)
+
+
+def _relative_change(before, after, threshold=1e-6):
+    """Element-wise after / before - 1 as text ('+12.34%'); '-' where |before| is below
+    ``threshold`` times the block's largest entry (see :func:`_change_threshold`)."""
+    before, after = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    small = ~(np.abs(before) >= threshold * np.abs(before).max())
     rel = np.where(small, 0.0, after / np.where(small, 1.0, before) - 1.0)
     return ["  ".join("       -" if z else f"{100 * v:+7.2f}%" for v, z in zip(r, zs))
             for r, zs in zip(rel, small)]
@@ -218,12 +276,13 @@ def _print_loaded(robot, result, loaded, out):
         print(f"  {exc}", file=out)
         return
     C0 = result.compliance
+    threshold = _change_threshold(C0, C1)
     blocks = [(f"k_tran x 1e4 [{L}/{F}]", slice(0, 3), 1e4), (f"k_rot x 1e7 [rad/({F} {L})]",
                                                               slice(3, 6), 1e7)]
     for title, b, scale in blocks:
         print(f"\n  {title}\n  {'unloaded':32s}{'loaded':32s}relative change", file=out)
         rows = zip(_matrix_lines(C0[b, b], scale, 8, 3), _matrix_lines(C1[b, b], scale, 8, 3),
-                   _relative_change(C0[b, b], C1[b, b]))
+                   _relative_change(C0[b, b], C1[b, b], threshold))
         for u, ld, r in rows:
             print(f"  {u:32s}{ld:32s}{r}", file=out)
 
@@ -238,7 +297,8 @@ def _analyze(args, out):
         if result.singular.any():
             raise SingularStiffnessError("the loaded mode needs a non-singular unloaded posture: "
                                          f"the stiffness has rank {int(result.rank)}")
-        steps = args.steps or (1 if args.displacement is not None else 5)
+        steps = args.steps if args.steps is not None else (1 if args.displacement is not None
+                                                             else 5)
         loaded = robot.loaded(posture, displacement=args.displacement, wrench=args.wrench,
                               steps=steps, method=args.method)
     if args.json:

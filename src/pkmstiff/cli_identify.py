@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 
-from .cli import _finite  # noqa: E402  (argparse type: a finite float)
+from .cli import _finite, _positive_int  # noqa: E402  (argparse types)
 
 
 def _confidence(text: str) -> float:
@@ -64,13 +64,17 @@ def register(subparsers) -> None:
                         "be zero or negative, e.g. an off-diagonal matrix entry)")
     p.add_argument("--confidence", type=_confidence, default=0.95,
                    help="level of the confidence intervals (default 0.95)")
-    p.add_argument("--max-evaluations", type=int, default=None, metavar="N",
-                   help="limit of model evaluations of the optimizer")
+    p.add_argument("--max-evaluations", type=_positive_int, default=None, metavar="N",
+                   help="limit of model evaluations of the optimizer (a positive integer; "
+                        "default 100 x (parameters + 1))")
     p.add_argument("-o", "--output", metavar="FITTED.yaml",
                    help="write the fitted robot file here (with several --target: a folder, "
                         "receiving NAME.yaml for each robot)")
     p.add_argument("--plot", metavar="FILE", help="write a residual plot (needs pkmstiff[plot])")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress lines on stderr (the fit's stages and, every 2 s, its model "
+                        "evaluations)")
     p.set_defaults(run=_identify)
 
     f = subparsers.add_parser(
@@ -128,8 +132,9 @@ def _identify(args, out) -> int:
             initial[params[i].label] = _finite(value)
         except argparse.ArgumentTypeError as exc:
             raise ModelError(f"--initial {key}: {exc}", key=key) from None
+    _check_outputs(args)
     options = dict(bounds=bounds or None, initial=initial or None, confidence=args.confidence,
-                   max_nfev=args.max_evaluations)
+                   max_nfev=args.max_evaluations, progress=None if args.no_progress else True)
     if args.target:
         if args.robot is not None or args.measurements is not None:
             raise ModelError("give either ROBOT MEASUREMENTS or --target NAME ROBOT MEASUREMENTS "
@@ -188,9 +193,20 @@ def _identify(args, out) -> int:
     return 0
 
 
+def _check_outputs(args) -> None:
+    """Fail before fitting if -o or --plot cannot be written (a directory, a missing folder)."""
+    from .cli_map import _check_output
+
+    if getattr(args, "output", None) and not (args.target and len(args.target) > 1):
+        _check_output(args.output, "the fitted robot file")
+    if args.plot:
+        _check_output(args.plot, "the residual plot")
+
+
 def _fit_actuator(args, out) -> int:
     from .identify import fit_actuator_stiffness, plot_residuals, read_load_csv
 
+    _check_outputs(args)
     loads, deflections = read_load_csv(args.data, load_column=args.load_column,
                                        deflection_column=args.deflection_column)
     fit = fit_actuator_stiffness(loads, deflections, intercept=not args.no_intercept,

@@ -4,7 +4,9 @@ summary table, files (.npz, .csv) and plots (:mod:`pkmstiff.plots`, needs matplo
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -36,7 +38,7 @@ before computing). Without -o the map is held in memory (about 0.7 kB per point 
 
 def register(subparsers) -> None:
     """Add the ``map`` subcommand."""
-    from .cli import _finite
+    from .cli import _finite, _positive_int
 
     p = subparsers.add_parser(
         "map", help="workspace stiffness map over a box, a plane or a list of points",
@@ -50,15 +52,16 @@ def register(subparsers) -> None:
     where.add_argument("--box", nargs=6, type=_finite, metavar=("X0", "X1", "Y0", "Y1", "Z0", "Z1"),
                        help="box bounds, world frame, robot length unit")
     where.add_argument("--plane", metavar="AXIS=VALUE",
-                       help="an axis-aligned plane, e.g. z=0 (with --extent, or --box for the "
-                            "in-plane ranges; default +-robot length scale around the origin)")
+                       help="an axis-aligned plane: x=VALUE, y=VALUE or z=VALUE, e.g. z=0 or "
+                            "x=-12.5 (with --extent, or --box for the in-plane ranges; default "
+                            "+-robot length scale around the origin)")
     where.add_argument("--extent", nargs=4, type=_finite, metavar=("A0", "A1", "B0", "B1"),
                        help="in-plane ranges of --plane, world-axis order (z=c: x then y; y=c: x "
                             "then z; x=c: y then z)")
     where.add_argument("--points", metavar="FILE",
                        help="points file: .npy, or .csv/.txt with columns x y z [rx ry rz] "
                             "(header optional)")
-    where.add_argument("--n", nargs="+", type=int, default=[21], metavar="N",
+    where.add_argument("--n", nargs="+", type=_positive_int, default=[21], metavar="N",
                        help="points per axis: one number, or one per axis (default 21)")
     ev = p.add_argument_group("evaluation")
     ev.add_argument("--rotation", nargs=3, type=_finite, default=None, metavar=("RX", "RY", "RZ"),
@@ -68,10 +71,11 @@ def register(subparsers) -> None:
                     help="external wrench at the tool point (world frame): linear deflection C w")
     ev.add_argument("--loaded", action="store_true",
                     help="also the loaded equilibrium under --wrench (slower)")
-    ev.add_argument("--steps", type=int, default=5, help="load steps of --loaded (default 5)")
+    ev.add_argument("--steps", type=_positive_int, default=5, metavar="N",
+                    help="load steps of --loaded (default 5)")
     ev.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
                     help="equilibrium solver of --loaded (default newton)")
-    ev.add_argument("--chunk", type=int, default=None,
+    ev.add_argument("--chunk", type=_positive_int, default=None, metavar="N",
                     help="points evaluated at once (default: pkmstiff.maps.DEFAULT_CHUNK)")
     ev.add_argument("--store", choices=("indices", "compliance", "all"), default="compliance",
                     help="per-point 6x6 matrices to keep: none, the compliance and stiffness "
@@ -104,33 +108,54 @@ def register(subparsers) -> None:
     p.set_defaults(run=run)
 
 
-def _points(args, robot):
-    from .errors import PkmstiffError
-    from .maps import box_grid, load_points, plane_grid
+def _points(args, robot, check):
+    """The point set the arguments ask for; ``check(n, allocated, file_rotation)`` is called with
+    the number of points before a grid is built (``allocated`` False) or after a points file is
+    read (True; ``file_rotation``: the file gives per-point rotations), to refuse what would not
+    fit before anything large is allocated."""
+    from .errors import InputError
+    from .maps import _counts, box_grid, load_points, parse_plane, plane_grid
 
     chosen = [o for o in ("box", "plane", "points") if getattr(args, o) is not None]
     if args.extent is not None and args.plane is None:
-        raise PkmstiffError("--extent goes with --plane")
+        raise InputError("--extent goes with --plane")
     if not chosen:
-        raise PkmstiffError("say where to evaluate: --box X0 X1 Y0 Y1 Z0 Z1, --plane AXIS=VALUE or "
-                            "--points FILE")
+        raise InputError("say where to evaluate: --box X0 X1 Y0 Y1 Z0 Z1, --plane AXIS=VALUE or "
+                         "--points FILE")
     if args.points is not None and len(chosen) > 1:
-        raise PkmstiffError("--points cannot be combined with --box or --plane")
+        raise InputError("--points cannot be combined with --box or --plane")
     if args.points is not None:
-        return load_points(args.points)
+        points = load_points(args.points)
+        check(len(points), True, points.rotation is not None)
+        return points
     if args.plane is not None:
+        parse_plane(args.plane)                       # the plane's grammar first
         if args.extent is not None and args.box is not None:
-            raise PkmstiffError("give the plane's extent by --extent or by --box, not both")
+            raise InputError("give the plane's extent by --extent or by --box, not both")
         if len(args.n) not in (1, 2):
-            raise PkmstiffError("--n takes one number or two (per in-plane axis) with --plane")
+            raise InputError("--n takes one number or two (per in-plane axis) with --plane")
         extent = args.extent or args.box
         if extent is None:
             s = robot.length_scale
             extent = (-s, s, -s, s)
+        check(math.prod(_counts(args.n, 2)), False, False)
         return plane_grid(args.plane, extent, args.n)
     if len(args.n) not in (1, 3):
-        raise PkmstiffError("--n takes one number or three (nx ny nz) with --box")
+        raise InputError("--n takes one number or three (nx ny nz) with --box")
+    check(math.prod(_counts(args.n, 3)), False, False)
     return box_grid(*args.box, args.n)
+
+
+def _csv_bytes(n, n_maps, wrench, loaded, matrices, extra, per_point_rotation, with_matrices):
+    """About the size of the --csv files: 24 characters per value (17 significant digits, sign,
+    point, exponent, comma) in every column."""
+    from .maps import VECTOR_INFO, _index_names
+
+    names, vectors = _index_names(wrench, loaded, extra)
+    columns = (1 + 3 + (3 if per_point_rotation else 0) + 5 + len(names)
+               + sum(len(VECTOR_INFO[k][1]) for k in vectors)
+               + (36 * len(matrices) if with_matrices else 0))
+    return n * n_maps * columns * 24
 
 
 def _check_output(path, what):
@@ -185,22 +210,20 @@ def _compare_table(a, b) -> str:
 def run(args, out) -> int:
     import numpy as np
 
-    from .errors import PkmstiffError
-    from .maps import (INDEX_INFO, MATRICES, OPTIONAL_INDICES, ProgressBar, _index_names,
-                       stiffness_map, storage_per_point)
+    from .errors import InputError, ResourceLimitError
+    from .maps import (DEFAULT_CHUNK, INDEX_INFO, MATRICES, OPTIONAL_INDICES, ProgressBar,
+                       _index_names, check_map_resources, map_resources, stiffness_map)
+    from ._checks import format_bytes
     from .robotfile import load
 
     robot = load(args.robot)
     robot_b = load(args.compare) if args.compare else None
     if args.loaded and args.wrench is None:
-        raise PkmstiffError("--loaded needs --wrench FX FY FZ MX MY MZ")
-    if args.steps < 1:
-        raise PkmstiffError(f"--steps must be a positive integer, got {args.steps}")
+        raise InputError("--loaded needs --wrench FX FY FZ MX MY MZ")
     if args.output is not None and not args.output.lower().endswith(".npz"):
-        raise PkmstiffError(f"-o/--output writes a .npz file; got {args.output!r} (use --csv for CSV)")
+        raise InputError(f"-o/--output writes a .npz file; got {args.output!r} (use --csv for CSV)")
     if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise PkmstiffError(f"--plot writes .png, .svg or .pdf; got {args.plot!r}")
-    points = _points(args, robot)
+        raise InputError(f"--plot writes .png, .svg or .pdf; got {args.plot!r}")
     n_maps = 1 if robot_b is None else 2
     outputs = [None, None]
     if args.output is not None:                  # fail now rather than after a long computation
@@ -214,15 +237,13 @@ def run(args, out) -> int:
     extra = (index,) if index in OPTIONAL_INDICES else ()   # computed on request only
     available = _index_names(args.wrench, args.loaded, extra)[0]
     if index not in available:
-        raise PkmstiffError(f"no index {index!r} in this map; indices: {', '.join(available)}"
-                            + (" (add --wrench / --loaded for the deflection indices)"
-                               if index in INDEX_INFO else ""))
+        raise InputError(f"no index {index!r} in this map; indices: {', '.join(available)}"
+                         + (" (add --wrench / --loaded for the deflection indices)"
+                            if index in INDEX_INFO else ""))
     if args.plot is not None:
         from .plots import require_matplotlib
 
         require_matplotlib()  # fail before a long computation
-        if robot_b is not None and points.kind == "points":
-            raise PkmstiffError("the comparison plot needs a plane or box grid (--plane or --box)")
     matrices = {"indices": (), "compliance": ("compliance", "stiffness"),
                 "all": MATRICES if args.loaded else ("compliance", "stiffness")}[args.store]
     options = dict(rotation=args.rotation, wrench=args.wrench, loaded=args.loaded,
@@ -230,17 +251,38 @@ def run(args, out) -> int:
                    loaded_options={"steps": args.steps, "method": args.method},
                    extra_indices=extra)
     if args.chunk is not None:
-        if args.chunk < 1:
-            raise PkmstiffError(f"--chunk must be a positive integer, got {args.chunk}")
         options["chunk"] = args.chunk
-    if args.output is None:
-        need = len(points) * storage_per_point(
-            wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
-            dtype=options["dtype"], per_point_rotation=points.rotation is not None,
-            extra_indices=extra)
-        if need > 2e9:
-            print(f"pkmstiff: note: this map keeps {need / 1e9:.3g} GB of results in memory; "
-                  "-o OUT.npz streams them to disk instead", file=sys.stderr)
+    heaviest = max([robot] + ([robot_b] if robot_b else []),
+                   key=lambda r: sum(c.n_vars for c in r.chains))
+
+    def check(n, allocated, file_rotation):
+        """Refuse, before the points are built, a map that would not fit in memory or on disk."""
+        per_point_rotation = file_rotation and args.rotation is None
+        what = "the map" if n_maps == 1 else "the two maps"
+        kw = dict(robot=heaviest, chunk=options.get("chunk", DEFAULT_CHUNK),
+                  wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
+                  dtype=options["dtype"], per_point_rotation=per_point_rotation,
+                  extra_indices=extra, points_allocated=allocated, copies=n_maps)
+        check_map_resources(n, out=args.output, what=what, **kw)
+        if args.csv is not None:
+            size = _csv_bytes(n, n_maps, args.wrench, args.loaded, matrices, extra,
+                              per_point_rotation, args.csv_matrices)
+            folder = Path(args.csv).resolve().parent
+            free = shutil.disk_usage(folder).free
+            if size > free:
+                raise ResourceLimitError(
+                    f"cannot write CSV {args.csv}: {what} of {n:,} points make about "
+                    f"{format_bytes(size)} of CSV and {folder} has {format_bytes(free)} free; use "
+                    "fewer points, leave out --csv-matrices, or write elsewhere", estimate=size)
+        if args.output is None:
+            kept = map_resources(n, out=False, **{**kw, "points_allocated": False})["results"]
+            if kept > 2e9:
+                print(f"pkmstiff: note: this map keeps {kept / 1e9:.3g} GB of results in memory; "
+                      "-o OUT.npz streams them to disk instead", file=sys.stderr)
+
+    points = _points(args, robot, check)
+    if args.plot is not None and robot_b is not None and points.kind == "points":
+        raise InputError("the comparison plot needs a plane or box grid (--plane or --box)")
 
     def evaluate(r, path):
         bar = None if args.no_progress else ProgressBar(label=f"map {r.name}")

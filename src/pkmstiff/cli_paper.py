@@ -39,6 +39,8 @@ def register(subparsers) -> None:
     p.add_argument("--write", metavar="DIR",
                    help="with --identify: write the fitted robot files into DIR")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--no-progress", action="store_true",
+                   help="with --identify: no progress lines on stderr")
     p.set_defaults(run=_run)
 
 
@@ -53,6 +55,23 @@ def _files(args):
     return files
 
 
+def _check_folder(path) -> None:
+    """--write DIR: fail before fitting if DIR is a file or cannot be created."""
+    import os
+    from pathlib import Path
+
+    from .errors import InputError
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"--write {path}: not a folder (a file of that name exists)")
+    parent = p.absolute()
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"--write {path}: cannot write into {parent} (permission denied)")
+
+
 def _run(args, out):
     from .paper import (FIT_PARAMETERS, FOOT_OFFSET, comparison_json, format_report,
                         identify_paper, reproduce)
@@ -60,7 +79,10 @@ def _run(args, out):
     files = _files(args)
     if args.identify:
         params = FIT_PARAMETERS + ((FOOT_OFFSET,) if args.free_offset else ())
-        fit = identify_paper(files, start=args.start, parameters=params, per_robot=args.per_robot)
+        if args.write:
+            _check_folder(args.write)
+        fit = identify_paper(files, start=args.start, parameters=params, per_robot=args.per_robot,
+                             progress=None if args.no_progress else True)
         written = fit.write(args.write) if args.write else {}
         if args.json:
             doc = fit.to_dict()

@@ -37,8 +37,17 @@ def register(subparsers) -> None:
 
 
 def _read_points(path):
+    import os
+
     from .errors import PkmstiffError
 
+    if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
+        raise PkmstiffError(f"{path}: cannot read points file: not a regular file (a device or "
+                            "pipe)")
+    if os.path.isfile(path) and os.path.getsize(path) > 1 << 20:
+        # characteristic points are a handful of table rows, not a workspace grid
+        raise PkmstiffError(f"{path}: a points file of {os.path.getsize(path):,} bytes is too "
+                            "large for a report's characteristic points (at most 1 MiB)")
     try:
         with open(path, encoding="utf-8") as fh:
             lines = fh.readlines()
@@ -83,6 +92,13 @@ def _run(args, out):
             used.add(f"Q{k}")
             points.append((f"Q{k}", p))
     robots = [args.robot] + ([args.robot2] if args.robot2 else [])
+    if not args.no_maps:  # refuse maps that cannot fit before any work (the report would skip them)
+        from .maps import _check_point_count, check_map_resources
+
+        _check_point_count([args.map_n, args.map_n], "the report's map grid (--map-n)",
+                           "use a smaller --map-n, or --no-maps")
+        check_map_resources(args.map_n ** 2, what="the report's maps (--map-n)",
+                            matrices=("compliance",), copies=len(robots), points_allocated=False)
     path = write_report(args.output, robots, points=points,
                         displacement=None if args.no_loaded else args.displacement,
                         maps=not args.no_maps, map_n=args.map_n, digits=args.digits, title=args.title)

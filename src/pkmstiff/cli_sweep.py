@@ -30,29 +30,39 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", metavar="FILE.npz", help="write all results to an .npz file")
     p.add_argument("--csv", metavar="FILE.csv", help="write one row per (variant, point) to a CSV file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress line on standard error")
+    p.add_argument("--worker-timeout", type=_positive_seconds, default=60.0, metavar="SECONDS",
+                   help="with --workers or --scheduler: how long to wait for Dask workers to start "
+                        "or to join the scheduler before giving up with an error (default 60)")
+    p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                   help="no progress on standard error (the task counter on a terminal, and the "
+                        "Dask stages: starting the cluster, waiting for workers)")
     p.set_defaults(run=_sweep)
 
 
 def _positive(text: str) -> int:
+    from .cli import _positive_int
+
+    return _positive_int(text)
+
+
+def _positive_seconds(text: str) -> float:
     import argparse
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    from .cli import _finite
+
+    value = _finite(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
     return value
 
 
-def _progress(stream):
-    def report(done, total):
-        stream.write(f"\rpkmstiff sweep: {done}/{total} tasks")
-        if done == total:
-            stream.write("\n")
-        stream.flush()
-    return report
+def _check_outputs(args) -> None:
+    """Fail before the run if -o or --csv cannot be written (a directory, a missing folder)."""
+    from .cli_map import _check_output
+
+    for path, what in ((args.output, "results"), (args.csv, "CSV")):
+        if path:
+            _check_output(path, what)
 
 
 def _save(result, args):
@@ -63,19 +73,29 @@ def _save(result, args):
 
 
 def _sweep(args, out):
+    from ._progress import ProgressBar, status
     from .sweep import SweepInterrupted, load_study, run_study
 
+    _check_outputs(args)
     study = load_study(args.study)
     show = not args.quiet and not args.json and sys.stderr.isatty()
+    bar = ProgressBar(label="sweep tasks") if show else None
     try:
         result = run_study(study, scheduler=args.scheduler, workers=args.workers, chunk=args.chunk,
-                           progress=_progress(sys.stderr) if show else None)
+                           progress=bar, worker_timeout=args.worker_timeout,
+                           report=None if args.quiet else status)
     except SweepInterrupted as exc:
+        if bar is not None:
+            bar.close()
         _save(exc.result, args)
         kept = " (finished tasks written; the rest has status 1, not evaluated)" \
             if args.output or args.csv else ""
-        print(f"\npkmstiff: interrupted{kept}", file=sys.stderr)
+        print(f"pkmstiff: interrupted{kept}", file=sys.stderr)
         return 130
+    except BaseException:
+        if bar is not None:
+            bar.close()          # the error's line starts on a line of its own
+        raise
     _save(result, args)
     if args.json:
         doc = result.to_json()

@@ -306,8 +306,19 @@ def read_load_csv(path, *, load_column: str = "load", deflection_column: str = "
     columns are ignored) or no header and exactly the two columns load, deflection. Delimiter
     comma, semicolon or tab; lines starting with ``#`` and blank lines are skipped.
     """
+    from ._checks import available_memory, format_bytes
+
     path = Path(path)
+    if path.exists() and not path.is_dir() and not path.is_file():
+        raise MeasurementError("cannot read CSV file: not a regular file (a device or pipe)",
+                               file=str(path))
     try:
+        size = path.stat().st_size if path.is_file() else 0
+        free = available_memory()
+        if free is not None and 20 * size > free:  # the text, its lines and the parsed rows
+            raise MeasurementError(f"cannot read CSV file: {format_bytes(size)} would need about "
+                                   f"{format_bytes(20 * size)} of memory to parse "
+                                   f"({format_bytes(free)} available)", file=str(path))
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise MeasurementError(f"cannot read CSV file: {exc.strerror or exc}", file=str(path)) from None
@@ -1163,22 +1174,10 @@ def measurements_from_list(items, *, file=None) -> list:
 
 def load_measurements(path) -> list:
     """Read a measurements file (YAML, format ``pkmstiff-measurements/1``; docs/identification.md)."""
+    from .robotfile import read_yaml  # bounded size, nesting and alias expansion; safe loader
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MeasurementError(f"cannot read measurements file: {exc.strerror or exc}",
-                               file=str(path)) from None
-    except UnicodeDecodeError:
-        raise MeasurementError("cannot read measurements file: not UTF-8 text",
-                               file=str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise MeasurementError(f"invalid YAML{at}: {getattr(exc, 'problem', None) or exc}",
-                               file=str(path)) from None
+    data = read_yaml(path, "measurements file", MeasurementError)
     return measurements_from_list(data, file=str(path))
 
 
@@ -1571,7 +1570,8 @@ class _Problem:
             posture = Posture(robot, old.position, old.rotation, old.variables, old.residual,
                               old.iterations, old.reachable, old.batch_shape)
         else:
-            posture = robot.posture(self.positions, self.rotations, tol=1e-12 * robot.length_scale)
+            posture = robot.posture(self.positions, self.rotations, rotation_form="rotvec",
+                                    tol=1e-12 * robot.length_scale)
             self._posture_cache = (key, posture)
         out = [None] * len(self.measurements)
         if self.need_C:
@@ -1846,9 +1846,67 @@ def _places(par, robots, prefixed) -> list:
     return out
 
 
+class _Reporter:
+    """Progress of a fit for :func:`identify`'s ``progress``.
+
+    With a callable: every stage line at once, and during the fit a line at most every
+    ``interval`` seconds (the optimizer may evaluate the model thousands of times). With ``True``
+    (status lines on stderr) the same on a terminal; when stderr is not a terminal (a log file,
+    a pipe) only a long fit reports: nothing in its first ``quiet`` seconds, then a line every
+    ``quiet`` seconds and the remaining stages, so that a fit of a second leaves no noise.
+    """
+
+    def __init__(self, progress, label: str = "identify", interval: float = 2.0,
+                 quiet: float = 10.0):
+        import sys
+        import time
+
+        self.delayed = False
+        if progress is True:
+            from ._progress import status as progress
+
+            isatty = getattr(sys.stderr, "isatty", None)
+            if not (isatty and isatty()):
+                self.delayed, interval = True, quiet
+        elif progress is not None and not callable(progress):
+            from .errors import InputError
+
+            raise InputError(f"progress must be None, True or a callable taking one message, got "
+                             f"{type(progress).__name__}", argument="progress")
+        self.progress, self.label, self.interval = progress, label, interval
+        self.clock = time.perf_counter
+        self.start = self.last = self.clock()
+        self.pending = None      # a delayed stage line, shown once the fit turns out to be long
+        self.shown = False
+
+    def _emit(self, message: str) -> None:
+        self.progress(f"{self.label}: {message}")
+        self.last, self.shown = self.clock(), True
+
+    def stage(self, message: str) -> None:
+        if self.progress is None:
+            return
+        if self.delayed and not self.shown:
+            self.pending = message
+            return
+        self._emit(message)
+
+    def tick(self, evaluations: int, rms: float) -> None:
+        if self.progress is None:
+            return
+        now = self.clock()
+        if now - self.last >= self.interval:
+            if self.pending is not None:
+                self._emit(self.pending)
+                self.pending = None
+            self._emit(f"{evaluations} model evaluations, rms relative residual {rms:.4g}, "
+                       f"{now - self.start:.0f} s")
+
+
 def identify(robot=None, parameters=None, measurements=None, *, targets=None, bounds=None,
              log=True, initial=None, confidence: float = 0.95, max_nfev: int | None = None,
-             identifiability_tol: float = 1e-6, diff_step: float = 1e-5) -> IdentificationResult:
+             identifiability_tol: float = 1e-6, diff_step: float = 1e-5,
+             progress=None, progress_label: str = "identify") -> IdentificationResult:
     """Fit selected numbers of a robot file (or of several robots at once) to measured compliances
     or displacements.
 
@@ -1882,6 +1940,10 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     identifiability_tol : a singular value of the column-normalised Jacobian below this times the
         largest marks its direction as not determined by the data.
     diff_step : central-difference step (in log p, or in p/|p0|) of the Jacobian at the optimum.
+    progress : None (default), True (status lines on stderr), or a callable taking one message
+        (a line of text): called at each stage (the fit starting, the Jacobian at the optimum,
+        done) and during the fit at most every 2 s with the model evaluations so far and the rms
+        relative residual. ``progress_label`` starts each message (default ``"identify"``).
 
     Returns
     -------
@@ -1901,6 +1963,11 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     """
     from scipy.optimize import least_squares
 
+    from ._checks import positive_int
+
+    if max_nfev is not None:
+        max_nfev = positive_int(max_nfev, "max_nfev")
+    report = _Reporter(progress, progress_label)
     if targets is not None:
         if robot is not None or measurements is not None:
             raise ModelError("give either robot and measurements or targets, not both")
@@ -2035,13 +2102,19 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     r0 = residuals(p0)  # errors here (a bad pose, a bad robot) are reported as they are
     initial_rms = float(np.sqrt(np.mean(r0 ** 2)))
     m, n = len(r0), len(params)
+    limit = max_nfev or 100 * (n + 1)
+    report.stage(f"fitting {n} parameter{'s' * (n != 1)} to {m} residuals of "
+                 f"{sum(len(rb.measurements) for rb in robots)} measurements (rms relative "
+                 f"residual at the start {initial_rms:.4g}; at most {limit} optimizer evaluations)")
 
     failures = []
 
     def fun(z):
         p = to_p(z)
         try:
-            return residuals(p)
+            out = residuals(p)
+            report.tick(evaluations, float(np.sqrt(np.mean(out ** 2))))
+            return out
         except PkmstiffError as exc:
             failures.append((p, exc))
             raise ConvergenceError(
@@ -2055,7 +2128,7 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     nudge = 1e-10 * np.where(span, zhi - zlo, 1.0)
     z0 = np.clip(z0, zlo + nudge, zhi - nudge)
     sol = least_squares(fun, z0, bounds=(zlo, zhi), method="trf", x_scale=X_SCALE,
-                        xtol=XTOL, ftol=FTOL, gtol=GTOL, max_nfev=max_nfev or 100 * (n + 1))
+                        xtol=XTOL, ftol=FTOL, gtol=GTOL, max_nfev=limit)
     if sol.status == 0:
         raise ConvergenceError(
             f"the fit did not converge within {sol.nfev} model evaluations (rms relative residual "
@@ -2072,6 +2145,9 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     r = np.concatenate([pc[0] for per in pieces for pc in per])
 
     # -- Jacobian at the optimum, central differences (one-sided next to a bound) ---------------
+    report.stage(f"optimum after {evaluations} model evaluations (rms relative residual "
+                 f"{math.sqrt(np.mean(sol.fun ** 2)):.4g}); Jacobian at the optimum "
+                 f"({2 * n} evaluations)")
     J = np.empty((m, n))
     for k in range(n):
         h = diff_step
@@ -2181,6 +2257,7 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
         reports.extend(mine)
     one = fits[0] if not several else None
     dof = stats["dof"]
+    report.stage(f"done: {evaluations} model evaluations in {report.clock() - report.start:.1f} s")
     return IdentificationResult(
         parameters=tuple(estimates), values=values, covariance=cov_p, correlation=stats["corr"],
         singular_values=stats["sv"], condition_number=stats["cond"],

@@ -37,7 +37,9 @@ import io
 import json
 import math
 import mmap
+import numbers
 import os
+import re
 import secrets
 import shutil
 import struct
@@ -51,8 +53,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ._checks import (available_memory, finite_array, finite_float, format_bytes, positive_int,
+                      short_repr)
 from ._progress import ProgressBar
-from .errors import ConvergenceError, PkmstiffError
+from .errors import ConvergenceError, InputError, PkmstiffError, ResourceLimitError
 
 __all__ = [
     "PointSet",
@@ -69,6 +73,10 @@ __all__ = [
     "index_ratio",
     "index_unit",
     "storage_per_point",
+    "map_resources",
+    "check_map_resources",
+    "work_per_point",
+    "MAX_POINTS",
     "INDEX_INFO",
     "OPTIONAL_INDICES",
     "STATUS",
@@ -196,21 +204,62 @@ class PointSet:
         return len(self.points)
 
 
+#: the most points a map may have: its largest arrays, (N, 6, 6) float64 matrices, must have a
+#: byte size that numpy can index (``np.intp``); memory and disk limits come far earlier
+MAX_POINTS = np.iinfo(np.intp).max // (36 * 8)
+
+#: bytes per point that building a point set allocates: the (N, 3) float64 positions
+_POINT_BYTES = 24
+
+
 def _counts(n, k):
-    n = np.atleast_1d(np.asarray(n))
-    if n.size == 1:
-        n = np.repeat(n, k)
-    if n.size != k or not np.all(n == np.round(n)) or np.any(n < 1):
-        raise PkmstiffError(f"n must be one positive integer or {k} of them, got {n.tolist()}")
-    return [int(v) for v in n]
+    """``n`` (one count or ``k`` of them) as a list of ``k`` positive Python ints (integral floats
+    such as 21.0 are accepted; 2.5, bools, NaN and strings are not)."""
+    if isinstance(n, np.ndarray) and n.ndim == 0:
+        n = n.item()
+    items = list(n) if isinstance(n, (list, tuple, np.ndarray)) else [n]
+    if len(items) == 1:
+        items = items * k
+    counts = []
+    for v in items:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+            break
+        if not isinstance(v, numbers.Integral) and (not math.isfinite(v) or v != int(v)):
+            break
+        if v < 1:
+            break
+        counts.append(int(v))
+    if len(items) != k or len(counts) != k:
+        raise InputError(f"n must be one positive integer or {k} of them, got {short_repr(n)}",
+                         argument="n")
+    return counts
+
+
+def _check_point_count(counts, what: str,
+                       how: str = "use fewer points per axis (n, pkmstiff map --n)") -> int:
+    """The number of points of a grid with these counts per axis (exact), refused with a
+    :class:`ResourceLimitError` when it exceeds :data:`MAX_POINTS` or when the positions alone
+    (24 B per point) would not fit in the memory available, before anything is allocated."""
+    n = math.prod(counts)
+    dims = " x ".join(f"{c:,}" if c <= MAX_POINTS else short_repr(c, 40) for c in counts)
+    if n > MAX_POINTS:
+        raise ResourceLimitError(
+            f"{what} of {dims} points exceeds the most a map can index "
+            f"({MAX_POINTS:.3g} points); {how}", estimate=n, argument="n")
+    need = n * _POINT_BYTES
+    free = available_memory()
+    if free is not None and need > free:
+        raise ResourceLimitError(
+            f"{what} of {dims} = {n:,} points needs {format_bytes(need)} of memory for the "
+            f"positions alone ({format_bytes(free)} available); {how}", estimate=need,
+            argument="n")
+    return n
 
 
 def _finite_range(lo, hi, what):
-    lo, hi = float(lo), float(hi)
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        raise PkmstiffError(f"{what} bounds must be finite numbers, got {lo}, {hi}")
+    lo, hi = finite_float(lo, f"{what} lower bound"), finite_float(hi, f"{what} upper bound")
     if hi < lo:
-        raise PkmstiffError(f"{what} bounds must be increasing, got {lo} > {hi}")
+        raise InputError(f"{what} bounds must be increasing, got {lo} > {hi}", argument=what)
     return lo, hi
 
 
@@ -223,9 +272,13 @@ def box_grid(x0, x1, y0, y1, z0, z1, n) -> PointSet:
 
     ``n`` is the number of points per axis, one integer or (nx, ny, nz); an axis with one point sits
     at its lower bound. Points are in C order, x slowest: ``points.reshape(nx, ny, nz, 3)``.
+    A grid whose positions would not fit in memory (24 B per point), or with more than
+    :data:`MAX_POINTS` points, is refused with a :class:`~pkmstiff.errors.ResourceLimitError`
+    before anything is allocated.
     """
     bounds = [_finite_range(a, b, ax) for (a, b), ax in zip(((x0, x1), (y0, y1), (z0, z1)), _AXES)]
     counts = _counts(n, 3)
+    _check_point_count(counts, "a box grid")
     axes = tuple(_axis(lo, hi, k) for (lo, hi), k in zip(bounds, counts))
     pts = np.empty(tuple(counts) + (3,))  # filled by broadcasting: no meshgrid temporaries
     pts[..., 0] = axes[0][:, None, None]
@@ -234,26 +287,33 @@ def box_grid(x0, x1, y0, y1, z0, z1, n) -> PointSet:
     return PointSet(pts.reshape(-1, 3), tuple(counts), "box", axes, tuple(_AXES))
 
 
+#: the accepted plane forms: one axis letter, '=', one finite decimal number (spaces allowed)
+_PLANE = re.compile(r"^\s*([xyzXYZ])\s*=\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
+_PLANE_FORMS = "AXIS=VALUE with the axis x, y or z and a finite number, e.g. z=0, x=-12.5, y = 3e2"
+
+
 def parse_plane(spec) -> tuple:
-    """``"z=0"`` (or ``"x = -12.5"``, ``("y", 3.0)``) -> (axis name, value)."""
-    if isinstance(spec, (tuple, list)) and len(spec) == 2:
-        axis, value = spec
-    else:
-        text = str(spec).replace(" ", "")
-        if "=" not in text:
-            raise PkmstiffError(f"a plane is given as AXIS=VALUE, e.g. z=0; got {spec!r}")
-        axis, value = text.split("=", 1)
-    axis = str(axis).lower()
-    if axis not in _AXES:
-        raise PkmstiffError(f"the plane's axis must be x, y or z, got {axis!r} in {spec!r}")
-    try:
-        value = float(value)
-    except ValueError:
-        raise PkmstiffError(f"the plane's coordinate must be a number, got {value!r} in {spec!r}") \
-            from None
-    if not np.isfinite(value):
-        raise PkmstiffError(f"the plane's coordinate must be finite, got {value!r}")
-    return axis, value
+    """``"z=0"`` (or ``"x = -12.5"``, ``("y", 3.0)``) -> (axis name, value).
+
+    The text form is strict: one axis letter x, y or z (either case), ``=``, and one finite
+    decimal number; anything else (``=0``, ``z``, ``z=``, ``xy=1``, ``z=1=2``, ``z=nan``) is an
+    :class:`~pkmstiff.errors.InputError` showing the accepted forms.
+    """
+    if isinstance(spec, (tuple, list)):
+        if len(spec) != 2 or not isinstance(spec[0], str) or spec[0].lower() not in _AXES \
+                or len(spec[0]) != 1:
+            raise InputError(f"a plane is a pair (axis, value) with the axis 'x', 'y' or 'z', or "
+                             f"the text {_PLANE_FORMS}; got {short_repr(spec)}", argument="plane")
+        return spec[0].lower(), finite_float(spec[1], "the plane's coordinate")
+    match = _PLANE.match(spec) if isinstance(spec, str) else None
+    if match is None:
+        raise InputError(f"a plane is given as {_PLANE_FORMS}; got {short_repr(spec)}",
+                         argument="plane")
+    value = float(match.group(2))
+    if not math.isfinite(value):  # e.g. 1e999
+        raise InputError(f"the plane's coordinate must be finite, got {short_repr(spec)}",
+                         argument="plane")
+    return match.group(1).lower(), value
 
 
 def plane_grid(plane, extent, n) -> PointSet:
@@ -262,7 +322,8 @@ def plane_grid(plane, extent, n) -> PointSet:
     Parameters
     ----------
     plane : str or (axis, value)
-        ``"z=0"``, ``"x=100"``, ...: the fixed world coordinate (robot length unit).
+        ``"z=0"``, ``"x=100"``, ...: the fixed world coordinate (robot length unit); see
+        :func:`parse_plane` for the accepted forms.
     extent : (a0, a1, b0, b1) or a box (x0, x1, y0, y1, z0, z1)
         Bounds of the two in-plane axes in world-axis order (for ``z=c``: x then y; for ``y=c``: x
         then z; for ``x=c``: y then z). A box gives them from its two in-plane ranges.
@@ -271,25 +332,91 @@ def plane_grid(plane, extent, n) -> PointSet:
 
     Returns
     -------
-    PointSet of kind ``"plane"``, shape (n1, n2), first in-plane axis slowest.
+    PointSet of kind ``"plane"``, shape (n1, n2), first in-plane axis slowest. A grid too large
+    for the memory available is refused as in :func:`box_grid`.
     """
     axis, value = parse_plane(plane)
     inplane = [a for a in _AXES if a != axis]
-    ext = np.asarray(extent, dtype=float).ravel()
+    ext = finite_array(extent, "extent").ravel()
     if ext.size == 6:
         ext = np.concatenate([ext[2 * _AXES.index(a): 2 * _AXES.index(a) + 2] for a in inplane])
     if ext.size != 4:
-        raise PkmstiffError("a plane's extent is 4 numbers (two in-plane ranges) or a box of 6, "
-                            f"got {ext.size}")
+        raise InputError("a plane's extent is 4 numbers (two in-plane ranges) or a box of 6, "
+                         f"got {ext.size}", argument="extent")
     bounds = [_finite_range(ext[0], ext[1], inplane[0]), _finite_range(ext[2], ext[3], inplane[1])]
     counts = _counts(n, 2)
+    _check_point_count(counts, "a plane grid")
     axes = tuple(_axis(lo, hi, k) for (lo, hi), k in zip(bounds, counts))
-    A, B = np.meshgrid(*axes, indexing="ij")
-    pts = np.empty(A.shape + (3,))
-    pts[..., _AXES.index(inplane[0])] = A
-    pts[..., _AXES.index(inplane[1])] = B
+    pts = np.empty(tuple(counts) + (3,))  # filled by broadcasting: no meshgrid temporaries
+    pts[..., _AXES.index(inplane[0])] = axes[0][:, None]
+    pts[..., _AXES.index(inplane[1])] = axes[1][None, :]
     pts[..., _AXES.index(axis)] = value
     return PointSet(pts.reshape(-1, 3), tuple(counts), "plane", axes, tuple(inplane), (axis, value))
+
+
+def _text_table(path: Path):
+    """The numbers of a text points file: (data (N, k), column names or None).
+
+    Fast path: ``numpy.loadtxt`` on the file. When it fails, the file is scanned line by line to
+    name the first bad line (1-based, counting comments and blank lines), its column (1-based,
+    and its header name) and what was found there, instead of numpy's message.
+    """
+    header_line, first, names, delim = None, None, None, None
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if line.strip() and not line.lstrip().startswith("#"):
+                header_line, first = lineno, line
+                break
+    if first is None:
+        raise InputError(f"{path}: no points in the file", argument="points")
+    delim = next((d for d in (",", ";", "\t") if d in first), None)
+    tokens = [t.strip() for t in (first.split(delim) if delim else first.split())]
+    if not any(_is_number(t) for t in tokens):    # a header; a mix of names and numbers is a
+        names = [t.split("[")[0].strip().lower() for t in tokens]   # data line with a bad value
+    skip = header_line if names is not None else header_line - 1
+    width = len(tokens)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": reported below
+            data = np.loadtxt(path, delimiter=delim, comments="#", skiprows=skip, ndmin=2,
+                              encoding="utf-8")
+    except (ValueError, UnicodeDecodeError):
+        _locate_bad_line(path, delim, skip, width, names)
+        raise InputError(f"{path}: cannot read the points (a line that is not {width} "
+                         "numbers)", argument="points") from None
+    return data, names
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _locate_bad_line(path, delim, skip, width, names):
+    """Raise an InputError naming the first line of ``path`` after ``skip`` lines that is not
+    ``width`` numbers (returns if none is found)."""
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if lineno <= skip:
+                continue
+            text = line.split("#", 1)[0]
+            if not text.strip():
+                continue
+            tokens = [t.strip() for t in (text.split(delim) if delim else text.split())]
+            if len(tokens) != width:
+                raise InputError(f"{path}, line {lineno}: cannot read the points: expected "
+                                 f"{width} columns, found {len(tokens)} in "
+                                 f"{short_repr(line.strip(), 80)}",
+                                 argument="points", rows=[lineno])
+            for col, t in enumerate(tokens, 1):
+                if not _is_number(t):
+                    name = f" ({names[col - 1]})" if names else ""
+                    raise InputError(f"{path}, line {lineno}, column {col}{name}: cannot read "
+                                     f"{short_repr(t, 40)} as a number", argument="points",
+                                     rows=[lineno])
 
 
 def load_points(path) -> PointSet:
@@ -301,52 +428,62 @@ def load_points(path) -> PointSet:
     optional, other columns ignored; a unit in brackets such as ``x [mm]`` is allowed, so a map CSV
     written by :meth:`StiffnessMap.to_csv` is a valid points file) or is all numbers with 3 columns
     (x y z) or 6 columns (x y z rx ry rz). Positions in the robot's length unit, rotations in rad.
+
+    Errors are :class:`~pkmstiff.errors.InputError` naming the file: a missing file, a directory or
+    a device (``/dev/zero``), a value that is not a number (with its line, column and what was
+    found), a line with the wrong number of columns, NaN or inf, an ``.npy`` too large for memory.
     """
     path = Path(path)
     if not path.exists():
-        raise PkmstiffError(f"{path}: points file not found")
+        raise InputError(f"{path}: points file not found", argument="points")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, not a points file", argument="points")
+    if not path.is_file():
+        raise InputError(f"{path}: not a regular file (a device or pipe); give a points file",
+                         argument="points")
     suffix = path.suffix.lower()
     names = None
     try:
         if suffix == ".npy":
-            data = np.load(path, allow_pickle=False)
+            data = np.load(path, allow_pickle=False, mmap_mode="r")
+            need, free = data.size * 8, available_memory()
+            if free is not None and need > free:
+                raise ResourceLimitError(f"{path}: {data.shape} points need {format_bytes(need)} "
+                                         f"of memory ({format_bytes(free)} available)",
+                                         estimate=need, argument="points")
+            data = np.array(data, dtype=float)
         else:
-            lines = [ln for ln in path.read_text().splitlines()
-                     if ln.strip() and not ln.lstrip().startswith("#")]
-            if not lines:
-                raise PkmstiffError(f"{path}: no points in the file")
-            delim = next((d for d in (",", ";", "\t") if d in lines[0]), None)
-            first = [t.strip() for t in (lines[0].split(delim) if delim else lines[0].split())]
-            try:
-                [float(t) for t in first]
-            except ValueError:
-                names = [t.split("[")[0].strip().lower() for t in first]
-                lines = lines[1:]
-            data = np.loadtxt(io.StringIO("\n".join(lines)), delimiter=delim, ndmin=2)
+            data, names = _text_table(path)
     except PkmstiffError:
         raise
-    except (ValueError, OSError) as exc:
-        raise PkmstiffError(f"{path}: cannot read points: {exc}") from None
+    except (ValueError, TypeError, OSError) as exc:
+        raise InputError(f"{path}: cannot read points: {getattr(exc, 'strerror', None) or exc}",
+                         argument="points") from None
     data = np.asarray(data, dtype=float)
     if data.ndim == 1 and data.size in (3, 6):
         data = data[None]
     if names is not None:
         missing = [a for a in _AXES if a not in names]
         if missing:
-            raise PkmstiffError(f"{path}: the header names no column {', '.join(missing)} "
-                                f"(columns: {', '.join(names)})")
+            raise InputError(f"{path}: the header names no column {', '.join(missing)} "
+                             f"(columns: {short_repr(', '.join(names), 200)})", argument="points")
+        if data.size == 0:
+            raise InputError(f"{path}: no points in the file", argument="points")
         pts = data[:, [names.index(a) for a in _AXES]]
         rot = (data[:, [names.index(a) for a in ("rx", "ry", "rz")]]
                if all(a in names for a in ("rx", "ry", "rz")) else None)
     else:
         if data.ndim != 2 or data.shape[1] not in (3, 6):
-            raise PkmstiffError(f"{path}: expected 3 columns (x y z) or 6 (x y z rx ry rz) without "
-                                f"a header, got shape {data.shape}")
+            raise InputError(f"{path}: expected 3 columns (x y z) or 6 (x y z rx ry rz) without "
+                             f"a header, got shape {data.shape}", argument="points")
         pts, rot = data[:, :3], (data[:, 3:] if data.shape[1] == 6 else None)
     if len(pts) == 0:
-        raise PkmstiffError(f"{path}: no points in the file")
-    if not (np.isfinite(pts).all() and (rot is None or np.isfinite(rot).all())):
-        raise PkmstiffError(f"{path}: points must be finite numbers")
+        raise InputError(f"{path}: no points in the file", argument="points")
+    for what, a in (("positions", pts), ("rotations", rot)):
+        if a is not None and not np.isfinite(a).all():
+            row = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+            raise InputError(f"{path}: {what} must be finite numbers; NaN or inf at point {row} "
+                             "(0-based, in file order)", argument="points", rows=[row])
     return PointSet(np.ascontiguousarray(pts), (len(pts),), "points",
                     rotation=None if rot is None else np.ascontiguousarray(rot))
 
@@ -358,11 +495,7 @@ def as_point_set(points) -> PointSet:
         return points
     if isinstance(points, (str, Path)):
         return load_points(points)
-    p = np.asarray(points, dtype=float)
-    if p.ndim == 0 or p.shape[-1] != 3:
-        raise PkmstiffError(f"points must have shape (..., 3), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise PkmstiffError("points must be finite numbers")
+    p = finite_array(points, "points", last=(3,))
     shape = p.shape[:-1] if p.ndim > 1 else (1,)
     return PointSet(np.ascontiguousarray(p.reshape(-1, 3)), tuple(shape), "points")
 
@@ -1246,6 +1379,94 @@ def storage_per_point(*, wrench: bool = False, loaded: bool = False,
     return int(n)
 
 
+def work_per_point(robot=None, *, loaded: bool = False) -> int:
+    """Working memory of a map's evaluation per point of a chunk, bytes (an upper estimate).
+
+    ``1 kB x (8 + the robot's passive and spring variables)``, four times that in loaded mode:
+    measured with ``tracemalloc`` (numpy backend, chunks of 64 and 256) the four shipped examples
+    need 7.7-17 kB unloaded and 19-58 kB loaded per point (variables 24-54), the formula gives
+    33-63 kB and 130-250 kB, so it bounds them with a margin of 2-8x for robots unlike those.
+    Without a robot, 64 variables are assumed.
+    """
+    n_vars = 64 if robot is None else sum(int(c.n_vars) for c in robot.chains)
+    return 1024 * (8 + n_vars) * (4 if loaded else 1)
+
+
+def map_resources(n_points: int, *, robot=None, chunk: int = DEFAULT_CHUNK, wrench: bool = False,
+                  loaded: bool = False, matrices=("compliance", "stiffness"), dtype="float64",
+                  per_point_rotation: bool = False, extra_indices=(), out: bool = False,
+                  points_allocated: bool = True, copies: int = 1) -> dict:
+    """Memory and disk a :func:`stiffness_map` of ``n_points`` points needs, bytes.
+
+    Returns ``{"memory": ..., "disk": ..., "results": ..., "work": ...}``: without ``out`` the
+    memory is the kept results (``n_points * storage_per_point(...)``) plus the working memory of
+    one chunk (:func:`work_per_point` x min(chunk, n_points)); with ``out`` (streamed) it is the
+    chunk's work, the masks (4 B per point, 6 loaded), an 8 MiB block buffer and, if not yet
+    allocated (``points_allocated=False``), the points (24 B per point, 48 with per-point
+    rotations), and ``disk`` is the whole file (about ``n_points * storage_per_point(...)``).
+    ``copies`` maps over the same points (``pkmstiff map --compare``) multiply the results, the
+    masks and the disk, not the points.
+    """
+    n = int(n_points)
+    per = storage_per_point(wrench=wrench, loaded=loaded, matrices=matrices, dtype=dtype,
+                            per_point_rotation=per_point_rotation, extra_indices=extra_indices)
+    point_bytes = 24 + (24 if per_point_rotation else 0)
+    work = work_per_point(robot, loaded=loaded) * min(int(chunk), max(n, 1))
+    results = n * per * copies
+    if out:
+        memory = work + n * (6 if loaded else 4) * copies + _BLOCK_BYTES
+        if not points_allocated:
+            memory += n * point_bytes
+        disk = results + copies * (1 << 20)
+    else:
+        memory = work + results - n * point_bytes * (copies if points_allocated else copies - 1)
+        disk = 0
+    return {"memory": int(memory), "disk": int(disk), "results": int(results), "work": int(work)}
+
+
+def check_map_resources(n_points: int, *, out=None, what: str = "the map", **options) -> dict:
+    """:func:`map_resources`, refused with a :class:`~pkmstiff.errors.ResourceLimitError` when the
+    memory exceeds what is available (:func:`pkmstiff._checks.available_memory`) or, with ``out``
+    (a path), the file exceeds the free space of its directory, or the point count exceeds
+    :data:`MAX_POINTS`. The message gives the estimates and how to make the map smaller."""
+    n = int(n_points)
+    if n > MAX_POINTS:
+        raise ResourceLimitError(f"{what} has {n:.3g} points, more than a map can index "
+                                 f"({MAX_POINTS:.3g}); use fewer points", estimate=n)
+    need = map_resources(n, out=out is not None, **options)
+    free = available_memory()
+    if free is not None and need["memory"] > free:
+        chunk = min(int(options.get("chunk", DEFAULT_CHUNK)), max(n, 1))
+        how = ["use fewer points"]
+        if out is None:
+            how += ["stream it to disk (out='map.npz', pkmstiff map -o OUT.npz)",
+                    "keep fewer matrices (matrices=(), --store indices)",
+                    "store float32 (--float32)"]
+        if need["work"] > free / 4:
+            how.append("evaluate fewer points at once (chunk, --chunk)")
+        kept = (f"results {format_bytes(need['results'])}" if out is None else
+                f"positions and masks {format_bytes(need['memory'] - need['work'])}")
+        raise ResourceLimitError(
+            f"{what} of {n:,} points needs about {format_bytes(need['memory'])} of memory ({kept}, "
+            f"working memory {format_bytes(need['work'])} for chunks of {chunk:,} points) and "
+            f"{format_bytes(free)} is available: "
+            + (how[0] if len(how) == 1 else ", ".join(how[:-1]) + " or " + how[-1]),
+            estimate=need["memory"])
+    if out is not None:
+        folder = Path(out).parent
+        try:
+            disk_free = shutil.disk_usage(folder if str(folder) else ".").free
+        except OSError:
+            disk_free = None              # a missing folder is reported by the writer
+        if disk_free is not None and need["disk"] > disk_free:
+            raise ResourceLimitError(
+                f"cannot write map {out}: {what} of {n:,} points needs {need['disk'] / 1e9:.3g} GB "
+                f"and {folder.resolve()} has {disk_free / 1e9:.3g} GB free; use fewer points, "
+                "keep fewer matrices "
+                "(matrices=(), --store indices), store float32 (--float32), or write elsewhere",
+                estimate=need["disk"])
+    return need
+
 def _loaded_batch(robot, posture, idx, wrench, options):
     """Loaded mode at the sub-posture idx; splits the batch on a convergence failure so that one
     hard point does not fail its neighbours. Returns {flat index: (converged, LoadedResult, row)}."""
@@ -1289,7 +1510,8 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
 
     n = len(pts)
     pad = np.repeat(np.arange(n), 2) if n == 1 else np.arange(n)
-    posture = solve_posture(robot, pts[pad], rot[pad], on_unreachable="mark", **ik_options)
+    posture = solve_posture(robot, pts[pad], rot[pad], rotation_form="rotvec", on_unreachable="mark",
+                            **ik_options)
     reachable = np.array(posture.reachable[:n], dtype=bool)
     r = {"reachable": reachable, "singular": np.zeros(n, dtype=bool),
          "rank": np.full(n, -1, dtype=np.int8), "indices": {}, "vectors": {}, "matrices": {}}
@@ -1412,10 +1634,11 @@ class _Streamed:
             need = self.writer.end + (1 << 20)
             free = shutil.disk_usage(self.path.parent).free
             if need > free:
-                raise PkmstiffError(
+                raise ResourceLimitError(
                     f"cannot write map {self.path}: it needs {need / 1e9:.3g} GB and "
                     f"{self.path.parent.resolve()} has {free / 1e9:.3g} GB free; keep fewer "
-                    "matrices (matrices=(), --store indices), store float32, or write elsewhere")
+                    "matrices (matrices=(), --store indices), store float32, or write elsewhere",
+                    estimate=need)
         except BaseException:
             self.writer.abort()
             raise
@@ -1541,35 +1764,41 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         elif rot.shape[-1:] == (3,) and rot.size == 3 * N:
             rot = rot_all = np.ascontiguousarray(rot.reshape(N, 3))
         else:
-            raise PkmstiffError(f"rotation must have shape (3,) or ({N}, 3), got {rot.shape}")
+            raise InputError(f"rotation must have shape (3,) or ({N}, 3), got {rot.shape}",
+                             argument="rotation")
     elif ps.rotation is not None:
         rot = rot_all = np.asarray(ps.rotation, dtype=float)
     else:
         rot = np.zeros(3)
         rot_all = np.broadcast_to(rot, (N, 3))
     if not np.isfinite(rot).all():
-        raise PkmstiffError("rotation must be finite")
+        raise InputError("rotation must be finite", argument="rotation")
     if wrench is not None:
-        wrench = np.asarray(wrench, dtype=float).reshape(-1)
-        if wrench.shape != (6,) or not np.isfinite(wrench).all():
-            raise PkmstiffError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)")
+        wrench = finite_array(wrench, "wrench").reshape(-1)
+        if wrench.shape != (6,):
+            raise InputError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)",
+                             argument="wrench")
     if loaded and wrench is None:
-        raise PkmstiffError("the loaded mode needs a wrench")
+        raise InputError("the loaded mode needs a wrench", argument="loaded")
     extra = _check_extra_indices(extra_indices, wrench)
-    chunk = int(chunk)
-    if chunk < 1:
-        raise PkmstiffError(f"chunk must be a positive integer, got {chunk}")
+    chunk = positive_int(chunk, "chunk")
     keep = tuple(dict.fromkeys(matrices or ()))
     for k in keep:
         if k not in MATRICES:
-            raise PkmstiffError(f"unknown matrix {k!r}; choose from {', '.join(MATRICES)}")
+            raise InputError(f"unknown matrix {short_repr(k)}; choose from {', '.join(MATRICES)}",
+                             argument="matrices")
         if k.startswith("loaded") and not loaded:
-            raise PkmstiffError(f"matrix {k!r} needs loaded=True")
-    dtype_name = np.dtype(dtype).name
+            raise InputError(f"matrix {k!r} needs loaded=True", argument="matrices")
+    try:
+        dtype_name = np.dtype(dtype).name
+    except TypeError:
+        dtype_name = None
     if dtype_name not in ("float64", "float32"):
-        raise PkmstiffError(f"dtype must be float64 or float32, got {dtype!r}")
+        raise InputError(f"dtype must be float64 or float32, got {short_repr(dtype)}",
+                         argument="dtype")
     if on_interrupt not in ("return", "raise"):
-        raise PkmstiffError(f"on_interrupt must be 'return' or 'raise', got {on_interrupt!r}")
+        raise InputError(f"on_interrupt must be 'return' or 'raise', got "
+                         f"{short_repr(on_interrupt)}", argument="on_interrupt")
     ik_options = dict(ik_options or {})
     loaded_options = {"steps": 5, **(loaded_options or {})}
     if progress is True:
@@ -1583,8 +1812,14 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
     if out is not None:
         out = Path(out)
         if out.suffix.lower() != ".npz":
-            raise PkmstiffError(f"out must be a .npz path (load_map reads .npz by its suffix), "
-                                f"got {str(out)!r}")
+            raise InputError(f"out must be a .npz path (load_map reads .npz by its suffix), "
+                             f"got {str(out)!r}", argument="out")
+    # refuse what cannot fit before allocating anything (the points are the caller's already)
+    check_map_resources(N, out=out, robot=robot, chunk=chunk, wrench=wrench is not None,
+                        loaded=loaded, matrices=keep, dtype=dtype_name,
+                        per_point_rotation=rot.ndim == 2, extra_indices=extra,
+                        points_allocated=True)
+    if out is not None:
         fixed = {"points": (np.float64, (N, 3)), "rotation": (np.float64, np.shape(rot)),
                  "evaluated": (bool, (N,)), "reachable": (bool, (N,)), "singular": (bool, (N,)),
                  "rank": (np.int8, (N,))}
@@ -1606,10 +1841,10 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         need = N * storage_per_point(wrench=wrench is not None, loaded=loaded, matrices=keep,
                                      dtype=dtype_name, per_point_rotation=rot.ndim == 2,
                                      extra_indices=extra)
-        raise PkmstiffError(
+        raise ResourceLimitError(
             f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); stream "
             "it to disk (out='map.npz', pkmstiff map -o), keep fewer matrices (matrices=(), or "
-            "--store indices) and/or store float32") from None
+            "--store indices) and/or store float32", estimate=need) from None
 
     t0 = time.perf_counter()
     interrupted = None

@@ -268,9 +268,9 @@ def reproduce(files: dict | None = None, *, method: str = "newton", diagnostics:
     points = np.array(list(POINTS.values()))
     for name, path in files.items():
         if mirror:
-            import yaml
+            from .robotfile import read_robot_dict  # the reader's limits apply
 
-            data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+            data = read_robot_dict(path)
             robot = robot_from_dict(mirror_robot_dict(data), source=str(path))
         else:
             robot = load(path)
@@ -812,7 +812,7 @@ def _identify_parameter(par, robots, start):
 
 def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_PARAMETERS,
                    confidence: float = 0.95, per_robot: bool = False, diff_step: float = 1e-4,
-                   identifiability_tol: float = 1e-6) -> PaperFit:
+                   identifiability_tol: float = 1e-6, progress=None) -> PaperFit:
     """Identify the Orthoglide examples' parameters jointly from the paper's unloaded rows.
 
     files: {"3-PUU": path, "3-PRPaR": path}, default the shipped examples (their structure: the
@@ -822,6 +822,8 @@ def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_P
     parameters: :class:`FitParameter` objects (default :data:`FIT_PARAMETERS`).
     per_robot: also run :func:`pkmstiff.identify.identify` on each robot alone (its own table and
         parameters, started at the joint values), for its identifiability diagnostics.
+    progress: None, True (status lines on stderr) or a callable taking one message: the fits'
+        stages and evaluations (``progress`` of :func:`pkmstiff.identify.identify`).
 
     The fit is one :func:`pkmstiff.identify.identify` over both robots (``targets=``, each robot
     with its own table; the shared parameters written into both files, with the factors of
@@ -856,7 +858,8 @@ def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_P
     res = identify(targets={r: (files[r], measurements[r]) for r in files},
                    parameters=[_identify_parameter(par, files, p0[par.name]) for par in used],
                    confidence=confidence, diff_step=diff_step,
-                   identifiability_tol=identifiability_tol)
+                   identifiability_tol=identifiability_tol, progress=progress,
+                   progress_label="paper --identify (" + " + ".join(files) + ")")
     estimates = [{"name": e.name, "unit": par.unit, "bounds": list(par.bounds), "start": e.initial,
                   "value": e.value, "std_error": e.std_error, "interval": list(e.interval),
                   "relative_std_error": e.relative_std_error, "identifiable": e.identifiable,
@@ -880,7 +883,8 @@ def identify_paper(files: dict | None = None, *, start="guess", parameters=FIT_P
             try:
                 per[r] = identify(targets={r: (res.target(r).data, measurements[r])},
                                   parameters=[a for a in alone if a is not None],
-                                  confidence=confidence, diff_step=diff_step)
+                                  confidence=confidence, diff_step=diff_step, progress=progress,
+                                  progress_label=f"paper --identify ({r} alone)")
             except PkmstiffError as exc:      # pragma: no cover - reported, not fatal
                 warnings.append(f"{r} alone: {exc}")
     return PaperFit(parameters=estimates, values=dict(res.values),

@@ -389,15 +389,14 @@ def _robot_description(robot) -> str | None:
     src = getattr(robot, "source", None)
     if not src:
         return None
-    try:
-        import yaml
+    from .robotfile import read_yaml
 
-        with open(src, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-        d = data.get("description") if isinstance(data, dict) else None
-        return " ".join(str(d).split()) if d else None
-    except Exception:  # noqa: BLE001 - informative only
+    try:
+        data = read_yaml(src)  # the reader's limits (size, nesting, aliases) apply here too
+    except PkmstiffError:  # informative only: the robot was read from it before
         return None
+    d = data.get("description") if isinstance(data, dict) else None
+    return " ".join(str(d).split()) if d else None
 
 
 def _spring_text(chain, block, L, F) -> str:

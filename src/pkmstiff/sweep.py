@@ -45,7 +45,8 @@ from pathlib import Path
 import numpy as np
 
 from . import maps
-from .errors import ModelError, PkmstiffError
+from ._checks import available_memory, format_bytes
+from .errors import ModelError, PkmstiffError, ResourceLimitError
 from .maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
 from .paths import format_path, parse_path
 
@@ -82,6 +83,9 @@ COMBINE = ("product", "zip")
 #: points per task unless the study or the caller says otherwise (a task's stiffness map is
 #: evaluated in batches of :data:`pkmstiff.maps.DEFAULT_CHUNK` points)
 DEFAULT_CHUNK = 1024
+
+#: most local worker processes per core that ``workers=N`` starts (more only add overhead)
+MAX_WORKERS_PER_CORE = 4
 #: status codes of ``StudyResult.status``: those of :data:`pkmstiff.maps.STATUS` that an unloaded
 #: evaluation gives
 STATUS = {code: maps.STATUS[code] for code in (OK, NOT_EVALUATED, UNREACHABLE, SINGULAR)}
@@ -142,6 +146,12 @@ class NothingReachableError(SweepError):
 
 class DaskUnavailableError(SweepError, ImportError):
     """A scheduler or workers were asked for, but ``dask.distributed`` is not installed."""
+
+
+class WorkersUnavailableError(SweepError):
+    """No Dask worker came up within the run's ``worker_timeout``: a local cluster whose worker
+    processes failed to start, or a scheduler that no worker joined. The message names the
+    scheduler (or the local cluster), the timeout and what to check."""
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -290,7 +300,11 @@ class Study:
 
     @property
     def n_variants(self) -> int:
-        return len(self.variants())
+        if not self.variables:
+            return 1
+        if self.combine == "zip":
+            return min(len(v.values) for v in self.variables)
+        return math.prod(len(v.values) for v in self.variables)
 
     def robot_dict(self, variant) -> dict:
         """A deep copy of the base robot file's contents with ``variant`` (one value per variable)
@@ -388,6 +402,7 @@ def _values(spec, file, key) -> tuple:
             raise StudyFileError(f"{kind} is [start, stop, num], got {args!r}", file=file, key=k)
         start, stop = _number(args[0], file, f"{k}[0]"), _number(args[1], file, f"{k}[1]")
         num = _number(args[2], file, f"{k}[2]", positive=True, integer=True)
+        _check_memory(num * 40, f"{num:,} values of a design variable", file, f"{k}[2]")
         if kind == "geomspace" and (start <= 0 or stop <= 0):
             raise StudyFileError("geomspace needs positive start and stop", file=file, key=k)
         fn = np.linspace if kind == "linspace" else np.geomspace
@@ -395,6 +410,32 @@ def _values(spec, file, key) -> tuple:
     raise StudyFileError("values is a list (e.g. [12.0, 15.6, 20.0]) or {linspace: [start, stop, "
                          f"num]}} or {{geomspace: [start, stop, num]}}, got {spec!r}",
                          file=file, key=key)
+
+
+def _check_memory(need: int, what: str, file, key) -> None:
+    """Refuse (ResourceLimitError naming the file and key) what would not fit in memory."""
+    free = available_memory()
+    if free is not None and need > free:
+        where = ": ".join(str(w) for w in (file, key) if w)
+        raise ResourceLimitError(f"{where}: {what} need {format_bytes(need)} of memory and "
+                                 f"{format_bytes(free)} is available; make the study smaller",
+                                 estimate=need)
+
+
+def _check_size(study, chunk: int) -> None:
+    """Refuse a run whose result arrays and task list would not fit in memory, before either is
+    allocated: values (V, P, k) float64, status (V, P) int8, and about 200 B per task (its slice
+    and bookkeeping; a Dask future costs more on the scheduler)."""
+    V, P, k = study.n_variants, study.n_points, len(study.indices)
+    tasks = V * -(-P // chunk)
+    need = V * P * (8 * k + 1) + 200 * tasks
+    free = available_memory()
+    if free is not None and need > free:
+        raise ResourceLimitError(
+            f"{study.source or 'the study'}: {V:,} variant(s) x {P:,} point(s) x {k} indices need "
+            f"about {format_bytes(need)} of memory for the results ({tasks:,} tasks of {chunk:,} "
+            f"points) and {format_bytes(free)} is available; use fewer variants, points or "
+            "indices", estimate=need)
 
 
 def _read_points_file(path: Path, file, key):
@@ -472,6 +513,15 @@ def _points(spec, base: Path, file):
             raise StudyFileError(f"n is one number or [nx, ny, nz], got {spec['n']!r}", file=file,
                                  key=f"{key}.n")
         n = [_number(v, file, f"{key}.n", positive=True, integer=True) for v in n]
+        counts = [1 if lo == hi else k for lo, hi, k in zip(box[0::2], box[1::2], n)]
+        total = math.prod(counts)
+        if total > maps.MAX_POINTS:
+            raise ResourceLimitError(f"{file}: {key}.n: a box grid of "
+                                     f"{' x '.join(map(str, counts))} points is more than a study "
+                                     "can hold; use fewer points per axis", estimate=total)
+        # positions, rotations and their contiguous copy: 3 x 24 B per point while reading
+        _check_memory(total * 72, f"a box grid of {' x '.join(f'{c:,}' for c in counts)} = "
+                      f"{total:,} points", file, f"{key}.n")
         return box_grid(box, n), None
     if kind == "list":
         rows = spec["list"]
@@ -987,7 +1037,7 @@ def _check_workers(client) -> None:
 
 
 def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None, check=True,
-              connect_timeout=10.0) -> StudyResult:
+              connect_timeout=10.0, worker_timeout=60.0, report=None) -> StudyResult:
     """Evaluate a study: every variant at every point.
 
     Parameters
@@ -1008,6 +1058,13 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
         Build every variant's robot here first (reports a bad value before any work is sent out).
     connect_timeout : float
         Seconds to wait for a scheduler given by address.
+    worker_timeout : float or None
+        Seconds to wait for Dask workers: for the worker processes of ``workers=N`` to start, and
+        for at least one worker to join a scheduler that has none. Past it,
+        :class:`WorkersUnavailableError`. None waits without a bound.
+    report : callable(message), optional
+        Called with a one-line message at each stage of a Dask run (starting the local cluster,
+        connecting, waiting for workers), e.g. :func:`pkmstiff._progress.status`.
 
     Returns
     -------
@@ -1018,6 +1075,9 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     StudyFileError, ParameterPathError : a bad study or a variant that is not a valid robot.
     NothingReachableError : no (variant, point) pair is reachable and non-singular.
     DaskUnavailableError : a scheduler or workers without dask.distributed installed.
+    WorkersUnavailableError : no Dask worker came up within ``worker_timeout``.
+    ResourceLimitError : the results would not fit in memory, or more worker processes than
+        :data:`MAX_WORKERS_PER_CORE` per core.
     SweepInterrupted : Ctrl-C; its ``result`` holds what was finished (status 1 elsewhere).
     """
     import time
@@ -1034,6 +1094,23 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
                                 or workers < 1):
         raise SweepError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        import os
+
+        cores = os.cpu_count() or 1
+        if workers > MAX_WORKERS_PER_CORE * cores:
+            raise ResourceLimitError(
+                f"{workers} worker processes on {cores} core(s): at most "
+                f"{MAX_WORKERS_PER_CORE * cores} ({MAX_WORKERS_PER_CORE} per core; each process "
+                "holds its own interpreter, numpy and robot, and one per core is the efficient "
+                "layout); use --workers "
+                f"{cores} or a cluster (--scheduler)", estimate=workers)
+    if worker_timeout is not None:
+        if isinstance(worker_timeout, bool) or not isinstance(worker_timeout, (int, float)) \
+                or not worker_timeout > 0 or not math.isfinite(worker_timeout):
+            raise SweepError(f"worker_timeout must be a positive number of seconds or None, got "
+                             f"{worker_timeout!r}")
+    _check_size(study, chunk)
     variants, assignments, tasks = _tasks(study, chunk)
     if check:
         _check_variants(study, variants)
@@ -1062,7 +1139,8 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
                 if progress is not None:
                     progress(i + 1, len(tasks))
         else:
-            where = _run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout)
+            where = _run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout,
+                              worker_timeout, report)
     except KeyboardInterrupt:
         raise SweepInterrupted(result()) from None
     res = result()
@@ -1078,22 +1156,99 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     return res
 
 
-def _run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout) -> str:
+def _kill_stuck_workers(before) -> None:
+    """Kill the Dask worker processes this process started since ``before`` (a set of
+    ``multiprocessing.active_children()``) that are still alive after a failed cluster start:
+    one hanging in its start-up would otherwise keep this process from exiting until it ends."""
+    import multiprocessing
+    import time
+
+    # Dask may still be starting (or restarting) a process while its failure is raised: look for
+    # half a second after the last one found, at most 5 s
+    deadline, calm = time.monotonic() + 5.0, None
+    while time.monotonic() < deadline:
+        alive = [p for p in multiprocessing.active_children()
+                 if p not in before and p.name.startswith("Dask Worker process")]
+        for proc in alive:
+            try:
+                proc.kill()
+                proc.join(1)
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+        now = time.monotonic()
+        if alive:
+            calm = None
+        elif calm is None:
+            calm = now
+        elif now - calm > 0.5:
+            break
+        time.sleep(0.05)
+
+
+def _wait_for_workers(client, where, timeout, say) -> None:
+    """Return once the scheduler has a worker; a :class:`WorkersUnavailableError` naming the
+    scheduler and the timeout when none joins within ``timeout`` seconds (None: no bound)."""
+    try:
+        have = len(client.scheduler_info().get("workers", {}))
+    except Exception:  # noqa: BLE001 - an old scheduler: let wait_for_workers tell
+        have = 0
+    if have:
+        return
+    say(f"waiting for a Dask worker to join the scheduler at {where}"
+        + ("" if timeout is None else f" (up to {timeout:g} s)"))
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, OSError):
+        raise WorkersUnavailableError(
+            f"no Dask worker joined the scheduler at {where} within {timeout:g} s; start workers "
+            f"for it (dask worker {where} --nthreads 1), check that they can reach it, or wait "
+            "longer (--worker-timeout SECONDS)") from None
+
+
+def _run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout,
+              worker_timeout=None, report=None) -> str:
     dd = _dask()
     cluster = None
     own_client = False
+    bound = "" if worker_timeout is None else f" (up to {worker_timeout:g} s)"
+
+    def say(message):
+        if report is not None:
+            report(f"sweep: {message}")
+
     if workers is not None:
-        # no dashboard; the scheduler's small HTTP server (health, metrics) on a free local port
-        cluster = dd.LocalCluster(n_workers=int(workers), processes=True, threads_per_worker=1,
-                                  dashboard_address=None,
-                                  scheduler_kwargs={"dashboard_address": "127.0.0.1:0",
-                                                    "dashboard": False})
+        say(f"starting a local Dask cluster of {int(workers)} worker process(es){bound}")
+        # no dashboard; the scheduler's small HTTP server (health, metrics) on a free local port.
+        # death_timeout bounds each worker's start (a process that hangs while starting would
+        # otherwise be waited for without end) and its wait for the scheduler.
+        import multiprocessing
+
+        before = set(multiprocessing.active_children())
+        try:
+            cluster = dd.LocalCluster(n_workers=int(workers), processes=True, threads_per_worker=1,
+                                      dashboard_address=None,
+                                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0",
+                                                        "dashboard": False},
+                                      **({} if worker_timeout is None
+                                         else {"death_timeout": worker_timeout}))
+        except Exception as exc:  # noqa: BLE001 - Dask raises RuntimeError, TimeoutError, OSError
+            _kill_stuck_workers(before)
+            timed_out = isinstance(exc, TimeoutError) or "Status.starting" in str(exc)
+            detail = "still starting" if timed_out else f"{type(exc).__name__}: {exc}"
+            raise WorkersUnavailableError(
+                f"the local Dask cluster of {int(workers)} worker process(es) did not start"
+                f"{' within ' + format(worker_timeout, 'g') + ' s' if worker_timeout else ''} "
+                f"({detail}); the worker processes failed to start: check that "
+                "'python -c \"import pkmstiff\"' works in a fresh process with this environment "
+                "(PYTHONPATH, PYTHONHOME, the virtual environment), or run in-process without "
+                "--workers") from None
         client = dd.Client(cluster)
         own_client = True
         where = f"local-cluster ({int(workers)} worker processes)"
     elif isinstance(scheduler, str):
         if not re.match(r"^[a-z][a-z0-9+]*://", scheduler):
             raise SweepError(f"a scheduler address looks like tcp://host:8786, got {scheduler!r}")
+        say(f"connecting to the Dask scheduler at {scheduler} (up to {connect_timeout:g} s)")
         try:
             client = dd.Client(scheduler, timeout=connect_timeout)
         except (OSError, TimeoutError) as exc:
@@ -1106,6 +1261,14 @@ def _run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout)
     else:
         raise SweepError(f"scheduler is an address like tcp://host:8786 or a dask.distributed.Client, "
                          f"got {scheduler!r}")
+    try:
+        _wait_for_workers(client, where, worker_timeout, say)
+    except BaseException:
+        if own_client:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        raise
     futures = []
     try:
         _check_workers(client)
