@@ -20,11 +20,14 @@ The per-posture state (variable values) lives in :class:`pkmstiff.posture.Postur
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ModelError
+from ._checks import finite_float, positive_float, short_repr
+from .errors import InputError, ModelError
 from .transforms import AXES, is_prismatic
 
 __all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "Robot"]
@@ -182,6 +185,26 @@ class Chain:
         return float(np.linalg.norm(self.constants[:, :3, 3], axis=1).sum())
 
 
+def _is_spd_scaled(M: np.ndarray) -> bool:
+    """Whether M is symmetric positive definite, judged on D^-1/2 M D^-1/2 (D its diagonal), so
+    that graded matrices (N/mm beside N mm/rad entries, 1e8 apart) are judged by their
+    correlations, not by their units. Symmetry to 1e-9 of the diagonal scale (what a hand-typed or
+    FEA-exported matrix carries); definiteness by a Cholesky factorisation of the scaled matrix,
+    which succeeds for every numerically positive definite matrix."""
+    d = np.diag(M)
+    if not (np.isfinite(M).all() and np.all(d > 0)):
+        return False
+    s = 1.0 / np.sqrt(d)
+    Ms = M * s[:, None] * s[None, :]
+    if np.abs(Ms - Ms.T).max() > 1e-9:
+        return False
+    try:
+        np.linalg.cholesky(0.5 * (Ms + Ms.T))
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 def _spd_inverse(K: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive definite matrix via Cholesky, symmetrized."""
     L = np.linalg.cholesky(K)
@@ -201,8 +224,12 @@ class ChainBuilder:
     """
 
     def __init__(self, name: str, base=None):
+        if not isinstance(name, str) or not name:
+            raise InputError(f"a chain name must be a non-empty string, got {short_repr(name)}",
+                             argument="name")
         self.name = name
-        self._constants = [np.eye(4) if base is None else np.array(base, dtype=float)]
+        self._elements = []
+        self._constants = [np.eye(4) if base is None else self._transform(base, "base")]
         self._axes = []
         self._columns = []  # per op: {var: coefficient}
         self._variables = []
@@ -211,10 +238,49 @@ class ChainBuilder:
         self._elements = []
         self._n_theta = 0
 
+    # -- argument checks (InputError naming the chain, the element and the argument) -------------
+    def _where(self) -> str:
+        return f"chain {self.name!r}, element {len(self._elements)}"
+
+    def _error(self, message, argument):
+        return InputError(f"{self._where()}: {message}", argument=argument)
+
+    def _axis(self, axis, argument="axis") -> int:
+        if not isinstance(axis, str) or axis not in AXES:
+            raise self._error(f"{argument} must be one of {', '.join(AXES)}, got "
+                              f"{short_repr(axis)}", argument)
+        return AXES.index(axis)
+
+    def _number(self, value, argument, positive=False) -> float:
+        try:
+            return positive_float(value, argument) if positive else finite_float(value, argument)
+        except InputError as exc:
+            raise self._error(str(exc), argument) from None
+
+    def _label(self, name, argument="name"):
+        if name is not None and not isinstance(name, str):
+            raise self._error(f"{argument} must be a string or None, got {short_repr(name)}",
+                              argument)
+        return name
+
+    def _transform(self, T, argument="T") -> np.ndarray:
+        try:
+            a = np.array(T, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise self._error(f"{argument} must be a 4x4 array of numbers, got {short_repr(T)}",
+                              argument) from None
+        if a.shape != (4, 4):
+            raise self._error(f"{argument} must be a 4x4 homogeneous transform, got shape "
+                              f"{a.shape}", argument)
+        if not np.isfinite(a).all():
+            raise self._error(f"{argument} must be finite numbers; NaN or inf found", argument)
+        return a
+
     # -- low level --------------------------------------------------------------------------------
     def _new_var(self, role, label, prismatic, initial=0.0):
+        initial = self._number(initial, "initial")
         self._variables.append(Variable(role, label, len(self._elements), bool(prismatic)))
-        self._initial.append(float(initial))
+        self._initial.append(initial)
         return len(self._variables) - 1
 
     def _op(self, axis: int, coefficients: dict):
@@ -232,24 +298,33 @@ class ChainBuilder:
     # -- elements ---------------------------------------------------------------------------------
     def fixed(self, T) -> "ChainBuilder":
         """Append a constant transform (4x4)."""
-        self._constants[-1] = self._constants[-1] @ np.asarray(T, dtype=float)
+        self._constants[-1] = self._constants[-1] @ self._transform(T, "T")
         return self._element("fixed", "fixed", ())
 
     def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None):
         """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad)."""
-        a = AXES.index(axis)
-        label = name or f"actuator {axis}"
+        a = self._axis(axis)
+        stiffness = self._number(stiffness, "stiffness", positive=True)
+        initial = self._number(initial, "initial")
+        label = self._label(name) or f"actuator {axis}"
         q = self._new_var("actuated", label, is_prismatic(a), initial)
         th = self._new_var("spring", f"{label} spring", is_prismatic(a))
         self._op(a, {q: 1.0, th: 1.0})
         self._springs.append(SpringBlock(label, "actuator", (self._theta_of(th),),
-                                         np.array([[float(stiffness)]]), len(self._elements)))
+                                         np.array([[stiffness]]), len(self._elements)))
         return self._element("actuator", label, (q, th))
 
     def passive(self, axes, initial=None, name: str | None = None):
         """Passive joint(s): one elementary axis or a list (U = two rotations, S = three)."""
-        axes = [axes] if isinstance(axes, str) else list(axes)
+        axes = [axes] if isinstance(axes, str) else list(axes) if isinstance(axes, (list, tuple)) \
+            else [axes]
+        for ax in axes:
+            self._axis(ax, "axes")
+        self._label(name)
         initial = [0.0] * len(axes) if initial is None else list(np.atleast_1d(initial))
+        if len(initial) != len(axes):
+            raise self._error(f"initial needs one value per passive axis ({len(axes)}), got "
+                              f"{len(initial)}", "initial")
         made = []
         for ax, q0 in zip(axes, initial):
             a = AXES.index(ax)
@@ -260,6 +335,18 @@ class ChainBuilder:
 
     def spring(self, name: str, stiffness) -> "ChainBuilder":
         """6-dof virtual spring V_s = Tx Ty Tz Rx Ry Rz with a 6x6 SPD stiffness in its local frame."""
+        if not isinstance(name, str) or not name:
+            raise self._error(f"a spring name must be a non-empty string, got {short_repr(name)}",
+                              "name")
+        try:
+            K = np.array(stiffness, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise self._error(f"spring {name!r}: stiffness must be a 6x6 array of numbers, got "
+                              f"{short_repr(stiffness)}", "stiffness") from None
+        if K.shape != (6, 6) or not np.isfinite(K).all():
+            raise self._error(f"spring {name!r}: stiffness must be a 6x6 matrix of finite numbers, "
+                              f"got {'shape ' + str(K.shape) if K.shape != (6, 6) else 'NaN/inf'}",
+                              "stiffness")
         made = []
         for a, ax in enumerate(AXES):
             v = self._new_var("spring", f"{name}.{ax}", is_prismatic(a))
@@ -272,19 +359,35 @@ class ChainBuilder:
 
     def spring1(self, axis: str, stiffness: float, name: str | None = None) -> "ChainBuilder":
         """1-dof virtual spring along/about one local axis."""
-        a = AXES.index(axis)
-        label = name or f"spring1 {axis}"
+        a = self._axis(axis)
+        stiffness = self._number(stiffness, "stiffness", positive=True)
+        label = self._label(name) or f"spring1 {axis}"
         v = self._new_var("spring", label, is_prismatic(a))
         self._op(a, {v: 1.0})
         self._springs.append(SpringBlock(label, "spring1", (self._theta_of(v),),
-                                         np.array([[float(stiffness)]]), len(self._elements)))
+                                         np.array([[stiffness]]), len(self._elements)))
         return self._element("spring1", label, (v,))
 
     def coupled(self, ops, initial: float = 0.0, name: str = "passive", role: str = "passive"):
         """One passive variable driving several ops: ``ops`` is a list of (axis, coefficient) or
         constant 4x4 transforms, in order (used by the parallelogram, q3 = -q1)."""
-        v = self._new_var(role, name, all(is_prismatic(AXES.index(o[0])) for o in ops
-                                          if not isinstance(o, np.ndarray)), initial)
+        if role not in ("passive", "actuated"):
+            raise self._error(f"role must be 'passive' or 'actuated', got {short_repr(role)}",
+                              "role")
+        checked = []
+        for o in ops if isinstance(ops, (list, tuple)) else [None]:
+            if isinstance(o, np.ndarray):
+                checked.append(self._transform(o, "ops"))
+            elif isinstance(o, (list, tuple)) and len(o) == 2:
+                checked.append((AXES[self._axis(o[0], "ops axis")],
+                                self._number(o[1], "ops coefficient")))
+            else:
+                raise self._error("ops must be a list of (axis, coefficient) pairs and 4x4 "
+                                  f"transforms, got {short_repr(ops)}", "ops")
+        ops = checked
+        v = self._new_var(role, self._label(name) or "passive",
+                          all(is_prismatic(AXES.index(o[0])) for o in ops
+                              if not isinstance(o, np.ndarray)), initial)
         for o in ops:
             if isinstance(o, np.ndarray):
                 self._constants[-1] = self._constants[-1] @ o
@@ -310,8 +413,9 @@ class ChainBuilder:
         bar = np.array(bar_stiffness, dtype=float)
         if bar.shape != (6, 6):
             raise ModelError(f"parallelogram bar stiffness must be 6x6, got shape {bar.shape}", **where)
-        if np.abs(bar - bar.T).max() > 1e-9 * np.abs(bar).max() or np.linalg.eigvalsh(bar)[0] <= 0:
-            raise ModelError("parallelogram bar stiffness must be symmetric positive definite", **where)
+        if not _is_spd_scaled(bar):
+            raise ModelError("parallelogram bar stiffness must be symmetric positive definite "
+                             "(checked after scaling by its diagonal)", **where)
 
         def stiffness(q):
             return parallelogram_stiffness(axis, length, width, bar, q, free_stiffness)
@@ -335,7 +439,7 @@ class ChainBuilder:
         """Finish the chain; ``tool`` is an optional constant transform after the last element."""
         constants = [c.copy() for c in self._constants]
         if tool is not None:
-            constants[-1] = constants[-1] @ np.asarray(tool, dtype=float)
+            constants[-1] = constants[-1] @ self._transform(tool, "tool")
         n_ops, n_vars = len(self._axes), len(self._variables)
         P = np.zeros((n_ops, n_vars))
         for k, col in enumerate(self._columns):
@@ -375,41 +479,76 @@ class Robot:
     source: str | None = None
 
     def __post_init__(self):
+        if not isinstance(self.name, str):
+            raise InputError(f"a robot name must be a string, got {short_repr(self.name)}",
+                             argument="name")
+        if isinstance(self.chains, Chain) or not isinstance(self.chains, (list, tuple)):
+            raise InputError("chains must be a tuple of Chain (from ChainBuilder(...).build()), "
+                             f"got {short_repr(self.chains)}", argument="chains")
+        object.__setattr__(self, "chains", tuple(self.chains))
+        wrong = [i for i, c in enumerate(self.chains) if not isinstance(c, Chain)]
+        if wrong:
+            raise InputError(f"chains[{wrong[0]}] is not a Chain (build chains with "
+                             f"ChainBuilder(...).build()), got {short_repr(self.chains[wrong[0]])}",
+                             argument="chains")
         if not self.chains:
             raise ModelError("a robot needs at least one chain", file=self.source)
         names = [c.name for c in self.chains]
-        dup = {n for n in names if names.count(n) > 1}
+        seen, dup = set(), set()
+        for n in names:  # linear in the number of chains
+            (dup if n in seen else seen).add(n)
         if dup:
             raise ModelError(f"chain names must be unique; repeated: {', '.join(sorted(dup))}",
                              file=self.source)
 
-    @property
+    @functools.cached_property
     def length_scale(self) -> float:
         """A characteristic length of the robot (file length unit), used to weigh rotations against
-        translations in rank decisions and solver tolerances: the largest chain size, at least 1."""
+        translations in rank decisions and solver tolerances: the largest chain size, at least 1.
+        Computed once (the chains are immutable): it is read per chain in loops over chains."""
         return max([1.0] + [c.length_scale() for c in self.chains])
 
     def chain(self, name: str) -> Chain:
+        """The chain called ``name``; an InputError (also a ValueError) listing the chains if none
+        is."""
         for c in self.chains:
             if c.name == name:
                 return c
-        raise KeyError(f"no chain named {name!r}; chains: {', '.join(c.name for c in self.chains)}")
+        listed = ", ".join(repr(c.name) for c in self.chains[:12])
+        more = f", ... ({len(self.chains)} chains)" if len(self.chains) > 12 else ""
+        raise InputError(f"no chain named {short_repr(name)}; the robot's chains are "
+                         f"{listed}{more}", argument="name")
 
     # -- pipeline conveniences --------------------------------------------------------------------
     def posture(self, position, rotation=None, **options):
         """Inverse kinematics: see :func:`pkmstiff.posture.solve_posture`."""
         from .posture import solve_posture
 
-        return solve_posture(self, position, rotation, **options)
+        return solve_posture(self, position, rotation, **_options(solve_posture, options))
 
     def stiffness(self, posture, **options):
         """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
         from .stiffness import manipulator_stiffness
 
-        return manipulator_stiffness(self, posture, **options)
+        return manipulator_stiffness(self, posture, **_options(manipulator_stiffness, options))
 
     def loaded(self, posture, *, displacement=None, wrench=None, **options):
         """Loaded equilibrium and loaded stiffness: see :func:`pkmstiff.loaded.solve_loaded`."""
         from .loaded import solve_loaded
 
-        return solve_loaded(self, posture, displacement=displacement, wrench=wrench, **options)
+        return solve_loaded(self, posture, displacement=displacement, wrench=wrench,
+                            **_options(solve_loaded, options))
+
+
+def _options(function, options) -> dict:
+    """``options`` if each is a keyword-only option of ``function``, else an InputError naming the
+    unknown one and listing the options (rather than Python's TypeError)."""
+    import inspect
+
+    allowed = [p.name for p in inspect.signature(function).parameters.values()
+               if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    unknown = [k for k in options if k not in allowed]
+    if unknown:
+        raise InputError(f"{function.__name__}() has no option {unknown[0]!r}; its options are "
+                         f"{', '.join(allowed)}", argument=unknown[0])
+    return options

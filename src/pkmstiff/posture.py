@@ -7,16 +7,25 @@ against translations with the robot's length scale, so tolerances are in length 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import _kernels
-from .errors import UnreachablePoseError
+from ._checks import choice, positive_float, positive_int, short_repr
+from .errors import InputError, UnreachablePoseError
 from .kinematics import forward, pose_error
-from .transforms import matrix_from_rotvec
+from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
-__all__ = ["Posture", "solve_posture", "chain_ik"]
+__all__ = ["Posture", "solve_posture", "chain_ik", "MAX_ITER", "ROTATION_FORMS"]
+
+#: the largest ``max_iter`` accepted: the solver converges in tens of iterations where it converges
+#: at all (the default is 100; a hopeless pose stops once its damping passes 1e12), so a larger
+#: limit only turns a mistyped value into a long run
+MAX_ITER = 10_000
+#: how an array given as ``rotation`` is read (a scipy ``Rotation`` needs no form)
+ROTATION_FORMS = ("auto", "rotvec", "matrix")
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,11 +42,13 @@ class Posture:
     variables : tuple of ndarray, one (N, n_vars) per chain
         All chain variables (springs at zero).
     residual : ndarray (N, n_chains)
-        Final IK residual, ``|(dp, L * dphi)|`` in length units (L = robot length scale).
+        Final IK residual, ``|(dp, L * dphi)|`` in length units (L = robot length scale); inf for
+        a pose that was not finite (marked, not solved).
     iterations : ndarray (n_chains,) of int
         Iterations the solver used per chain (the maximum over the batch).
     reachable : ndarray (N,) of bool
-        False where some chain found no exact solution (only with ``on_unreachable="mark"``).
+        False where some chain found no exact solution or the pose was not finite (only with
+        ``on_unreachable="mark"``).
     batch_shape : tuple
         Shape of the batch as given by the caller; () for a single pose.
     """
@@ -55,15 +66,21 @@ class Posture:
         return len(self.position)
 
     def _chain_index(self, chain) -> int:
-        if isinstance(chain, int):
-            return chain
-        return [c.name for c in self.robot.chains].index(chain)
+        names = [c.name for c in self.robot.chains]
+        if isinstance(chain, (int, np.integer)) and not isinstance(chain, (bool, np.bool_)):
+            if -len(names) <= chain < len(names):
+                return int(chain) % len(names)
+            raise InputError(f"chain index {int(chain)} is out of range for a robot with "
+                             f"{len(names)} chains", argument="chain")
+        if isinstance(chain, str) and chain in names:
+            return names.index(chain)
+        raise InputError(f"no chain named {short_repr(chain)}; the robot's chains are "
+                         f"{_names(names)}", argument="chain")
 
     def select(self, which) -> "Posture":
         """The postures picked by ``which`` (a boolean mask or indices over the flat batch), as a
         flat batch, e.g. ``posture.select(posture.reachable)`` before computing stiffness."""
-        idx = np.arange(len(self))[np.asarray(which).reshape(-1) if np.asarray(which).dtype == bool
-                                   else np.asarray(which, dtype=int).reshape(-1)]
+        idx = _selection(which, len(self))
         return Posture(self.robot, self.position[idx], self.rotation[idx],
                        tuple(v[idx] for v in self.variables), self.residual[idx], self.iterations,
                        self.reachable[idx], (len(idx),))
@@ -112,8 +129,9 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     from .kinematics import jacobian_t, rotvec_t
 
     N = len(position)
-    L = float(length_scale)
-    tol = 1e-10 * L if tol is None else float(tol)
+    L = positive_float(length_scale, "length_scale")
+    tol = _ik_tolerance(tol, L)
+    max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
     rows, cols = _weights(chain, L)
     unknown = chain.ik_unknowns
     n_u = len(unknown)
@@ -175,80 +193,375 @@ def _wrap_angles(chain, x):
     return x
 
 
-def _batch(position, rotation):
-    position = np.asarray(position, dtype=float)
+def _names(names, limit=12) -> str:
+    """Chain names for a message: ``'x', 'y', 'z'`` (the first ``limit`` and a count)."""
+    names = list(names)
+    text = ", ".join(short_repr(n, 40) for n in names[:limit])
+    return text + (f", ... ({len(names)} chains)" if len(names) > limit else "")
+
+
+def _selection(which, n) -> np.ndarray:
+    """Flat indices (k,) picked by a boolean mask of length n or by integer indices in [-n, n)."""
+    try:
+        w = np.asarray(which)
+    except Exception:  # noqa: BLE001 - ragged or odd input: say what is accepted
+        w = np.asarray(None)
+    if w.dtype == bool:
+        w = w.reshape(-1)
+        if len(w) != n:
+            raise InputError(f"a boolean selection must have one entry per posture ({n}), got "
+                             f"{len(w)}", argument="which")
+        return np.flatnonzero(w)
+    if w.dtype.kind not in "iu" and not (w.size == 0 and w.dtype.kind == "f"):
+        raise InputError("which must be a boolean mask or integer indices over the flat batch, "
+                         f"got {short_repr(which)}", argument="which")
+    w = w.astype(int).reshape(-1)
+    out = (w < -n) | (w >= n)
+    if out.any():
+        raise InputError(f"posture index {int(w[out][0])} is out of range for a batch of {n}",
+                         argument="which", rows=np.flatnonzero(out))
+    return np.arange(n)[w]
+
+
+def _real_array(value, name) -> np.ndarray:
+    """``value`` as a float array; strings, bools, complex numbers and ragged lists are refused
+    (not coerced), a number too large for a float is an error naming ``name``."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        a = None
+    if a is not None and a.dtype.kind == "O":
+        import numbers
+
+        if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in a.flat):
+            try:
+                a = a.astype(float)
+            except OverflowError:
+                raise InputError(f"{name} has a number too large for a float",
+                                 argument=name) from None
+    if a is None or a.dtype.kind not in "iuf":
+        what = "complex numbers" if a is not None and a.dtype.kind == "c" else short_repr(value)
+        raise InputError(f"{name} must be an array of real numbers, got {what}", argument=name)
+    return a.astype(float, copy=False)
+
+
+def _broadcasts(a, b) -> bool:
+    try:
+        np.broadcast_shapes(a, b)
+    except ValueError:
+        return False
+    return True
+
+
+def _rotation_defect(R):
+    """Per matrix of R (..., 3, 3): largest entry of |R^T R - I| and the determinant (NaN where R
+    is not finite)."""
+    finite = np.isfinite(R).all(axis=(-2, -1))
+    Rf = np.where(finite[..., None, None], R, np.eye(3))
+    defect = np.abs(np.swapaxes(Rf, -1, -2) @ Rf - np.eye(3)).max(axis=(-2, -1), initial=0.0)
+    det = np.linalg.det(Rf) if Rf.size else np.zeros(Rf.shape[:-2])
+    return np.where(finite, defect, np.nan), np.where(finite, det, np.nan)
+
+
+def _matrix_limit(tol_rot) -> float:
+    """The largest deviation from orthonormality, max |R^T R - I|, accepted in a rotation matrix.
+
+    A rotation matrix computed in float64 (products of a few elementary rotations) is orthonormal
+    to a few machine epsilons per product; 64 eps leaves room for ~20 products. Beyond the IK's own
+    rotation resolution ``tol / L`` (rad; 1e-10 by default) the orientation asked for is not
+    defined to the precision the IK solves to (the nearest rotation is about half the deviation
+    away), so a larger deviation is a wrong matrix, not round-off."""
+    return max(float(tol_rot), 64 * np.finfo(float).eps)
+
+
+def _check_matrices(R, limit, *, hint=""):
+    """Raise InputError at the first finite matrix of R (..., 3, 3) that is not a rotation."""
+    defect, det = _rotation_defect(R)
+    bad = (defect > limit) | (det <= 0)
+    if bad.any():
+        flat = np.flatnonzero(bad.reshape(-1))
+        i = int(flat[0])
+        where = (f" at batch index {tuple(map(int, np.unravel_index(i, bad.shape)))}"
+                 if bad.ndim else "")
+        d, dt = float(defect.reshape(-1)[i]), float(det.reshape(-1)[i])
+        what = (f"has determinant {dt:.3g} (a reflection, not a rotation)" if dt <= 0 else
+                f"is not orthonormal: max |R^T R - I| = {d:.3g}, more than {limit:.3g}")
+        raise InputError(
+            f"rotation matrix{where} {what}; pass orthonormal matrices with determinant +1 "
+            f"(scipy's Rotation.from_matrix(R) takes the nearest rotation of a rough one){hint}",
+            argument="rotation", rows=flat)
+
+
+def _rotation_vectors(rotation, position_shape, rotation_form, tol_rot):
+    """The rotation argument as rotation vectors (..., 3), NaN where it is not finite.
+
+    Accepted: None (zero), a scipy ``Rotation`` (single or stacked), rotation vectors (..., 3) and
+    rotation matrices (..., 3, 3). ``rotation_form`` ("auto", "rotvec", "matrix") says how an
+    array is read; "auto" reads an array ending in (3, 3) as matrices when its leading shape is the
+    positions' batch shape (a single 3x3 matrix for a single position), otherwise as rotation
+    vectors, unless both readings are possible, which is an error saying how to choose."""
+    from scipy.spatial.transform import Rotation
+
+    choice(rotation_form, "rotation_form", ROTATION_FORMS)
+    if rotation is None:
+        return np.zeros(3)
+    if isinstance(rotation, Rotation):
+        if rotation_form != "auto":
+            raise InputError(f"rotation_form={rotation_form!r} applies to arrays; a scipy "
+                             "Rotation needs none (leave rotation_form='auto')",
+                             argument="rotation_form")
+        return rotation.as_rotvec()
+    a = _real_array(rotation, "rotation")
+    batch = tuple(position_shape[:-1])
+    is_3x3 = a.ndim >= 2 and a.shape[-2:] == (3, 3)
+    limit = _matrix_limit(tol_rot)
+    how = ("; say how to read it with rotation_form='matrix' or rotation_form='rotvec', or pass a "
+           "scipy Rotation (Rotation.from_matrix(R) or Rotation.from_rotvec(r))")
+    if rotation_form == "rotvec" or (rotation_form == "auto" and not is_3x3):
+        if a.shape[-1:] != (3,):
+            raise InputError("rotation must be rotation vectors of shape (..., 3), rotation "
+                             f"matrices of shape (..., 3, 3) or a scipy Rotation, got shape "
+                             f"{a.shape}", argument="rotation")
+        return a
+    if not is_3x3:
+        raise InputError(f"rotation_form='matrix' needs rotation of shape (..., 3, 3), got shape "
+                         f"{a.shape}", argument="rotation")
+    lead_m, lead_v = a.shape[:-2], a.shape[:-1]
+    if rotation_form == "auto" and lead_m != batch:
+        m_ok = _broadcasts(lead_m, batch)
+        if m_ok:
+            defect, det = _rotation_defect(a)
+            m_ok = bool(np.all((defect <= limit) & (det > 0)))
+        v_ok = _broadcasts(lead_v, batch)
+        if m_ok and v_ok:
+            raise InputError(
+                f"rotation of shape {a.shape} with positions of shape {tuple(position_shape)} is "
+                f"ambiguous: it reads as rotation matrices (batch shape {lead_m}) and as rotation "
+                f"vectors (batch shape {lead_v}){how}", argument="rotation")
+        if v_ok:
+            return a
+        if not _broadcasts(lead_m, batch):
+            raise InputError(f"rotation of shape {a.shape} does not broadcast against positions "
+                             f"of shape {tuple(position_shape)}, as rotation vectors or as "
+                             f"rotation matrices", argument="rotation")
+    _check_matrices(a, limit, hint="" if rotation_form == "matrix" else
+                    "; if these are rotation vectors, say rotation_form='rotvec'")
+    out = np.full(a.shape[:-1], np.nan)
+    finite = np.isfinite(a).all(axis=(-2, -1))
+    if finite.any():
+        out[finite] = rotvec_from_matrix(a[finite])
+    return out
+
+
+def _batch(position, rotation, rotation_form="auto", tol_rot=0.0):
+    """Flat positions and rotation vectors (N, 3) (non-finite rows kept), the batch shape and the
+    flat rows that are not finite."""
+    position = _real_array(position, "position")
     if position.shape[-1:] != (3,):
-        raise ValueError(f"expected position of shape (..., 3), got {position.shape}")
-    rotation = np.zeros_like(position) if rotation is None else np.asarray(rotation, dtype=float)
-    if rotation.shape[-1:] != (3,):
-        raise ValueError(f"expected rotation (rotation vector) of shape (..., 3), got {rotation.shape}")
-    shape = np.broadcast_shapes(position.shape, rotation.shape)
+        raise InputError(f"position must have shape (..., 3), got {position.shape}",
+                         argument="position")
+    rotation = _rotation_vectors(rotation, position.shape, rotation_form, tol_rot)
+    try:
+        shape = np.broadcast_shapes(position.shape, rotation.shape)
+    except ValueError:
+        raise InputError(f"rotation of shape {rotation.shape} (as rotation vectors) does not "
+                         f"broadcast against positions of shape {position.shape}",
+                         argument="rotation") from None
     batch_shape = shape[:-1]
     flat_p = np.broadcast_to(position, shape).reshape(-1, 3).copy()
     flat_r = np.broadcast_to(rotation, shape).reshape(-1, 3).copy()
-    if not (np.isfinite(flat_p).all() and np.isfinite(flat_r).all()):
-        raise ValueError("position and rotation must be finite numbers")
-    return flat_p, flat_r, batch_shape
+    bad = np.flatnonzero(~(np.isfinite(flat_p).all(axis=1) & np.isfinite(flat_r).all(axis=1)))
+    return flat_p, flat_r, batch_shape, bad
+
+
+def _ik_tolerance(tol, L) -> float:
+    """The IK residual tolerance (length units): default 1e-10 L; at least eps L, because the
+    residual is a difference of coordinates of size ~L, each rounded to about eps L."""
+    if tol is None:
+        return 1e-10 * L
+    tol = positive_float(tol, "tol")
+    floor = np.finfo(float).eps * L
+    if tol < floor:
+        raise InputError(f"tol must be at least {floor:.3g} (machine epsilon times the robot's "
+                         f"length scale {L:.4g}, the round-off of a pose error), got {tol:.3g}",
+                         argument="tol")
+    return tol
+
+
+def _initial_values(robot, initial, N, batch_shape):
+    """{chain name: (n_vars,) or (N, n_vars)} from the ``initial`` argument, checked."""
+    if initial is None:
+        return {}
+    if not isinstance(initial, Mapping):
+        raise InputError("initial must be a dict {chain name: starting values}, got "
+                         f"{short_repr(initial)}", argument="initial")
+    names = [c.name for c in robot.chains]
+    unknown = [k for k in initial if k not in names]
+    if unknown:
+        raise InputError(f"initial names no chain of this robot: {_names(unknown, 5)}; the "
+                         f"robot's chains are {_names(names)}", argument="initial")
+    out = {}
+    for chain in robot.chains:
+        value = initial.get(chain.name)
+        if value is None:
+            continue
+        name = f"initial[{chain.name!r}]"
+        v = _real_array(value, name)
+        n = chain.n_vars
+        if v.shape[-1:] != (n,) or v.shape[:-1] not in ((), (N,), tuple(batch_shape)):
+            raise InputError(f"{name} must have shape ({n},) (all the chain's variables) or one "
+                             f"row per pose, ({N}, {n}), got {v.shape}", argument="initial")
+        v = v.reshape(-1, n) if v.ndim > 1 else v
+        bad = np.flatnonzero(~np.isfinite(v.reshape(-1, n)).all(axis=1))
+        if bad.size:
+            raise InputError(f"{name} must be finite numbers; NaN or inf found"
+                             + (f" (row {int(bad[0])})" if v.ndim > 1 else ""),
+                             argument="initial", rows=bad)
+        out[chain.name] = v
+    return out
+
+
+def require_posture(robot, posture, name: str = "posture") -> None:
+    """Raise InputError unless ``posture`` is a :class:`Posture` solved for ``robot`` (the same
+    object, or a robot with the same chains and geometry, e.g. one differing in stiffness only)."""
+    from .model import Robot
+
+    if not isinstance(robot, Robot):
+        raise InputError(f"robot must be a pkmstiff Robot (pkmstiff.load or Robot(...)), got "
+                         f"{short_repr(robot)}", argument="robot")
+    if not isinstance(posture, Posture):
+        raise InputError(f"{name} must be a Posture from robot.posture(position, rotation), got "
+                         f"{short_repr(posture)}", argument=name)
+    if posture.robot is not robot and not _same_geometry(posture.robot, robot):
+        other = getattr(posture.robot, "name", None)
+        raise InputError(f"{name} was solved for another robot ({short_repr(other)}, not "
+                         f"{short_repr(robot.name)}): its chains or geometry differ; solve it "
+                         f"with this robot's posture()", argument=name)
+    N = len(posture.position)
+    if len(posture.variables) != len(robot.chains) or np.shape(posture.reachable) != (N,):
+        raise InputError(f"{name} does not match the robot: {len(posture.variables)} chains' "
+                         f"variables for {len(robot.chains)} chains; build postures with "
+                         "robot.posture()", argument=name)
+    for chain, x in zip(robot.chains, posture.variables):
+        if np.shape(x) != (N, chain.n_vars):
+            raise InputError(f"{name}: chain {chain.name!r} variables have shape {np.shape(x)}, "
+                             f"expected ({N}, {chain.n_vars}); build postures with "
+                             "robot.posture()", argument=name)
+
+
+def _same_geometry(a, b) -> bool:
+    """True if robots a and b have the same chains (names, variables, ops, constant transforms)."""
+    chains_a, chains_b = getattr(a, "chains", None), getattr(b, "chains", None)
+    if chains_a is None or len(chains_a) != len(chains_b):
+        return False
+    for ca, cb in zip(chains_a, chains_b):
+        if (ca.name != cb.name or ca.n_vars != cb.n_vars
+                or not np.array_equal(ca.op_axes, cb.op_axes)
+                or not np.array_equal(ca.incidence, cb.incidence)
+                or not np.array_equal(ca.constants, cb.constants)
+                or [v.role for v in ca.variables] != [v.role for v in cb.variables]):
+            return False
+    return True
 
 
 def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max_iter=100,
-                  on_unreachable="raise"):
+                  on_unreachable="raise", rotation_form="auto"):
     """Inverse kinematics of every chain for one platform pose or a batch of them.
 
     Parameters
     ----------
     robot : Robot
     position : array_like (..., 3)
-        Tool point in the world frame (length unit of the robot file).
-    rotation : array_like (..., 3), optional
-        Platform orientation as a rotation vector (rad), world frame; default zero.
+        Tool point in the world frame (length unit of the robot file). A batch may be empty.
+    rotation : optional
+        Platform orientation, world frame; default none (identity). Rotation vectors (..., 3)
+        (rad, ``R = exp([r]x)``), rotation matrices (..., 3, 3) (orthonormal, determinant +1) or a
+        scipy ``Rotation`` (single or stacked); broadcast against the positions.
     initial : dict {chain name: (n_vars,) or (N, n_vars)}, optional
         Starting values replacing the elements' ``initial`` values (e.g. a neighbouring posture).
+        A name that is no chain of the robot is an error.
     tol : float, optional
-        Residual tolerance in length units (default 1e-10 times the robot length scale).
-    max_iter : int
+        Residual tolerance in length units (default 1e-10 times the robot length scale L); at
+        least machine epsilon times L.
+    max_iter : int, 1 to :data:`MAX_ITER`
     on_unreachable : ``"raise"`` (default) or ``"mark"``
-        ``"raise"``: an :class:`UnreachablePoseError` naming the chain, the pose and the residual.
-        ``"mark"``: return the posture with ``reachable`` False there (variables are the last iterate,
-        finite but meaningless).
+        ``"raise"``: an :class:`UnreachablePoseError` naming the chain, the pose and the residual;
+        an :class:`InputError` naming the row for a pose that is not finite.
+        ``"mark"``: return the posture with ``reachable`` False there (variables are the last
+        iterate, finite but meaningless). A pose with NaN or inf is marked too (variables the
+        chains' starting values, residual inf); the other poses are solved as if alone.
+    rotation_form : ``"auto"`` (default), ``"rotvec"`` or ``"matrix"``
+        How an array ``rotation`` is read. ``"auto"``: an array ending in (3, 3) is rotation
+        matrices when its leading shape is the positions' batch shape (one 3x3 matrix for a single
+        position), otherwise rotation vectors, and an error when it could be either (say which).
 
     Returns
     -------
     Posture
+        ``position`` and ``rotation`` (rotation vectors) hold the poses as requested.
+
+    Raises
+    ------
+    InputError
+        A bad argument (shape, type, range, unknown chain in ``initial``), naming it.
     """
-    if on_unreachable not in ("raise", "mark"):
-        raise ValueError(f"on_unreachable must be 'raise' or 'mark', got {on_unreachable!r}")
-    p, r, batch_shape = _batch(position, rotation)
-    Rm = matrix_from_rotvec(r)
+    from .model import Robot
+
+    if not isinstance(robot, Robot):
+        raise InputError(f"robot must be a pkmstiff Robot (pkmstiff.load or Robot(...)), got "
+                         f"{short_repr(robot)}", argument="robot")
+    choice(on_unreachable, "on_unreachable", ("raise", "mark"))
     L = robot.length_scale
-    tol_ = 1e-10 * L if tol is None else float(tol)
+    tol_ = _ik_tolerance(tol, L)
+    max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
+    p, r, batch_shape, nonfinite = _batch(position, rotation, rotation_form, tol_ / L)
+    N = len(p)
+    starts = _initial_values(robot, initial, N, batch_shape)
+    if nonfinite.size and on_unreachable == "raise":
+        i = int(nonfinite[0])
+        where = (f" (index {tuple(map(int, np.unravel_index(i, batch_shape)))} of the batch of "
+                 f"shape {tuple(batch_shape)})" if len(batch_shape) > 1 else "")
+        raise InputError(
+            f"pose row {i}{where} is not finite: position {_fmt(p[i])}, rotation {_fmt(r[i])}; "
+            f"{nonfinite.size} of {N} poses have NaN or inf. Positions and rotations must be "
+            "finite numbers (on_unreachable='mark' marks such poses unreachable and solves the "
+            "others)", argument="position", rows=nonfinite)
+    # the poses solved: all, or the finite ones (each pose's IK is independent of the others)
+    rows = np.setdiff1d(np.arange(N), nonfinite) if nonfinite.size else slice(None)
+    ps, rs = p[rows], r[rows]
+    Rm = matrix_from_rotvec(rs)
     variables, residuals, iterations = [], [], []
     for chain in robot.chains:
-        start = None if initial is None else initial.get(chain.name)
-        if start is not None:
-            start = np.asarray(start, dtype=float)
-            if start.ndim == 2:
-                start = start.reshape(-1, chain.n_vars)
-        x, res, it = chain_ik(chain, p, Rm, length_scale=L, initial=start, tol=tol_,
+        start = starts.get(chain.name)
+        if start is not None and start.ndim == 2:
+            start = start[rows]
+        x, res, it = chain_ik(chain, ps, Rm, length_scale=L, initial=start, tol=tol_,
                               max_iter=max_iter)
         bad = ~(res <= tol_)
         if bad.any() and on_unreachable == "raise":
             i = int(np.nonzero(bad)[0][0])
-            where = f" (posture index {i} of {len(p)})" if len(p) > 1 else ""
+            where = f" (posture index {i} of {len(ps)})" if len(ps) > 1 else ""
             raise UnreachablePoseError(
-                f"chain {chain.name!r} cannot reach the pose position {_fmt(p[i])}, rotation "
-                f"{_fmt(r[i])}{where}: IK residual {res[i]:.4g} (length units, rotations weighed by "
-                f"{L:.4g}) after {it} iterations, tolerance {tol_:.3g}; "
-                f"{int(bad.sum())} of {len(p)} poses unreachable by this chain",
+                f"chain {chain.name!r} cannot reach the pose position {_fmt(ps[i])}, rotation "
+                f"{_fmt(rs[i])}{where}: IK residual {res[i]:.4g} (length units, rotations weighed "
+                f"by {L:.4g}) after {it} iterations, tolerance {tol_:.3g}; "
+                f"{int(bad.sum())} of {len(ps)} poses unreachable by this chain",
                 iterations=it, residual=res[bad], indices=np.nonzero(bad)[0], chain=chain.name)
+        if nonfinite.size:  # the marked rows: the chain's starting values, no residual reached
+            full = np.empty((N, chain.n_vars))
+            given = starts.get(chain.name)                  # (n_vars,) or (N, n_vars)
+            full[:] = chain.initial if given is None else given
+            full[:, chain.theta] = 0.0
+            full[rows] = x
+            res_full = np.full(N, np.inf)
+            res_full[rows] = res
+            x, res = full, res_full
         variables.append(x)
         residuals.append(res)
         iterations.append(it)
     residual = np.stack(residuals, axis=1)
     return Posture(robot, p, r, tuple(variables), residual, np.array(iterations),
                    np.all(residual <= tol_, axis=1), tuple(batch_shape))
-
-
 def _fmt(v) -> str:
     return "(" + ", ".join(f"{float(t):.6g}" for t in v) + ")"
 
