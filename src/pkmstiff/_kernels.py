@@ -175,10 +175,17 @@ def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
     col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
     D = np.array([1.0, 1.0, 1.0, L, L, L])
     th = chain.theta
-    if spring_compliance_s is None:
-        Lc, li, lj = _spring_factor(chain, L)
-    else:
-        Lc, li, lj = _sparse_factor(np.linalg.cholesky(spring_compliance_s), col[th])
+    try:
+        with np.errstate(all="ignore"):
+            if spring_compliance_s is None:
+                Lc, li, lj = _spring_factor(chain, L)
+            else:
+                Lc, li, lj = _sparse_factor(np.linalg.cholesky(spring_compliance_s), col[th])
+    except np.linalg.LinAlgError:
+        # the scaled compliance overflows or is not positive definite to working precision: the
+        # robust path (no factor of the compliance) computes these postures or says what is wrong
+        out[:] = 0.0
+        return np.zeros(len(x), dtype=bool)
     x = np.ascontiguousarray(x, dtype=float)
     ok = np.empty(len(x), dtype=bool)
     nb().chain_stiffness(*pack(chain), th.astype(np.int64), chain.passive.astype(np.int64), col, D,
@@ -189,7 +196,7 @@ def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
 def sum_and_invert(Kc, start, length_scale, K, C):
     """Sum K (n, 6, 6) of chain stiffnesses Kc[:, start:start + n] (Kc (n_chain, N, 6, 6)) and its
     inverse C (n, 6, 6), unscaled, written into K and C; returns the Cholesky pivot ratio (n,) in
-    scaled coordinates."""
+    scaled coordinates, NaN where K or C is not finite (an overflow)."""
     L = float(length_scale)
     ratio = np.empty(len(K))
     nb().sum_and_invert(Kc, int(start), np.array([1.0, 1.0, 1.0, L, L, L]), K, C, ratio)

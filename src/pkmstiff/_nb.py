@@ -384,7 +384,8 @@ def chain_stiffness(axes, consts, moves, top, tvar, tcoef, theta, passive, col, 
 def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
     """K = sum of the chains' stiffness Kc[:, start:start + n] (n_chain, ., 6, 6) (unscaled), its
     Cholesky pivot ratio in scaled coordinates (twist scale D (6,)) and its inverse C, unscaled:
-    K_out, C_out (n, 6, 6), ratio_out (n,)."""
+    K_out, C_out (n, 6, 6), ratio_out (n,); the ratio is NaN where an entry of K or C is not
+    finite (a sum or an unscaling that overflows: the robust path must look at that posture)."""
     n_chain, N = Kc.shape[0], K_out.shape[0]
     Ks = np.empty((6, 6))
     Lk = np.empty((6, 6))
@@ -392,6 +393,7 @@ def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
     Y = np.empty(6)
     Di = 1.0 / D
     for n in range(N):
+        finite = True
         for i in range(6):
             for j in range(6):
                 acc = Kc[0, start + n, i, j]
@@ -399,11 +401,16 @@ def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
                     acc += Kc[c, start + n, i, j]
                 K_out[n, i, j] = acc
                 Ks[i, j] = acc * Di[i] * Di[j]
+                finite &= np.isfinite(acc)
         ratio_out[n] = _cholesky(Ks, Lk, 0.0)
         _spd_inverse(Lk, Ci, Y)
         for i in range(6):
             for j in range(6):
-                C_out[n, i, j] = Ci[i, j] * Di[i] * Di[j]
+                c_ij = Ci[i, j] * Di[i] * Di[j]
+                C_out[n, i, j] = c_ij
+                finite &= np.isfinite(c_ij)
+        if not finite:
+            ratio_out[n] = np.nan
 
 
 # -- loaded mode (eq. 11-21) -----------------------------------------------------------------------

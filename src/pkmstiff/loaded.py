@@ -28,12 +28,14 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import _kernels
-from .errors import ConvergenceError, SingularStiffnessError
+from ._checks import choice, finite_array, positive_float, positive_int
+from .errors import ConvergenceError, InputError, NumericalError, SingularStiffnessError
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
@@ -46,6 +48,8 @@ __all__ = [
     "chain_loaded_stiffness",
     "chain_internal_stability",
     "solve_loaded",
+    "MAX_STEPS",
+    "MAX_ITER",
 ]
 
 METHODS = ("newton", "fixed-point")
@@ -197,7 +201,11 @@ class _Scaled:
         cf = self.col[self.free]
         self.K_free_s = K * np.outer(cf, cf)
         diag = np.diagonal(self.K_free_s, axis1=1, axis2=2)
-        self.k_ref = np.max(diag, axis=1, initial=1.0)
+        # the force scale of the static tolerance: the stiffest spring (scaled), with no absolute
+        # floor, so that scaling every spring by s scales the tolerance by s (a floor of 1 made
+        # the statics of springs of 1e-30 "converge" at any wrench)
+        k_ref = np.max(diag, axis=1, initial=0.0)
+        self.k_ref = np.where(k_ref > 0, k_ref, 1.0)
         self._ct = self.col[chain.theta]
 
     @property
@@ -241,20 +249,41 @@ def _mv(M, v):
 
 def _solve(M, rhs):
     """Batched solve of (N, k, k) systems, falling back to least squares for the (numerically)
-    singular ones, matrix by matrix (so that a singular posture does not change the others)."""
+    singular ones, matrix by matrix (so that a singular posture does not change the others).
+    A system with a NaN or inf entry (an iterate that overflowed), or one whose least-squares SVD
+    does not converge, gets a NaN solution: the callers treat non-finite values as a failed
+    posture (not converged), never as a result."""
     vector = rhs.ndim == M.ndim - 1
     b = rhs[..., None] if vector else rhs
-    try:
-        z = np.linalg.solve(M, b)
-    except np.linalg.LinAlgError:
-        z = np.empty(np.broadcast_shapes(M.shape[:-2], b.shape[:-2]) + b.shape[-2:])
-        M, b = np.broadcast_to(M, z.shape[:-2] + M.shape[-2:]), np.broadcast_to(b, z.shape)
-        for i in np.ndindex(z.shape[:-2]):
-            try:
-                z[i] = np.linalg.solve(M[i], b[i])
-            except np.linalg.LinAlgError:
-                z[i] = np.linalg.pinv(M[i]) @ b[i]
+    with np.errstate(all="ignore"):
+        try:
+            z = np.linalg.solve(M, b)
+        except np.linalg.LinAlgError:
+            z = np.empty(np.broadcast_shapes(M.shape[:-2], b.shape[:-2]) + b.shape[-2:])
+            M, b = np.broadcast_to(M, z.shape[:-2] + M.shape[-2:]), np.broadcast_to(b, z.shape)
+            for i in np.ndindex(z.shape[:-2]):
+                try:
+                    z[i] = np.linalg.solve(M[i], b[i])
+                except np.linalg.LinAlgError:
+                    z[i] = np.nan
+                    if np.isfinite(M[i]).all() and np.isfinite(b[i]).all():
+                        try:
+                            z[i] = np.linalg.pinv(M[i]) @ b[i]
+                        except np.linalg.LinAlgError:  # SVD did not converge: extreme entries
+                            pass
     return z[..., 0] if vector else z
+
+
+def _fmt6(w) -> str:
+    return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(w)) + ")"
+
+
+def _power_of_two(v) -> np.ndarray:
+    """The power of two at or below each positive finite v (1 elsewhere): an exact scale."""
+    v = np.asarray(v, dtype=float)
+    ok = np.isfinite(v) & (v > 0)
+    _, e = np.frexp(np.where(ok, v, 1.0))
+    return np.where(ok, np.ldexp(1.0, e - 1), 1.0)
 
 
 def _newton_step(chain, sc, x, W, e, r, frames, J):
@@ -265,14 +294,20 @@ def _newton_step(chain, sc, x, W, e, r, frames, J):
     cf = sc.col[sc.free]
     N, nf = len(x), sc.nf
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
+    # the statics rows and the wrench unknowns in units of the stiffest spring (an exact power of
+    # two): the LU of this KKT matrix pivots on the O(1) Jacobian entries, and a spring block of
+    # 1e-100 beside them would be lost to round-off (the motions along J's null space, which only
+    # the springs fix); so scaled, the solve does not depend on the springs' magnitude (the
+    # compiled kernel eliminates J's null space instead, which needs no such scaling)
+    k = _power_of_two(sc.k_ref)[:, None, None]
     M = np.zeros((N, nf + 6, nf + 6))
     M[:, :6, :nf] = Jfs
-    M[:, 6:, :nf] = H * np.outer(cf, cf) - sc.K_free_s
+    M[:, 6:, :nf] = (H * np.outer(cf, cf) - sc.K_free_s) / k
     M[:, 6:, nf:] = np.swapaxes(Jfs, 1, 2)
-    dz = _solve(M, np.concatenate([e, -r], axis=1))
+    dz = _solve(M, np.concatenate([e, -r / k[:, :, 0]], axis=1))
     x = x.copy()
     x[:, sc.free] += dz[:, :nf] * cf
-    return x, W + dz[:, nf:] * sc.D
+    return x, W + dz[:, nf:] * k[:, :, 0] * sc.D
 
 
 def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
@@ -323,9 +358,12 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     -------
     x : (N, n_vars), W : (N, 6), iterations : (N,), residual : (N,), converged : (N,) bool
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
+    choice(method, "method", METHODS)
+    tol = _relative_tolerance(tol)
+    max_iter = ((50 if method == "newton" else 500) if max_iter is None
+                else positive_int(max_iter, "max_iter", maximum=MAX_ITER))
+    min_iter = positive_int(min_iter, "min_iter", minimum=0, maximum=max_iter)
+    positive_float(length_scale, "length_scale")
     step = _newton_step if method == "newton" else _fixed_point_step
     x = np.array(x0, dtype=float)
     if spring_stiffness is None and chain.posture_dependent:
@@ -442,7 +480,8 @@ def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) ->
     """Loaded compliance (N, 6, 6) of a chain without passive joints:
     J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F."""
     if len(chain.passive):
-        raise ValueError(f"chain {chain.name!r} has passive joints: its stiffness is singular")
+        raise InputError(f"chain {chain.name!r} has passive joints: its stiffness is singular, "
+                         "so it has no compliance of its own", argument="chain")
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     _, _, J, Jops = jacobian_fast(chain, x)
     th, col, D = chain.theta, sc.col, sc.D
@@ -483,6 +522,49 @@ def _k_theta(chain, x, spring_stiffness):
     if spring_stiffness is not None:
         return spring_stiffness
     return chain.spring_matrices(x)[0] if chain.posture_dependent else None
+
+
+def _check_unloaded(robot, posture):
+    """Refuse (NumericalError) a model that float64 cannot resolve at the starting postures, by
+    the error checks of the unloaded stiffness (:func:`pkmstiff.stiffness.manipulator_stiffness`):
+    the loaded solves linearise the same chains (eq. 21 is eq. 9 plus the load Hessians), and on
+    such a model they return numbers without meaning (a prescribed displacement "solved", its
+    result marked unstable) or fail with a misleading message. Costs one unloaded evaluation, a few
+    per cent of a loaded one (benchmarks/README.md)."""
+    from .stiffness import manipulator_stiffness
+
+    try:
+        manipulator_stiffness(robot, posture, check=False)
+    except NumericalError as exc:
+        raise NumericalError(f"loaded mode: the unloaded stiffness at the starting posture cannot "
+                             f"be computed: {exc}", indices=exc.indices, chain=exc.chain) from None
+
+
+def _finite_totals(robot, chains):
+    """The sums K (N, 6, 6) and W (N, 6) of the chains' loaded stiffnesses and wrenches, after
+    checking that every chain's equilibrium (variables, wrench) and stiffness is finite: a value
+    that overflowed (extreme springs or lengths) is a NumericalError naming the chain and the
+    posture, never a NaN in the result (nor a LinAlgError of the eigensolver below)."""
+    from .stiffness import _not_finite, _numerical_error
+
+    L = robot.length_scale
+    for c in chains:
+        for what, a in (("equilibrium (joint and spring coordinates)", c.variables),
+                        ("wrench", c.wrench), ("loaded stiffness (eq. 21)", c.stiffness)):
+            bad = _not_finite(a)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise _numerical_error(
+                    c.chain, L, f"the {what} is not finite at the equilibrium reached (residual "
+                    f"{c.residual[i]:.3g} after {int(c.iterations[i])} iterations)", bad)
+    with np.errstate(over="ignore", invalid="ignore"):
+        K = sum(c.stiffness for c in chains)
+        W = sum(c.wrench for c in chains)
+    bad = _not_finite(K) | _not_finite(W)
+    if bad.any():
+        raise _numerical_error(None, L, "the loaded stiffness or wrench (the sum of the chains') "
+                               "overflows the float range", bad, chains=robot.chains)
+    return K, W
 
 
 def _stability(K, L):
@@ -542,8 +624,7 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
             lam_internal = chain_internal_stability(chain, x, W, L, Kt, terms=terms)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
-    K = sum(c.stiffness for c in chains)
-    W = sum(c.wrench for c in chains)
+    K, W = _finite_totals(robot, chains)
     stable, lam, direction = _stability(K, L)
     for lam_internal in internal:
         stable &= lam_internal > 0.0
@@ -564,13 +645,67 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
                         it.reshape(shape), res.reshape(shape), curve, shape, L, serial)
 
 
-def _flat6(value, N, name):
-    value = np.asarray(value, dtype=float)
-    if value.shape[-1:] != (6,):
-        raise ValueError(f"expected {name} of shape (6,) or (..., 6), got {value.shape}")
-    if not np.isfinite(value).all():
-        raise ValueError(f"{name} must be finite")
-    return np.broadcast_to(value.reshape(-1, 6) if value.ndim > 1 else value, (N, 6)).copy()
+#: the most load (or displacement) steps: 10,000 steps already resolve the force-deflection curve
+#: to 1e-4 of the load (and each step may halve its increment 12 more times), while each step is a
+#: full equilibrium solve of the batch and adds a curve entry of ~13 numbers per posture, so more
+#: would only turn a mistyped value into hours of work and gigabytes of curve
+MAX_STEPS = 10_000
+#: the largest ``max_iter``: Newton converges in a few iterations, the fixed-point scheme in tens
+#: to hundreds (default 500); beyond 10,000 a solve is not converging, only running
+MAX_ITER = 10_000
+
+
+def _relative_tolerance(tol) -> float:
+    """The loaded solves' relative tolerance: finite, at least machine epsilon (a relative error
+    below the round-off of float64 cannot be met) and at most 0.1 (a looser "equilibrium" is not
+    one)."""
+    tol = positive_float(tol, "tol")
+    eps = float(np.finfo(float).eps)
+    if not eps <= tol <= 0.1:
+        raise InputError(f"tol is a relative tolerance and must be between {eps:.3g} (machine "
+                         f"epsilon) and 0.1, got {tol:.3g}", argument="tol")
+    return tol
+
+
+def _flat6(value, N, name, batch_shape=None):
+    """A prescribed displacement or wrench as (N, 6): (6,), one row per flat posture (N, 6), or an
+    array broadcasting against the batch shape; every entry finite (the first bad row named)."""
+    try:
+        given = np.shape(value)
+    except ValueError:  # a ragged list
+        given = "a ragged list"
+    if given == "a ragged list" or given[-1:] != (6,):
+        raise InputError(f"{name} must have shape (6,) or (..., 6), got {given}", argument=name)
+    value = finite_array(value, name, last=(6,))
+    if value.ndim == 1 or value.shape[:-1] in ((N,), (1,)):
+        flat = value.reshape(-1, 6)
+    else:
+        shape = tuple(batch_shape) if batch_shape is not None else (N,)
+        try:
+            flat = np.broadcast_to(value, shape + (6,)).reshape(-1, 6)
+        except ValueError:
+            raise InputError(f"{name} of shape {value.shape} does not match the postures (batch "
+                             f"shape {shape}); give (6,), one row per posture ({N}, 6) or an "
+                             f"array broadcasting against {shape + (6,)}", argument=name) from None
+    return np.array(np.broadcast_to(flat, (N, 6)))
+
+
+def _empty_result(robot, posture, method, steps) -> "LoadedResult":
+    """The result for an empty batch: every array with the batch shape (a zero in it) in front;
+    for a prescribed wrench a curve of ``steps`` nominal points, each empty."""
+    shape = posture.batch_shape
+
+    def z(*tail, dtype=float):
+        return np.zeros(shape + tail, dtype=dtype)
+
+    chains = tuple(ChainEquilibrium(c, np.zeros((0, c.n_vars)), np.zeros((0, 6)),
+                                    np.zeros((0, 6, 6)), np.zeros(0, dtype=int), np.zeros(0))
+                   for c in robot.chains)
+    curve = None if steps is None else [LoadStep(k / steps, z(6), z(6), z(dtype=bool))
+                                        for k in range(1, steps + 1)]
+    return LoadedResult(z(6), z(6), z(6, 6), z(dtype=bool), z(), z(6), method, chains,
+                        z(dtype=int), z(), curve, shape, robot.length_scale,
+                        z(6, 6) if _is_serial(robot) else None)
 
 
 def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, method="newton",
@@ -584,15 +719,18 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     robot : Robot
     posture : Posture, the unloaded postures (actuators are locked at their coordinates).
     displacement : (6,) or (..., 6), optional
-        Platform displacement (dx, dy, dz, phi_x, phi_y, phi_z): new pose (p0 + dp, exp([phi]x) R0).
+        Platform displacement (dx, dy, dz, phi_x, phi_y, phi_z): new pose (p0 + dp, exp([phi]x) R0),
+        phi a rotation vector of any length; ``result.displacement`` is this value exactly.
     wrench : (6,) or (..., 6), optional
         External wrench (force at the tool point, moment; world frame) applied to the platform.
-    steps : int
+        Both broadcast against the posture's batch shape (or give one row per flat posture).
+    steps : int, 1 to :data:`MAX_STEPS`
         Load steps (continuation) for a prescribed wrench, or displacement steps for a prescribed
         displacement (each step warm-starts the next).
     method : "newton" (default) or "fixed-point" (the paper's eq. 14-15 scheme)
-    tol : relative tolerance of the equilibrium solves.
-    max_iter : iteration limit per solve.
+    tol : relative tolerance of the equilibrium solves, in [machine epsilon, 0.1].
+    max_iter : iteration limit per solve, 1 to :data:`MAX_ITER` (default 50 for Newton, 500 for
+        the fixed-point scheme).
     on_unstable : "raise" (default) or "mark"
         For a prescribed wrench: what to do when an equilibrium along the load path is unstable
         (K^F not positive definite): raise :class:`InstabilityError` at the first unstable step, or
@@ -603,38 +741,54 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     -------
     LoadedResult
     """
+    from .posture import require_posture
+
+    require_posture(robot, posture)
     if (displacement is None) == (wrench is None):
-        raise ValueError("give exactly one of displacement or wrench")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if on_unstable not in ("raise", "mark"):
-        raise ValueError(f"on_unstable must be 'raise' or 'mark', got {on_unstable!r}")
-    steps = int(steps)
-    if steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps}")
+        raise InputError("give exactly one of displacement or wrench", argument="displacement")
+    choice(method, "method", METHODS)
+    choice(on_unstable, "on_unstable", ("raise", "mark"))
+    steps = positive_int(steps, "steps", maximum=MAX_STEPS)
+    tol = _relative_tolerance(tol)
+    max_iter = None if max_iter is None else positive_int(max_iter, "max_iter",
+                                                          maximum=MAX_ITER)
     if not np.all(posture.reachable):
         raise SingularStiffnessError("some postures of the batch are unreachable; select the "
                                      "reachable ones first", indices=np.nonzero(~posture.reachable)[0])
     N = len(posture)
+    given = "displacement" if displacement is not None else "wrench"
+    load = _flat6(displacement if displacement is not None else wrench, N, given,
+                  posture.batch_shape)
+    if N == 0:
+        return _empty_result(robot, posture, method, steps if wrench is not None else None)
     p0 = posture.position
     R0 = matrix_from_rotvec(posture.rotation)
     states = [(x.copy(), np.zeros((N, 6))) for x in posture.variables]
     springs = _unloaded_springs(robot, posture)
+    _check_unloaded(robot, posture)
     if displacement is not None:
-        d = _flat6(displacement, N, "displacement")
+        d = load
         for k in range(1, steps + 1):
             s = k / steps
             p, R = p0 + s * d[:, :3], matrix_from_rotvec(s * d[:, 3:]) @ R0
             solved = _equilibria(robot, states, p, R, method, tol, max_iter, springs)
             _raise_unconverged(robot, solved, method, f"at displacement step {k} of {steps}")
             states = [(x, W) for x, W, *_ in solved]
-        return _package(robot, posture, solved, p, R, method, None, springs)
-    return _solve_wrench(robot, posture, _flat6(wrench, N, "wrench"), steps, method, tol, max_iter,
+        result = _package(robot, posture, solved, p, R, method, None, springs)
+        # the prescribed displacement as given: (p - p0, log(R R0^T)) would round the translation
+        # and wrap a rotation vector longer than pi (10 rad -> -2.566 rad about the same axis)
+        return dataclasses.replace(result, displacement=d.reshape(result.displacement.shape))
+    return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
                          on_unstable, states, p0, R0, springs)
 
 
 #: halvings of a load increment before the load stepping gives up (per posture)
 _MAX_HALVINGS = 12
+#: the largest relative wrench error (of the load's size) with which the platform Newton accepts
+#: an iterate once the pose can no longer be resolved (a very stiff structure under a small load):
+#: six significant digits of the load. The default tolerance (1e-10) is met well before that on
+#: ordinary structures; what stalls above it has no meaningful answer at this pose resolution.
+STALL_TOL = 1e-6
 
 
 def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,
@@ -680,7 +834,13 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
                     raise ConvergenceError(
                         f"load stepping stalled at load factor {done[i] / total:.6g} (posture "
                         f"index {i}): the platform equilibrium for the next increment did not "
-                        f"converge even with the increment reduced to {1 / total:.3g} of the load",
+                        f"converge even with the increment reduced to {1 / total:.3g} of the load"
+                        f"; the wrench reached is {_fmt6(sum(s[1][i] for s in solved))} for a "
+                        f"load of {_fmt6(wrench[i])} (if the structure is very stiff for this "
+                        "load, its deflection is below the resolution of the poses, about the "
+                        "unloaded posture's IK residual (posture.residual): the load cannot be "
+                        "resolved; for so small a load the unloaded compliance times the load "
+                        "is the answer)",
                         iterations=_MAX_HALVINGS, indices=stalled)
                 increment[bad] //= 2
             between = good[done[good] < goal]    # after a reduced increment: stable so far?
@@ -800,6 +960,20 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
         size = np.maximum(np.abs(target[active] / D).max(axis=1), np.abs(W / D).max(axis=1))
         done = err <= tol * size
         stalled = ~done & resolved[active] & ~(err < 0.5 * best_err[active])
+        # a stalled posture keeps its best iterate only if that is close to the load: a stiff
+        # structure under a small load, whose deflection is below the pose resolution (the IK
+        # residual of the unloaded posture times the stiffness is a force of the load's size),
+        # would otherwise "converge" at its start (a wrench of 0 for a load of 10 N): it fails
+        load = np.abs(target[active] / D).max(axis=1)  # not |W|: that may be the noise itself
+        hopeless = stalled & ~(np.minimum(err, best_err[active]) <= STALL_TOL * load)
+        if hopeless.any():
+            stalled &= ~hopeless
+            failed = active[hopeless]
+            for k in range(len(xs)):
+                xs[k][failed], Ws[k][failed] = best["x"][k][failed], best["W"][k][failed]
+            p[failed], R[failed] = best["p"][failed], best["R"][failed]
+            active, err, size, done, stalled, rs, W = (a[~hopeless] for a in (
+                active, err, size, done, stalled, rs, W))
         better = ~done & ~stalled & (err < best_err[active])
         if better.any():
             b = active[better]

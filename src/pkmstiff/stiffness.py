@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ChainRigidityError, SingularStiffnessError
+from .errors import ChainRigidityError, NumericalError, SingularStiffnessError
 from .kinematics import jacobian, jacobian_t
 from .transforms import AXES
 from ._kernels import use_numba
@@ -40,6 +40,28 @@ __all__ = [
 RANK_TOL = 1e-9
 #: eigenvalue tolerance of the summed constraint projectors (manipulator rank)
 MOBILITY_TOL = 1e-12
+#: relative round-off of a computed 6x6 stiffness in scaled coordinates (twists (v, L w)): the
+#: robust path's K has entry errors of a few EPS lambda_max per rounding stage (bordered LU solve,
+#: its two substitutions, the product with the basis, the symmetrisation, the sum over chains:
+#: c = 10 stages), and the 2-norm of an n x n error is at most n times its largest entry (n = 6);
+#: eigvalsh, which checks it, adds about n EPS lambda_max of its own. So a computed eigenvalue
+#: below -ROUNDOFF_TOL lambda_max cannot come from a positive semidefinite matrix plus round-off
+#: (the result is garbage: NumericalError), and eigenvalues within ROUNDOFF_TOL lambda_max of zero
+#: are zero to working accuracy (a singular stiffness). 1.3e-14; the shipped examples' chains,
+#: which are exactly semidefinite, come out at -4.4e-16 lambda_max at worst (2 EPS).
+EPS = float(np.finfo(float).eps)
+ROUNDOFF_TOL = 10 * 6 * EPS
+#: the largest estimated relative error (of a chain stiffness, relative to its largest entry in
+#: scaled coordinates) with which the robust path returns a result, else NumericalError: three
+#: significant digits by an a-priori bound (:func:`chain_stiffness`) that is pessimistic where
+#: springs are far apart (it bounds the error of the stiff directions by the conditioning, while
+#: the soft directions, which make the compliance, are usually accurate to round-off: a 6-dof
+#: spring 1e9 times stiffer in five directions than in the sixth, tests/test_loaded.py's bar,
+#: estimates 1.4e-5 and is right to 1e-9). The shipped examples estimate at most 2.4e-11; the
+#: 3-PUU variants this refuses estimate 3e2 to 1e228 (a leg beam 1e12 times longer, a platform
+#: offset 1e12 times longer, actuators 1e200 times softer, a foot section area of 1e-308), where
+#: the computed stiffness was wrong in its leading digits (1e-3 off for the leg) or indefinite.
+ACCURACY_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,12 +73,15 @@ class ChainStiffness:
     constraint : (N, 6, 6) projector onto the chain's constraint wrenches in scaled coordinates
         (the complement of range J_q), used for the manipulator rank; None where the fast path of
         :func:`manipulator_stiffness` computed the stiffness.
+    error : (N,) estimated relative error of ``stiffness`` (scaled coordinates, relative to its
+        largest entry) from :func:`chain_stiffness`; None where the fast path computed it.
     """
 
     name: str
     stiffness: np.ndarray
     passive_rank: np.ndarray
     constraint: np.ndarray
+    error: np.ndarray = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,6 +184,67 @@ def _null_directions(G_eig, G_vec, scale, tol):
     return _directions(G_vec[:, G_eig <= tol].T, scale)
 
 
+# -- numerical limits -------------------------------------------------------------------------------
+# Extreme but finite inputs (a spring of 1e-308, a length of 1e14) can leave float64's range (a
+# product overflows) or its resolution (springs or lengths more than ~1/EPS apart in scaled units,
+# so that round-off swamps the result). Such results are refused with a NumericalError naming the
+# chain and the posture, never returned as NaN or as a matrix no spring system can have.
+
+def _chain_numbers(chains, length_scale) -> str:
+    """The extreme numbers of a chain (or of a tuple of chains, naming the chain), for error
+    messages: the springs' smallest and largest scaled stiffness (force/length; rotations weighed by
+    L) with their names, and the constant offsets' lengths."""
+    L = float(length_scale)
+    many = isinstance(chains, (tuple, list))
+    lo = hi = None
+    offsets = [np.zeros(0)]
+    with np.errstate(all="ignore"):
+        for chain in (chains if many else (chains,)):
+            col = np.where(chain.var_prismatic, 1.0, 1.0 / L)[chain.theta]
+            for b in chain.springs:
+                name = f"chain {chain.name!r} spring {b.name!r}" if many else f"{b.name!r}"
+                d = np.abs(np.diag(np.asarray(b.stiffness, dtype=float))) * col[list(b.theta)] ** 2
+                for v in d:
+                    if lo is None or v < lo[0]:
+                        lo = (float(v), name)
+                    if hi is None or v > hi[0]:
+                        hi = (float(v), name)
+            offsets.append(np.linalg.norm(chain.constants[:, :3, 3], axis=1))
+        offsets = np.concatenate(offsets)
+    whose = "the" if many else "its"
+    parts = []
+    if lo is not None:
+        parts.append(f"{whose} springs' scaled stiffnesses (force/length, rotations weighed by "
+                     f"L = {L:.4g}) range from {lo[0]:.3g} ({lo[1]}) to {hi[0]:.3g} ({hi[1]})")
+    nonzero = offsets[offsets > 0]
+    if len(nonzero):
+        parts.append(f"{whose} constant offsets from {nonzero.min():.3g} to {nonzero.max():.3g} "
+                     "(length unit)")
+    return "; ".join(parts)
+
+
+def _numerical_error(chain, length_scale, what, bad, indices=None, *, chains=()) -> NumericalError:
+    """NumericalError for chain ``chain`` (None: the whole manipulator, of ``chains``) at the
+    postures where ``bad`` (N,) is True; ``indices`` (N,) maps them to the flat batch indices to
+    report."""
+    j = np.flatnonzero(bad)
+    flat = j if indices is None else np.asarray(indices)[j]
+    where = f"posture index {int(flat[0])}" + (f" (and {len(flat) - 1} more)" if len(flat) > 1
+                                               else "")
+    numbers = _chain_numbers(chain if chain is not None else tuple(chains), length_scale)
+    return NumericalError(
+        (f"chain {chain.name!r} at " if chain is not None else "at ") + f"{where}: {what}"
+        + (f"; {numbers}" if numbers else "")
+        + ". Values that far apart leave float64's range or resolution (about 16 significant "
+        "digits): check the robot file for extreme magnitudes or units", indices=flat,
+        chain=None if chain is None else chain.name)
+
+
+def _not_finite(a) -> np.ndarray:
+    """(N,) True where a (N, ...) has a NaN or inf entry."""
+    return ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+
+
 def span_rank(chain, x, length_scale: float, J=None):
     """How many twist directions the chain's springs and passive joints span at postures x.
 
@@ -171,11 +257,20 @@ def span_rank(chain, x, length_scale: float, J=None):
     J : optional (N, 6, n_vars) Jacobian at x, if already computed.
     """
     if J is None:
-        _, J = jacobian(chain, x)
+        with np.errstate(all="ignore"):  # lengths that overflow: refused below, with the reason
+            _, J = jacobian(chain, x)
     scale = _twist_scale(length_scale)
     col = np.where(chain.var_prismatic, 1.0, 1.0 / length_scale)
-    Js = (J * scale[:, None] * col)[:, :, np.concatenate([chain.theta, chain.passive])]
-    U, sv, _ = np.linalg.svd(Js, full_matrices=True)
+    with np.errstate(all="ignore"):
+        Js = (J * scale[:, None] * col)[:, :, np.concatenate([chain.theta, chain.passive])]
+    bad = _not_finite(Js)
+    if bad.any():
+        raise _numerical_error(chain, length_scale, "the Jacobian overflows the float range", bad)
+    try:
+        U, sv, _ = np.linalg.svd(Js, full_matrices=True)
+    except np.linalg.LinAlgError:  # finite but extreme entries: LAPACK's iteration gave up
+        raise _numerical_error(chain, length_scale, "the SVD of the scaled Jacobian did not "
+                               "converge", np.ones(len(Js), dtype=bool)) from None
     rank = (sv > RANK_TOL * np.maximum(sv[:, :1], 1e-300)).sum(axis=1)
     return rank, lambda i: _directions(U[i][:, rank[i]:].T, scale)
 
@@ -198,7 +293,8 @@ def assert_chain_spans(chain, x, length_scale: float, *, source: str | None = No
 
 
 def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
-                    source: str | None = None) -> ChainStiffness:
+                    source: str | None = None, indices=None,
+                    estimate: bool = True) -> ChainStiffness:
     """Stiffness of one chain at N postures by the bordered system (eq. 9).
 
     Parameters
@@ -209,29 +305,88 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
         L weighing rotations against translations (length unit).
     check : bool
         Verify that springs and passive joints span all six twist directions (ChainRigidityError).
+    indices : optional (N,) flat batch indices of the postures x, named in error messages.
+    estimate : bool
+        Estimate the result's error (``ChainStiffness.error``) and refuse it above
+        :data:`ACCURACY_TOL` (default). Without it (the parallelogram's bar chains, evaluated at
+        every posture, whose sum is checked as part of the manipulator) only overflow is refused.
 
     Returns
     -------
     ChainStiffness with stiffness (N, 6, 6) in the world frame at the tool point.
+
+    Raises
+    ------
+    NumericalError
+        Where a number leaves float64's range (the spring compliance or the stiffness overflows),
+        the bordered system is singular to working precision although the chain spans all twists,
+        or the estimated relative error of the result (``ChainStiffness.error``: first-order
+        bounds of the round-off in S, in the basis of range J_q and in the LU solve) exceeds
+        :data:`ACCURACY_TOL` -- springs or lengths too many orders of magnitude apart.
+
+    Notes
+    -----
+    The compliance S is formed from K_theta^-1 divided by a power of two (its largest entry's), and
+    the bordered system is solved with S divided by another power of two (its largest diagonal
+    entry's), so that S is O(1) against the orthonormal basis of J_q: exact rescalings that keep
+    the LU solve's accuracy independent of the springs' magnitude (without them a stiff robot's
+    tiny S would lose digits against the unit basis) and keep S from overflowing.
     """
-    frames, J = jacobian(chain, x)
+    with np.errstate(all="ignore"):  # lengths that overflow: refused below, with the reason
+        frames, J = jacobian(chain, x)
     N = J.shape[0]
     L = float(length_scale)
     scale = _twist_scale(L)
     col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
-    Js = J * scale[:, None] * col  # scaled Jacobian, O(1) entries
+    with np.errstate(all="ignore"):
+        Js = J * scale[:, None] * col  # scaled Jacobian, O(1) entries
     th, qp = chain.theta, chain.passive
     if check:
         assert_chain_spans(chain, x, L, source=source, J=J)
-    # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T)
-    C = chain.spring_matrices(x)[1] / np.outer(col[th], col[th])
-    Jt = Js[:, :, th]
-    S = Jt @ C @ np.swapaxes(Jt, 1, 2)
-    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    bad = _not_finite(Js)
+    if bad.any():
+        raise _numerical_error(chain, L, "the Jacobian overflows the float range", bad, indices)
+    # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T), formed from Cs / 2^a
+    # and then divided by 2^b (a, b per posture, from the diagonals: _balance), so that the
+    # bordered system sees S / sigma, sigma = 2^(a+b), with its largest diagonal entry in [1, 2)
+    with np.errstate(all="ignore"):
+        try:
+            C = chain.spring_matrices(x)[1] / np.outer(col[th], col[th])
+        except np.linalg.LinAlgError:  # a posture-dependent spring stiffness that is singular
+            raise _numerical_error(chain, L, "a posture-dependent spring stiffness (parallelogram) "
+                                   "is singular to working precision", np.ones(N, dtype=bool),
+                                   indices) from None
+        C = np.broadcast_to(C, (N,) + C.shape[1:])
+        bad = _not_finite(C)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            names = [b.name for b in chain.springs
+                     if not np.isfinite(C[i][np.ix_(list(b.theta), list(b.theta))]).all()]
+            raise _numerical_error(chain, L, "the compliance (inverse stiffness) of spring "
+                                   f"{', '.join(map(repr, names)) or '?'} overflows the float "
+                                   "range", bad, indices)
+        sigma = _balance(C)
+        Jt = Js[:, :, th]
+        Cb = C / sigma[:, None, None]
+        S = Jt @ Cb @ np.swapaxes(Jt, 1, 2)
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        # |Jt| |C| |Jt|^T bounds the rounding errors of S entry by entry (a sum that cancels can
+        # have |S_ij| far below its terms: a soft spring's huge compliance in some directions)
+        S_abs = (np.abs(Jt) @ np.abs(Cb) @ np.swapaxes(np.abs(Jt), 1, 2) if estimate
+                 else np.zeros_like(S))
+        b = _balance(S)
+        S = S / b[:, None, None]
+        S_abs = S_abs / b[:, None, None]
+        sigma = sigma * b
+    bad = _not_finite(S) | _not_finite(S_abs) | ~(sigma > 0)
+    if bad.any():
+        raise _numerical_error(chain, L, "the spring compliance J_theta K_theta^-1 J_theta^T "
+                               "leaves the float range", bad, indices)
     n = len(qp)
     eye6 = np.broadcast_to(np.eye(6), (N, 6, 6))
     if n == 0:
-        Ks = np.linalg.solve(S, eye6)
+        Ks, lu_error = _bordered_solve(S, eye6, chain, L, indices, estimate)
+        u_error = np.zeros(N)
         rank = np.zeros(N, dtype=int)
         projector = eye6.copy()
     else:
@@ -247,11 +402,101 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
         A[:, 6 + np.arange(nb), 6 + np.arange(nb)] = ~keep
         rhs = np.zeros((N, 6 + nb, 6))
         rhs[:, :6, :] = np.eye(6)
-        Ks = np.linalg.solve(A, rhs)[:, :6, :]
+        X, lu_error = _bordered_solve(A, rhs, chain, L, indices, estimate)
+        Ks = X[:, :6, :]
         projector = eye6 - Ub @ np.swapaxes(Ub, 1, 2)
-    Ks = 0.5 * (Ks + np.swapaxes(Ks, 1, 2))
-    K = Ks * np.outer(scale, scale)
-    return ChainStiffness(chain.name, K, rank, projector)
+        # first-order error from the basis U of range J_q, off by |dU| <= 4 EPS cond(J_q) per
+        # entry (J_q's rounding and the SVD's backward error, amplified by its conditioning):
+        # dK = -(K dU X21 + X21^T dU^T K), X21 the lower block of the solution. It is large where
+        # a spring is so soft along the passive joints' motions that a tilt of range J_q by round-
+        # off mixes that compliance into the constraint wrenches' (a leg of 1e14 mm)
+        u_error = np.zeros(N)
+        if estimate:
+            with np.errstate(all="ignore"):
+                kept_min = np.where(keep, sv[:, :nb], np.inf).min(axis=1)
+                cond_q = np.where(rank > 0, sv[:, 0] / kept_min, 1.0)
+                top = np.abs(Ks).max(axis=(1, 2))
+                KU = (np.abs(Ks) / np.where(top > 0, top, 1.0)[:, None, None]) @ (
+                    np.ones((6, nb)) @ np.abs(X[:, 6:, :]))
+                u_error = 4 * EPS * cond_q * 2 * KU.max(axis=(1, 2))
+    with np.errstate(all="ignore"):
+        Ks = 0.5 * (Ks + np.swapaxes(Ks, 1, 2))  # still times sigma (balanced units)
+        # first-order error of K = (S restricted to the constraint wrenches)^-1 from the errors
+        # dS of S: dK = -K dS K, |dS| <= gamma |Jt| |C| |Jt|^T (gamma: the longest sum of S, over
+        # the springs' variables, plus the Jacobian's own rounding), so relative to max |K|
+        error = None
+        if estimate:
+            gamma = (2 * len(th) + 4) * EPS
+            absK = np.abs(Ks)
+            top = absK.max(axis=(1, 2))
+            # (|K| |S|) first, then times |K| / max|K|: no intermediate larger than the bound
+            s_error = gamma * ((absK @ S_abs) @ (absK / np.where(top > 0, top, 1.0)[:, None, None])
+                               ).max(axis=(1, 2))
+            error = np.maximum(s_error + u_error + lu_error, ROUNDOFF_TOL)
+        Ks = Ks / sigma[:, None, None]
+        K = Ks * np.outer(scale, scale)
+    bad = _not_finite(K)
+    if bad.any():
+        raise _numerical_error(chain, L, "the chain stiffness overflows the float range", bad,
+                               indices)
+    bad = np.zeros(N, dtype=bool) if error is None else ~(error <= ACCURACY_TOL)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise _numerical_error(
+            chain, L, f"the chain stiffness has lost its accuracy: its estimated relative error "
+            f"is {error[i]:.2g} (round-off in the compliance J_theta K_theta^-1 J_theta^T, whose "
+            "largest terms swamp the ones that fix the stiffness; the limit is "
+            f"{ACCURACY_TOL:.0e})", bad, indices)
+    return ChainStiffness(chain.name, K, rank, projector, error)
+
+
+def _balance(M) -> np.ndarray:
+    """The power of two (N,) at or below the largest diagonal entry of each of the symmetric
+    positive semidefinite matrices M (N, k, k) (1 where there is none): dividing by it is exact
+    and brings the largest entries to O(1), the scale of the unit basis of range J_q beside them.
+    (Entries that it pushes below the normal float range are more than 1e290 times smaller than
+    the largest: the error estimate of :func:`chain_stiffness` refuses such a chain anyway.)"""
+    d = np.diagonal(M, axis1=-2, axis2=-1)
+    with np.errstate(all="ignore"):
+        hi = np.where(np.isfinite(d), d, 0.0).max(axis=-1, initial=0.0)
+        ok = (hi > 0) & np.isfinite(hi)
+        _, e = np.frexp(np.where(ok, hi, 1.0))
+    return np.where(ok, np.ldexp(1.0, e - 1), 1.0)
+
+
+def _bordered_solve(A, rhs, chain, length_scale, indices, estimate=True):
+    """np.linalg.solve(A, rhs) for the (N, k, k) bordered systems of a chain; returns the solution
+    and a bound (N,) of its relative error, k EPS cond(A) (zeros without ``estimate``): LU with
+    partial pivoting is backward stable (a backward error of a few EPS ||A|| per step, growth
+    aside), and the forward error is at most cond(A) times that. A system that is singular to
+    working precision (LinAlgError) is a NumericalError naming the chain and posture (the chain
+    spans all six twists, checked before, so the singularity is round-off)."""
+    try:
+        with np.errstate(all="ignore"):
+            X = np.linalg.solve(A, rhs)
+    except np.linalg.LinAlgError:
+        X = None
+    if X is not None:
+        if not estimate:
+            return X, np.zeros(len(A))
+        try:
+            with np.errstate(all="ignore"):
+                sv = np.linalg.svd(A, compute_uv=False)
+                error = A.shape[-1] * EPS * sv[:, 0] / sv[:, -1]
+        except np.linalg.LinAlgError:  # extreme entries: LAPACK gave up, so no digit is sure
+            error = np.full(len(A), np.inf)
+        return X, np.where(np.isfinite(error), error, np.inf)
+    bad = np.zeros(len(A), dtype=bool)
+    for i in range(len(A)):  # which postures: only after a failure
+        try:
+            np.linalg.solve(A[i], rhs[i])
+        except np.linalg.LinAlgError:
+            bad[i] = True
+    if not bad.any():  # pragma: no cover - the batch failed but no single system does
+        bad[:] = True
+    raise _numerical_error(chain, length_scale, "the bordered system of eq. (9) is singular to "
+                           "working precision although the springs and passive joints span all "
+                           "six twist directions", bad, indices)
 
 
 #: pivot ratio below which the fast (Cholesky) path hands a posture to the robust (SVD) path
@@ -285,6 +530,11 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     ok : (N,) bool, False where a pivot was too small (rigid direction, dependent passive joints,
         or a very ill-conditioned chain): those postures need :func:`chain_stiffness`.
     """
+    with np.errstate(all="ignore"):  # overflow, NaN: the postures go to the robust path, which
+        return _chain_stiffness_fast(chain, xT, length_scale)  # raises a NumericalError there
+
+
+def _chain_stiffness_fast(chain, xT, length_scale: float):
     from . import _soa
 
     L = float(length_scale)
@@ -294,15 +544,19 @@ def chain_stiffness_fast(chain, xT, length_scale: float):
     th, qp = chain.theta, chain.passive
     Jt = J[:, th]
     # A = J_theta chol(K_theta^-1), so that S = A A^T
-    if chain.posture_dependent:
-        Lc = np.linalg.cholesky(chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th]))
-        A = _soa.matmul(Jt, np.ascontiguousarray(np.moveaxis(Lc, 0, -1)))
-    else:
-        Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
-        A = _soa.matmul_const(Jt, Lc)
+    try:
+        if chain.posture_dependent:
+            Lc = np.linalg.cholesky(chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th]))
+            A = _soa.matmul(Jt, np.ascontiguousarray(np.moveaxis(Lc, 0, -1)))
+        else:
+            Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
+            A = _soa.matmul_const(Jt, Lc)
+    except np.linalg.LinAlgError:  # the scaled compliance overflows or is not numerically PD
+        return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
     if len(qp) == 0:
         Ls, ratio = _soa.cholesky(_soa.matmul_nt(A, A))             # S = A A^T
-        return _soa.spd_inverse(Ls), ratio > FAST_PIVOT_TOL
+        K = _soa.spd_inverse(Ls)
+        return K, (ratio > FAST_PIVOT_TOL) & np.isfinite(K).all(axis=(0, 1))
     if len(qp) >= 6:  # no constraint wrench unless the passive joints are dependent: robust path
         return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
     Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
@@ -340,8 +594,17 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     arrays); any posture where a pivot is small -- a chain-singular posture, a manipulator
     singularity, a rigid direction, or springs many orders of magnitude apart -- is recomputed by
     the robust bordered solve (:func:`chain_stiffness`, SVD of J_q) and its rank decided from the
-    chains' constraint wrenches.
+    chains' constraint wrenches. An empty batch gives empty results of the batch's shape.
     """
+    from ._checks import positive_int, short_repr
+    from .errors import InputError
+    from .posture import require_posture
+
+    require_posture(robot, posture)
+    if not isinstance(check, (bool, np.bool_)):
+        raise InputError(f"check must be True or False, got {short_repr(check)}",
+                         argument="check")
+    chunk = positive_int(chunk, "chunk")
     if not np.all(posture.reachable):
         n_bad = int(np.sum(~posture.reachable))
         raise SingularStiffnessError(
@@ -400,14 +663,17 @@ def _fast_chunk_numpy(robot, xs, K_chain, sl, K, C):
         fast.append(Ks)
         slow |= ~ok
         Ks_sum += Ks
-    Lk, ratio = _soa.cholesky(Ks_sum)
-    slow |= ~(ratio > FAST_PIVOT_TOL)
-    C_fast = _soa.spd_inverse(Lk)
-    outer = np.outer(_twist_scale(L), _twist_scale(L))
-    K_chain[:, sl] = np.moveaxis(np.array(fast), -1, 1) * outer
-    Ks = np.moveaxis(Ks_sum, -1, 0)
-    K[:] = 0.5 * (Ks + np.swapaxes(Ks, 1, 2)) * outer
-    C[:] = np.moveaxis(C_fast, -1, 0) / outer
+    with np.errstate(all="ignore"):  # non-finite values: those postures go to the robust path
+        Lk, ratio = _soa.cholesky(Ks_sum)
+        slow |= ~(ratio > FAST_PIVOT_TOL)
+        C_fast = _soa.spd_inverse(Lk)
+        outer = np.outer(_twist_scale(L), _twist_scale(L))
+        K_chain[:, sl] = np.moveaxis(np.array(fast), -1, 1) * outer
+        Ks = np.moveaxis(Ks_sum, -1, 0)
+        K[:] = 0.5 * (Ks + np.swapaxes(Ks, 1, 2)) * outer
+        C[:] = np.moveaxis(C_fast, -1, 0) / outer
+    # a sum or an unscaling that overflows (a finite Cholesky pivot ratio says nothing about it)
+    slow |= _not_finite(K) | _not_finite(C)
     return slow
 
 
@@ -422,30 +688,91 @@ def _fast_chunk_numba(robot, xs, K_chain, sl, K, C):
         Cs = None
         if c.posture_dependent:
             col = np.where(c.var_prismatic, 1.0, 1.0 / L)[c.theta]
-            Cs = c.spring_matrices(x)[1] / np.outer(col, col)
+            try:
+                with np.errstate(all="ignore"):
+                    Cs = c.spring_matrices(x)[1] / np.outer(col, col)
+            except np.linalg.LinAlgError:  # a singular spring: the robust path explains it
+                slow[:] = True
+                continue
         slow |= ~_kernels.chain_stiffness(c, x, L, Cs, out=K_chain[i, sl])
+    # the kernel's ratio is NaN where K or C is not finite (an overflow): robust path
     slow |= ~(_kernels.sum_and_invert(K_chain, sl.start, L, K, C) > FAST_PIVOT_TOL)
     return slow
 
 
 def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):
-    """The robust path for postures idx: bordered solves with SVD, geometric rank, LU compliance."""
+    """The robust path for postures idx: bordered solves with SVD, geometric rank, LU compliance.
+
+    Every result is checked against round-off in scaled coordinates (:data:`ROUNDOFF_TOL`): a
+    chain stiffness or their sum with an eigenvalue below minus the round-off bound is garbage
+    (NumericalError); eigenvalues of the sum within the bound of zero are zero, so a posture that
+    the chains' constraint wrenches make regular can still be singular to working precision (a
+    spring many orders of magnitude softer than the rest); then its rank and unconstrained
+    directions come from those eigenvalues. Unlike the fast path's Cholesky pivots, these checks
+    cost an eigendecomposition per posture: only the robust path's few postures pay it."""
     L = robot.length_scale
     scale = _twist_scale(L)
-    results = [chain_stiffness(c, x[idx], L, check=check, source=robot.source)
+    outer = np.outer(scale, scale)
+    results = [chain_stiffness(c, x[idx], L, check=check, source=robot.source, indices=idx)
                for c, x in zip(robot.chains, posture.variables)]
-    for i, cs in enumerate(results):
+    # error bound of the sum's eigenvalues: a chain's entries are off by at most error_i max|K_i|
+    # <= error_i lambda_max(K_i) (K_i is semidefinite), its 2-norm by 6 times that (6 x 6). Below
+    # minus that bound no round-off explains an eigenvalue: garbage. The a-priori bound is
+    # pessimistic for springs far apart (a stiff direction's error says little about a soft one),
+    # so zero eigenvalues (the rank) are decided on round-off alone (ROUNDOFF_TOL), as before.
+    noise = np.zeros(len(idx))      # indefiniteness bound of the sum
+    zero = np.zeros(len(idx))       # round-off bound of the sum (rank)
+    for i, (c, cs) in enumerate(zip(robot.chains, results)):
+        ev = np.linalg.eigvalsh(cs.stiffness / outer)
+        tol = np.maximum(6 * cs.error, ROUNDOFF_TOL)
+        bad = ev[:, 0] < -tol * ev[:, -1]
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise _numerical_error(
+                c, L, f"the computed chain stiffness is indefinite (scaled eigenvalues from "
+                f"{ev[j, 0]:.3g} to {ev[j, -1]:.3g}; its error bound allows {tol[j]:.2g} of the "
+                "largest below zero): round-off has swamped it, so no spring system has it", bad,
+                idx)
+        noise += tol * ev[:, -1]
+        zero += ROUNDOFF_TOL * ev[:, -1]
         K_chain[i, idx] = cs.stiffness
         passive_rank[i, idx] = cs.passive_rank
-    Ksum = sum(cs.stiffness for cs in results)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Ksum = sum(cs.stiffness for cs in results)
+    bad = _not_finite(Ksum)
+    if bad.any():
+        raise _numerical_error(None, L, "the manipulator stiffness (the sum of the chains') "
+                               "overflows the float range", bad, idx, chains=robot.chains)
     K[idx] = Ksum
+    Ks = Ksum / outer
+    k_eig, k_vec = np.linalg.eigh(Ks)
+    # a largest eigenvalue this small has lost digits to subnormal numbers (or is 0): underflow
+    bad = ~(k_eig[:, -1] * ROUNDOFF_TOL >= np.finfo(float).tiny) | (k_eig[:, 0] < -noise)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        what = ("is indefinite" if k_eig[j, 0] < -noise[j] else "underflows the float range")
+        raise _numerical_error(
+            None, L, f"the computed manipulator stiffness {what} (scaled eigenvalues from "
+            f"{k_eig[j, 0]:.3g} to {k_eig[j, -1]:.3g}): the springs' stiffnesses or the lengths "
+            "are too many orders of magnitude apart (or too extreme) for float64", bad, idx,
+            chains=robot.chains)
+    numeric = (k_eig > zero[:, None]).sum(axis=1)
     eig, vec = np.linalg.eigh(sum(cs.constraint for cs in results))
     r = (eig > MOBILITY_TOL).sum(axis=1)
+    lost = (r == 6) & (numeric < 6)  # constrained geometrically, singular to working precision
+    r = np.where(lost, numeric, r)
     rank[idx] = r
     for j in np.nonzero(r < 6)[0]:
-        unconstrained[int(idx[j])] = _null_directions(eig[j], vec[j], scale, MOBILITY_TOL)
+        unconstrained[int(idx[j])] = (
+            _null_directions(k_eig[j], k_vec[j], scale, zero[j]) if lost[j]
+            else _null_directions(eig[j], vec[j], scale, MOBILITY_TOL))
     regular = r == 6
     if regular.any():
-        Ks = Ksum[regular] / np.outer(scale, scale)
-        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
-        compliance[idx[regular]] = 0.5 * (Cs + np.swapaxes(Cs, 1, 2)) / np.outer(scale, scale)
+        Cs = np.linalg.solve(Ks[regular], np.broadcast_to(np.eye(6), Ks[regular].shape))
+        with np.errstate(over="ignore", invalid="ignore"):
+            Creg = 0.5 * (Cs + np.swapaxes(Cs, 1, 2)) / outer
+        bad = _not_finite(Creg)
+        if bad.any():
+            raise _numerical_error(None, L, "the compliance K^-1 overflows the float range",
+                                   bad, idx[regular], chains=robot.chains)
+        compliance[idx[regular]] = Creg

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import short_repr
+from ..errors import NumericalError
 from ..model import ChainBuilder
 from ..transforms import elementary
 
@@ -71,7 +73,7 @@ def parallelogram_stiffness(axis: str, length: float, width: float, bar_stiffnes
 
     if axis not in PARALLELOGRAM_AXES:
         raise ValueError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
-                         f"got {axis!r}")
+                         f"got {short_repr(axis)}")
     q = np.atleast_1d(np.asarray(q, dtype=float))
     scale = max(float(length), float(width))
     K = 0.0
@@ -79,10 +81,23 @@ def parallelogram_stiffness(axis: str, length: float, width: float, bar_stiffnes
         chain = _bar_chain(axis, length, offset, bar_stiffness)
         x = np.zeros((len(q), chain.n_vars))
         x[:, chain.passive[0]], x[:, chain.passive[1]] = q, -q
-        K = K + chain_stiffness(chain, x, scale, check=False).stiffness
+        try:
+            # no error estimate (evaluated at every posture of every batch; the chain that holds
+            # the parallelogram's spring is checked as a whole): overflow is still refused
+            K = K + chain_stiffness(chain, x, scale, check=False, estimate=False).stiffness
+        except NumericalError as exc:  # say which element it is: the bar chain is internal
+            raise NumericalError(f"parallelogram (axis {axis}, length {float(length):.6g}, width "
+                                 f"{float(width):.6g}): the stiffness of its bars cannot be "
+                                 f"computed in float64: {exc}", indices=exc.indices) from None
     n = parallelogram_motion(axis, length, q)
-    k_free = (np.trace(K[:, :3, :3], axis1=1, axis2=2) / 3.0 if free_stiffness is None
-              else np.full(len(q), float(free_stiffness)))
-    K = K + k_free[:, None, None] * np.einsum("ni,nj->nij", n, n)
-    return 0.5 * (K + np.swapaxes(K, 1, 2))
+    with np.errstate(all="ignore"):
+        k_free = (np.trace(K[:, :3, :3], axis1=1, axis2=2) / 3.0 if free_stiffness is None
+                  else np.full(len(q), float(free_stiffness)))
+        K = K + k_free[:, None, None] * np.einsum("ni,nj->nij", n, n)
+        K = 0.5 * (K + np.swapaxes(K, 1, 2))
+    if not np.isfinite(K).all():
+        raise NumericalError(f"parallelogram (axis {axis}, length {float(length):.6g}, width "
+                             f"{float(width):.6g}): its stiffness overflows the float range "
+                             "(bar stiffness or free_stiffness too large)")
+    return K
 

@@ -15,6 +15,8 @@ from typing import Callable
 
 import numpy as np
 
+from .._checks import short_repr
+
 __all__ = [
     "Section",
     "circle",
@@ -50,7 +52,8 @@ class Section:
         for name in ("A", "Iy", "Iz", "J"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"section property {name} must be a positive number, got {value!r}")
+                raise ValueError(f"section property {name} must be a positive number, got "
+                                 f"{short_repr(value)}")
 
     def shear_coefficients(self, nu: float) -> tuple:
         """(ky, kz) for Poisson's ratio nu."""
@@ -63,20 +66,35 @@ class Section:
 def _positive(**values):
     for name, v in values.items():
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
+            raise ValueError(f"{name} must be a positive number, got {short_repr(v)}")
+
+
+def _computed(A, Iy, Iz, J, shear, name) -> Section:
+    """The Section of properties computed from a factory's dimensions (numpy floats, so that an
+    out-of-range value is inf, NaN or 0 rather than an OverflowError or ZeroDivisionError): a
+    property that left the float range is a ValueError saying so and naming the section."""
+    for prop, v in (("A", A), ("Iy", Iy), ("Iz", Iz), ("J", J)):
+        if not (np.isfinite(v) and v > 0):
+            side = "underflows to 0 in" if v == 0 else "overflows"
+            raise ValueError(f"{name}: its {prop} {side} the float range (second moments are 4th "
+                             "powers of the dimensions, so these must lie between about 1e-77 "
+                             "and 1e77 length units)")
+    return Section(float(A), float(Iy), float(Iz), float(J), shear, name)
 
 
 def circle(diameter: float) -> Section:
     """Solid circle: A = pi d^2/4, Iy = Iz = pi d^4/64, J = pi d^4/32; k = 6(1+nu)/(7+6nu)."""
     _positive(diameter=diameter)
-    d = float(diameter)
-    I = np.pi * d**4 / 64
+    d = np.float64(diameter)
+    with np.errstate(all="ignore"):  # out of range: inf or 0, refused by _computed
+        I = np.pi * d**4 / 64
+        A = np.pi * d**2 / 4
 
     def shear(nu):
         k = 6 * (1 + nu) / (7 + 6 * nu)
         return k, k
 
-    return Section(np.pi * d**2 / 4, I, I, 2 * I, shear, f"circle d={d:g}")
+    return _computed(A, I, I, 2 * I, shear, f"circle d={d:g}")
 
 
 def tube(outer: float, inner: float) -> Section:
@@ -84,16 +102,19 @@ def tube(outer: float, inner: float) -> Section:
     k = 6(1+nu)(1+m^2)^2 / ((7+6nu)(1+m^2)^2 + (20+12nu) m^2), m = inner/outer."""
     _positive(outer=outer)
     if not (isinstance(inner, (int, float)) and 0 <= inner < outer):
-        raise ValueError(f"tube inner diameter must satisfy 0 <= inner < outer = {outer}, got {inner!r}")
-    D, d = float(outer), float(inner)
-    I = np.pi * (D**4 - d**4) / 64
-    m2 = (d / D) ** 2
+        raise ValueError(f"tube inner diameter must satisfy 0 <= inner < outer = {outer}, got "
+                         f"{short_repr(inner)}")
+    D, d = np.float64(outer), np.float64(inner)
+    with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
+        I = np.pi * (D**4 - d**4) / 64
+        A = np.pi * (D**2 - d**2) / 4
+    m2 = float((d / D) ** 2)
 
     def shear(nu):
         k = 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
         return k, k
 
-    return Section(np.pi * (D**2 - d**2) / 4, I, I, 2 * I, shear, f"tube {D:g}/{d:g}")
+    return _computed(A, I, I, 2 * I, shear, f"tube {D:g}/{d:g}")
 
 
 def rectangle_torsion_constant(a: float, b: float) -> float:
@@ -102,7 +123,9 @@ def rectangle_torsion_constant(a: float, b: float) -> float:
         J = a b^3 (1/3 - 0.21 (b/a) (1 - b^4 / (12 a^4))),  a >= b.
     """
     a, b = max(a, b), min(a, b)
-    return a * b**3 * (1.0 / 3.0 - 0.21 * (b / a) * (1.0 - b**4 / (12.0 * a**4)))
+    r = b / a  # the ratio first: b^4 / a^4 would underflow (0 / 0) or overflow for extreme sides
+    with np.errstate(all="ignore"):
+        return a * np.float64(b) ** 3 * (1.0 / 3.0 - 0.21 * r * (1.0 - r**4 / 12.0))
 
 
 def rectangle(width: float, height: float) -> Section:
@@ -112,14 +135,15 @@ def rectangle(width: float, height: float) -> Section:
     k = 10(1+nu)/(12+11nu) (Cowper).
     """
     _positive(width=width, height=height)
-    w, h = float(width), float(height)
+    w, h = np.float64(width), np.float64(height)
 
     def shear(nu):
         k = 10 * (1 + nu) / (12 + 11 * nu)
         return k, k
 
-    return Section(w * h, w * h**3 / 12, h * w**3 / 12, rectangle_torsion_constant(w, h), shear,
-                   f"rectangle {w:g}x{h:g}")
+    with np.errstate(all="ignore"):  # out of range: inf or 0, refused by _computed
+        return _computed(w * h, w * h**3 / 12, h * w**3 / 12, rectangle_torsion_constant(w, h),
+                         shear, f"rectangle {w:g}x{h:g}")
 
 
 def rectangular_tube(width: float, height: float, thickness: float) -> Section:
@@ -127,16 +151,18 @@ def rectangular_tube(width: float, height: float, thickness: float) -> Section:
     ``thickness``. Bredt's torsion constant J = 2 t (w-t)^2 (h-t)^2 / (w + h - 2t); shear areas of
     the walls parallel to each shear force (2 h t for a force along z, 2 w t along y)."""
     _positive(width=width, height=height, thickness=thickness)
-    w, h, t = float(width), float(height), float(thickness)
+    w, h, t = np.float64(width), np.float64(height), np.float64(thickness)
     if 2 * t >= min(w, h):
         raise ValueError(f"wall thickness {t:g} must be less than half the smaller side {min(w, h):g}")
-    wi, hi = w - 2 * t, h - 2 * t
-    A = w * h - wi * hi
-    Iy = (w * h**3 - wi * hi**3) / 12
-    Iz = (h * w**3 - hi * wi**3) / 12
-    J = 2 * t * (w - t) ** 2 * (h - t) ** 2 / (w + h - 2 * t)
-    ky, kz = min(1.0, 2 * w * t / A), min(1.0, 2 * h * t / A)
-    return Section(A, Iy, Iz, J, _nu_free(ky, kz), f"rectangular tube {w:g}x{h:g}x{t:g}")
+    with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
+        wi, hi = w - 2 * t, h - 2 * t
+        A = w * h - wi * hi
+        Iy = (w * h**3 - wi * hi**3) / 12
+        Iz = (h * w**3 - hi * wi**3) / 12
+        J = 2 * t * (w - t) ** 2 * (h - t) ** 2 / (w + h - 2 * t)
+        ky, kz = min(1.0, 2 * w * t / A), min(1.0, 2 * h * t / A)
+    return _computed(A, Iy, Iz, J, _nu_free(float(ky), float(kz)),
+                     f"rectangular tube {w:g}x{h:g}x{t:g}")
 
 
 def i_section(width: float, height: float, flange: float, web: float) -> Section:
@@ -145,16 +171,17 @@ def i_section(width: float, height: float, flange: float, web: float) -> Section
     profile). Open thin-walled torsion J = (2 b tf^3 + (h - tf) tw^3) / 3; shear area of the web
     (h - 2 tf) tw for forces along z, 5/6 of the flanges' 2 b tf along y."""
     _positive(width=width, height=height, flange=flange, web=web)
-    b, h, tf, tw = float(width), float(height), float(flange), float(web)
+    b, h, tf, tw = np.float64(width), np.float64(height), np.float64(flange), np.float64(web)
     if 2 * tf >= h or tw >= b:
         raise ValueError("i_section needs 2 * flange < height and web < width")
-    hw = h - 2 * tf
-    A = 2 * b * tf + hw * tw
-    Iy = (b * h**3 - (b - tw) * hw**3) / 12
-    Iz = (2 * tf * b**3 + hw * tw**3) / 12
-    J = (2 * b * tf**3 + (h - tf) * tw**3) / 3
-    ky, kz = min(1.0, 5.0 / 6.0 * 2 * b * tf / A), min(1.0, hw * tw / A)
-    return Section(A, Iy, Iz, J, _nu_free(ky, kz), f"I {b:g}x{h:g}x{tf:g}x{tw:g}")
+    with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
+        hw = h - 2 * tf
+        A = 2 * b * tf + hw * tw
+        Iy = (b * h**3 - (b - tw) * hw**3) / 12
+        Iz = (2 * tf * b**3 + hw * tw**3) / 12
+        J = (2 * b * tf**3 + (h - tf) * tw**3) / 3
+        ky, kz = min(1.0, 5.0 / 6.0 * 2 * b * tf / A), min(1.0, hw * tw / A)
+    return _computed(A, Iy, Iz, J, _nu_free(float(ky), float(kz)), f"I {b:g}x{h:g}x{tf:g}x{tw:g}")
 
 
 def custom(A: float, Iy: float, Iz: float, J: float, ky: float = 5.0 / 6.0,
@@ -162,5 +189,6 @@ def custom(A: float, Iy: float, Iz: float, J: float, ky: float = 5.0 / 6.0,
     """User-given section properties and shear coefficients (default 5/6)."""
     _positive(A=A, Iy=Iy, Iz=Iz, J=J, ky=ky, kz=kz)
     if ky > 1.5 or kz > 1.5:
-        raise ValueError(f"shear coefficients must lie in (0, 1.5], got ky={ky!r}, kz={kz!r}")
+        raise ValueError(f"shear coefficients must lie in (0, 1.5], got ky={short_repr(ky)}, "
+                         f"kz={short_repr(kz)}")
     return Section(float(A), float(Iy), float(Iz), float(J), _nu_free(float(ky), float(kz)))
