@@ -36,6 +36,32 @@ HYPOTHESIS = settings(max_examples=int(os.environ.get("PKMSTIFF_HYPOTHESIS_EXAMP
                       suppress_health_check=[HealthCheck.too_slow])
 
 
+# -- tolerances ------------------------------------------------------------------------------------
+# Every tolerance of the suite bounds an error instead of recording what one machine produced:
+#  * round-off: a float64 result with condition number `cond` (relative change of the result per
+#    relative change of its data) is off by about cond * EPS per stage that computes it; BLAS and
+#    SIMD kernels (blocking, FMA, summation order, threads) change which last bits are lost, not how
+#    many, so a tolerance of `factor * cond * EPS` with a factor for the number of stages holds on
+#    any CPU;
+#  * a finite difference with step h: truncation ~ h^2 |f'''| / 6 (central) plus cancellation
+#    ~ EPS |f| / h;
+#  * an iterative solver: its stated stopping tolerance (or its reported residual) times the
+#    sensitivity of the checked quantity to it.
+# A comment next to each tolerance says which, with the numbers.
+
+#: float64 machine epsilon (2.2e-16), the unit of every round-off tolerance
+EPS = float(np.finfo(float).eps)
+
+
+def eps_tol(cond: float = 1.0, factor: float = 100.0) -> float:
+    """Relative round-off tolerance ``factor * cond * EPS`` of a float64 result with condition
+    number ``cond``. ``factor`` counts the rounding errors that accumulate along the computation (a
+    few per stage: a product, a solve, an SVD, a sum of n terms); 100 suits a short pipeline of
+    well-posed small stages. ``cond`` may be an array (one tolerance per entry)."""
+    tol = factor * np.asarray(cond, dtype=float) * EPS
+    return float(tol) if tol.ndim == 0 else tol
+
+
 # -- reference kinematics ---------------------------------------------------------------------------
 def ref_elementary(axis: int, value: float) -> np.ndarray:
     """4x4 elementary transform along/about local axis 0..5 (tx..rz), via scipy for rotations."""
@@ -123,23 +149,39 @@ def scaled_stiffness(K, L: float) -> np.ndarray:
 
 def assert_stiffness_close(K, K_ref, L: float, rtol: float = 1e-8):
     """Compare two (..., 6, 6) stiffness matrices entrywise in scaled coordinates, with an absolute
-    tolerance relative to the largest entry (so round-off in near-zero entries is accepted)."""
+    tolerance relative to the largest entry (so round-off in near-zero entries is accepted).
+
+    Normwise, because round-off and solver errors of a stiffness are normwise (EPS cond |K|, not
+    EPS |K_ij|): an entry that vanishes by symmetry carries the same absolute error as the largest.
+    ``rtol`` is the caller's derived bound (stated at each call); the default 1e-8 is only used
+    where round-off of a well-conditioned 6x6 pipeline (~ 1e-13) leaves ample room."""
     A, B = scaled_stiffness(K, L), scaled_stiffness(K_ref, L)
     atol = rtol * np.max(np.abs(B))
     np.testing.assert_allclose(A, B, rtol=rtol, atol=atol)
 
 
 def numerical_rank(K, L: float, rtol: float = 1e-8) -> int:
-    """Rank of a symmetric stiffness matrix from its scaled eigenvalues."""
+    """Rank of a symmetric stiffness matrix from its scaled eigenvalues.
+
+    Round-off leaves the zero eigenvalues at ~ EPS cond |K| (measured <= 4e-15 |K| for the chains
+    of the suite) and the nonzero ones of the test chains are far above (>= 7e-3 |K| over the
+    random draws): the default threshold 1e-8 sits in that gap on any CPU."""
     ev = np.linalg.eigvalsh(scaled_stiffness(K, L))
     return int(np.sum(ev > rtol * np.max(np.abs(ev))))
 
 
 def angle_between_lines(u, v) -> float:
-    """Angle (rad) between the lines spanned by two vectors (sign ignored)."""
+    """Angle (rad) between the lines spanned by two vectors (sign ignored), accurate to ~EPS.
+
+    Computed as 2 arcsin(|u - s v| / 2) for the unit vectors (s = sign(u . v)), not arccos(|u . v|):
+    arccos cannot resolve angles below sqrt(2 EPS) = 2.1e-8 (a cosine one or two ulps below 1 reads
+    as 1.5e-8 or 2.1e-8, and one that rounds to 1 as exactly 0), so a small tolerance on it tests
+    how the last bit of the cosine rounds on this CPU, not the angle.
+    """
     u, v = np.asarray(u, float), np.asarray(v, float)
-    c = abs(u @ v) / (np.linalg.norm(u) * np.linalg.norm(v))
-    return float(np.arccos(min(1.0, c)))
+    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
+    s = 1.0 if u @ v >= 0 else -1.0
+    return float(2.0 * np.arcsin(min(1.0, np.linalg.norm(u - s * v) / 2.0)))
 
 
 # -- random data ------------------------------------------------------------------------------------

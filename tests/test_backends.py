@@ -23,6 +23,16 @@ needs_numba = pytest.mark.skipif(not _kernels._numba_available(), reason="numba 
 PAPER_DT = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
 
 
+# Tolerances: the two backends evaluate the same formulas on the same variables in a different
+# order (compiled loops, FMA, no BLAS in the kernels), so they differ by round-off, EPS times the
+# condition of the result: cond(K_scaled) <= 5e3 for the examples, i.e. ~ 1e-12 normwise for K
+# (bound 1e-11; measured <= 5e-13 over the OpenBLAS kernels Haswell/Sandybridge/Nehalem/Prescott,
+# numpy's SIMD levels and 1/2 threads), ~ cond x that for C = K^-1 along its small directions but
+# normwise ~ 1e-13 (bound 1e-10; measured 4e-14). Iterative solves (IK, equilibria) take the same
+# iterations on both (asserted), so their results also differ by round-off, amplified by the
+# conditioning of the solve: 1e-10..1e-9 relative bounds (measured <= 1e-12).
+
+
 def scaled_error(A, B, L):
     """max |A - B| over max |B|, both scaled to unit-free coordinates."""
     D = np.outer(twist_scale(L), twist_scale(L))
@@ -56,6 +66,7 @@ def test_unloaded_backends_agree_on_the_examples(name):
     b = on("numba", robot.stiffness, posture)
     L = robot.length_scale
     assert np.array_equal(a.rank, b.rank)
+    # round-off of two implementations (module note): EPS cond ~ 1e-12, measured <= 5e-13
     assert scaled_error(b.stiffness, a.stiffness, L) <= 1e-11
     assert scaled_error(b.compliance, a.compliance, L) <= 1e-10
     for ca, cb in zip(a.chains, b.chains):
@@ -90,6 +101,7 @@ def test_chain_kernel_equals_bordered_solve_on_random_chains(case):
     K = np.empty((1, 6, 6))
     ok = _kernels.chain_stiffness(chain, x[None], L, out=K)
     K_ref = chain_stiffness(chain, x[None], L).stiffness
+    # random chains (cond of the systems < ~1e2, measured <= 9e-15): 1e-8 as in test_fast_path
     if ok[0]:
         assert scaled_error(K, K_ref, L) <= 1e-8
 
@@ -106,6 +118,8 @@ def test_chain_kernel_flags_what_it_cannot_do(case):
     if ok[0]:
         assert np.isfinite(K).all()
         K_ref = chain_stiffness(chain, x[None], L, check=False).stiffness
+        # any chain the kernel accepts (pivot ratio > FAST_PIVOT_TOL = 1e-9, cond < 1e9): error
+        # up to ~ EPS / 1e-9 ~ 2e-7 in the worst accepted case (measured 4e-15)
         assert scaled_error(K, K_ref, L) <= 1e-6
 
 
@@ -119,6 +133,7 @@ def test_singular_postures_go_to_the_robust_path_on_both_backends():
     b = on("numba", hexapod.stiffness, posture)
     assert list(b.rank) == [6, 3] and list(a.rank) == [6, 3]
     assert sorted(b.unconstrained) == [1]
+    # both from the numpy robust path (the kernel hands the posture over): identical
     np.testing.assert_allclose(b.unconstrained[1], a.unconstrained[1], atol=1e-12)
     assert scaled_error(b.compliance_masked()[0].data, a.compliance_masked()[0].data,
                         hexapod.length_scale) <= 1e-11
@@ -156,6 +171,8 @@ def test_loaded_backends_agree_on_the_paper_experiment(name):
     a = on("numpy", robot.loaded, posture, displacement=PAPER_DT)
     b = on("numba", robot.loaded, posture, displacement=PAPER_DT)
     L = robot.length_scale
+    # the same Newton iterations on both (asserted below): round-off amplified by the solve's
+    # condition, measured <= 9e-14 (module note)
     assert scaled_error(b.stiffness, a.stiffness, L) <= 1e-10
     assert np.abs(b.wrench - a.wrench).max() <= 1e-10 * np.abs(a.wrench).max()
     assert np.array_equal(a.stable, b.stable)
@@ -193,6 +210,7 @@ def test_loaded_kernels_agree_on_random_chains(seed):
     xa, Wa, ita, _, oka = on("numpy", chain_equilibrium, chain, x0, p, R, L)
     xb, Wb, itb, _, okb = on("numba", chain_equilibrium, chain, x0, p, R, L)
     assert oka.all() and okb.all() and np.array_equal(ita, itb)
+    # the same iterations: round-off amplified by the conditioning (measured <= 1e-14; 1e-9)
     assert np.abs(xb - xa).max() <= 1e-9 * max(1.0, np.abs(xa).max())
     assert np.abs(Wb - Wa).max() <= 1e-9 * np.abs(Wa).max()
     Ka = on("numpy", chain_loaded_stiffness, chain, xa, Wa, L)
@@ -214,6 +232,8 @@ def test_two_bars_buckle_at_the_classical_load_on_the_kernels():
     robot = bar_robot(2, k, L)
     posture = robot.posture([2 * L, 0.0, 0.0])
     critical = (3 - np.sqrt(5)) / 2 * k / L
+    # +-0.1 % of the load moves the smallest eigenvalue by ~ 1e-3 of its scale, far beyond the
+    # model's ~1e-9 (stiff directions 1e9 times stiffer) and round-off
     with _kernels.backend("numba"):
         below = robot.loaded(posture, wrench=[-0.999 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
         above = robot.loaded(posture, wrench=[-1.001 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
@@ -272,6 +292,7 @@ def test_postures_the_stability_kernel_gives_up_on_are_redone_by_numpy(puu, monk
     for cm, cr, ck in zip(mixed.chains, reference.chains, kernel.chains):
         K_numpy = on("numpy", chain_loaded_stiffness, cm.chain, cm.variables[:1], cm.wrench[:1], L)
         assert np.array_equal(cm.stiffness[0], K_numpy[0])
+        # numpy's path against the kernels' at equal variables: round-off (measured 3e-15)
         assert scaled_error(cm.stiffness[:1], cr.stiffness[:1], L) <= 1e-10
         assert np.array_equal(cm.stiffness[1:], ck.stiffness[1:])
     assert np.array_equal(mixed.stable, kernel.stable)

@@ -119,9 +119,12 @@ def test_text_report_orthoglide(capsys):
     table = np.array([numbers(line) for line in lines[t + 1:t + 4]])
     assert table.shape == (3, 6)
 
-    # the paper's Table 1 value at Q0 (issue: 2.78e-4 mm/N on the translational diagonal)
+    # the paper's Table 1 value at Q0 (issue: 2.78e-4 mm/N on the translational diagonal); the
+    # model's 2.7821 printed to 4 digits: atol 0.005 is the paper's rounding
     np.testing.assert_allclose(np.diag(table[:, :3]), [2.78] * 3, atol=0.005)
-    # cyclic symmetry x -> y -> z: equal diagonals, no coupling
+    # cyclic symmetry x -> y -> z: equal diagonals, no coupling. The diagonals agree to ~ 1e-13
+    # (the chains' IKs are cyclic copies), so they print alike; the couplings are round-off,
+    # 3e-16 of the block's largest entry on every kernel measured, printed as 0 below 1e-12
     assert len(set(np.diag(table[:, 3:]))) == 1
     for block in (table[:, :3], table[:, 3:]):
         assert np.count_nonzero(block - np.diag(np.diag(block))) == 0
@@ -129,6 +132,7 @@ def test_text_report_orthoglide(capsys):
     # the printed numbers are the library's, to the printed digits
     robot = pkmstiff.load(ORTHOGLIDE)
     result = robot.stiffness(robot.posture([0.0, 0.0, 0.0]))
+    # printed with 4 significant digits: rounding <= 5e-4 relative (the tables: 3-4 digits, 5e-3)
     np.testing.assert_allclose(K_text, result.stiffness, rtol=5e-4, atol=1e-9 * abs(K_text).max())
     np.testing.assert_allclose(C_text, result.compliance, rtol=5e-4, atol=1e-9 * abs(C_text).max())
     np.testing.assert_allclose(table[:, :3], result.compliance[:3, :3] * 1e4, rtol=5e-3, atol=1e-9)
@@ -187,6 +191,8 @@ def test_json_orthoglide_equals_python_api(capsys):
     assert data["robot"] == robot.name == "Orthoglide 3-PUU"
     assert data["units"] == {"length": "mm", "force": "N"}
     assert data["pose"] == {"position": [5.0, -10.0, 20.0], "rotation": [0.0, 0.0, 0.0]}
+    # JSON floats round-trip exactly and the CLI calls the same functions: identical (rtol 1e-12
+    # only bounds it); the chains' sum: six additions, round-off ~ EPS |K| ~ 1e-11 N/mm (atol 1e-9)
     np.testing.assert_allclose(data["stiffness"], result.stiffness, rtol=1e-12, atol=0)
     np.testing.assert_allclose(data["compliance"], result.compliance, rtol=1e-12, atol=0)
     assert data["rank"] == 6 and data["unconstrained"] == []
@@ -204,6 +210,7 @@ def test_json_orthoglide_equals_python_api(capsys):
 def test_json_at_q0_orthoglide(capsys):
     data = analyze_json([ORTHOGLIDE, "--at", 0, 0, 0], capsys)
     C = np.array(data["compliance"])
+    # 2.7821e-4 against the paper's 3 digits: abs 5e-7 is the rounding (measured 2.1e-7)
     assert np.diag(C)[:3] == pytest.approx([2.78e-4] * 3, abs=5e-7)
     # at Q0 the legs lie along the axes (passive joints 0) and each carriage sits where the foot
     # arm, leg and platform offset close the loop: the x chain reaches x = q - foot + leg + platform
@@ -212,6 +219,9 @@ def test_json_at_q0_orthoglide(capsys):
     assert g["offset"] == g["base_tz"]
     q0 = g["foot"] - g["leg"] - g["platform"]
     assert g["initial"] == pytest.approx(q0, abs=0.01)  # the file's IK start is that value rounded
+    # the file's lengths have 4-6 digits, so q0 is exact for them; the IK stops within 1e-10 L =
+    # 6.6e-8 mm of the pose (abs 1e-6 mm; measured 9e-10); the passive joints sit at 0 by the
+    # symmetry of Q0 up to round-off (measured exactly 0): abs 1e-9 rad
     for chain in data["chains"]:
         assert chain["actuated"] == pytest.approx([q0], abs=1e-6)
         assert chain["passive"] == pytest.approx([0.0] * 4, abs=1e-9)
@@ -232,6 +242,9 @@ def test_rotation_is_honoured(arm, capsys, angle):
     twists[4, 3:] = [-s, c, 0]     # ry about Rz e_y
     twists[5, 3:] = [c, s, 0]      # rx about Rz e_x
     C = sum(np.outer(u, u) / k for u, k in zip(twists, K_ARM))
+    # the IK stops within 1e-10 L of the pose, L = 1 for this chain without lengths: abs 1e-9
+    # (measured 4e-14 in the joint values); C and K C - I: round-off
+    # times cond(C) (6e3 in physical units: k from 1e3 to 6e6), measured 1e-16, bounds 1e-9, 1e-8
     np.testing.assert_allclose(data["compliance"], C, rtol=1e-9, atol=1e-9 * C.max())
     np.testing.assert_allclose(np.array(data["stiffness"]) @ C, np.eye(6), atol=1e-8)
     assert data["chains"][0]["actuated"] == pytest.approx([*p, angle, 0.0, 0.0], abs=1e-9)
@@ -243,7 +256,10 @@ def test_singular_manipulator_json(hinge, capsys):
     check_contract(data)
     assert data["rank"] == 5
     assert data["compliance"] is None
-    # the spring sits at the joint axis and the tool point: K = diag(k1..k5, 0), rz free
+    # the spring sits at the joint axis and the tool point: K = diag(k1..k5, 0), rz free (exact
+    # geometry, so round-off only: measured 3e-16 relative; rtol/atol 1e-9); the free direction
+    # is exact up to round-off, the passive angle up to the IK tolerance 1e-10 L / L (L = 100):
+    # abs 1e-8 (measured 1e-11)
     np.testing.assert_allclose(data["stiffness"], np.diag(K_HINGE[:5] + (0.0,)), rtol=1e-9,
                                atol=1e-9)
     assert len(data["unconstrained"]) == 1
@@ -355,6 +371,7 @@ def test_installed_script(tmp_path):
     assert done.returncode == 0, done.stderr
     data = json.loads(done.stdout)
     check_contract(data)
+    # the paper's 3 digits, as in test_json_at_q0_orthoglide
     assert np.diag(data["compliance"])[:3] == pytest.approx([2.78e-4] * 3, abs=5e-7)
 
     text = subprocess.run([script, "analyze", str(ORTHOGLIDE), "--at", "0", "0", "0"],

@@ -31,13 +31,18 @@ def test_paper_experiment_json(point):
     assert set(ld) >= {"displacement", "wrench", "stiffness", "compliance", "stable", "method",
                        "chains"}
     assert ld["method"] == "newton" and ld["stable"] is True
+    # the prescribed displacement is echoed (exactly; abs 1e-12 bounds a round trip of 0.5)
     assert ld["displacement"] == pytest.approx([0.5, 0.5, 0.5, 0, 0, 0], abs=1e-12)
     W = np.array(ld["wrench"])
     chain_sum = np.sum([c["wrench"] for c in ld["chains"]], axis=0)
+    # a sum of three wrenches ~ 1e3 N: round-off ~ 1e-13, rtol 1e-12 / atol 1e-9 N
     assert np.allclose(W, chain_sum, rtol=1e-12, atol=1e-9)
     K, C = np.array(ld["stiffness"]), np.array(ld["compliance"])
+    # the residual of an inverse: EPS cond(K), cond ~ 1e2 physical here (measured 2e-14)
     assert np.allclose(K @ C, np.eye(6), atol=1e-8)
-    # cyclic symmetry x -> y -> z: equal force components, equal diagonal compliance blocks
+    # cyclic symmetry x -> y -> z: equal force components, equal diagonal compliance blocks. The
+    # chains are cyclic copies, so their solves take the same iterations up to round-off: the
+    # components agree to EPS cond ~ 1e-12 (measured 1.5e-12 in W, 3e-17 in C; rtol 1e-9 / 1e-8)
     assert np.allclose(W[:3], W[0], rtol=1e-9)
     assert np.allclose(np.diag(C)[:3], C[0, 0], rtol=1e-8)
     assert np.allclose(np.diag(C)[3:], C[3, 3], rtol=1e-8)
@@ -47,8 +52,10 @@ def test_paper_experiment_json(point):
     # the same numbers as the library
     robot = pkmstiff.load(EXAMPLE)
     ref = robot.loaded(robot.posture(POINTS[point]), displacement=[0.5, 0.5, 0.5, 0, 0, 0])
+    # the same calls (JSON round-trips floats exactly): identical, the bounds are round-off's
     assert np.allclose(W, ref.wrench, rtol=1e-12, atol=1e-9)
     # loading changes the compliance (the paper's second conclusion): at least one element by > 1%
+    # (measured 7.5 %: a physics bound, 1e8 times the solver tolerance)
     C0 = np.array(doc["compliance"])
     diag_change = np.abs(np.diag(C) / np.diag(C0) - 1)
     assert diag_change.max() > 0.01
@@ -77,7 +84,8 @@ def test_fixed_point_and_wrench_options():
     F, L = 1000.0, pkmstiff.load(EXAMPLE).length_scale
     assert ld["wrench"][:3] == pytest.approx([F, 0, 0], abs=1e-9 * F)
     assert ld["wrench"][3:] == pytest.approx([0, 0, 0], abs=1e-9 * F * L)
-    # a small force: the displacement is close to the unloaded compliance times the force
+    # a small force: the displacement is close to the unloaded compliance times the force; the
+    # geometric stiffness at 1000 N changes it by < 1 % (measured 0.5 %): rtol 2e-2
     C0 = np.array(json.loads(text)["compliance"])
     assert np.allclose(ld["displacement"], C0[:, 0] * 1000, rtol=2e-2, atol=1e-3)
 

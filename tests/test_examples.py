@@ -15,8 +15,8 @@ from scipy.spatial.transform import Rotation
 import pkmstiff
 from pkmstiff import cli
 
-from helpers import (EXAMPLES, assert_stiffness_close, gosselin_stiffness, rotation_log,
-                     ups_geometry)
+from helpers import (EXAMPLES, assert_stiffness_close, eps_tol, gosselin_stiffness,
+                     rotation_log, ups_geometry)
 
 
 @pytest.fixture(autouse=True)
@@ -58,6 +58,9 @@ def run_cli(*argv):
 def test_orthoglide_q0_compliance(orthoglide):
     C = orthoglide.stiffness(orthoglide.posture([0.0, 0.0, 0.0])).compliance
     d = np.diag(C)
+    # The three chains are exact cyclic copies: their IKs run the same iterations up to round-off
+    # and stop at the same iterate, so the diagonal is symmetric to EPS cond(K) ~ 1e-12 (measured
+    # 1e-13; rtol 1e-9). The value is 2.7821e-4: 3-digit rounding is 0.3 % from either edge.
     np.testing.assert_allclose(d[:3], d[0], rtol=1e-9)      # cyclic symmetry
     np.testing.assert_allclose(d[3:], d[3], rtol=1e-9)
     assert float(f"{d[0]:.3g}") == 2.78e-4                  # paper, Table 1: 2.78e-4 mm/N
@@ -73,6 +76,12 @@ def test_orthoglide_cyclic_symmetry(orthoglide):
     C_perm = orthoglide.stiffness(orthoglide.posture(p @ P.T)).compliance
     B = np.kron(np.eye(2), P)
     expected = B @ C @ B.T
+    # Chain y at P p runs chain x's IK at p with permuted numbers (the same arithmetic up to
+    # round-off): they stop at the same iterate, so the results agree to round-off, EPS cond(K)
+    # ~ 1e-12 for C (measured 2e-16 normwise, atol 1e-9 |C|; rtol 1e-7 for the entries). Were the
+    # stopping iterates to differ, the variables could differ by up to the IK tolerance: 2e-10 L
+    # = 1.3e-7 mm (relative 1.3e-9 on q ~ 100 mm) and ~ 4e-10 rad. rtol 1e-9 / atol 1e-9 assume
+    # the same iterate (measured 6e-16 / 2.5e-17).
     np.testing.assert_allclose(C_perm, expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
     # the posture permutes too: chain y at P p has the coordinates of chain x at p
     post, post_perm = orthoglide.posture(p), orthoglide.posture(p @ P.T)
@@ -90,6 +99,7 @@ def test_hexapod_geometry_is_the_documented_design(hexapod):
     assert len(hexapod.chains) == 6
     for chain, ab, ap in zip(hexapod.chains, BASE_DEG, PLATFORM_DEG):
         b, a = ups_geometry(chain)
+        # the file's coordinates are written to 1e-4 mm and its angles to 1e-4 deg: atol 1e-3 mm
         t = np.radians(ab)
         np.testing.assert_allclose(b, BASE_RADIUS * np.array([np.cos(t), np.sin(t), 0]), atol=1e-3)
         t = np.radians(ap)
@@ -107,13 +117,21 @@ def test_hexapod_neutral_pose(hexapod):
     b, a = np.array([ups_geometry(c) for c in hexapod.chains]).transpose(1, 0, 2)
     horizontal = np.linalg.norm(a - b, axis=1)
     lengths = np.sqrt(horizontal**2 + HEIGHT**2)
+    # leg length within sqrt(1 + |a|^2 / L^2) x the IK tolerance 1e-10 L (see test_posture; the
+    # old rtol 1e-10 on 780 mm relied on the IK stopping below its tolerance); the joints are at
+    # zero only up to the file's rounding of its frames (1e-4 deg = 1.7e-6 rad, 1e-4 mm): they sit
+    # at ~ 5e-7 rad (measured), atol 1e-5
+    L = hexapod.length_scale
+    atol = np.sqrt(1 + (np.linalg.norm(a, axis=1).max() / L) ** 2) * 1e-10 * L
     for i, chain in enumerate(hexapod.chains):
-        np.testing.assert_allclose(post.actuated(chain.name)[0], lengths[i], rtol=1e-10)
+        np.testing.assert_allclose(post.actuated(chain.name)[0], lengths[i], rtol=0, atol=atol)
         np.testing.assert_allclose(post.passive(chain.name), 0.0, atol=1e-5)
         init = chain.initial[chain.actuated[0]]
         assert abs(init - lengths[i]) < 0.1                  # file's initial: neutral length
     ks = [c.springs[0].stiffness[0, 0] for c in hexapod.chains]
     K, _, _ = gosselin_stiffness(b, a, ks, [0, 0, HEIGHT], np.eye(3))
+    # IK-limited as in test_stiffness's Gosselin test: <~ 4e-10 |K| from the IK tolerance,
+    # round-off ~ 1e-14 (measured 5e-13): rtol 1e-8
     assert_stiffness_close(hexapod.stiffness(post).stiffness, K, hexapod.length_scale, rtol=1e-8)
 
 
@@ -207,14 +225,20 @@ def test_arm_stiffness_by_hand(arm, pose):
     p, r = pose
     post = arm.posture(p, r)
     q = post.actuated("arm")
-    # the solved joints reach the pose in the hand-written FK
+    # the solved joints reach the pose in the hand-written FK: the IK residual |(dp, L dphi)| is
+    # <= 1e-10 L (L = 1250 mm: 1.25e-7 mm, so the old atol 1e-7 mm was below it), plus the
+    # hand FK's round-off (~ EPS |p| ~ 1e-13 mm)
+    L = arm.length_scale
     p_hand, R_hand, _, _ = arm_by_hand(q)
-    np.testing.assert_allclose(p_hand, p, atol=1e-7)
+    np.testing.assert_allclose(p_hand, p, atol=1e-10 * L + eps_tol() * L)
     np.testing.assert_allclose(rotation_log(R_hand @ Rotation.from_rotvec(r).as_matrix().T), 0,
-                               atol=1e-9)
+                               atol=1e-10 + eps_tol())
     C_ref = arm_compliance_by_hand(q)
     res = arm.stiffness(post)
     assert res.rank == 6
+    # the same joint values on both sides, so no IK error: round-off of two compliance sums
+    # (cond(K_scaled) ~ 6e2 with joint springs 2e7..4e8 and tube links): ~ 1e-13 (measured 1e-16
+    # normwise; rtol 1e-8, atol 1e-10 |C|); K = C^-1 adds a factor cond: rtol 1e-7 (measured 1e-15)
     np.testing.assert_allclose(res.compliance, C_ref, rtol=1e-8, atol=1e-10 * np.abs(C_ref).max())
     assert_stiffness_close(res.stiffness, np.linalg.inv(C_ref), arm.length_scale, rtol=1e-7)
 
@@ -226,8 +250,14 @@ def test_arm_ik_closed_form_position_part(arm):
     q = arm.posture(p).actuated("arm")
     c = p - [D_TOOL, 0, 0]
     r, z = np.hypot(c[0], c[1]), c[2] - H
-    assert q[0] == pytest.approx(np.arctan2(c[1], c[0]), abs=1e-10)
-    assert np.cos(q[2]) == pytest.approx((r**2 + z**2 - L1**2 - L2**2) / (2 * L1 * L2), abs=1e-10)
+    # The IK reaches the pose to |(dp, L dphi)| <= 1e-10 L, so the wrist centre c = p - R d e_x
+    # is off by dc <= 1e-10 L (1 + d / L); then |d q1| <= dc / r and |d cos q3| <= |(r, z)| dc /
+    # (l1 l2) (first order; x2 margin). With L = 1250 mm: 2.9e-10 and 1.1e-9. (The old abs=1e-10
+    # was below the second: it held because this IK stops at 5e-12 L, measured 2.7e-11.)
+    dc = 1e-10 * arm.length_scale * (1 + D_TOOL / arm.length_scale)
+    assert q[0] == pytest.approx(np.arctan2(c[1], c[0]), abs=2 * dc / r)
+    assert np.cos(q[2]) == pytest.approx((r**2 + z**2 - L1**2 - L2**2) / (2 * L1 * L2),
+                                         abs=2 * np.hypot(r, z) * dc / (L1 * L2))
     assert q[2] > 0                                # the elbow-up branch of the file's initial values
 
 
@@ -245,8 +275,12 @@ def test_examples_run_through_analyze(path, at):
     assert data["pose"]["position"] == list(map(float, at)) and data["rank"] == 6
     K, C = np.array(data["stiffness"]), np.array(data["compliance"])
     assert K.shape == C.shape == (6, 6)
+    # JSON keeps every digit (repr round-trips); K C - I in physical units: the residual of an
+    # inverse, <~ EPS cond(K), cond(K) <= 7e5 in mixed units (N/mm vs N mm/rad): 1.6e-10
+    # (measured 2e-13): atol 1e-6 is loose
     np.testing.assert_allclose(K @ C, np.eye(6), atol=1e-6)
     assert [c["name"] for c in data["chains"]] == [c.name for c in robot.chains]
+    # a sum of 3-6 chain stiffnesses: round-off ~ 6 EPS |K|; 1e-10 (measured 2e-16)
     assert np.allclose(sum(np.array(c["stiffness"]) for c in data["chains"]), K,
                        rtol=1e-10, atol=1e-10 * np.abs(K).max())
     # the numbers are the independent truth of each example
@@ -255,9 +289,11 @@ def test_examples_run_through_analyze(path, at):
     elif path == HEXAPOD:
         b, a = np.array([ups_geometry(c) for c in robot.chains]).transpose(1, 0, 2)
         ks = [c.springs[0].stiffness[0, 0] for c in robot.chains]
+        # IK-limited (<~ 4e-10 |K|, see test_hexapod_neutral_pose): rtol 1e-8
         K_ref, _, _ = gosselin_stiffness(b, a, ks, at, np.eye(3))
         assert_stiffness_close(K, K_ref, robot.length_scale, rtol=1e-8)
     else:
+        # the JSON's joint values, so no IK error: round-off as in test_arm_stiffness_by_hand
         q = np.array(data["chains"][0]["actuated"])
         C_ref = arm_compliance_by_hand(q)
         np.testing.assert_allclose(C, C_ref, rtol=1e-7, atol=1e-9 * np.abs(C_ref).max())

@@ -29,6 +29,10 @@ def test_fast_equals_bordered_on_random_chains(case):
     L = 2.0
     Ks, ok = chain_stiffness_fast(chain, x[:, None], L)
     K_ref = scaled(chain_stiffness(chain, x[None], L).stiffness[0], L)
+    # two solution methods (Schur form with Cholesky, bordered SVD solve) of the same system:
+    # round-off EPS cond, cond < ~1e2 for these draws (measured <= 6e-15 over the draws); the
+    # fast path only says ok with pivots above FAST_PIVOT_TOL = 1e-9 (cond < 1e9), and 1e-8
+    # bounds its error for cond up to ~1e6 normwise
     if ok[0]:
         assert np.abs(Ks[:, :, 0] - K_ref).max() <= 1e-8 * max(1.0, np.abs(K_ref).max())
 
@@ -46,6 +50,9 @@ def test_fast_path_never_returns_garbage_silently(case):
         K_ref = chain_stiffness(chain, x[None], L, check=True).stiffness[0]
     except pkmstiff.ChainRigidityError:
         raise AssertionError("fast path accepted a chain that does not span all twists")
+    # as above, for any chain the fast path accepts (pivot ratio > 1e-9): its error is at most
+    # ~ EPS / 1e-9 ~ 2e-7 relative in the worst accepted case; 1e-7 with the max(1, ...) floor
+    # (measured <= 2e-15)
     assert np.abs(Ks[:, :, 0] - scaled(K_ref, L)).max() <= 1e-7 * max(1.0, np.abs(scaled(K_ref, L)).max())
 
 
@@ -67,6 +74,8 @@ def test_chain_singular_posture_is_handed_to_the_robust_path():
     p2 = r2.posture([150.0, 0, 0])
     p1 = r1.posture([150.0, 0, 0])
     K2, K1 = r2.stiffness(p2).stiffness, r1.stiffness(p1).stiffness
+    # diagonal springs and axis-aligned geometry: round-off only (measured ~ 1e-17 |K|); 1e-9
+    # also absorbs the IK's 1e-10 L stopping tolerance of the two postures
     assert np.allclose(K2, K1, rtol=1e-9, atol=1e-9 * np.abs(K1).max())
 
 
@@ -82,6 +91,8 @@ def test_orthoglide_batch_fast_and_robust_agree(example):
         assert ok.all()
         K_ref = chain_stiffness(chain, x, L).stiffness
         ref = np.stack([scaled(k, L) for k in K_ref], axis=-1)
+        # the same chain variables, two methods: round-off EPS cond(K_scaled) with cond ~ 5e3
+        # for the Orthoglide chains, ~ 1e-12 (measured 4e-13); 1e-9 leaves > 1000x
         assert np.abs(Ks - ref).max() <= 1e-9 * np.abs(ref).max()
 
 
@@ -106,6 +117,10 @@ def test_soa_linear_algebra_against_numpy():
     A = M @ np.swapaxes(M, 1, 2) + 0.1 * np.eye(6)
     At = np.moveaxis(A, 0, -1).copy()
     Lc, ratio = _soa.cholesky(At)
+    # cond(A) <= 2e2 (eigenvalues of M M^T + 0.1, |M| ~ N(0, 1)): Cholesky, inverse and solve
+    # are within ~ 100 cond EPS ~ 5e-12 of numpy's; np.allclose's defaults (rtol 1e-5, atol
+    # 1e-8) are loose bounds (measured 2e-8 of them); the complement basis is orthonormal and
+    # orthogonal to J to a few EPS |J| (atol 1e-12 = 4500 EPS)
     assert np.allclose(np.moveaxis(Lc, -1, 0), np.linalg.cholesky(A))
     assert (ratio > 0).all()
     assert np.allclose(np.moveaxis(_soa.spd_inverse(Lc), -1, 0), np.linalg.inv(A))
@@ -121,4 +136,6 @@ def test_soa_linear_algebra_against_numpy():
     S = At.copy()
     S[:, 0, :] = S[:, 1, :]
     S[0, :, :] = S[1, :, :]
+    # an exactly singular matrix: its last pivot is round-off, |ratio| ~ EPS cond-free (measured
+    # <= 2e-16), far below the 1e-9 = FAST_PIVOT_TOL used to decline (regular ones: >= 0.04)
     assert (_soa.cholesky(S)[1] < 1e-9).all()

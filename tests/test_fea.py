@@ -24,8 +24,16 @@ from pkmstiff.links.fea import (Bar, Cylinder, FEADependencyError, FEAError,
                                 InterfaceNotFoundError, LBracket, MeshFile, MeshFileError,
                                 SingularFEAError, Tube, link_compliance_fea, rigid_body_matrix)
 
+from helpers import EPS
+
 E, NU = 70000.0, 0.33          # aluminium, N/mm^2
 G = E / (2 * (1 + NU))
+
+# Tolerances: against beam theory, the bound is the discretisation / model error (a few % on
+# these coarse meshes, stated with each, and measured); between FE runs or transforms of one run,
+# round-off of the FE solve, EPS cond(K_FE): normwise ~ 1e-11 of |C| here (measured 9e-12; the
+# solve's own estimate, the asymmetry ||C - C^T|| / ||C||, is 1e-12..3e-12), so any entrywise
+# check of entries far below |C| needs an absolute part of that size.
 
 
 # -- independent beam theory ----------------------------------------------------------------------
@@ -101,6 +109,7 @@ def test_slender_cylinder_matches_beam_theory_and_converges():
     assert abs(err[(3, 3)]) < 0.002                      # torsion of a circle: J = pi d^4 / 32
     changes = [c["change"] for c in r.convergence]
     assert changes[0] is None and changes[1] > changes[2] > 0
+    # mesh sizes d/2 / 1.5^k: plain arithmetic (approx's 1e-6 is only a bound)
     assert [c["size"] for c in r.convergence] == pytest.approx([7.5, 5.0, 10 / 3])
     assert r.mesh["curved"] and r.mesh["order"] == 2
     assert_spd(r.compliance)
@@ -129,6 +138,7 @@ def test_slender_bar_matches_beam_theory_and_converges():
     # sections.rectangle_torsion_constant (Roark's formula) is within 0.1% of the exact series
     from pkmstiff.links.sections import rectangle_torsion_constant
 
+    # Roark's approximation, documented to 0.5 % and 0.06 % here (measured): rel 1e-3
     assert rectangle_torsion_constant(w, h) == pytest.approx(rect_torsion_exact(w, h), rel=1e-3)
 
 
@@ -180,6 +190,13 @@ def test_rigid_reference_body_and_equilibrium():
     r = link_compliance_fea(Bar(L, w, h), E, NU, mesh_size=4.0, keep_fields=True)
     f = r.fields
     P, U = f["points"].T, f["displacement"]              # (n, 3), (6, 3, n)
+    # Geometry from the mesher: coordinates exact to ~ 1e-13 (approx / allclose defaults are
+    # loose bounds). Fields: the interface moves rigidly by construction (constraint), up to the
+    # solve's round-off ~ 1e-11 of the largest displacement (atol 1e-6 x it; measured 5e-12);
+    # the reaction balances the unit wrench up to the cancellation in sum(K u) over the fixed
+    # nodes, ~ EPS n cond(K_FE) ~ 1e-9 (measured 8e-10; atol 1e-8); the Poisson contraction is
+    # beam theory's to the discretisation error (rtol 5 %, measured 0.9 %); asymmetry and
+    # K C - I are round-off (measured 2e-12, 3e-14: bounds 1e-8, 1e-9)
     assert r.reference == pytest.approx([L, 0, 0])
     # interface nodes move as one rigid body whose twist is the compliance column
     iface = f["interface"]
@@ -223,6 +240,8 @@ def test_vectorized_assembly_equals_scikit_fem_weak_form(kind):
     lam, mu = lame_parameters(E, NU)
     sb = Basis(m, elem, intorder=4)
     vb = Basis(m, ElementVector(elem), intorder=4)
+    # the same quadrature (intorder 4) summed in another order: round-off ~ n EPS |K| (measured
+    # 2e-17 |K|): atol 1e-9 |K| is loose
     K = fea._assemble_elasticity(sb, lam, mu).toarray()
     Kref = asm(linear_elasticity(lam, mu), vb).toarray()
     perm = np.empty(K.shape[0], dtype=int)
@@ -237,6 +256,7 @@ def test_rigid_body_matrix_is_the_cross_product():
     rng = np.random.default_rng(1)
     pts, ref, tw = rng.normal(size=(5, 3)), rng.normal(size=3), rng.normal(size=6)
     u = rigid_body_matrix(pts, ref) @ tw
+    # the same cross product written out: identical up to an ulp (default rtol 1e-7)
     np.testing.assert_allclose(u, tw[:3] + np.cross(tw[3:], pts - ref))
 
 
@@ -289,6 +309,8 @@ def test_msh_file_with_physical_groups(tmp_path):
     path = write_cylinder_msh(tmp_path / "link.msh")
     r = link_compliance_fea(MeshFile(path, "root", "tip"), E, NU)
     assert r.mesh["curved"]                              # quadratic mesh: curved faces kept
+    # the interface centroid of a symmetric mesh: round-off of an area-weighted mean (~ 1e-13);
+    # the two face selections give the same node sets, hence identical solves (rtol 1e-10)
     assert r.reference == pytest.approx([150, 0, 0], abs=1e-9)
     err = relative_errors(r.compliance, circle_beam(150.0, 15.0))
     assert max(abs(e) for e in err.values()) < 0.02, err
@@ -316,6 +338,8 @@ def test_linear_msh_and_split_refinement_keep_the_volume(tmp_path):
 
     bnd = fea._boundary_facets(t)
     p2, t2, m2, (bnd2,) = fea._split(points, t, None, [bnd])
+    # a sum of ~ 1e3 positive tetrahedron volumes, each split into 8 exactly (midpoints): the two
+    # sums differ by ~ n EPS relative at most (rel 1e-12; measured identical)
     assert volume(p2, t2) == pytest.approx(volume(points, t), rel=1e-12)
     assert len(t2) == 8 * len(t) and len(bnd2) == 4 * len(bnd)
     assert {tuple(f) for f in np.sort(bnd2, axis=1)} == {tuple(f) for f in fea._boundary_facets(t2)}
@@ -340,8 +364,13 @@ def test_step_brep_and_stl_files(tmp_path):
     ref = link_compliance_fea(Bar(L, w, h), E, NU, mesh_size=4.0).compliance
     for name in ("box.brep", "box.step", "box.stl"):
         r = link_compliance_fea(MeshFile(tmp_path / name, "x=min", f"x={L}"), E, NU, mesh_size=4.0)
+        # CAD formats keep the geometry to ~ 1e-12 (STL's float32 to ~ 1e-6 relative: abs 1e-6).
+        # The BREP gives the very same mesh (measured 6e-12), STEP nearly (1.4e-5); the STL is
+        # re-meshed from its own triangulation, so the two results differ by their discretisation
+        # errors, each ~ 1 % at this size: measured 0.9 %, i.e. 0.9 of the old rtol 0.01, which a
+        # mesher build with other rounding could exceed; rtol 0.02
         assert r.reference == pytest.approx([L, 0, 0], abs=1e-6)
-        np.testing.assert_allclose(np.diag(r.compliance), np.diag(ref), rtol=0.01, err_msg=name)
+        np.testing.assert_allclose(np.diag(r.compliance), np.diag(ref), rtol=0.02, err_msg=name)
 
 
 def test_reference_point_override_moves_the_compliance(tmp_path):
@@ -351,8 +380,14 @@ def test_reference_point_override_moves_the_compliance(tmp_path):
     # a rigid 10 mm offset along x: t' = t + theta x (p' - p) -> ty' = ty + 10 rz, tz' = tz - 10 ry
     X = np.eye(6)
     X[1, 5], X[2, 4] = 10.0, -10.0
+    # Two FE solves (the rigid coupling differs), each with round-off ~ 1e-11 of |C| normwise.
+    # The old atol 1e-12 |C| made the ty-tz coupling (1e-4 of |C|: mesh asymmetry, not zero)
+    # carry rtol 1e-8: measured 6.7e-9 (Haswell), 7.1e-9 (Sandybridge), 1.8e-9 (Prescott) of it,
+    # i.e. 1.5x from failing. Bound it by the solves' own round-off estimate instead: 100 x their
+    # asymmetry (2e-12 -> 2e-10 |C|; measured error 9e-12 |C|, 20x below).
+    noise = 100 * max(r0.asymmetry, r1.asymmetry, EPS)
     np.testing.assert_allclose(r1.compliance, X @ r0.compliance @ X.T, rtol=1e-8,
-                               atol=1e-12 * np.abs(r1.compliance).max())
+                               atol=noise * np.abs(r1.compliance).max())
 
 
 # -- bad input ------------------------------------------------------------------------------------
@@ -467,6 +502,8 @@ def test_cli_json_contract(capsys):
     assert {"compliance", "stiffness", "mesh"} <= set(doc)
     C, K = np.array(doc["compliance"]), np.array(doc["stiffness"])
     assert C.shape == K.shape == (6, 6)
+    # K is the (symmetrised) inverse of C: residual EPS cond(C) ~ 1e-13 (measured 2e-13; atol
+    # 1e-9); the mesh size d / 3 is plain arithmetic; the asymmetry is round-off (~ 1e-12)
     np.testing.assert_allclose(K @ C, np.eye(6), atol=1e-9)
     m = doc["mesh"]
     assert isinstance(m["nodes"], int) and isinstance(m["elements"], int)
@@ -510,6 +547,10 @@ def test_output_file_feeds_a_robot_file(tmp_path, capsys):
     path.write_text(yaml.safe_dump(robot), encoding="utf-8")
     r = pkmstiff.load(path)
     K = next(b for b in r.chains[0].springs if b.name == "leg").stiffness
+    # the file's stiffness read back (JSON round-trips exactly; the reader symmetrises an already
+    # symmetric matrix): identical; its inverse is the compliance entrywise to EPS times the
+    # scaling-invariant (Skeel) condition, ~ 10 for a beam-like link whose physical cond ~ 1e6
+    # comes from units (measured 2.5e-15 |C|; rtol 1e-8, atol 1e-12 |C|)
     np.testing.assert_allclose(K, np.array(doc["stiffness"]), rtol=1e-12)
     np.testing.assert_allclose(np.linalg.inv(K), np.array(doc["compliance"]), rtol=1e-8,
                                atol=1e-12 * np.abs(doc["compliance"]).max())

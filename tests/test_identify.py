@@ -50,6 +50,17 @@ ROOT = Path(__file__).resolve().parents[1]
 PUU = ROOT / "examples" / "orthoglide_3puu.yaml"
 PRPAR = ROOT / "examples" / "orthoglide_3prpar.yaml"
 
+# Tolerances in this module, by kind (see tests/helpers.py, "tolerances"):
+#  * hand least squares on 3 points (closed forms): a few roundings, rel 1e-12 (4500 EPS); the
+#    intervals multiply by a t quantile given to 16 digits, rtol 1e-10;
+#  * fits of noise-free synthetic data: scipy's least_squares stops at xtol = ftol = gtol = 1e-10
+#    (identify.XTOL...), so the parameters come back within ~ 1e-10 times the fit's condition
+#    number of the truth: rel 1e-6 allows a condition up to 1e4 (measured errors <= 7e-10, on
+#    every BLAS kernel); the refitted compliances agree to the same relative order, rtol 1e-6;
+#  * Monte-Carlo checks (fixed seeds): bounds from sampling theory, stated with each (the sd of a
+#    sample sd is 1 / sqrt(2 (n - 1)), a binomial proportion's is sqrt(p (1 - p) / n)); a BLAS
+#    kernel changes the fits only at round-off level, far inside those bounds.
+
 #: a serial gantry (three actuated prismatic axes) carrying a steel beam spring 200 mm long and an
 #: offset of 30 mm to the tool point: fast to evaluate; steel has nu, so G follows E
 GANTRY_YAML = textwrap.dedent("""\
@@ -166,7 +177,8 @@ def test_actuator_fit_standard_errors_against_monte_carlo():
             for _ in range(3000)]
     c = np.array([f.compliance for f in fits])
     k = np.array([f.stiffness for f in fits])
-    # the reported standard errors agree with the spread of the estimates
+    # the reported standard errors agree with the spread of the estimates: the sd of a sample sd
+    # over 3000 fits is 1 / sqrt(2 x 2999) = 1.3 %, rel 0.05 is ~ 4 of them (measured 3.3 %)
     assert np.mean([f.compliance_std_error for f in fits]) == pytest.approx(c.std(ddof=1), rel=0.05)
     assert np.mean([f.stiffness_std_error for f in fits]) == pytest.approx(k.std(ddof=1), rel=0.05)
     # and with theory: se(c) = sigma / sqrt(Sxx)
@@ -218,6 +230,9 @@ def test_compliance_matrix_fit_recovers_truth_and_standard_errors_against_monte_
             for _ in range(400)]
     est = np.array([f.compliance for f in fits])
     se = np.mean([f.std_error for f in fits], axis=0)
+    # the mean of 400 fits within 4 of its standard errors (se / sqrt(400)) of the truth; the sd
+    # of a 400-sample sd is 3.5 %, so rtol 0.2 is ~ 6 of them per entry (36 entries); the coverage
+    # of 36 x 400 intervals (correlated within a fit): binomial sd ~ 0.2 %, the band +-2 %
     np.testing.assert_allclose(est.mean(axis=0), C, atol=4 * (se / math.sqrt(400)).max()
                                + 1e-16)
     np.testing.assert_allclose(se, est.std(axis=0, ddof=1), rtol=0.2)
@@ -227,6 +242,8 @@ def test_compliance_matrix_fit_recovers_truth_and_standard_errors_against_monte_
     one = fits[0]
     assert one.positive_definite and one.asymmetry_z < 5
     assert one.dof == N - 6
+    # K C - I for an inverse of cond ~ 1e3 x 4.5 (the scaled magnitudes 1e-3 / 1e-6 and exp(1.5)):
+    # ~ EPS cond ~ 1e-12 (measured 2e-15): atol 1e-9
     np.testing.assert_allclose(one.stiffness @ (0.5 * (one.compliance + one.compliance.T)),
                                np.eye(6), atol=1e-9)
     # the symmetric fit is symmetric and its stiffness standard errors follow the spread of K
@@ -235,6 +252,8 @@ def test_compliance_matrix_fit_recovers_truth_and_standard_errors_against_monte_
     np.testing.assert_array_equal(sym[0].compliance, sym[0].compliance.T)
     K = np.array([f.stiffness for f in sym])
     K_se = np.mean([f.stiffness_std_error for f in sym], axis=0)
+    # 300 fits: the sd of a sample sd is 4.1 %, and the first-order error propagation to K adds
+    # a bias of the order of the noise (1 %) squared times cond: rtol 0.25 (measured <= 0.11)
     np.testing.assert_allclose(K_se, K.std(axis=0, ddof=1), rtol=0.25)
     C_se_sym = np.mean([f.std_error for f in sym], axis=0)
     np.testing.assert_allclose(C_se_sym, np.array([f.compliance for f in sym]).std(axis=0, ddof=1),
@@ -360,7 +379,9 @@ def test_identify_orthoglide_with_noise_recovers_parameters_within_their_interva
                                          name=f"P{i}"))
     res = identify(PUU, list(truth_values), ms)
     assert res.dof == 6 * 12 - 3
-    # the residual standard deviation estimates the noise level that was put in
+    # the residual standard deviation estimates the noise level that was put in (69 dof: the sd
+    # of s / sigma is 1 / sqrt(138) = 8.5 %, and the symmetric noise on 12 of 18 entries per
+    # measurement biases it: rel 0.2)
     assert res.s == pytest.approx(rel, rel=0.2)
     for est, true in zip(res.parameters, truth_values.values()):
         lo, hi = est.interval
@@ -382,6 +403,7 @@ def test_identify_section_diameter_of_the_parallelogram_example():
     ms = [compliance_measurement(p, c, blocks=["translational", "rotational"])
           for p, c in zip(P, compliances(truth, P))]
     res = identify(PRPAR, [ACT, "springs.bar.beam.section.circle.diameter"], ms)
+    # noise-free fit: within xtol (1e-10) x the fit's condition of the truth (module note)
     assert res.values == pytest.approx({ACT: 3500.0,
                                         "springs.bar.beam.section.circle.diameter": 13.0}, rel=1e-6)
 
@@ -404,6 +426,7 @@ def test_identify_standard_errors_and_coverage_against_monte_carlo():
                        for p, t in zip(res.parameters, truth.values()))
     est, se = np.array(est), np.array(se)
     ratio = se.mean(axis=0) / est.std(axis=0, ddof=1)
+    # about 2-3 sd of a 20-sample sd on either side (the band is a sampling bound, not round-off)
     assert np.all((0.65 < ratio) & (ratio < 1.5)), ratio  # sd of a 20-sample sd is ~16%
     assert covered >= 2 * reps - 5  # expected 38 of 40
     assert np.all(np.abs(est.mean(axis=0) - list(truth.values())) < 4 * se.mean(axis=0)
@@ -422,6 +445,10 @@ def test_product_parameters_are_flagged_not_identifiable():
     # the product is the truth's 1 * 210000
     assert res.values["springs.leg.scale"] * res.values["materials.steel.E"] == pytest.approx(
         210000.0, rel=1e-6)
+    # exactly dependent parameters: the smallest singular value is round-off (and the unused
+    # spring's column is zero), so the condition number is >= ~ 1e10; 1e6 is the threshold the
+    # report uses. The null direction is exact up to the fit's stopping tolerance (1e-10) over
+    # the gap to the next singular value: atol 1e-3 is loose (measured 2e-12)
     assert res.condition_number > 1e6
     # a null direction along log scale - log E
     d = next(v for v in res.null_directions if abs(v[1]) > 0.5)
@@ -458,6 +485,7 @@ def test_off_diagonal_matrix_entry_in_linear_mode_stays_symmetric():
     with pytest.raises(ModelError, match="log=False"):
         identify(data, [path], ms)  # starts at 0: not a log-parameter
     res = identify(data, [Parameter((path,), log=False)], ms)
+    # noise-free fit: within xtol (1e-10) x the fit's condition of the truth (module note)
     assert res.values[path] == pytest.approx(2e5, rel=1e-6)
     M = res.data["springs"]["leg"]["stiffness"]
     assert M[1][5] == M[5][1] == res.values[path]
@@ -471,6 +499,8 @@ def test_loaded_displacements_identify_with_the_loaded_model():
     posture = robot.posture(GANTRY_POSES)
     D = robot.loaded(posture, wrench=W).displacement
     D_lin = np.einsum("nij,nj->ni", robot.stiffness(posture).compliance, W)
+    # the load's geometric effect is ~ 4 % of the displacement (measured), 4x the threshold and
+    # far above the solver tolerance (1e-10)
     assert np.abs(D - D_lin).max() > 0.01 * np.abs(D).max()  # a clearly nonlinear load
     path = "springs.leg.beam.section.circle.diameter"
     loaded = [load_measurement(p, w, d, loaded=True) for p, w, d in zip(GANTRY_POSES, W, D)]
@@ -493,6 +523,8 @@ def test_write_round_trip_keeps_the_fit_and_the_aliases(tmp_path):
     text = out.read_text()
     assert text.startswith("# fitted by pkmstiff identify")
     again = pkmstiff.load(out)
+    # noise-free fit, then written and read back (repr keeps every digit): rel 1e-6 as the fit;
+    # the compliances to the same relative order (atol 1e-12 mm/N far below their 1e-4..1e-8)
     assert [c.springs[0].stiffness[0, 0] for c in again.chains] == pytest.approx([6000.0] * 3,
                                                                                   rel=1e-6)
     data = read(out)
@@ -507,6 +539,7 @@ def test_bounds_and_convergence_errors():
     C = compliances(gantry(), GANTRY_POSES)
     ms = [compliance_measurement(p, c) for p, c in zip(GANTRY_POSES, C)]
     res = identify(gantry(), [ACT], ms, initial=[1000.0], bounds=[(500.0, 2000.0)])
+    # held at the bound (the truth 3000 lies beyond it): the bound itself, to approx's 1e-6
     assert res.parameters[0].value == pytest.approx(2000.0) and res.parameters[0].at_bound
     with pytest.raises(ModelError, match="outside its bounds"):
         identify(gantry(), [ACT], ms, bounds={ACT: (1.0, 10.0)})
@@ -613,6 +646,7 @@ def test_cli_identify_end_to_end(tmp_path, capsys):
     assert code == 0
     doc = json.loads(text)
     assert [p["name"] for p in doc["parameters"]] == [ACT, "springs.leg.scale"]
+    # noise-free fit through the CLI (module note); the refitted file's compliance likewise
     assert [p["value"] for p in doc["parameters"]] == pytest.approx([2500.0, 0.7], rel=1e-6)
     assert doc["output"] == str(fitted) and len(doc["residuals"]) == 2
     again = pkmstiff.load(fitted)
@@ -640,6 +674,7 @@ def test_cli_fit_actuator(tmp_path, capsys):
     code, text = run(["fit-actuator", str(data), "--json"])
     assert code == 0
     doc = json.loads(text)
+    # the hand least squares of test_actuator_fit_matches_hand_least_squares_with_offset
     assert doc["stiffness"] == pytest.approx(0.4, rel=1e-12)  # the hand fit above
     assert doc["stiffness_std_error"] == pytest.approx((1 / math.sqrt(12)) / 6.25, rel=1e-12)
     assert doc["r_squared"] == pytest.approx(75 / 76, rel=1e-12)
@@ -705,6 +740,8 @@ def test_two_robots_sharing_a_parameter_recover_the_truth():
     targets = {"A": (gantry(), full(a, GANTRY_POSES)), "B": (gantry_b(), full(b, POSES_B))}
     params = [DIAMETER, Parameter((ACT,), robots=("A",)), "B:" + ACT_Y]
     res = identify(targets=targets, parameters=params)
+    # noise-free fit (module note); its relative rms residual is then of the order of the
+    # stopping tolerance (bound 1e-8), the start's is O(0.1) (> 0.05)
     assert res.values == pytest.approx({DIAMETER: 22.0, ACT: 2500.0, "B:" + ACT_Y: 4500.0},
                                        rel=1e-6)
     assert res.rms < 1e-8 and res.initial_rms > 0.05
@@ -743,6 +780,8 @@ def test_a_shared_parameter_takes_one_value_in_both_robots():
                Target(gantry_b(), full(b, POSES_B), "B")]
     res = identify(targets=targets, parameters=[DIAMETER, "A:" + ACT, "B:" + ACT_Y])
     d = res.values[DIAMETER]
+    # the compromise lies well inside (22, 24); the 1e-3 margins are 1e7 times the fit's
+    # stopping tolerance
     assert 22.0 + 1e-3 < d < 24.0 - 1e-3
     for t in res.targets:
         assert t.data["springs"]["leg"]["beam"]["section"]["circle"]["diameter"] == d
@@ -768,6 +807,7 @@ def test_two_robots_with_noise_intervals_cover_the_truth():
                    "B": (gantry_b(), full(b, POSES_B, rng, rel))}
         res = identify(targets=targets, parameters=list(truth))
         assert res.dof == 7 * 21 - 3
+        # 144 dof: sd of s / sigma ~ 6 %, plus the bias of noise on the symmetric entries: 0.3
         assert res.s == pytest.approx(rel, rel=0.3)
         est.append([p.value for p in res.parameters])
         se.append([p.std_error for p in res.parameters])
@@ -802,6 +842,7 @@ def test_per_robot_paths_with_factors(tmp_path):
               {"name": "offset", "paths": {"A": offset, "B": [[offset, -1]]}}]
     res = identify(targets={"A": (gantry(), full(a, GANTRY_POSES)),
                             "B": (start_b, full(b, POSES_B))}, parameters=params)
+    # noise-free fit (module note), also for the values written into B's file
     assert res.values == pytest.approx({"diameter": 24.0, "offset": 40.0}, rel=1e-6)
     assert res.parameters[0].factors == (1.0, 0.5)
     assert res.parameters[1].factors == (1.0, -1.0)
@@ -824,6 +865,7 @@ def test_one_target_is_the_single_robot_fit():
     ms = [compliance_measurement(p, c) for p, c in zip(GANTRY_POSES, C)]
     one = identify(gantry(), [ACT, DIAMETER], ms, initial=[2000.0, 20.0])
     also = identify(targets=[(gantry(), ms)], parameters=[ACT, DIAMETER], initial=[2000.0, 20.0])
+    # the same fit through another entry point: identical (rel 1e-12 only bounds it)
     assert also.values == pytest.approx(one.values, rel=1e-12)
     assert also.robot is not None and also.data == one.data
     assert also.to_dict() == one.to_dict()
@@ -907,6 +949,7 @@ def test_cli_identify_several_robots(tmp_path, capsys):
     code, text = run(argv + ["--bound", "B:" + ACT_Y, "100", "none", "--json", "-o", str(out)])
     assert code == 0
     doc = json.loads(text)
+    # noise-free fit (module note), also for the written files' compliances below
     assert [p["value"] for p in doc["parameters"]] == pytest.approx([22.0, 2500.0, 4500.0],
                                                                     rel=1e-6)
     assert [r["name"] for r in doc["robots"]] == ["A", "B"]

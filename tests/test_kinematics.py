@@ -33,6 +33,8 @@ def test_fd_twist_known_answer_world_frame(s0):
 
     expected = np.array([-a * np.sin(s0), a * np.cos(s0), c,
                          -np.sin(s0), np.cos(s0), 1.0])
+    # central difference, h = 1e-6: truncation h^2 |p'''| / 6 ~ 3e-13, cancellation EPS |p| / h
+    # ~ 4e-10 (|p| ~ 2): atol 1e-8 leaves 25x
     np.testing.assert_allclose(fd_twist(pose, 1e-6), expected, atol=1e-8)
     # it is not the body-frame angular velocity (this is what makes the check meaningful)
     R0 = pose(0.0)[1]
@@ -44,6 +46,7 @@ def test_fd_jacobian_known_answer(q):
     """One revolute joint about z followed by an arm of length 2: column (-2 sin q, 2 cos q, 0, 0, 0, 1)."""
     chain = ChainBuilder("r").passive("rz").fixed(rigid(p=[2.0, 0, 0])).build()
     expected = np.array([[-2 * np.sin(q)], [2 * np.cos(q)], [0], [0], [0], [1]])
+    # as above (|p| = 2, h = 1e-6): cancellation ~ 4e-10, atol 1e-8
     np.testing.assert_allclose(fd_jacobian(chain, np.array([q])), expected, atol=1e-8)
     np.testing.assert_allclose(fd_jacobian(chain, np.array([q]), fk=library_fk), expected, atol=1e-8)
 
@@ -55,6 +58,8 @@ def test_forward_matches_matrix_product(data):
     chain, x = data
     frames = forward(chain, x)
     T = fk_reference(chain, x)[0]
+    # <= 8 elements, O(1) rotations and translations ~ N(0, 0.5^2): products of <= 20 4x4
+    # matrices with entries < ~5, round-off < ~ 20 * 5 EPS ~ 2e-14; 1e-12 leaves 50x
     np.testing.assert_allclose(frames.rotation[0], T[:3, :3], atol=1e-12)
     np.testing.assert_allclose(frames.position[0], T[:3, 3], atol=1e-12)
     np.testing.assert_allclose(frames.matrix[0], T, atol=1e-12)
@@ -64,6 +69,7 @@ def test_forward_of_a_hand_chain():
     """tx 1, rz 90deg (passive), tx 2: the tool is at (1, 2, 0) with its x axis along world y."""
     chain = ChainBuilder("h").fixed(elementary(0, 1.0)).passive("rz").fixed(elementary(0, 2.0)).build()
     f = forward(chain, [np.pi / 2])
+    # entries 1, 2 and cos(pi/2) = 6e-17 times 2: a few ulps of O(1) values (1e-15 = 4.5 EPS)
     np.testing.assert_allclose(f.position[0], [1, 2, 0], atol=1e-15)
     np.testing.assert_allclose(f.rotation[0] @ [1, 0, 0], [0, 1, 0], atol=1e-15)
     np.testing.assert_allclose(f.op_origin[0, 0], [1, 0, 0])
@@ -86,6 +92,8 @@ def test_jacobian_matches_finite_differences(data):
     _, J = jacobian(chain, x)
     assert J.shape == (1, 6, chain.n_vars)
     J_fd = fd_jacobian(chain, x, 1e-6, fk=library_fk)
+    # central difference, h = 1e-6: cancellation EPS |T| / h ~ 1e-9 (|T| < ~5), truncation
+    # h^2 |J|^3 / 6 ~ 1e-12 |J|^3; 1e-6 (1 + |J|) leaves > 100x (a wrong column is off by O(|J|))
     np.testing.assert_allclose(J[0], J_fd, atol=1e-6 * (1 + np.abs(J_fd).max()))
 
 
@@ -94,6 +102,7 @@ def test_jacobian_matches_finite_differences(data):
 def test_jacobian_matches_finite_differences_of_reference_fk(data):
     chain, x = data
     _, J = jacobian(chain, x)
+    # as above (h = 1e-6): > 100x margin
     np.testing.assert_allclose(J[0], fd_jacobian(chain, x), atol=1e-6 * (1 + np.abs(J).max()))
 
 
@@ -108,6 +117,8 @@ def test_jacobian_batch_equals_rows(seed):
     assert J.shape == (5, 6, chain.n_vars)
     for n in range(5):
         f1, J1 = jacobian(chain, X[n])
+        # the same arithmetic per row (batch-size independent by design): round-off-sized at most
+        # (O(1) entries, ~ 1e-15), 1e-12 leaves 1000x
         np.testing.assert_allclose(J[n], J1[0], atol=1e-12)
         np.testing.assert_allclose(frames.position[n], f1.position[0], atol=1e-12)
 
@@ -124,6 +135,7 @@ def test_planar_2r_closed_form(q1, q2):
     expected[0] = [-l1 * s1 - l2 * s12, -l2 * s12]
     expected[1] = [l1 * c1 + l2 * c12, l2 * c12]
     expected[5] = [1.0, 1.0]
+    # O(1) entries from a few sin/cos and products: a few ulps; 1e-14 = 45 EPS
     np.testing.assert_allclose(J[0], expected, atol=1e-14)
 
 
@@ -133,6 +145,7 @@ def test_actuator_and_its_spring_share_a_column():
     chain = (ChainBuilder("a", base=random_rigid(rng)).actuator("ry", 5.0).fixed(random_rigid(rng))
              .build())
     _, J = jacobian(chain, rng.uniform(-1, 1, chain.n_vars))
+    # one column computed once and used twice: identical (default rtol 1e-7 is only a bound)
     np.testing.assert_allclose(J[0, :, chain.actuated[0]], J[0, :, chain.theta[0]])
 
 
@@ -145,6 +158,7 @@ def test_spring_columns_at_zero_are_the_spring_frame_axes():
     _, J = jacobian(chain, np.zeros(6))
     R, o = F[:3, :3], F[:3, 3]
     p = (F @ tool)[:3, 3]
+    # O(1) entries (translations ~ N(0, 0.5^2)), a couple of products each: 1e-14 = 45 EPS
     for k in range(3):
         np.testing.assert_allclose(J[0, :, k], np.concatenate([R[:, k], np.zeros(3)]), atol=1e-14)
         np.testing.assert_allclose(J[0, :, 3 + k], np.concatenate([np.cross(R[:, k], p - o), R[:, k]]),
@@ -156,6 +170,7 @@ def test_pose_error_hand_values():
     frames = forward(chain, [0.0])
     target_R = Rotation.from_rotvec([0, 0, 0.3]).as_matrix()[None]
     e = pose_error(frames, np.array([[1.0, 2.0, 3.0]]), target_R)
+    # exact differences and the log of Rz(0.3) (a few ulps of 0.3): 1e-15 = 18 ulps of 0.3
     np.testing.assert_allclose(e[0], [1, 2, 3, 0, 0, 0.3], atol=1e-15)
     frames = forward(chain, [1.0])  # now the tool is at (1, 0, 0)
     np.testing.assert_allclose(pose_error(frames, np.array([[1.0, 0, 0]]), np.eye(3)[None]),
@@ -173,4 +188,7 @@ def test_pose_error_is_first_order_twist(data, eps):
     T = fk_reference(chain, x + eps * dx)
     e = pose_error(frames, T[:, :3, 3], T[:, :3, :3])[0]
     scale = 1 + np.abs(J).max()
+    # Taylor remainder: |e - eps J dx| <= eps^2 / 2 |d2 pose / dx2| |dx|^2, |dx_k| <= 1 and the
+    # second derivatives bounded by ~ scale^2 per variable pair; the factor 10 n_vars covers the
+    # pairs' sum (n_vars^2 / 2 terms of mostly smaller size); round-off (~1e-15) is far below
     np.testing.assert_allclose(e, eps * J[0] @ dx, atol=10 * eps**2 * scale**2 * chain.n_vars)

@@ -27,11 +27,22 @@ from pkmstiff.links.beams import (beam_compliance, euler_bernoulli_compliance, s
 from pkmstiff.links.multibeam import BeamSegment, multibeam_compliance
 from pkmstiff.robotfile import robot_from_dict
 
-from helpers import ref_elementary, rigid
+from helpers import eps_tol, ref_elementary, rigid
 
 E, NU = 70000.0, 0.33
 G = E / (2 * (1 + NU))
 TX, TY, TZ, RX, RY, RZ = range(6)
+
+# Tolerances in this module (see tests/helpers.py, "tolerances"):
+#  * section properties and beam compliances are closed-form scalar expressions (no BLAS, no
+#    iteration), written in another but equivalent form here: they differ by a few ulps, rel 1e-14
+#    (45 EPS), 1e-13 where a difference of close terms loses a digit (D^4 - d^4, parallel-axis
+#    sums); pytest.approx's default rel 1e-6 where the value is a plain product or copy;
+#  * approximations (thin-walled limits, Roark's torsion formula, rounded textbook tables) have
+#    the approximation's own error bound, stated with each;
+#  * 6x6 products, inverses and sums of adjoint-transferred compliances: round-off EPS times the
+#    condition of the (physical-unit) compliance, cond ~ 1e6 for these beams (axial vs bending),
+#    so rtol 1e-12..1e-9 leaves 10x..1e4x depending on the number of stages (stated with each).
 
 
 def rel(a, b):
@@ -58,6 +69,7 @@ def saint_venant_rectangle(a, b, terms=200):
     J = a b^3 / 3 (1 - 192/pi^5 (b/a) sum_{n odd} tanh(n pi a / (2 b)) / n^5)."""
     a, b = max(a, b), min(a, b)
     n = np.arange(1, 2 * terms, 2, dtype=float)
+    # the series' tail after 200 terms is < 400^-4 ~ 4e-11 relative: exact for the 5e-3 checks
     s = np.sum(np.tanh(n * np.pi * a / (2 * b)) / n**5)
     return a * b**3 / 3 * (1 - 192 / np.pi**5 * (b / a) * s)
 
@@ -66,6 +78,7 @@ def test_circle_properties_and_cowper_shear():
     d = 20.0
     s = sec.circle(d)
     r = d / 2
+    # closed forms in another order: a few ulps, rel 1e-14 (module note)
     assert s.A == pytest.approx(np.pi * r**2, rel=1e-14)
     assert s.Iy == pytest.approx(np.pi * r**4 / 4, rel=1e-14)       # polar 2I = pi r^4 / 2
     assert s.Iz == s.Iy
@@ -78,6 +91,7 @@ def test_circle_properties_and_cowper_shear():
 def test_tube_properties_and_shear_limits():
     D, d = 30.0, 24.0
     s = sec.tube(D, d)
+    # closed forms; D^4 - d^4 with d/D = 0.8 loses half a digit: rel 1e-13 for Iy
     assert s.A == pytest.approx(np.pi * (D**2 - d**2) / 4, rel=1e-14)
     assert s.Iy == pytest.approx(sec.circle(D).Iy - sec.circle(d).Iy, rel=1e-13)
     assert s.Iz == s.Iy
@@ -85,6 +99,8 @@ def test_tube_properties_and_shear_limits():
     # thin-walled limit: J -> 2 pi r_m^3 t (Bredt for a circle), k -> 2(1+nu)/(4+3nu) (1/2 at nu=0)
     thin = sec.tube(100.0, 99.0)
     rm, t = 99.5 / 2, 0.5
+    # the thin-walled forms are first terms of expansions in t / r_m = 0.01: exact J differs
+    # from Bredt's by (t / 2 r_m)^2 ~ 2.5e-5 relative (rel 1e-4), Cowper's k by O(t / r_m) (1e-3)
     assert thin.J == pytest.approx(2 * np.pi * rm**3 * t, rel=1e-4)
     for nu in (0.0, 0.3):
         assert thin.shear_coefficients(nu)[0] == pytest.approx(2 * (1 + nu) / (4 + 3 * nu), rel=1e-3)
@@ -102,6 +118,7 @@ def test_tube_properties_and_shear_limits():
 def test_rectangle_properties():
     w, h = 40.0, 30.0   # width along local y, height along local z
     s = sec.rectangle(w, h)
+    # exact products (approx's default rel 1e-6 is only a bound), closed forms to a few ulps
     assert s.A == pytest.approx(1200.0)
     assert s.Iy == pytest.approx(40 * 30**3 / 12)   # about y: the z extent is cubed
     assert s.Iz == pytest.approx(30 * 40**3 / 12)
@@ -120,6 +137,8 @@ def test_rectangle_torsion_constant_against_saint_venant_series(ratio):
     beta = J / (a b^3) for a square is 0.1406, for 2:1 0.229, for 10:1 0.312."""
     a, b = 10.0 * ratio, 10.0
     exact = saint_venant_rectangle(a, b)
+    # Roark's approximation is documented to 0.5 % (worst 0.4 % near 1.15:1): rel 5e-3 is that
+    # claim, not round-off; the textbook betas are rounded to 4 digits (abs 6e-4 covers it)
     assert sec.rectangle(a, b).J == pytest.approx(exact, rel=5e-3)
     assert sec.rectangle(b, a).J == sec.rectangle(a, b).J     # symmetric in the sides
     # over all aspect ratios the approximation stays within 0.5 % (worst near 1.15:1)
@@ -145,6 +164,8 @@ def test_rectangular_tube_bredt():
     assert s.shear_coefficients(0.3) == pytest.approx((2 * w * t / s.A, 2 * h * t / s.A))
     # a thin square box: k = 1/2 with this rule; Cowper's 20(1+nu)/(48+39nu) is 0.436 at nu = 0.3
     box = sec.rectangular_tube(100.0, 100.0, 1.0)
+    # the rule's k = 2 w t / A -> 1/2 for a thin square box, here (t = 1 %) within 2 %; Cowper's
+    # different formula only to 20 % (both are approximations of the shear distribution)
     assert box.shear_coefficients(0.3)[0] == pytest.approx(0.5, rel=0.02)
     assert box.shear_coefficients(0.3)[0] == pytest.approx(20 * 1.3 / (48 + 11.7), rel=0.2)
     # a thin-walled box is much stiffer in torsion than the same walls cut open (sum b t^3 / 3)
@@ -156,6 +177,7 @@ def test_i_section_by_parallel_axis():
     b, h, tf, tw = 100.0, 200.0, 10.0, 6.0
     s = sec.i_section(b, h, tf, tw)
     hw = h - 2 * tf
+    # exact sums of products (default rel 1e-6 only a bound); parallel-axis sums to ~ 10 ulps
     assert s.A == pytest.approx(2 * b * tf + hw * tw)
     # strong axis y (height along z): flanges by the parallel-axis theorem plus the web
     Iy = 2 * (b * tf**3 / 12 + b * tf * ((h - tf) / 2) ** 2) + tw * hw**3 / 12
@@ -227,9 +249,11 @@ def test_euler_bernoulli_every_term_by_hand():
     expected[RZ, RZ] = L / (E * (20 * 12**3 / 12))
     expected[TY, RZ] = expected[RZ, TY] = +L**2 / (2 * E * (20 * 12**3 / 12))
     expected[TZ, RY] = expected[RY, TZ] = -L**2 / (2 * E * (12 * 20**3 / 12))
+    # closed form against closed form: a few ulps (rtol 1e-14 = 45 EPS)
     np.testing.assert_allclose(C, expected, rtol=1e-14, atol=0)
     # the same from virtual work, which also fixes the signs: a tip force along +y turns the tip
-    # about +z, a force along +z turns it about -y
+    # about +z, a force along +z turns it about -y. A 4-point Gauss sum of 6x6 products (exact for
+    # the quadratic integrand): ~ 20 roundings per entry, 1e-12 normwise (measured 1e-16)
     np.testing.assert_allclose(C, cantilever_by_virtual_work(L, E, G, s, shear=False),
                                rtol=1e-12, atol=1e-12 * np.abs(C).max())
     assert C[RZ, TY] > 0 and C[RY, TZ] < 0
@@ -243,6 +267,7 @@ def test_euler_bernoulli_every_term_by_hand():
 def test_timoshenko_against_virtual_work(section):
     L = 180.0
     C = timoshenko_compliance(L, E, G, section)
+    # as above: Gauss sums, normwise 1e-12 (measured 1e-16)
     np.testing.assert_allclose(C, cantilever_by_virtual_work(L, E, G, section, shear=True),
                                rtol=1e-12, atol=1e-12 * np.abs(C).max())
 
@@ -256,6 +281,8 @@ def test_timoshenko_differs_by_exactly_the_shear_term():
     diff = ti - eb
     expected = np.zeros((6, 6))
     expected[TY, TY] = expected[TZ, TZ] = shear
+    # the difference of two closed forms loses the digits of eb / shear ~ 10: rtol 1e-12 (450
+    # EPS); the other entries cancel to round-off of eb's entries (~ 1e-16 x eb ~ 1e-17 shear)
     np.testing.assert_allclose(diff, expected, rtol=1e-12, atol=1e-15 * shear)
     assert shear / eb[TY, TY] > 0.05                  # 9 %: not negligible for this beam
 
@@ -269,17 +296,25 @@ def test_timoshenko_tends_to_euler_bernoulli_like_d_over_L_squared():
         L = slenderness * d
         eb, ti = euler_bernoulli_compliance(L, E, G, s), timoshenko_compliance(L, E, G, s)
         r = (ti[TY, TY] - eb[TY, TY]) / eb[TY, TY]
-        # shear / bending = (L / (k G A)) / (L^3 / (3 E I)) = 3 E d^2 / (16 k G L^2) for a circle
-        assert r == pytest.approx(3 * E * d**2 / (16 * k * G * L**2), rel=1e-10)
+        # shear / bending = (L / (k G A)) / (L^3 / (3 E I)) = 3 E d^2 / (16 k G L^2) for a circle.
+        # r = (ti - eb) / eb: ti = eb + shear is rounded once (|err| <= EPS/2 |eb|), so r is off by
+        # up to ~ EPS / r relative (1.6e-9 at slenderness 2000, where 3.3e-10 is measured):
+        # rel = 10 EPS (1 + 1/r), and abs=0 (approx's default abs 1e-12 would dwarf r ~ 1e-7)
+        assert r == pytest.approx(3 * E * d**2 / (16 * k * G * L**2), rel=eps_tol(1 + 1 / r, 10),
+                                  abs=0)
         assert rel(ti, eb) <= r                       # no other term differs
         ratios.append(r)
-    np.testing.assert_allclose(np.array(ratios[:-1]) / np.array(ratios[1:]), 100.0, rtol=1e-9)
+    ratios = np.array(ratios)
+    # consecutive ratios: the two errors add
+    for r0, r1 in zip(ratios[:-1], ratios[1:]):
+        assert r0 / r1 == pytest.approx(100.0, rel=eps_tol(2 + 1 / r0 + 1 / r1, 10), abs=0)
     assert ratios[-1] < 1e-6
 
 
 def test_beam_compliance_models():
     L, s = 300.0, sec.rectangle(10.0, 30.0)
     np.testing.assert_array_equal(beam_compliance(L, E, G, s), euler_bernoulli_compliance(L, E, G, s))
+    # the same function: identical (rtol 1e-15 is just below 5 ulps)
     np.testing.assert_allclose(beam_compliance(L, E, G, s, model="timoshenko"),
                                timoshenko_compliance(L, E, G, s), rtol=1e-15)
     with pytest.raises(ValueError, match="unknown beam model 'bernoulli'"):
@@ -296,6 +331,8 @@ def test_rotated_section_90_degrees_swaps_width_and_height(model):
     L = 200.0
     turned = beam_compliance(L, E, G, sec.rectangle(10.0, 30.0), model=model, rotation=np.pi / 2)
     swapped = beam_compliance(L, E, G, sec.rectangle(30.0, 10.0), model=model)
+    # a rotation by cos/sin of pi/2 (cos = 6e-17): products with an exactly orthogonal 6x6,
+    # round-off ~ EPS |C|: rtol 1e-12 / atol 1e-13 |C| (measured ~ 1e-16)
     np.testing.assert_allclose(turned, swapped, rtol=1e-12, atol=1e-13 * np.abs(swapped).max())
     # half a turn maps y -> -y, z -> -z: every term (couplings included) is unchanged
     half = beam_compliance(L, E, G, sec.rectangle(10.0, 30.0), model=model, rotation=np.pi)
@@ -309,6 +346,10 @@ def test_rotated_section_general_angle(angle):
     C0 = beam_compliance(L, E, G, s, model="timoshenko")
     C = beam_compliance(L, E, G, s, model="timoshenko", rotation=angle)
     T = rot6(Rotation.from_rotvec([angle, 0, 0]).as_matrix())
+    # orthogonal similarity: round-off ~ 6 EPS |C| per entry (atol 1e-13 |C|, rtol 1e-12); the
+    # trace is a sum of positive terms (rel 1e-13); eigenvalues of a symmetric 6x6 are perturbed
+    # by <= EPS |C| (Weyl), i.e. relatively by EPS cond(C) ~ 1e-10 for the smallest at cond ~ 1e6:
+    # rtol 1e-9 (measured 6e-14)
     np.testing.assert_allclose(C, T @ C0 @ T.T, rtol=1e-12, atol=1e-13 * np.abs(C0).max())
     assert np.trace(C) == pytest.approx(np.trace(C0), rel=1e-13)
     np.testing.assert_allclose(np.linalg.eigvalsh(C), np.linalg.eigvalsh(C0), rtol=1e-9)
@@ -323,6 +364,7 @@ def test_rotated_section_general_angle(angle):
 
 
 def test_shear_modulus_from_poisson_ratio():
+    # one quotient: an ulp (approx's default rel 1e-6 is only a bound)
     assert shear_modulus(210000.0, 0.3) == pytest.approx(210000.0 / 2.6)
     assert shear_modulus(70000.0, 0.0) == pytest.approx(35000.0)
     for nu in (0.5, -1.0, 0.7):
@@ -364,6 +406,9 @@ def test_straight_multibeam_equals_single_beam(model, n):
     segs = [BeamSegment(li, beam_compliance(li, E, G, s, model=model)) for li in pieces]
     C, end = multibeam_compliance(segs)
     single = beam_compliance(L, E, G, s, model=model)
+    # a sum of n <= 7 transferred compliances with lever arms up to L ~ 300 (A C A^T entries up
+    # to L^2 |C|): round-off ~ n L^2-weighted EPS, ~ 1e-14 relative; rtol 1e-11 (measured 5e-16);
+    # end frames: sums of lengths ~ 300, atol 1e-12 = 15 ulps of 300
     np.testing.assert_allclose(C, single, rtol=1e-11, atol=1e-12 * np.abs(single).max())
     np.testing.assert_allclose(end, ref_elementary(0, L), atol=1e-12)
 
@@ -375,7 +420,7 @@ def test_L_link_against_hand_derivation():
     C1, C2 = beam_compliance(L1, E, G, s1), beam_compliance(L2, E, G, s2)
     turn = ref_elementary(5, np.pi / 2)
     C, end = multibeam_compliance([BeamSegment(L1, C1), BeamSegment(L2, C2, before=turn)])
-    # the end frame: at (L1, L2, 0), axes turned 90 degrees about z
+    # the end frame: at (L1, L2, 0), axes turned 90 degrees about z (atol 1e-12: ulps of 200)
     np.testing.assert_allclose(end, rigid(Rotation.from_rotvec([0, 0, np.pi / 2]).as_matrix(),
                                           [L1, L2, 0.0]), atol=1e-12)
     # the adjoints written out: segment 1's tip is at (L1, 0, 0) with root axes; in end axes
@@ -386,6 +431,8 @@ def test_L_link_against_hand_derivation():
     A1[:3, 3:] = -Re.T @ np.array([[0, 0, L2], [0, 0, 0], [-L2, 0, 0]])   # -[r]x, r = (0, L2, 0)
     A2 = np.eye(6)                                                         # segment 2 ends there
     expected = A1 @ C1 @ A1.T + A2 @ C2 @ A2.T
+    # two-term sums of exact products (entries 0, +-1, +-L2): round-off ~ EPS L2^2-weighted;
+    # rtol 1e-11 normwise (measured 6e-16), rel 1e-12 for the scalar sums below (measured 7e-18)
     np.testing.assert_allclose(C, expected, rtol=1e-11, atol=1e-12 * np.abs(expected).max())
     # a scalar by hand: a force along z at the end bends both segments and twists segment 1 by
     # F L2 over L1: C_zz = L1^3/(3 E Iy1) + L1 L2^2/(G J1) + L2^3/(3 E Iy2)
@@ -409,6 +456,10 @@ def test_cranked_link_and_end_transform_against_adjoint_sum():
     C, end = multibeam_compliance([BeamSegment(L, Ci, before) for before, L, Ci in segments],
                                   after=after)
     expected, end_ref = hand_multibeam(segments, after)
+    # random cranks (rotations O(1), offsets ~ 5, lengths up to 120): 4x4 products with entries
+    # up to ~ 500, round-off ~ 1e-13 (atol 1e-10); the compliance sum has lever arms ~ 500, so
+    # its round-off relative to |C| is ~ 500^2 EPS / ... ~ 1e-12 at worst: rtol 1e-10 (measured
+    # 5e-16)
     np.testing.assert_allclose(end, end_ref, atol=1e-10)
     np.testing.assert_allclose(C, expected, rtol=1e-10, atol=1e-11 * np.abs(expected).max())
     np.testing.assert_array_equal(C, C.T)
@@ -456,6 +507,8 @@ def test_file_beam_sections_models_rotation(section, made):
     C = cantilever_by_virtual_work(150.0, E, G, made, shear=True, nu=NU)
     T = rot6(Rotation.from_rotvec([np.pi / 6, 0, 0]).as_matrix())
     expected = np.linalg.inv(T @ C @ T.T)
+    # inverse of a compliance with cond ~ 1e6 (physical units, axial vs bending): round-off
+    # ~ EPS cond ~ 2e-10 relative on the small entries at worst (measured 3e-15): rtol 1e-9
     np.testing.assert_allclose(K, expected, rtol=1e-9, atol=1e-10 * np.abs(expected).max())
 
 
@@ -466,6 +519,8 @@ def test_file_material_with_nu_gives_G():
                                                {"m": {"E": 2.1e5, "nu": 0.3}})))
     K_G = spring_of(robot_from_dict(robot_doc({"link": {"beam": beam}},
                                               {"m": {"E": 2.1e5, "G": 2.1e5 / 2.6}})))
+    # G = E / (2 (1 + nu)) computed in one order or another: an ulp or two of G, times the
+    # inverse's cond for the entries that mix G with the rest (only the torsion term, decoupled)
     np.testing.assert_allclose(K_nu, K_G, rtol=1e-12)
     assert K_nu[RX, RX] == pytest.approx((2.1e5 / 2.6) * (np.pi * 10**4 / 32) / 200, rel=1e-12)
 
@@ -476,6 +531,7 @@ def test_file_default_model_is_euler_bernoulli_and_rotation_in_rad():
                                        "rotation": float(np.pi / 2)}}})
     K = spring_of(robot_from_dict(doc))
     C = euler_bernoulli_compliance(150.0, E, G, sec.rectangle(30.0, 10.0))
+    # rotation by pi/2 then inversion (cond ~ 1e6): as for the sections above, rtol 1e-9
     np.testing.assert_allclose(K, np.linalg.inv(C), rtol=1e-9, atol=1e-10 * np.abs(K).max())
 
 
@@ -488,8 +544,10 @@ def test_file_straight_multibeam_equals_beam():
         "single": {"beam": dict(beam, length=310.25)},
     })
     r = robot_from_dict(doc)
+    # the same block looked up twice: identical (default rtol 1e-7 only a bound)
     np.testing.assert_allclose(spring_of(r), r.chains[0].springs[0].stiffness)
     single = np.linalg.inv(timoshenko_compliance(310.25, E, G, sec.rectangle(14.0, 9.0)))
+    # a 3-segment sum then inversion, cond ~ 1e6: rtol 1e-9 (measured 5e-16)
     np.testing.assert_allclose(spring_of(r), single, rtol=1e-9, atol=1e-10 * np.abs(single).max())
 
 
@@ -509,6 +567,8 @@ def test_file_L_multibeam_against_hand_derivation():
     segments = [(np.eye(4), L1, C1), (ref_elementary(5, np.pi / 2), L2, C2)]
     after = ref_elementary(5, -np.pi / 2) @ ref_elementary(0, 5.0)
     C, _ = hand_multibeam(segments, after)
+    # two segments, a rotation by 45 deg of a circle (moot up to round-off), one inversion each
+    # way, cond ~ 1e6: rtol 1e-9 (measured 5e-16)
     np.testing.assert_allclose(np.linalg.inv(K), C, rtol=1e-9, atol=1e-10 * np.abs(C).max())
 
 
@@ -528,6 +588,8 @@ def test_file_spring_relative_to_robot_file_and_scale(tmp_path, monkeypatch):
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)          # relative paths follow the robot file, not the cwd
     r = pkmstiff.load(path)
+    # K read back from JSON (repr round-trips exactly) and symmetrised: exact, 1e-12 a bound; the
+    # compliance file is inverted (K has cond <= ~20): ~ 20 EPS, rtol 1e-10
     np.testing.assert_allclose(spring_of(r), K, rtol=1e-12)
     # the other two springs, through chains that use them
     doc["chains"][0]["elements"][1] = {"spring": "soft"}
@@ -541,16 +603,17 @@ def test_scale_multiplies_the_stiffness_of_any_kind():
     beam = {"length": 200, "material": "alu", "section": {"circle": {"diameter": 10}}}
     K1 = spring_of(robot_from_dict(robot_doc({"link": {"beam": beam}})))
     K2 = spring_of(robot_from_dict(robot_doc({"link": {"beam": beam, "scale": 2.5}})))
-    np.testing.assert_allclose(K2, 2.5 * K1, rtol=1e-14)
+    np.testing.assert_allclose(K2, 2.5 * K1, rtol=1e-14)   # one product per entry: an ulp
     C = np.diag([1e-4, 2e-4, 3e-4, 1e-7, 2e-7, 3e-7])
     K3 = spring_of(robot_from_dict(robot_doc({"link": {"compliance": C.tolist(), "scale": "1e1"}})))
-    np.testing.assert_allclose(K3, 10 * np.linalg.inv(C), rtol=1e-12)
+    np.testing.assert_allclose(K3, 10 * np.linalg.inv(C), rtol=1e-12)   # diagonal: ~ 1 ulp
 
 
 def test_file_spring_relative_to_cwd_without_a_robot_file(tmp_path, monkeypatch):
     (tmp_path / "k.json").write_text(json.dumps({"stiffness": (np.eye(6) * 7.0).tolist()}))
     monkeypatch.chdir(tmp_path)
     r = robot_from_dict(robot_doc({"link": {"file": "k.json"}}))
+    # read back exactly from JSON (default rtol only a bound)
     np.testing.assert_allclose(spring_of(r), 7.0 * np.eye(6))
 
 
@@ -572,6 +635,9 @@ def load_bad(tmp_path, doc, match, key=None):
     (json.dumps({"stiffness": np.eye(5).tolist()}), "expected a 6x6 matrix"),
     (json.dumps({"stiffness": np.diag([1, 1, 1, 1, 1, -1.0]).tolist()}), "must be positive definite"),
     (json.dumps({"stiffness": (np.eye(6) + np.diag([1.0] * 5, 1)).tolist()}), "must be symmetric"),
+    # smallest/largest eigenvalue of the diagonal-scaled matrix ~ 1e-14 / 6 ~ 2e-15 (round-off
+    # moves it by ~ 6 EPS ~ 1e-15, keeping it positive or not), far below the 1e-12 the reader
+    # requires: rejected on any CPU
     (json.dumps({"compliance": (np.ones((6, 6)) + 1e-14 * np.eye(6)).tolist()}),
      "must be positive definite"),
 ], ids=["missing", "invalid-json", "no-matrix", "shape", "not-positive", "asymmetric", "singular"])

@@ -28,6 +28,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PUU = ROOT / "examples" / "orthoglide_3puu.yaml"
 PRPAR = ROOT / "examples" / "orthoglide_3prpar.yaml"
 HEXAPOD = ROOT / "examples" / "gough_stewart_6ups.yaml"
+
+# Tolerances: a map evaluates each point with the same arithmetic as the single-posture calls it is
+# compared with (batch-size independence), so the values are identical in practice (measured: 0
+# difference on every BLAS kernel); the bounds (rtol 1e-9 with atol 1e-12 of the largest entry,
+# rel 1e-9 for indices) leave room only for a different order of summation in the map's index
+# computations (EPS cond, cond(K_scaled) ~ 5e3: ~ 1e-12). Loaded values: each equilibrium is
+# solved to 1e-10 (pose, statics), so a different load path could move them by ~ 1e-9 relative,
+# times cond for compliances: rtol 1e-7 / 1e-6.
 LEG = 310.25  # the 3-PUU's leg: joint centre to joint centre (examples/orthoglide_3puu.yaml)
 WRENCH = np.array([100.0, -50.0, 200.0, 2000.0, 0.0, -1000.0])
 
@@ -68,6 +76,7 @@ def assert_maps_identical(a: StiffnessMap, b: StiffnessMap, loaded_rtol=None):
         for k, v in getattr(a, group).items():
             w = getattr(b, group)[k]
             if loaded_rtol is not None and k.startswith("loaded"):
+                # the caller's bound for loaded values (equilibria solved to 1e-10, module note)
                 np.testing.assert_allclose(v, w, rtol=loaded_rtol, atol=0, err_msg=k)
             else:
                 assert np.array_equal(v, w, equal_nan=True), f"{group}/{k} differs"
@@ -168,6 +177,7 @@ def test_map_values_equal_single_posture_results(puu, box_map):
     for i in valid[np.linspace(0, len(valid) - 1, 6).astype(int)]:
         res = puu.stiffness(puu.posture(m.points[i]))
         C, K = res.compliance, res.stiffness
+        # the same arithmetic as the map (identical in practice; the bounds: module note)
         np.testing.assert_allclose(m.matrices["compliance"][i], C, rtol=1e-9,
                                    atol=1e-12 * np.abs(C).max())
         np.testing.assert_allclose(m.matrices["stiffness"][i], K, rtol=1e-9,
@@ -180,6 +190,8 @@ def test_map_values_equal_single_posture_results(puu, box_map):
         assert m.indices["c_rot_max"][i] == pytest.approx(np.linalg.eigvalsh(C[3:, 3:])[-1],
                                                           rel=1e-9)
         d = m.vectors["c_tran_max_dir"][i]
+        # a normalised vector (a few ulps; measured 2e-16 off); an eigenvector of the largest
+        # eigenvalue, residual ~ EPS |C| (eigh is backward stable): atol 1e-9 lambda_max is loose
         assert np.linalg.norm(d) == pytest.approx(1.0, rel=1e-12)
         np.testing.assert_allclose(C[:3, :3] @ d, eig_c[-1] * d, rtol=1e-6,
                                    atol=1e-9 * eig_c[-1])
@@ -201,6 +213,7 @@ def test_posture_dependent_springs_match_too(prpar):
     assert m.valid.all()
     for i, p in enumerate(pts):
         C = prpar.stiffness(prpar.posture(p)).compliance
+        # identical in practice (module note)
         np.testing.assert_allclose(m.matrices["compliance"][i], C, rtol=1e-9,
                                    atol=1e-12 * np.abs(C).max())
 
@@ -208,6 +221,8 @@ def test_posture_dependent_springs_match_too(prpar):
 def test_unreachable_points_are_flagged(puu, box_map):
     m = box_map
     expected = puu_reachable(m.points)
+    # the grid's d^2 values (sums of two of 0, 150^2, 300^2) are >= 6 % from LEG^2: no point is
+    # near the boundary, where the IK's convergence would decide instead of the geometry
     assert 0 < expected.sum() < len(m)                      # the box reaches beyond the workspace
     np.testing.assert_array_equal(m.reachable, expected)
     assert m.evaluated.all()
@@ -243,6 +258,7 @@ def test_singular_points_are_flagged(hexapod):
         v = m.indices[name][~sing]
         assert s.count == 2
         assert (s.min, s.max) == (v.min(), v.max())
+        # a mean of two positive numbers in another order: a few ulps (rel 1e-12)
         assert s.mean == pytest.approx(v.mean(), rel=1e-12)
 
 
@@ -337,6 +353,7 @@ def test_index_ratio(puu, prpar):
     for i in range(2):
         ca = puu.stiffness(puu.posture(pts[i])).compliance[3, 3]
         cb = prpar.stiffness(prpar.posture(pts[i])).compliance[3, 3]
+        # a quotient of two identically computed values (see the module comment)
         assert r[i] == pytest.approx(ca / cb, rel=1e-9)
     with pytest.raises(PkmstiffError, match="same points"):
         index_ratio(a, stiffness_map(puu, pts[:2]), "c_rx")
@@ -352,6 +369,9 @@ def test_loaded_deflection_matches_robot_loaded(puu):
     for i in range(3):
         ref = puu.loaded(puu.posture(pts[i]), wrench=w, steps=5)
         d = ref.displacement
+        # the map runs the same 5-step solve: identical in practice (measured 0); the bounds allow
+        # another load path's 1e-10 solver tolerance: ~ 1e-9 on displacements (rtol 1e-7), times
+        # cond(K) ~ 5e3 on compliances and eigenvalues (rel 1e-6)
         np.testing.assert_allclose(m.vectors["loaded_displacement"][i], d, rtol=1e-7,
                                    atol=1e-9 * np.abs(d).max())
         assert m.indices["loaded_defl_t"][i] == pytest.approx(np.linalg.norm(d[:3]), rel=1e-7)
@@ -364,7 +384,8 @@ def test_loaded_deflection_matches_robot_loaded(puu):
         assert m.indices["loaded_min_eig"][i] == pytest.approx(float(ref.min_eigenvalue), rel=1e-6)
         np.testing.assert_allclose(m.matrices["loaded_stiffness"][i], ref.stiffness, rtol=1e-6,
                                    atol=1e-9 * np.abs(ref.stiffness).max())
-    # the linear deflection differs from the loaded one, but not by much at this load
+    # the linear deflection differs from the loaded one, but not by much at this load (a physics
+    # bound: the geometric stiffness at this load changes K by a few %)
     lin, ld = m.indices["defl_t"][:3], m.indices["loaded_defl_t"][:3]
     assert np.all(np.abs(ld / lin - 1) < 0.5)
     assert np.isnan(m.indices["loaded_defl_t"][3]) and m.status[3] == M.UNREACHABLE
@@ -379,6 +400,9 @@ def test_loaded_results_agree_across_chunks_to_solver_tolerance(puu):
     pts = box_grid(-100, 100, -100, 100, -100, 100, 2)
     a = stiffness_map(puu, pts, wrench=WRENCH, loaded=True, chunk=3)
     b = stiffness_map(puu, pts, wrench=WRENCH, loaded=True, chunk=100)
+    # each posture's platform Newton now stops on its own test (loaded._platform_newton), so the
+    # chunk changes nothing (measured identical on every BLAS kernel tried); rtol 1e-8 would also
+    # hold a companion's extra, quadratically converged iteration
     assert_maps_identical(a, b, loaded_rtol=1e-8)
 
 
@@ -703,6 +727,8 @@ def test_cli_index_computed_on_request(puu, tmp_path, capsys):
     m = load_map(tmp_path / "k.npz")
     K = puu.stiffness(puu.posture(m.points)).stiffness
     expected = np.linalg.eigvalsh(0.5 * (K[:, 3:, 3:] + np.swapaxes(K[:, 3:, 3:], 1, 2)))[:, 0]
+    # the smallest eigenvalue of the same symmetrised 3x3 block: relative error <= EPS cond of the
+    # block (~ 10) for any backward-stable solver (Weyl): rtol 1e-12 (measured identical)
     np.testing.assert_allclose(m.index("k_rot_min"), expected, rtol=1e-12)
     code, _ = run_cli("map", PUU, "--box", -1, 1, -1, 1, -1, 1, "--n", 2, "--index", "defl_tx",
                       "--no-progress")
@@ -727,6 +753,7 @@ def test_cli_compare_and_plot(tmp_path, puu, prpar):
     r = index_ratio(a, b, "c_rx")
     row = next(line for line in text.splitlines() if line.strip().startswith("c_rx ")
                and "Comparison" not in line and len(line.split()) == 6)
+    # the table prints 4 significant digits: rounding error <= 5e-4 relative (rel 1e-3)
     assert float(row.split()[3]) == pytest.approx(np.median(r[np.isfinite(r)]), rel=1e-3)
 
 

@@ -198,6 +198,10 @@ def test_statistics_and_masks_in_many_blocks_agree(reference, streamed, monkeypa
             w = whole[name]
             assert (s.count, s.min, s.max, s.argmin, s.argmax) == \
                 (w.count, w.min, w.max, w.argmin, w.argmax), name
+            # the same ~ 125 values summed in blocks of 8 instead of numpy's pairwise sum: |error|
+            # <= n EPS max|v| ~ 3e-14 max|v|, i.e. rel 1e-13 for indices of one sign (most:
+            # compliances, stiffness eigenvalues); the signed ones (deflection components, ~ 1e-3
+            # mm) fall under approx's default abs 1e-12
             assert s.mean == pytest.approx(w.mean, rel=1e-13)
         for name in [*ref.indices, *ref.vectors, *ref.matrices]:
             v = getattr(ref, "indices" if name in ref.indices else

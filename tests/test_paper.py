@@ -65,6 +65,13 @@ def block(C, b):
     return C[s, s] * scale
 
 
+# Tolerances: the paper module calls the same library functions on the same postures as
+# ``direct``, so its numbers are identical in practice (measured 0 on every BLAS kernel); rtol 1e-9
+# (with atol 1e-12 of the block's largest entry for the zeros) only bounds a different order of
+# the means it takes. Printed tables carry 3-4 significant digits: rel 1e-3. The fit's numbers
+# follow identify's solver tolerance (1e-10) and the shipped files' 6-digit rounding.
+
+
 # -- the JSON is the library's ----------------------------------------------------------------------
 def test_json_tables_are_the_library_numbers(doc, direct):
     assert set(doc["tables"]) == set(FILES)
@@ -74,6 +81,7 @@ def test_json_tables_are_the_library_numbers(doc, direct):
                 for b in BLOCKS:
                     cell = doc["tables"][name][mode][q][b]
                     M = block(direct[name][mode][i], b)
+                    # the library's numbers: identical in practice (module note)
                     np.testing.assert_allclose(cell["ours"]["matrix"], M, rtol=1e-9,
                                                atol=1e-12 * np.abs(M).max())
                     assert cell["ours"]["diagonal"] == pytest.approx(np.mean(np.diag(M)), rel=1e-9)
@@ -91,6 +99,7 @@ def test_json_wrenches_are_the_library_numbers(doc, direct):
         for i, q in enumerate(paper.POINTS):
             W = direct[name]["wrench"][i]
             cell = doc["wrench"][name][q]
+            # identical in practice (module note); atol 1e-9 |W| for the moments' zeros
             np.testing.assert_allclose(cell["ours"]["wrench"], W, rtol=1e-9, atol=1e-9 * np.abs(W).max())
             assert cell["ours"]["F"] == pytest.approx(np.mean(W[:3]), rel=1e-9)
             assert cell["ours"]["M"] == pytest.approx(np.mean(W[3:]), rel=1e-9,
@@ -103,6 +112,7 @@ def test_json_wrenches_are_the_library_numbers(doc, direct):
 def test_conclusions_are_computed_from_the_same_numbers(doc):
     c = doc["conclusions"]
     t = doc["tables"]
+    # quotients of the JSON's own numbers recomputed here: a few ulps (rel 1e-12)
     for q in paper.POINTS:
         ratio = t["3-PUU"]["unloaded"][q]["k_rot"]["ours"]["diagonal"] / \
             t["3-PRPaR"]["unloaded"][q]["k_rot"]["ours"]["diagonal"]
@@ -133,9 +143,11 @@ def test_matched_force_diagnostic_is_a_loaded_solve_of_the_library(doc):
         robot = pkmstiff.load(path)
         res = robot.loaded(robot.posture(paper.POINTS["Q2"]), displacement=m["displacement"])
         W = res.wrench
+        # the same solve (identical in practice, module note)
         assert m["F"] == pytest.approx(np.mean(W[:3]), rel=1e-9)
         assert m["M"] == pytest.approx(np.mean(W[3:]), rel=1e-9)
-        # the displacement was scaled until our force equals the paper's F
+        # the displacement was scaled until our force equals the paper's F (to the bisection's
+        # stopping tolerance; measured 4e-5 relative): rel 1e-3 is the paper's 3-4 digits
         assert m["F"] == pytest.approx(paper.PAPER[name]["wrench"]["Q2"][0], rel=1e-3)
         np.testing.assert_allclose(m["displacement"], np.array(paper.DISPLACEMENT) * m["factor"])
         for b in BLOCKS:
@@ -170,6 +182,7 @@ def test_text_report_rows_show_the_library_numbers(text, direct):
             row = re.search(rf"^  {re.escape(name)}\s+{q}\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)",
                             table3, re.M).groups()
             assert row[0] == paper.PAPER_TEXT[name]["wrench"][q][0]
+            # printed to 4 significant digits (or to 1 N for the moment's near-zero values)
             assert float(row[1]) == pytest.approx(np.mean(W[:3]), rel=1e-3)
             assert float(row[4]) == pytest.approx(np.mean(W[3:]), rel=1e-3, abs=1.0)
 
@@ -199,6 +212,7 @@ def test_text_report_principal_compliances_and_conclusions(text, doc):
                 pa, px = paper._principal(*paper.PAPER[name][mode][q]["k_tran"])
                 row = re.search(rf"^  {re.escape(name)}\s+{mode}\s+{q}\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)$",
                                 text, re.M).groups()
+                # the printed 3 digits of the same numbers, rounded here the same way
                 assert [float(v) for v in row] == pytest.approx(
                     [float(f"{v:.3g}") for v in (pa, along, px, across)])
     ratios = doc["conclusions"]["rotational_stiffness_ratio"]
@@ -241,6 +255,8 @@ def test_examples_hold_the_fit_parameters_consistently():
     for par in paper.FIT_PARAMETERS + paper.OPTIONAL_PARAMETERS:
         values = [get_value(datas[r], path) / f for r, slots in par.paths.items()
                   for path, f in slots]
+        # tied values are written to 6 significant digits in the files (and divided by factors
+        # such as sqrt 2): they agree to 5e-6 relative (measured 2e-6)
         assert values == pytest.approx([values[0]] * len(values), rel=1e-5), par.name
         assert par.bounds[0] <= values[0] <= par.bounds[1], par.name
         assert par.bounds[0] <= paper.FIT_START[par.name] <= par.bounds[1]
@@ -256,6 +272,8 @@ def test_refit_from_the_neutral_start_reproduces_the_shipped_parameters(fit):
     assert set(fit.values) == {p.name for p in paper.FIT_PARAMETERS}
     for p in fit.parameters:
         assert p["start"] == paper.FIT_START[p["name"]]
+        # the shipped values are this fit rounded to 6 digits (5e-6), and the fit stops at
+        # xtol = 1e-10 times its condition number (14): rel 2e-4 is loose (measured 2.6e-6)
         assert p["value"] == pytest.approx(fit.shipped[p["name"]], rel=2e-4), p["name"]
         lo, hi = p["interval"]
         assert lo < p["value"] < hi
@@ -274,9 +292,16 @@ def test_fit_residuals_and_tables_are_the_fitted_models(fit, tmp_path):
     for robot, path in paths.items():
         r = pkmstiff.load(path)
         assert path.read_text().startswith(f"# {robot} identified by pkmstiff paper --identify")
-        C = r.stiffness(r.posture(POINTS)).compliance
+        # The fit evaluates its model at postures solved to 1e-12 L (identify); at the default
+        # IK tolerance 1e-10 L the compliance moves by up to ~ 13 x the relative residual (3.5e-10
+        # measured with a residual of 2.7e-11 L, 1.3e-9 possible), which rtol 1e-9 would not
+        # cover. Solved like the fit, the numbers agree exactly (measured 0; the bound is round-off
+        # plus 13 x 1e-12).
+        tol = 1e-12 * r.length_scale
+        C = r.stiffness(r.posture(POINTS, tol=tol)).compliance
         again = pkmstiff.robot_from_dict(fit.data[robot])
-        np.testing.assert_allclose(again.stiffness(again.posture(POINTS)).compliance, C, rtol=1e-9)
+        np.testing.assert_allclose(again.stiffness(again.posture(POINTS, tol=tol)).compliance, C,
+                                   rtol=1e-9)
         for i, q in enumerate(paper.POINTS):
             for b in BLOCKS:
                 (d, o), pub = fit.tables[robot][q][b]
@@ -285,6 +310,7 @@ def test_fit_residuals_and_tables_are_the_fitted_models(fit, tmp_path):
                 assert pub == paper.PAPER[robot]["unloaded"][q][b]
                 sq += 6 * fit.residuals[robot][q][b] ** 2
                 n += 6
+    # the same residuals summed in another order: round-off (rel 1e-6 is loose; measured 2e-16)
     assert np.sqrt(sq / n) == pytest.approx(fit.rms, rel=1e-6)
     text = fit.summary()
     for p in fit.parameters:
@@ -310,6 +336,7 @@ def test_joint_fit_is_one_identify_over_both_robots(fit):
                 assert get_value(fit.data[robot], path) == pytest.approx(factor * p["value"],
                                                                          rel=1e-12), (robot, path)
     bar = get_value(fit.data["3-PRPaR"], "springs.bar.beam.section.circle.diameter")
+    # factor x value, one product: an ulp (rel 1e-12)
     assert bar == pytest.approx(fit.values["leg diameter"] / np.sqrt(2.0), rel=1e-12)
     width = next(e for e in res.parameters if e.name == "parallelogram width")
     assert width.robots == ("3-PRPaR",)
@@ -325,6 +352,9 @@ def test_cli_identify_json_from_the_files(fit, tmp_path):
     """--identify --start files starts at the shipped values and stays there; --write writes."""
     doc = json.loads(run("--identify", "--start", "files", "--json", "--write", tmp_path))
     values = {p["name"]: p["value"] for p in doc["parameters"]}
+    # two fits of the same data from different starts (the 6-digit shipped values, the guess),
+    # each stopped at xtol = 1e-10 times the condition (14), the first from values 5e-6 off:
+    # rel 1e-4 is loose (measured <= 9e-7, varying with the BLAS kernel)
     assert values == pytest.approx(fit.values, rel=1e-4)
     assert {p["name"]: p["start"] for p in doc["parameters"]} == pytest.approx(fit.shipped)
     assert set(doc["written"]) == set(FILES)
@@ -345,12 +375,17 @@ def test_mirror_image_has_the_same_blocks_and_opposite_moments():
             for bl in BLOCKS:
                 Ma = a.computed[name]["unloaded"][q][bl][2]
                 Mb = b.computed[name]["unloaded"][q][bl][2]
+                # unloaded: exactly mirrored up to round-off and each chain's IK stopping point
+                # (residual <= 1e-10 L; measured 5e-14 relative): rtol 1e-9; loaded: the
+                # second-order asymmetry of the spring coordinates times the load, ~ 1e-3 relative
+                # (measured 1.1e-3), bound 5e-3
                 np.testing.assert_allclose(Mb, P @ Ma @ P.T, rtol=1e-9, atol=1e-9 * np.abs(Ma).max())
                 La = a.computed[name]["loaded"][q][bl][2]
                 Lb = b.computed[name]["loaded"][q][bl][2]
                 assert np.abs(Lb - P @ La @ P.T).max() < 5e-3 * np.abs(La).max()
             Fa, Ma_, Wa = a.wrenches[name][q]
             Fb, Mb_, Wb = b.wrenches[name][q]
+            # the same second-order asymmetry in the wrench (measured 8.5e-4 relative in F)
             assert Fb == pytest.approx(Fa, rel=5e-3)
             assert Mb_ == pytest.approx(-Ma_, rel=5e-3, abs=5e-3 * abs(Fa))
     # a transform written as a 4x4 matrix mirrors like its elementary ops
@@ -362,6 +397,7 @@ def test_mirror_image_has_the_same_blocks_and_opposite_moments():
     Tm = np.linalg.multi_dot([ref_elementary(AXES.index(k), v) for op in mirrored
                               for k, v in op.items()])
     S = np.eye(4)[[0, 2, 1, 3]]
+    # products of four 4x4 transforms with translations ~ 100: round-off ~ 100 EPS ~ 2e-14
     np.testing.assert_allclose(Tm, S @ T @ S, atol=1e-12)
     np.testing.assert_allclose(paper._mirror_transform({"matrix": T.tolist()})["matrix"], Tm,
                                atol=1e-12)

@@ -23,7 +23,7 @@ from pkmstiff.loaded import chain_loaded_stiffness
 from pkmstiff.model import ChainBuilder
 from pkmstiff.robotfile import robot_from_dict
 
-from helpers import EXAMPLES, fk_reference
+from helpers import EXAMPLES, angle_between_lines, eps_tol, fk_reference
 
 
 @pytest.fixture(autouse=True)
@@ -113,6 +113,9 @@ def test_two_bar_stiffness_closed_form_at_q0():
     expected[5, 5] = 8 * E * I / L
     expected[3, 3] = 2 * G * J / L + 6 * E * I * d**2 / L**3
     expected[4, 4] = E * A * d**2 / (2 * L)
+    # two bars' 6x6 stiffnesses transferred by adjoints (lever d/2 = 30) and summed: round-off
+    # EPS cond, cond ~ 1e6 in physical units (axial vs bending) on the small entries: ~ 2e-10 at
+    # worst (measured 1e-15 normwise); rtol 1e-9 with atol 1e-10 |K|
     np.testing.assert_allclose(K, expected, rtol=1e-9, atol=1e-10 * np.abs(expected).max())
 
 
@@ -122,6 +125,8 @@ def test_two_bar_stiffness_against_hand_chains(axis, q):
     for Kb in (bar_stiffness(model="timoshenko"), random_spd(int(10 * abs(q)) + 5)):
         K = parallelogram_stiffness(axis, L_BAR, WIDTH, Kb, q, free_stiffness=0.0)[0]
         expected = hand_two_bar(axis, L_BAR, WIDTH, Kb, q)
+        # as above, plus random SPD bars (cond <= ~1e2 in their own scaling): rtol 1e-8 (measured
+        # 6e-14 normwise)
         np.testing.assert_allclose(K, expected, rtol=1e-8, atol=1e-9 * np.abs(expected).max())
 
 
@@ -133,6 +138,7 @@ def test_rz_parallelogram_is_the_ry_one_turned_about_x(q):
     T = rot6(Rotation.from_rotvec([np.pi / 2, 0, 0]).as_matrix())
     K_ry = parallelogram_stiffness("ry", L_BAR, WIDTH, Kb, q)[0]
     K_rz = parallelogram_stiffness("rz", L_BAR, WIDTH, Kb, q)[0]
+    # an orthogonal similarity of the same sums: round-off ~ EPS |K| (measured 2e-14 |K|)
     np.testing.assert_allclose(K_rz, T @ K_ry @ T.T, rtol=1e-9, atol=1e-10 * np.abs(K_ry).max())
 
 
@@ -148,16 +154,24 @@ def test_two_bar_stiffness_is_singular_exactly_along_the_parallelogram_motion(ax
         rv[a - 3] = 1.0
         end = lambda v: Rotation.from_rotvec(v * rv).as_matrix() @ [L_BAR, 0, 0]  # noqa: E731
         t = (end(qi + 1e-6) - end(qi - 1e-6)) / 2e-6
+        # central difference, h = 1e-6: truncation h^2 / 6 ~ 2e-13 relative, cancellation EPS / h
+        # ~ 2e-10 relative: atol 1e-8 on the unit vector (measured 1.5e-11)
         np.testing.assert_allclose(motion[i], np.concatenate([t / np.linalg.norm(t), np.zeros(3)]),
                                    atol=1e-8)
         # scaled by the length so translations and rotations weigh alike
         D = np.diag(1.0 / np.array([1, 1, 1, L_BAR, L_BAR, L_BAR]))
         sv = np.linalg.svd(D @ K[i] @ D, compute_uv=False)
+        # rank 5: sv[4] / sv[0] = 6e-5 here (the soft bending of the bars), the zero one is
+        # round-off, ~ EPS (measured <= 8e-17): the thresholds 1e-6 and 1e-12 sit in that gap
         assert sv[4] > 1e-6 * sv[0] and sv[5] < 1e-12 * sv[0]          # rank 5
+        # K is built to annihilate the motion: round-off ~ EPS |K| |motion| (measured 1e-17)
         assert np.linalg.norm(K[i] @ motion[i]) < 1e-12 * np.abs(K[i]).max()
         null = null_space(D @ K[i] @ D, rcond=1e-10)[:, 0]
         null = D @ null / np.linalg.norm(D @ null)
-        assert abs(abs(null @ motion[i]) - 1.0) < 1e-9
+        # sin-theta theorem: the computed null vector is within EPS |K| / gap = EPS sv[0] / sv[4]
+        # (~ 1.6e4 EPS = 3.6e-12) of the exact one, a few EPS for the unscaling (measured 2.5e-16;
+        # the old |cos| - 1 < 1e-9 only asked for an angle below 4.5e-5)
+        assert angle_between_lines(null, motion[i]) < eps_tol(sv[0] / sv[4])
 
 
 def test_free_stiffness_is_added_along_the_motion_only():
@@ -166,6 +180,8 @@ def test_free_stiffness_is_added_along_the_motion_only():
     n = parallelogram_motion("ry", L_BAR, q)
     for k in (1e-3, 1.0, 1e6):
         Kk = parallelogram_stiffness("ry", L_BAR, WIDTH, bar_stiffness(), q, free_stiffness=k)
+        # K0 + k n n^T minus K0: round-off of the sum, ~ EPS max(|K0|, k) (k = 1e6 ~ |K0| / 100):
+        # atol 1e-9 |K0| (measured 5e-19 relative)
         np.testing.assert_allclose(Kk - K0, k * np.einsum("ni,nj->nij", n, n),
                                    atol=1e-9 * np.abs(K0).max())
         assert np.all(np.linalg.eigvalsh(Kk) > 0)
@@ -185,11 +201,14 @@ def test_parallelogram_element_kinematics_and_posture_dependent_spring():
     assert chain.variables[q_index].role == "passive" and not chain.variables[q_index].prismatic
     block = next(b for b in chain.springs if b.kind == "parallelogram")
     assert block.depends_on == q_index
+    # the same function of the same numbers: identical (default rtol 1e-7 only a bound)
     np.testing.assert_allclose(block.stiffness, parallelogram_stiffness("ry", L_BAR, WIDTH, Kb, 0.2)[0])
     # the element R_y(q) Tx(L) R_y(-q) is a pure translation R_y(q) L e_x
     x = np.zeros((3, chain.n_vars))
     x[:, q_index] = [0.0, 0.3, -0.8]
     T = fk_reference(chain, x)
+    # R_y(q) R_y(-q): O(1) products, a few ulps (1e-14 = 45 EPS); positions ~ L_BAR = 310: atol
+    # 1e-11 = 160 ulps of 310
     for Ti, qi in zip(T, x[:, q_index]):
         np.testing.assert_allclose(Ti[:3, :3], np.eye(3), atol=1e-14)
         np.testing.assert_allclose(Ti[:3, 3], L_BAR * np.array([np.cos(qi), 0, -np.sin(qi)]),
@@ -200,7 +219,11 @@ def test_parallelogram_element_kinematics_and_posture_dependent_spring():
     for i, qi in enumerate(x[:, q_index]):
         np.testing.assert_allclose(K_theta[i][np.ix_(th, th)],
                                    parallelogram_stiffness("ry", L_BAR, WIDTH, Kb, qi)[0])
-        np.testing.assert_allclose(K_theta[i] @ C_theta[i], np.eye(len(th) + 1), atol=1e-9)
+        # K C = I for an inverse of cond ~ 4e6 (physical units): a backward-stable inverse has
+        # the componentwise residual |K C - I| <~ n EPS |K| |C| (measured <= 1.0 EPS |K| |C|, on
+        # every kernel); a normwise atol would have to allow EPS cond ~ 1e-9
+        K, C = K_theta[i], C_theta[i]
+        assert np.all(np.abs(K @ C - np.eye(len(K))) <= eps_tol(np.abs(K) @ np.abs(C)))
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -260,6 +283,8 @@ def test_file_parallelogram_matches_chain_builder():
     bar = np.linalg.inv(euler_bernoulli_compliance(float(beam["length"]), float(mat["E"]),
                                                    float(mat["G"]),
                                                    sec.circle(beam["section"]["circle"]["diameter"])))
+    # the same function of the same numbers read from the file: identical in practice; rtol 1e-10
+    # bounds a different order of the unit conversions
     np.testing.assert_allclose(block.stiffness, parallelogram_stiffness(axis, length, width, bar, 0.0)[0],
                                rtol=1e-10, atol=1e-12 * np.abs(block.stiffness).max())
     para(doc).update(initial="10deg", name="pa")
@@ -320,16 +345,30 @@ def test_free_stiffness_does_not_change_the_chain_stiffness_unloaded(free_varian
     robots, postures = free_variants
     ref = robots[None].stiffness(postures[None])
     ref_chains = [c.stiffness for c in ref.chains]
+    # The free stiffness k acts along a passive joint's motion, which the bordered solve removes
+    # exactly, but not its round-off: the spring compliance along the motion, 1 / k, against the
+    # bars' ~ 1 / k_bar (k_bar ~ 2e4 N/mm, the default free stiffness) leaves EPS k_bar / k in
+    # the result (measured 3e-11 at k = 1e-3, 7e-14 at k = 1, on every BLAS kernel), on top of
+    # the robot's own EPS cond(K_scaled) (cond ~ 5e3). The old uniform 1e-9 held at k = 1e-3 only
+    # thanks to a constant of 0.01 in front.
+    block = next(b for b in robots[None].chains[0].springs if b.kind == "parallelogram")
+    k_bar = np.trace(block.stiffness[:3, :3]) / 3
+    Lsc = robots[None].length_scale
+    D = np.diag([1, 1, 1, 1 / Lsc, 1 / Lsc, 1 / Lsc])
+    cond = max(np.linalg.cond(D @ K @ D) for K in ref.stiffness)
     for k in (1e-3, 1.0, 1e6):
+        tol = eps_tol(cond + k_bar / k, factor=1)    # 4.4e-9, 5e-12, 1e-12
         res = robots[k].stiffness(postures[k])
         for c, c_ref in zip(res.chains, ref_chains):
             for i in range(len(GENERIC)):
-                assert rel(c.stiffness[i], c_ref[i]) < 1e-9, (k, c.name, i)
+                assert rel(c.stiffness[i], c_ref[i]) < tol, (k, c.name, i)
         for i in range(len(GENERIC)):
-            assert rel(res.stiffness[i], ref.stiffness[i]) < 1e-9, (k, i)
-            # each block of the compliance to its own size (rotations are 1e4 times smaller)
+            assert rel(res.stiffness[i], ref.stiffness[i]) < tol, (k, i)
+            # each block of the compliance to its own size (rotations are 1e4 times smaller); the
+            # inverse multiplies the relative error by up to cond(K) on the small blocks, but the
+            # error lies along the stiff directions: measured as K's
             for blk in (np.s_[:3, :3], np.s_[3:, 3:], np.s_[:3, 3:]):
-                assert rel(res.compliance[i][blk], ref.compliance[i][blk]) < 1e-8, (k, i, blk)
+                assert rel(res.compliance[i][blk], ref.compliance[i][blk]) < 10 * tol, (k, i, blk)
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -342,6 +381,7 @@ def test_free_stiffness_does_not_change_the_loaded_stiffness(free_variants):
     ref = robots[None].loaded(postures[None], displacement=LOAD)
     for k in (1e-3, 1.0, 1e6):
         res = robots[k].loaded(postures[k], displacement=LOAD)
+        # what would hold if the spring followed q (xfail: it differs by ~ 1e-2, see the reason)
         assert rel(res.stiffness, ref.stiffness) < 1e-9
         assert rel(res.wrench, ref.wrench) < 1e-9
 
@@ -361,9 +401,12 @@ def test_free_stiffness_under_load_vanishes_with_the_displacement(free_variants)
     small, large = np.array(diffs[1e-3]), np.array(diffs[1e6])
     # the scaling laws, not thresholds tuned to one example: halving the displacement halves the
     # effect of a small free stiffness (first order) and quarters that of a large one (second order)
+    # - rtol 0.05 is the next-order term's share at these displacements (measured 2e-3 and 7e-3),
+    # not round-off
     np.testing.assert_allclose(small[:-1] / small[1:], 2.0, rtol=0.05)      # first order
     np.testing.assert_allclose(large[:-1] / large[1:], 4.0, rtol=0.05)      # second order
-    # so the small free stiffness's effect is not negligible, the large one's is much smaller
+    # so the small free stiffness's effect is not negligible (7.5e-2 at 0.5 mm, measured), the
+    # large one's is much smaller (< 1e-2 of it; measured <= 7e-4 of it)
     assert small[0] > 1e-3 and np.all(large < 1e-2 * small)
 
 
@@ -402,7 +445,8 @@ def test_loaded_stiffness_matches_fd_of_the_equilibrium_wrench():
     Dm = np.diag([1, 1, 1, 1 / Lsc, 1 / Lsc, 1 / Lsc])       # compare in scaled units
     for i in range(len(K)):
         assert rel(Dm @ FD[i] @ Dm, Dm @ K[i] @ Dm) < 1e-7, i
-    # the loaded stiffness is not symmetric under the moments of this load
+    # the loaded stiffness is not symmetric under the moments of this load (asymmetry ~ 3e-2 |K|
+    # measured, round-off would be ~ 1e-16)
     assert np.abs(K - np.swapaxes(K, 1, 2)).max() > 1e-4 * np.abs(K).max()
 
 
@@ -414,6 +458,7 @@ def test_loaded_mode_freezes_the_parallelogram_at_the_unloaded_posture():
     moved = False
     for chain, x0, ce in zip(r.chains, p.variables, res.chains):
         frozen = chain.spring_matrices(x0)[0]
+        # the same function of the same arrays: identical (1e-12 bounds a different summation)
         np.testing.assert_allclose(
             chain_loaded_stiffness(chain, ce.variables, ce.wrench, Lsc, frozen), ce.stiffness,
             rtol=1e-12, atol=1e-12 * np.abs(ce.stiffness).max())
@@ -421,11 +466,14 @@ def test_loaded_mode_freezes_the_parallelogram_at_the_unloaded_posture():
         dq = ce.variables[:, block.depends_on] - x0[:, block.depends_on]
         moved |= bool(np.abs(dq).max() > 1e-4)
         current = chain.spring_matrices(ce.variables)[0]
+        # re-evaluating the spring at the loaded q changes K by ~ 4e-5 (dq ~ 1e-4), 4000x the
+        # threshold and 1e7x round-off
         assert rel(chain_loaded_stiffness(chain, ce.variables, ce.wrench, Lsc, current),
                    ce.stiffness) > 1e-8
     assert moved     # the load moved the parallelogram, so freezing matters
     # with no displacement the loaded stiffness is the unloaded one
     zero = r.loaded(p, displacement=np.zeros(6))
+    # two formulas at the same posture, no solve: EPS cond(K_scaled) ~ 1e-12 (measured 5e-15)
     np.testing.assert_allclose(zero.stiffness, r.stiffness(p).stiffness, rtol=1e-9,
                                atol=1e-9 * np.abs(zero.stiffness).max())
 
@@ -446,6 +494,7 @@ def test_examples_share_actuators_feet_and_leg_length():
     assert pa["length"] == leg["length"] == bar["length"]
     # the 3-PUU limb stands for the two bars: twice a bar's area (11.03 ~ 15.6 / sqrt 2)
     area = lambda beam: beam["section"]["circle"]["diameter"] ** 2   # noqa: E731
+    # diameters given to 4 digits in the files: 2 x 11.03^2 = 243.3 vs 15.6^2 = 243.4 (4e-4)
     assert 2 * area(bar) == pytest.approx(area(leg), rel=5e-4)
     for ca, cb in zip(a["chains"], b["chains"]):
         for key in ("name", "base", "tool"):
@@ -480,6 +529,8 @@ def test_prpar_translational_compliance_at_Q0_equals_puu(both):
     platform's rotation, which the foot's bending would couple into the translation."""
     puu, prpar = both
     Ca, Cb = puu.compliance[0][:3, :3], prpar.compliance[0][:3, :3]
+    # "to 3 digits" is the mechanics claim (the rotational coupling differs; measured 3e-7); the
+    # off-diagonal terms vanish by the cyclic symmetry of Q0 up to round-off (measured 1.5e-16)
     np.testing.assert_allclose(np.diag(Cb), np.diag(Ca), rtol=1e-3)
     assert np.all(np.diag(Cb) <= np.diag(Ca))
     np.testing.assert_allclose(Cb - np.diag(np.diag(Cb)), 0.0, atol=1e-9 * Cb[0, 0])
@@ -493,6 +544,9 @@ def test_prpar_cyclic_symmetry(both):
     for res in both:
         for i in range(len(POINTS)):
             C = res.compliance[i]
+            # the chains are exact cyclic copies and the points lie on x = y = z: each chain's IK
+            # runs the same iterations up to round-off and stops at the same iterate, so the
+            # symmetry holds to EPS cond(K) ~ 1e-12 (measured 4e-14); 1e-9
             np.testing.assert_allclose(T @ C @ T.T, C, rtol=1e-9, atol=1e-9 * np.abs(C).max())
             d = np.diag(C)
             np.testing.assert_allclose(d[:3], d[0], rtol=1e-9)
@@ -509,6 +563,8 @@ def test_prpar_is_overconstrained(both):
         for c in res.chains:
             for Ki in c.stiffness:
                 sv = np.linalg.svd(D @ Ki @ D, compute_uv=False)
+                # zero singular values are round-off (measured <= 1.3e-16 relative), nonzero ones
+                # >= 3e-4 relative here: the 1e-9 threshold sits in that gap
                 assert np.sum(sv > 1e-9 * sv[0]) == rank, (c.name, sv)
         assert np.all(res.rank == 6) and not np.any(res.singular)
         assert np.all(np.linalg.eigvalsh(res.stiffness) > 0)

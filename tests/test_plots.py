@@ -114,6 +114,10 @@ def test_ellipsoid_surface_is_the_deflection_ellipsoid(box_map):
     p = box_map.points[i]
     X = plots.ellipsoid_surface(C, p, scale=1000.0, resolution=400).reshape(-1, 3) - p
     M = np.linalg.inv(C @ C.T)
+    # the quadratic form through inv(C C^T): round-off EPS cond(C)^2, cond(C) ~ 10 for the
+    # Orthoglide's translational block: ~ 2e-14; rtol 1e-8. The sampled extremes (a 200 x 400
+    # latitude-longitude grid, spacing 0.016 rad) fall short of the support by <~ 1e-4 relative
+    # (cos of half a diagonal spacing): rtol 1e-3
     np.testing.assert_allclose(np.einsum("ni,ij,nj->n", X, M, X), 1000.0 ** 2, rtol=1e-8)
     half = 1000.0 * np.sqrt(np.diag(C @ C.T))
     np.testing.assert_allclose(X.max(axis=0), half, rtol=1e-3)

@@ -10,8 +10,8 @@ from pkmstiff.model import ChainBuilder, Robot
 from pkmstiff.posture import check_round_trip, solve_posture
 from pkmstiff.transforms import matrix_from_rotvec
 
-from helpers import (EXAMPLES, fk_reference, gosselin_stiffness, orthoglide_x_geometry, random_rigid,
-                     random_spring_stiffness, rotation_log, ups_geometry)
+from helpers import (EXAMPLES, eps_tol, fk_reference, gosselin_stiffness, orthoglide_x_geometry,
+                     random_rigid, random_spring_stiffness, rotation_log, ups_geometry)
 
 
 @pytest.fixture(autouse=True)
@@ -31,7 +31,11 @@ def hexapod():
 
 
 def assert_fk_reaches(robot, posture, atol_rel=1e-9):
-    """Every chain's tool frame, computed here as a product of matrices, is the requested pose."""
+    """Every chain's tool frame, computed here as a product of matrices, is the requested pose.
+
+    The IK stops at a residual |(dp, L dphi)| <= 1e-10 L, so the position is off by <= 1e-10 L and
+    the rotation by <= 1e-10 rad; atol_rel = 1e-9 leaves 10x (the reference FK's round-off,
+    ~ EPS |p| ~ 1e-13, is negligible)."""
     L = robot.length_scale
     R = matrix_from_rotvec(posture.rotation)
     for chain, x in zip(robot.chains, posture.variables):
@@ -46,9 +50,11 @@ def test_orthoglide_round_trip_random_positions(orthoglide):
     p = rng.uniform(-100, 100, (40, 3))
     post = orthoglide.posture(p)
     assert post.reachable.all()
+    # the IK's stated stopping tolerance; check_round_trip recomputes the residual from the
+    # returned (angle-wrapped) variables, which adds round-off ~ EPS |p| (~ 1e-13 L)
     tol = 1e-10 * orthoglide.length_scale
     assert np.all(post.residual <= tol)
-    assert np.all(check_round_trip(post) <= tol)
+    assert np.all(check_round_trip(post) <= tol + eps_tol() * orthoglide.length_scale)
     assert_fk_reaches(orthoglide, post)
     # springs are at zero in the rigid model, revolute values wrapped to (-pi, pi]
     for chain, x in zip(orthoglide.chains, post.variables):
@@ -94,13 +100,19 @@ def test_hexapod_round_trip_and_leg_lengths(hexapod):
     p = np.array([0, 0, 700.0]) + rng.uniform(-80, 80, (n, 3))
     r = rng.uniform(-0.2, 0.2, (n, 3))
     post = hexapod.posture(p, r)
-    assert np.all(check_round_trip(post) <= 1e-10 * hexapod.length_scale)
+    # stated IK tolerance 1e-10 L, plus the recomputation's round-off (~ EPS |p|, |p| ~ L)
+    L = hexapod.length_scale
+    assert np.all(check_round_trip(post) <= 1e-10 * L + eps_tol() * L)
     assert_fk_reaches(hexapod, post)
     b, a = np.array([ups_geometry(c) for c in hexapod.chains]).transpose(1, 0, 2)
     for i in range(n):
         _, _, lengths = gosselin_stiffness(b, a, np.ones(6), p[i], matrix_from_rotvec(r[i]))
         got = np.array([post.actuated(c.name)[i, 0] for c in hexapod.chains])
-        np.testing.assert_allclose(got, lengths, rtol=1e-10)
+        # leg length l = |p + R a - b|: a pose error (dp, dphi) changes it by n . (dp + dphi x R a)
+        # <= sqrt(1 + |a|^2 / L^2) |(dp, L dphi)| (Cauchy-Schwarz), and the IK's residual is
+        # <= 1e-10 L. (rtol=1e-10 on l ~ 700 relied on the IK stopping well below its tolerance.)
+        atol = np.sqrt(1 + (np.linalg.norm(a, axis=1).max() / L) ** 2) * 1e-10 * L
+        np.testing.assert_allclose(got, lengths, rtol=0, atol=atol)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -127,7 +139,9 @@ def test_general_chain_ik_round_trip(seed):
     robot = Robot("g", (chain,))
     post = robot.posture(T[:3, 3], rotation_log(T[:3, :3]))
     assert post.reachable.all()
-    assert check_round_trip(post)[0] <= 1e-10 * robot.length_scale
+    # stated IK tolerance plus the recomputation's round-off, as above
+    L = robot.length_scale
+    assert check_round_trip(post)[0] <= 1e-10 * L + eps_tol() * max(L, np.abs(T[:3, 3]).max())
     assert_fk_reaches(robot, post)
 
 
@@ -147,8 +161,15 @@ def test_batch_shapes_and_single_equals_batch_element(orthoglide, shape):
     idx = tuple(s - 1 for s in shape)   # the last element of the batch
     single = orthoglide.posture(p[idx])
     assert single.batch_shape == ()
-    np.testing.assert_allclose(post.actuated("z")[idx], single.actuated("z"), rtol=1e-10)
-    np.testing.assert_allclose(post.passive("x")[idx], single.passive("x"), atol=1e-10)
+    # batch-size independent by design (per-posture damping and stopping, elementwise arithmetic):
+    # equal in practice. The bounds allow the one thing a different loop could change, the
+    # iterate at which the IK stops: variables within the IK tolerance 1e-10 L mapped through
+    # |dq/dp| (1 for the actuators, ~ 1/leg = 1/310 mm for the joint angles: 2e-10 rad); the
+    # stiffness, a smooth function of the variables with relative sensitivity ~ L/leg ~ 2, to
+    # ~ 1e-9 of its largest entry
+    np.testing.assert_allclose(post.actuated("z")[idx], single.actuated("z"), rtol=0,
+                               atol=1e-10 * orthoglide.length_scale)
+    np.testing.assert_allclose(post.passive("x")[idx], single.passive("x"), rtol=0, atol=1e-9)
     res1 = orthoglide.stiffness(single)
     np.testing.assert_allclose(res.stiffness[idx], res1.stiffness, rtol=1e-9,
                                atol=1e-9 * np.abs(res1.stiffness).max())
@@ -161,9 +182,11 @@ def test_rotation_broadcasts_against_positions(hexapod):
     r = np.array([0.05, 0.0, -0.1])
     post = hexapod.posture(p, r)
     assert post.batch_shape == (2,)
-    np.testing.assert_allclose(post.rotation, np.broadcast_to(r, (2, 3)))
+    np.testing.assert_allclose(post.rotation, np.broadcast_to(r, (2, 3)))   # a copy
     one = hexapod.posture(p[1], r)
-    np.testing.assert_allclose(post.actuated("leg3")[1], one.actuated("leg3"), rtol=1e-10)
+    # batch-size independent (equal in practice); bound: the IK tolerance, as leg lengths above
+    np.testing.assert_allclose(post.actuated("leg3")[1], one.actuated("leg3"), rtol=0,
+                               atol=2e-10 * hexapod.length_scale)
 
 
 def test_initial_values_option(hexapod):
@@ -172,8 +195,16 @@ def test_initial_values_option(hexapod):
     warm = hexapod.posture(p1, initial={c.name: x[0] for c, x in zip(hexapod.chains, near.variables)})
     cold = hexapod.posture(p1)
     assert np.all(warm.iterations <= cold.iterations)
-    for xa, xb in zip(warm.variables, cold.variables):
-        np.testing.assert_allclose(xa, xb, atol=1e-8)
+    # two IK runs from different starts stop at different iterates: each within 1e-10 L of the
+    # pose (|(dp, L dphi)| <= 1e-10 L), i.e. lengths within 2e-10 L = 1.6e-7 mm of each other
+    # and joint angles within ~ 2e-10 L (1/L + 1/leg) ~ 5e-10 rad (legs ~ 700 mm): atol 1e-8
+    # (20x) for the angles; the lengths need a bound in length units (1e-8 mm relied on both runs
+    # stopping far below the tolerance)
+    for chain, xa, xb in zip(hexapod.chains, warm.variables, cold.variables):
+        lin = chain.var_prismatic
+        np.testing.assert_allclose(xa[:, lin], xb[:, lin], rtol=0,
+                                   atol=2e-10 * hexapod.length_scale)
+        np.testing.assert_allclose(xa[:, ~lin], xb[:, ~lin], rtol=0, atol=1e-8)
 
 
 def test_unreachable_position_names_chain_and_residual(orthoglide):
@@ -209,8 +240,14 @@ def test_mark_unreachable(orthoglide):
     assert np.all(post.residual[[0, 2]] <= tol)
     assert all(np.isfinite(x).all() for x in post.variables)
     good = orthoglide.posture(p[[0, 2]])
-    for xa, xb in zip(post.variables, good.variables):
-        np.testing.assert_allclose(xa[[0, 2]], xb, atol=1e-9)
+    # batch-size independent (equal in practice); bound: two IK solutions within 1e-10 L each of
+    # the pose differ by <= 2e-10 L = 1.3e-7 mm in the carriage position (gradient 1) and by
+    # ~ 2e-10 L / 310 mm ~ 4e-10 rad in the angles
+    for chain, xa, xb in zip(orthoglide.chains, post.variables, good.variables):
+        lin = chain.var_prismatic
+        np.testing.assert_allclose(xa[[0, 2]][:, lin], xb[:, lin], rtol=0,
+                                   atol=2e-10 * orthoglide.length_scale)
+        np.testing.assert_allclose(xa[[0, 2]][:, ~lin], xb[:, ~lin], rtol=0, atol=2e-9)
 
 
 def test_bad_arguments(orthoglide):

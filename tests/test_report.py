@@ -95,6 +95,9 @@ def check_printed(text, value, scale, digits, block_max):
     """``text`` is ``value * scale`` rounded as the report prints it (or 0 for round-off)."""
     shown = float(text)
     v = value * scale
+    # the report prints entries below report.ROUNDOFF = 1e-10 of the block's largest as 0: zeros
+    # by symmetry come out at ~ 1e-16 of it (round-off), true couplings far above 1e-10; the
+    # rounding check allows the printed half-ulp plus 1e-12 relative for the float's own error
     if abs(value) < 1e-10 * block_max:
         assert shown == 0.0, (text, value)
         return
@@ -132,6 +135,7 @@ def robots():
     (-0.00004, 1, "-4e-05"), (123456.0, 3, "123456")])
 def test_format_number(v, digits, text):
     assert format_number(v, digits) == text
+    # rounding to `digits` significant digits: at most half a unit of the last digit
     assert float(format_number(v, digits)) == pytest.approx(v, rel=0.5 * 10 ** (1 - digits))
 
 
@@ -201,6 +205,8 @@ def test_tables_equal_the_library(reports, robots, which):
                         for j in range(3):
                             text, value = cells[i][j]
                             check_printed(text, B[i, j], scale, 3, np.abs(B).max())
+                            # the full-precision value in the page: the same library call on the
+                            # same posture, identical in practice; 1e-12 bounds the repr round trip
                             assert float(value) == pytest.approx(B[i, j], rel=1e-12,
                                                                  abs=1e-12 * np.abs(B).max())
                             n_checked += 1
@@ -218,6 +224,8 @@ def test_loaded_wrench_equals_the_library(reports, robots, which):
                 (row,) = page.matrix(robot=rid, point=label, quantity=quantity)
                 assert len(row) == 3
                 for (text, value), v in zip(row, part):
+                    # as for the matrices: identical calls, repr round trip; abs 1e-9 N (N mm)
+                    # for the moments that vanish by symmetry (round-off ~ 1e-10)
                     assert float(value) == pytest.approx(v, rel=1e-12, abs=1e-9)
                     check_printed(text, v, 1.0, 4, np.abs(part).max())
     text = "".join(page.text)
@@ -269,6 +277,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     W = robot.loaded(posture, displacement=[0.2, 0, 0, 0, 0, 0]).wrench
     (row,) = page.matrix(robot=1, point="Q1", quantity="F")  # the --point takes the free label
     for (text, value), v in zip(row, W[:3]):
+        # identical calls (see above)
         assert float(value) == pytest.approx(v, rel=1e-12)
         check_printed(text, v, 1.0, 5, np.abs(W[:3]).max())
     cells = page.matrix(robot=0, point="Q0", mode="unloaded", block="tran")

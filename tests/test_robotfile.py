@@ -495,6 +495,8 @@ def test_angle_string_on_a_length(tmp_path):
 
 
 def test_angle_strings_equal_radians():
+    # cos/sin of pi/2 (6e-17) and exact 0/1: atol 1e-15 = 4.5 EPS; the parsed angles differ from
+    # the radians by at most an ulp (deg -> rad is one product), whose sin/cos differ by ~ EPS
     np.testing.assert_allclose(parse_transform({"rz": "90deg"}),
                                [[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
                                atol=1e-15)
@@ -511,6 +513,8 @@ def test_angle_strings_in_a_file(tmp_path):
     a = load(tmp_path, doc)
     doc["chains"][0]["base"] = [{"ty": 50}, {"rx": math.pi}]
     b = load(tmp_path, doc)
+    # rotations by pi/2 and pi (cos = -1, sin = 1.2e-16), products with the exact translation 50:
+    # a few ulps of O(1) entries (the 50 only multiplies exact zeros or ones)
     np.testing.assert_allclose(a.chains[0].constants, b.chains[0].constants, atol=1e-15)
     np.testing.assert_allclose(a.chains[0].constants[0],
                                [[1, 0, 0, 0], [0, -1, 0, 50], [0, 0, -1, 0], [0, 0, 0, 1]],
@@ -546,6 +550,7 @@ def test_material_with_nu_gives_shear_modulus(tmp_path):
     doc = base()
     doc["materials"]["steel"] = {"E": 200000, "nu": 0.25}
     K_nu = spring_block(load(tmp_path, doc), "link").stiffness
+    # the torsion term is decoupled (a 1x1 block of the inverse): a few ulps; rel 1e-12 = 4500 EPS
     assert K_nu[3, 3] == pytest.approx(80000 * J / L, rel=1e-12)
     doc["materials"]["steel"] = {"E": 200000, "G": 80000}
     K_g = spring_block(load(tmp_path, doc), "link").stiffness
@@ -564,6 +569,8 @@ def test_compliance_gives_the_inverse(tmp_path):
     doc = base()
     doc["springs"]["joint"] = {"compliance": C.tolist()}
     K_from_c = spring_block(load(tmp_path, doc), "joint").stiffness
+    # 1x1 and 2x2 blocks (cond 6.9) inverted from decimal inputs (1e-3 is not exact in binary):
+    # a few ulps of each entry, rtol 1e-12; atol 1e-9 for the exact zeros (entries up to 8e6)
     np.testing.assert_allclose(K_from_c, K, rtol=1e-12, atol=1e-9)
     doc["springs"]["joint"] = {"stiffness": K.tolist()}
     np.testing.assert_array_equal(spring_block(load(tmp_path, doc), "joint").stiffness, K)
@@ -574,6 +581,10 @@ def test_beam_spring_is_inverse_of_euler_bernoulli_compliance(tmp_path):
     G = E / (2 * (1 + nu))
     K = spring_block(load(tmp_path, base()), "link").stiffness
     C = euler_bernoulli_compliance(L, E, G, sections.circle(d))
+    # K C - I for the 2x2 bending blocks diag(L, 1) M diag(L, 1) with cond(M) ~ 15: the inverse
+    # is componentwise accurate to ~ 100 EPS (scaling does not change LU's pivots), so the
+    # residual is ~ 1e-14 (measured 5.7e-14 at most); atol 1e-9 is loose, rel 1e-12 below = 4500
+    # EPS for the entries themselves (measured 9e-16)
     np.testing.assert_allclose(K @ C, np.eye(6), atol=1e-9)
     # and the classic cantilever stiffness, by hand: A = pi d^2/4, I = pi d^4/64, J = 2 I
     A, I = math.pi * d**2 / 4, math.pi * d**4 / 64
@@ -587,6 +598,7 @@ def test_beam_spring_is_inverse_of_euler_bernoulli_compliance(tmp_path):
 
 def test_rectangle_torsion_constant_hand_value():
     # a = 40, b = 30: J = 40 * 30^3 * (1/3 - 0.21 * 0.75 * (1 - 0.75^4 / 12)) = 194385.05859375
+    # (a scalar formula: a few ulps; rel 1e-13 allows the one digit the 1/3 - ... difference loses)
     hand = 194385.05859375
     assert sections.rectangle_torsion_constant(40.0, 30.0) == pytest.approx(hand, rel=1e-13)
     assert sections.rectangle_torsion_constant(30.0, 40.0) == pytest.approx(hand, rel=1e-13)
@@ -605,6 +617,8 @@ def test_rectangle_beam_orientation(tmp_path):
     doc["springs"]["link"]["beam"] = {"length": L, "material": "al",
                                       "section": {"rectangle": {"width": w, "height": h}}}
     K = spring_block(load(tmp_path, doc), "link").stiffness
+    # entries of the inverse of a block-diagonal compliance, each block componentwise accurate
+    # to ~ 100 EPS (see the circle above): rel 1e-12 (measured 9e-16)
     Iz, Iy = 160000.0, 90000.0  # 30 * 40^3 / 12, 40 * 30^3 / 12
     assert K[0, 0] == pytest.approx(E * w * h / L, rel=1e-12)
     assert K[1, 1] == pytest.approx(12 * E * Iz / L**3, rel=1e-12)
@@ -621,6 +635,7 @@ def test_custom_and_tube_sections(tmp_path):
     doc["springs"]["link"]["beam"] = {"length": L, "material": "al", "section": {
         "custom": {"A": 50.0, "Iy": 300.0, "Iz": 400.0, "J": 500.0}}}
     K = spring_block(load(tmp_path, doc), "link").stiffness
+    # as for the rectangle: the inverse's blocks to ~ 100 EPS, rtol 1e-12 (measured 3e-16)
     np.testing.assert_allclose(np.diag(K), [E * 50 / L, 12 * E * 400 / L**3, 12 * E * 300 / L**3,
                                             G * 500 / L, 4 * E * 300 / L, 4 * E * 400 / L],
                                rtol=1e-12)
@@ -636,6 +651,8 @@ def test_custom_and_tube_sections(tmp_path):
 def test_matrix_equals_list_of_ops(tmp_path):
     # [{tx: 100}, {rz: 90deg}] = translate, then turn about the new z
     T = [[0, -1, 0, 100], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    # products of Rz(pi/2) (cos = 6e-17) with a 100 translation: errors ~ 100 x 6e-17 = 6e-15
+    # (measured 6e-17), atol 1e-13; the other order is off by 100 (far outside allclose's 1e-5)
     np.testing.assert_allclose(parse_transform([{"tx": 100}, {"rz": "90deg"}]), T, atol=1e-13)
     # ... and not the other order
     assert not np.allclose(parse_transform([{"rz": "90deg"}, {"tx": 100}]), T)
@@ -710,7 +727,9 @@ def test_initial_values(tmp_path):
     elements(doc)[6]["passive"] = "ry"
     elements(doc)[6]["initial"] = "-10deg"
     chain = load(tmp_path, doc).chains[0]
+    # -25.0 read exactly (default rtol only a bound)
     np.testing.assert_allclose(chain.initial[chain.actuated], [-25.0])
+    # "10deg" -> 10 * pi / 180: one or two roundings, within 5 ulps (rtol 1e-15)
     np.testing.assert_allclose(chain.initial[chain.passive], [math.pi / 18, 0.2, -math.pi / 18],
                                rtol=1e-15)
     np.testing.assert_array_equal(chain.initial[chain.theta], 0.0)
@@ -773,6 +792,8 @@ def test_structurally_rigid_chain(tmp_path):
     # the reported directions are exactly the complement of span{tx, rz, ry}
     expected = np.zeros((3, 6))
     expected[[0, 1, 2], [1, 2, 3]] = 1.0
+    # axis-aligned chain at its initial posture (entries 0, +-1, lengths): the SVD basis and its
+    # echelon form are exact up to round-off (cut to 0 below 1e-12; measured exactly 0): 1e-9
     np.testing.assert_allclose(np.abs(missing @ expected.T), np.eye(3)[[0, 1, 2]], atol=1e-9)
 
 
@@ -785,6 +806,7 @@ def test_structurally_rigid_chain_without_link_springs(tmp_path):
     doc["chains"][0]["tool"] = []
     err = bad(tmp_path, doc, "span only 5 of 6 twist directions .* rigid along: rx ",
               chain="left", exc=ChainRigidityError)
+    # as above: exact up to round-off (measured exactly 0)
     np.testing.assert_allclose(np.abs(err.missing), [[0, 0, 0, 1, 0, 0]], atol=1e-9)
 
 
@@ -839,15 +861,18 @@ def test_yaml_anchors_and_aliases(tmp_path):
         np.testing.assert_array_equal(other.op_axes, a.op_axes)
         np.testing.assert_array_equal(other.incidence, a.incidence)
         np.testing.assert_array_equal(other.initial, a.initial)
+        # aliased element lists parse to the same constants: identical (default rtol a bound)
         np.testing.assert_allclose(other.constants[1:-1], a.constants[1:-1])
         np.testing.assert_array_equal(other.spring_stiffness, a.spring_stiffness)
     assert a.initial[a.actuated] == [-100.0]
     Rz90 = [[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    # Rz(90deg) parsed (cos = 6e-17) times translations of ~ 100: ~ 6e-15, atol 1e-13 (constants
+    # copied from an alias: identical, default rtol only a bound)
     np.testing.assert_allclose(b.constants[0], np.array(Rz90) @ a.constants[0], atol=1e-13)
     np.testing.assert_allclose(b.constants[-1], a.constants[-1] @ np.array(Rz90).T, atol=1e-13)
     # a merged mapping (<<: *c) may override a key; d is c with another name
     np.testing.assert_allclose(d.constants, c.constants)
-    # compliance 1e-3 / 1e-6 on the diagonal -> stiffness 1e3 / 1e6
+    # compliance 1e-3 / 1e-6 on the diagonal -> stiffness 1e3 / 1e6 (a diagonal inverse: ~ 1 ulp)
     np.testing.assert_allclose(np.diag(a.springs[1].stiffness), [1e3] * 3 + [1e6] * 3, rtol=1e-12)
 
 
@@ -860,6 +885,7 @@ def test_shipped_orthoglide_example():
     x, y, z = robot.chains
     for other in (y, z):  # the three chains reuse one element list (*chain)
         np.testing.assert_array_equal(other.op_axes, x.op_axes)
+        # one aliased element list: identical constants (default rtol a bound)
         np.testing.assert_allclose(other.constants[1:-1], x.constants[1:-1])
 
 

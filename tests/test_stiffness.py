@@ -26,10 +26,10 @@ from pkmstiff.model import ChainBuilder, Robot
 from pkmstiff.stiffness import chain_stiffness, describe_twist, manipulator_stiffness
 from pkmstiff.transforms import adjoint, elementary, inverse, matrix_from_rotvec, rotvec_from_matrix
 
-from helpers import (EXAMPLES, HYPOTHESIS, angle_between_lines, assert_stiffness_close,
-                     compliance_of_springs, gosselin_stiffness, numerical_rank, random_rigid,
-                     random_rotation, random_spring_stiffness, rigid, scaled_stiffness,
-                     spanning_chains, ups_geometry, with_frames)
+from helpers import (EPS, EXAMPLES, HYPOTHESIS, angle_between_lines, assert_stiffness_close,
+                     compliance_of_springs, eps_tol, gosselin_stiffness, numerical_rank,
+                     random_rigid, random_rotation, random_spring_stiffness, rigid,
+                     scaled_stiffness, spanning_chains, twist_scale, ups_geometry, with_frames)
 
 
 @pytest.fixture(autouse=True)
@@ -71,6 +71,7 @@ def hand_beam_compliance(L, E, G, A, Iy, Iz, J):
 
 def test_beam_compliance_hand_formulas():
     C = euler_bernoulli_compliance(LENGTH, E, G, SECTION)
+    # the same few products and quotients per entry: a few ulps (1e-14 = 45 EPS)
     np.testing.assert_allclose(C, hand_beam_compliance(LENGTH, E, G, 250.0, 9000.0, 4000.0, 11000.0),
                                rtol=1e-14, atol=0)
     # signs from the physics: +Fy bends the tip towards +y and turns it about +z; +Fz turns it
@@ -101,6 +102,10 @@ def test_beam_compliance_is_limit_of_segmented_chain():
     expected = euler_bernoulli_compliance(L, E, G, SECTION)
     expected[1, 1] -= L**3 / (12 * M**2) / (E * Iz)
     expected[2, 2] -= L**3 / (12 * M**2) / (E * Iy)
+    # exact sums, so only round-off and the shear compliance remain; the latter is 1e-13 of the
+    # slices' axial one (changes C by ~ 1e-13 |C|); the tip compliance (cond ~ 1e3 scaled) is
+    # the inverse of a bordered solve over 24 slices: round-off ~ 24 * 1e3 EPS ~ 5e-12
+    # (measured 3e-16 relative); 1e-9 leaves 200x
     np.testing.assert_allclose(C_chain, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
 
 
@@ -113,8 +118,11 @@ def test_cantilever_chain_reproduces_beam_tip_compliance():
     K_beam = beam_stiffness()
     chain = ChainBuilder("beam").fixed(elementary(0, LENGTH)).spring("b", K_beam).build()
     K = chain_stiffness(chain, np.zeros((1, 6)), LENGTH).stiffness[0]
+    # scaled beam stiffness: cond ~ 1e3 (EA L^2 vs EI): round-off ~ 100 cond EPS = 2e-11
     assert_stiffness_close(K, K_beam, LENGTH, rtol=1e-10)
-    # the same as a one-chain robot, through the manipulator pipeline and its compliance
+    # the same as a one-chain robot, through the manipulator pipeline and its compliance; the
+    # compliance entries range over 1e-12 L^2-scale (translations) to 1e-9 relative: rtol
+    # 1e-9 ~ 1e4 cond EPS with cond ~ 1e3, atol 1e-12 L^2 below every entry's size
     robot = Robot("cantilever", (chain,))
     res = robot.stiffness(robot.posture([LENGTH, 0.0, 0.0]))
     np.testing.assert_allclose(res.compliance, euler_bernoulli_compliance(LENGTH, E, G, SECTION),
@@ -130,6 +138,8 @@ def test_cantilever_from_robot_file_beam_spring():
     robot = robot_from_dict(data)
     res = robot.stiffness(robot.posture([LENGTH, 0.0, 0.0]))
     D, d = 30.0, 20.0
+    # tolerances as for the hand-made cantilever above (cond ~ 1e3; tube(...).A: the same
+    # formula, default rtol 1e-7 is a loose bound)
     A, I = np.pi * (D**2 - d**2) / 4, np.pi * (D**4 - d**4) / 64
     np.testing.assert_allclose(res.compliance, hand_beam_compliance(LENGTH, E, G, A, I, I, 2 * I),
                                rtol=1e-9, atol=1e-12 * LENGTH**2)
@@ -144,6 +154,7 @@ def test_rotated_cantilever_rotates_its_compliance():
              .spring("b", beam_stiffness()).build())
     K = chain_stiffness(chain, np.zeros((1, 6)), LENGTH).stiffness[0]
     B = np.kron(np.eye(2), R)
+    # as the unrotated cantilever (cond ~ 1e3, ~ 2e-11); the rotation is orthogonal (cond 1)
     assert_stiffness_close(K, B @ beam_stiffness() @ B.T, LENGTH, rtol=1e-10)
 
 
@@ -160,6 +171,9 @@ def test_spring_at_root_seen_from_the_tip():
         t = np.eye(6)[k]
         A[:, k] = np.concatenate([t[:3] + np.cross(t[3:], d), t[3:]])
     C_tip = A @ np.linalg.inv(K_root) @ A.T
+    # K_root has cond <= 10 (scaled), the arm |d| = 300 mm against length scale 300 makes A's
+    # cond ~ 10, K's ~ 1e3: inverse and product round-off <~ 1e3 * 100 EPS = 2e-11; 1e-8 rtol
+    # with atol 1e-12 |C| for the small off-diagonal entries (round-off of those ~ 1e-14 |C|)
     np.testing.assert_allclose(np.linalg.inv(K), C_tip, rtol=1e-8, atol=1e-12 * np.abs(C_tip).max())
 
 
@@ -173,7 +187,9 @@ def chain_matrices(chain, x):
 
 
 def generic_rank(M):
-    """Numerical rank with a clear gap (rejects near-degenerate random draws)."""
+    """Numerical rank with a clear gap (rejects near-degenerate random draws): round-off puts
+    zero singular values at ~ EPS cond ~ 1e-15 relative, so a draw with one in (1e-12, 1e-5) is
+    near-degenerate and skipped, and the rank counts those above 1e-8 (in the gap)."""
     if M.shape[1] == 0:
         return 0
     sv = np.linalg.svd(M, compute_uv=False)
@@ -191,11 +207,16 @@ def test_chain_stiffness_properties(data):
     K = cs.stiffness[0]
     Jt, Jq, S = chain_matrices(chain, x)
     r = generic_rank(Jq)
-    # symmetric, positive semi-definite, rank 6 - rank(J_q)
+    # Random draws: springs of cond <= 10, generic geometry. Measured over 300 draws: zero scaled
+    # eigenvalues <= 4e-15 |K|, nonzero ones >= 7e-3 |K|, |K J_q| <= 7e-15 |K| (1 + |J_q|),
+    # |K S V - V| <= 4e-15 (1 + |K| |S|), the 10 L result within 4e-14: round-off EPS cond with
+    # cond of the bordered systems < ~1e2. The bounds below are loose on purpose (draws are
+    # random; they hold for cond up to ~1e6), yet far below the O(1) error of a wrong formula.
+    # symmetric (symmetrised, exactly in practice), positive semi-definite, rank 6 - rank(J_q)
     np.testing.assert_allclose(K, K.T, rtol=0, atol=1e-12 * np.abs(K).max())
     ev = np.linalg.eigvalsh(scaled_stiffness(K, L))
     assert ev[0] > -1e-9 * ev[-1]
-    assert numerical_rank(K, L) == 6 - r
+    assert numerical_rank(K, L) == 6 - r      # threshold 1e-8, in the gap (4e-15, 7e-3)
     assert cs.passive_rank[0] == r
     # passive motions need no force: K J_q = 0
     if n:
@@ -218,13 +239,23 @@ def test_passive_elimination_matches_schur_complement(data):
     assume(generic_rank(Jq) == n)
     assume(np.linalg.cond(S) < 1e8)
     Si = np.linalg.inv(S)
+    cond = np.linalg.cond(S)
     if n:
-        K_ref = Si - Si @ Jq @ np.linalg.inv(Jq.T @ Si @ Jq) @ Jq.T @ Si
+        M = Jq.T @ Si @ Jq
+        cond *= np.linalg.cond(M)
+        K_ref = Si - Si @ Jq @ np.linalg.inv(M) @ Jq.T @ Si
     else:
         K_ref = Si
     L = max(1.0, chain.length_scale())
     K = chain_stiffness(chain, x[None], L).stiffness[0]
-    assert_stiffness_close(K, K_ref, L, rtol=1e-6)
+    # The reference subtracts two terms of size |S^-1| (K is often far smaller, and exactly 0 when
+    # six passive joints span all twists), so its own error is absolute, ~ EPS cond(S) cond(M)
+    # |S^-1|: measured <= 0.8 x that over 3800 draws. A tolerance relative to |K_ref| (the old
+    # rtol 1e-6) fails on such draws: K = 0 against a reference of 3e-8 round-off (hypothesis
+    # seed 24, 4000 examples). Bound: eps_tol of that condition, relative to |S^-1|.
+    A, B = scaled_stiffness(K, L), scaled_stiffness(K_ref, L)
+    np.testing.assert_allclose(A, B, rtol=0,
+                               atol=eps_tol(cond) * np.abs(scaled_stiffness(Si, L)).max())
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -245,6 +276,8 @@ def test_chain_with_1dof_springs_only(seed):
     r = frames.op_origin[0, 3] - frames.position[0]  # S centre relative to the tool point
     j = np.concatenate([n_leg, np.cross(r, n_leg)])
     K = chain_stiffness(chain, x[None], 500.0).stiffness[0]
+    # rank-one K from a bordered solve with cond ~ |x|^2 / L^2 * cond(J_q) ~ 1e2 here: round-off
+    # ~ 100 cond EPS ~ 2e-12 (measured 1e-15); 1e-8 is a loose bound
     assert_stiffness_close(K, k * np.outer(j, j), 500.0, rtol=1e-8)
 
 
@@ -278,6 +311,8 @@ def test_collinear_passive_axes(seed):
     assert cs.passive_rank[0] == 2
     assert np.all(np.isfinite(cs.stiffness))
     K_red = chain_stiffness(reduced, x_red[None], L).stiffness[0]
+    # the rank-deficient J_q's dropped singular value is round-off (~1e-16, below RANK_TOL =
+    # 1e-9); the remaining problem has cond ~ 10-100: round-off ~ 2e-12, 1e-8 is loose
     assert_stiffness_close(cs.stiffness[0], K_red, L, rtol=1e-8)
 
 
@@ -299,6 +334,8 @@ def test_gimbal_lock_of_a_spherical_joint():
     L = sph.length_scale()
     cs = chain_stiffness(sph, xs[None], L)
     assert cs.passive_rank[0] == 2
+    # as for the collinear axes: round-off ~ 1e-12, 1e-8 loose; the rank threshold (1e-8 of the
+    # largest scaled eigenvalue) sits between round-off zeros and O(1e-2) nonzero ones
     assert_stiffness_close(cs.stiffness[0], chain_stiffness(uni, xu[None], L).stiffness[0], L,
                            rtol=1e-8)
     # away from the lock the S joint frees all three rotations: rank 3 stiffness
@@ -334,6 +371,9 @@ def test_chain_stiffness_frame_change(data, seed):
     K_A = chain_stiffness(chain, x[None], L).stiffness[0]
     K_B = chain_stiffness(moved, x[None], L).stiffness[0]
     K_exp, p_B = expected_after_frame_change(K_A, frames.position[0], frames.rotation[0], G_, D)
+    # positions: products of O(1)-O(10) transforms, round-off ~ 1e-14; stiffness: the adjoints
+    # of offsets |p| < ~10 L-scaled have cond ~ 1e2, times the chains' cond (see above): 1e-7 is
+    # the same loose bound as for the length-scale change
     np.testing.assert_allclose(jacobian(moved, x)[0].position[0], p_B, atol=1e-12)
     assert_stiffness_close(K_B, K_exp, L, rtol=1e-7)
 
@@ -351,6 +391,7 @@ def test_tool_offset_by_cross_products():
     f_old, _ = jacobian(chain, x)
     f_new, _ = jacobian(moved, x)
     d = f_new.position[0] - f_old.position[0]
+    # O(1) positions, a few products: round-off ~ 1e-15; K: cond ~ 10-100, round-off ~ 1e-12
     np.testing.assert_allclose(d, f_old.rotation[0] @ off, atol=1e-12)
     A = np.zeros((6, 6))
     for k in range(6):
@@ -384,8 +425,13 @@ def test_manipulator_stiffness_frame_change(which, seed, orthoglide, hexapod):
     for chain, xa, xb in zip(robot.chains, post_A.variables, post_B.variables):
         d = xa - xb  # the same joint values solve the moved robot (angles modulo 2 pi)
         d[:, ~chain.var_prismatic] = np.mod(d[:, ~chain.var_prismatic] + np.pi, 2 * np.pi) - np.pi
+        # both IKs stop within 1e-10 L of their pose: joint values agree to ~ 2e-10 L (lengths,
+        # L ~ 700-800 mm: 1.6e-7 mm) or 2e-10 L / leg ~ 1e-9 rad; atol 1e-7 covers both (the
+        # starting values are the solution, so in practice they agree to round-off)
         np.testing.assert_allclose(d, 0.0, atol=1e-7)
     res_B = moved.stiffness(post_B)
+    # IK-limited: a relative pose error 1e-10 changes K by ~ 1e-10 times its sensitivity (~ L /
+    # leg ~ 1-3), round-off ~ 1e-13 (cond ~ 1e2 adjoints); 1e-7 loose
     assert_stiffness_close(res_B.stiffness, K_exp, robot.length_scale, rtol=1e-7)
 
 
@@ -414,11 +460,18 @@ def test_6ups_matches_gosselin(seed, hexapod):
     b, a = np.array([ups_geometry(c) for c in robot.chains]).transpose(1, 0, 2)
     for i in range(n):
         K, J, _ = gosselin_stiffness(b, a, ks, p[i], matrix_from_rotvec(r[i]))
+        # IK-limited: the legs are solved to a residual <= 1e-10 L, which moves the unit leg
+        # wrenches by <~ 2e-10 and K (a sum of k_i j_i j_i^T) by <~ 4e-10 of |K|; round-off is
+        # ~ 1e-14 (measured 3e-12 in all): rtol 1e-8 leaves > 20x over the IK bound.
         assert_stiffness_close(res.stiffness[i], K, robot.length_scale, rtol=1e-8)
+        # C = K^-1: the same relative error times cond(K_scaled) ~ 60 here, <~ 2.4e-8 |C| (the
+        # old atol 1e-9 |C| held only because the IK stops far below its tolerance); rtol 1e-6
+        # for the large entries
         C = np.linalg.inv(K)
-        np.testing.assert_allclose(res.compliance[i], C, rtol=1e-6, atol=1e-9 * np.abs(C).max())
+        np.testing.assert_allclose(res.compliance[i], C, rtol=1e-6, atol=1e-7 * np.abs(C).max())
     assert np.all(res.rank == 6)
-    # each chain contributes k_i j_i j_i^T and the manipulator stiffness is their sum
+    # each chain contributes k_i j_i j_i^T and the manipulator stiffness is their sum: a sum of
+    # six terms, round-off ~ 6 EPS |K| (measured 2e-16), 1e-12 = 4500 EPS
     np.testing.assert_allclose(sum(c.stiffness for c in res.chains), res.stiffness,
                                rtol=1e-12, atol=1e-12 * np.abs(res.stiffness).max())
 
@@ -428,19 +481,44 @@ def test_five_legs_leave_one_twist_free(hexapod):
     """Five U-P-S legs: rank 5, the free twist is the null vector of the 5x6 Gosselin matrix."""
     robot = Robot("5ups", hexapod.chains[:5])
     p, r = np.array([10.0, -20.0, 680.0]), np.array([0.05, -0.02, 0.1])
-    res = robot.stiffness(robot.posture(p, r))
+    post = robot.posture(p, r)
+    res = robot.stiffness(post)
     assert res.rank == 5 and res.singular
     b, a = np.array([ups_geometry(c) for c in robot.chains]).transpose(1, 0, 2)
     _, J5, _ = gosselin_stiffness(b, a, np.ones(5), p, matrix_from_rotvec(r))
-    free = null_space(J5)[:, 0]
+    # compare in scaled coordinates (twists (v, L w)), where the bounds below hold: unit wrench
+    # rows N (5, 6) and their null vector
+    scale = twist_scale(robot.length_scale)
+    N = J5 / scale
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    sv = np.linalg.svd(N, compute_uv=False)
+    cond = sv[0] / sv[-1]                              # 5.9 here
+    free = null_space(N)[:, 0]
     dirs = res.unconstrained[0]
     assert dirs.shape == (1, 6)
-    assert angle_between_lines(dirs[0], free) < 1e-8
-    assert np.abs(res.stiffness @ dirs[0]).max() <= 1e-8 * np.abs(res.stiffness).max()
+    free_lib = dirs[0] * scale
+    # sin-theta theorem (Davis-Kahan / Wedin): a perturbation dM of a matrix turns the null vector
+    # by at most |dM| / gap, the gap being the distance to the next singular value. Two sources:
+    # - round-off: the library takes the null vector of G = sum of the chains' constraint
+    #   projectors = N^T N, whose gap is sigma_5(N)^2, so |dG| ~ EPS |G| gives EPS cond(N)^2 (x100
+    #   for the chain SVDs, the sum of five projectors and eigh: eps_tol);
+    # - IK: each leg is solved only to its residual (tolerance 1e-10 L; 3e-13 L measured here), a
+    #   pose error delta = residual / L in scaled coordinates, which turns each unit row by <~ 2
+    #   delta (leg length ~ L), the five rows together by <~ sqrt(5) 2 delta ~ 5 delta.
+    # (The old check, arccos of the cosine < 1e-8, tested whether the cosine rounded to 1.0: the
+    # angle, 1.5e-13 on every kernel, is far below arccos's resolution sqrt(2 EPS) = 2.1e-8.)
+    delta = post.residual.max() / robot.length_scale
+    tol = eps_tol(cond**2) + 5 * cond * delta         # 1.0e-11 here
+    assert angle_between_lines(free_lib, free) < tol
+    # K has that twist in its null space (same posture, so only round-off): |K_s d_s| / |K_s| is
+    # the error of d_s, EPS cond(N)^2 as above
+    Ks = scaled_stiffness(res.stiffness, robot.length_scale)
+    assert (np.abs(Ks @ (free_lib / np.linalg.norm(free_lib))).max()
+            <= eps_tol(cond**2) * np.abs(Ks).max())
     with pytest.raises(SingularStiffnessError, match="rank 5") as exc:
         res.compliance
     assert list(exc.value.rank) == [5]
-    assert describe_twist(free) in str(exc.value)
+    assert describe_twist(free / scale) in str(exc.value)   # the free twist in physical units
     masked = res.compliance_masked()
     assert masked.mask.all()
 
@@ -454,7 +532,10 @@ def test_planar_hexapod_batch_with_a_singular_posture(hexapod):
     assert 0 not in res.unconstrained
     dirs = res.unconstrained[1]
     assert dirs.shape == (3, 6)
-    # every direction lies in span{tz, rx, ry} and together they span it
+    # every direction lies in span{tz, rx, ry} and together they span it. The planar posture is
+    # exactly symmetric (z = 0), so the other components are round-off (~ EPS cond, and cut to 0
+    # below 1e-12 by the echelon form): 1e-9 is loose. The three unit directions are close to
+    # the axes (an echelon basis), so their singular values are ~1: tol 1e-3 separates 3 from 2.
     np.testing.assert_allclose(dirs[:, [0, 1, 5]], 0.0, atol=1e-9)
     assert np.linalg.matrix_rank(dirs[:, [2, 3, 4]], tol=1e-3) == 3
     assert sorted(describe_twist(d) for d in dirs) == ["rx", "ry", "tz"]
@@ -463,6 +544,8 @@ def test_planar_hexapod_batch_with_a_singular_posture(hexapod):
     masked = res.compliance_masked()
     assert masked.mask[1].all() and not masked.mask[0].any()
     regular = hexapod.stiffness(hexapod.posture([0, 0, 700.0]))
+    # batch-size independent: the same arithmetic for that posture (equal in practice); 1e-12 =
+    # 4500 EPS of |C| bounds a different summation order
     np.testing.assert_allclose(masked[0].data, regular.compliance, rtol=1e-12,
                                atol=1e-12 * np.abs(regular.compliance).max())
 
@@ -492,7 +575,9 @@ def test_rigidity_error_at_load_time():
     assert re.search(r"rigid along: tz\b", msg)
     assert "5 of 6" in msg
     assert exc.value.chain == "weak"
-    assert angle_between_lines(exc.value.missing[0], [0, 0, 1, 0, 0, 0]) < 1e-9
+    # the chain's scaled Jacobian at its initial posture has entries 0 and 1 (condition ~1), so its
+    # SVD finds the missing axis to round-off (exactly, in practice)
+    assert angle_between_lines(exc.value.missing[0], [0, 0, 1, 0, 0, 0]) < eps_tol()
 
 
 def test_rigidity_error_at_stiffness_time():
@@ -521,6 +606,8 @@ def test_rigidity_error_missing_rotation_off_the_tool_point():
     _, J = jacobian(chain, np.zeros(5))
     missing = exc.value.missing
     assert missing.shape == (1, 6)
+    # entries 0, +-1 at the zero posture: the appended direction is exact, numpy's default rank
+    # tolerance (EPS max(shape) sigma_1) is then far below the smallest singular value (~0.5)
     assert np.linalg.matrix_rank(np.column_stack([J[0], missing[0]])) == 6
 
 
@@ -531,4 +618,6 @@ def test_rigidity_error_names_every_missing_axis():
     with pytest.raises(ChainRigidityError, match="1 of 6") as exc:
         chain_stiffness(chain, np.zeros((1, 1)), 1.0)
     assert "rigid along: ty; tz; rx; ry; rz" in str(exc.value)
+    # an axis-aligned chain (entries 0 and 1): its SVD basis and the echelon form are exact up to
+    # round-off (cut to 0 below 1e-12)
     np.testing.assert_allclose(np.abs(exc.value.missing), np.eye(6)[1:], atol=1e-12)

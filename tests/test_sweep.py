@@ -173,6 +173,8 @@ def test_optional_indices_of_a_map(puu):
     ok = m.valid
     K = m.matrices["stiffness"][ok]
     assert np.array_equal(m.indices["k_rot_min"][ok], np.linalg.eigvalsh(K[:, 3:, 3:])[:, 0])
+    # another eigen-solver (general, not symmetric) on the same 3x3 blocks: the smallest
+    # eigenvalue to EPS cond(K_rot) relative (cond ~ 10 here): rtol 1e-12
     np.testing.assert_allclose(m.indices["k_rot_min"][ok],
                                [np.linalg.eigvals(k[3:, 3:]).real.min() for k in K], rtol=1e-12)
     assert np.isnan(m.indices["k_rot_min"][~ok]).all() and (~ok).sum() == 1
@@ -329,6 +331,9 @@ def test_in_process_values_equal_direct_library_calls(study, local):
             assert local.status[v, p] == 0
             ref = dict(zip(INDICES, reference(leg_d, k_act, point)))
             got = dict(zip(INDICES, local.values[v, p]))
+            # the study runs stiffness_map on the edited robot, the reference the library on the
+            # same file edited by hand: the same arithmetic (identical in practice); rtol 1e-9
+            # bounds a different order of the edits' unit conversions (EPS cond ~ 1e-12)
             for name in INDICES:
                 # a deflection component may be zero by symmetry: compare it to its vector's norm
                 atol = 1e-12 * ref["defl_t" if name[5] == "t" else "defl_r"] \
@@ -364,6 +369,7 @@ def test_result_arrays_are_those_of_stiffness_map_bit_for_bit(study, local, tmp_
             for j, name in enumerate(INDICES):
                 assert npz["summary_min"][v, j] == stats[name].min
                 assert npz["summary_max"][v, j] == stats[name].max
+                # block sums of <= 6 values against one sum: a few roundings (rtol 1e-14 = 45 EPS)
                 np.testing.assert_allclose(npz["summary_mean"][v, j], stats[name].mean,
                                            rtol=1e-14)
             assert npz["valid_fraction"][v] == stats["c_tx"].count / len(POINTS)
@@ -422,6 +428,7 @@ def test_summary_statistics_over_valid_points(local):
         sel = local.values[v][ok[v]]
         assert np.array_equal(s["min"][v], sel.min(axis=0))
         assert np.array_equal(s["max"][v], sel.max(axis=0))
+        # summary() takes this very numpy mean: identical (rtol 1e-15 is ~ 5 ulps)
         np.testing.assert_allclose(s["mean"][v], sel.mean(axis=0), rtol=1e-15)
     assert np.all(np.isfinite(s["mean"]))  # the unreachable point does not poison the statistics
     np.testing.assert_allclose(s["reachable_fraction"], (len(POINTS) - 1) / len(POINTS))
@@ -445,6 +452,9 @@ def test_string_valued_variable_and_new_optional_key():
     # two models agree there. At the point off the diagonal the legs are inclined, the leg forces
     # have components across the arms, and the shear compliance shows.
     eb, timo = r.values
+    # where the models agree (Q0) the two results differ by round-off (measured 4e-16), so the
+    # bounds are round-off's: 1e-12 ~ EPS cond(K) (cond ~ 5e3) below, rtol 1e-9 for equality;
+    # the shear adds ~ 1e-3 off the diagonal (measured 7e-4 and 1.2e-3), 1000x the 1e-6 threshold
     assert np.all(timo >= eb * (1 - 1e-12))
     np.testing.assert_allclose(timo[0], eb[0], rtol=1e-9)               # Q0: the arms carry no shear
     assert np.all(timo[1] > eb[1] * (1 + 1e-6))                         # off the diagonal: shear
@@ -455,6 +465,8 @@ def test_repeated_runs_and_chunks(study, local):
     assert again.values.tobytes() == local.values.tobytes()
     other = run_study(study, chunk=len(POINTS))
     assert np.array_equal(other.status, local.status)
+    # batch-size independent by design (identical in practice); 1e-9 would allow the IK stopping
+    # at another iterate (1e-10 L, ~ 1e-9 relative in the indices) were it not
     np.testing.assert_allclose(other.values, local.values, rtol=1e-9)
 
 

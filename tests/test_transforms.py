@@ -25,11 +25,13 @@ def test_elementary_matches_scipy_and_translation(axis):
             expected[axis, 3] = v
         else:
             expected[:3, :3] = Rotation.from_euler("xyz"[axis - 3], v).as_matrix()
+        # entries are single sin/cos values (or copies) of size <= 3: a few ulps; 1e-15 = 4.5 EPS
         np.testing.assert_allclose(Tk, expected, atol=1e-15)
 
 
 def test_elementary_rotation_hand_values():
-    # a quarter turn about z takes x to y and y to -x (right-hand rule)
+    # a quarter turn about z takes x to y and y to -x (right-hand rule); entries are cos, sin of
+    # pi/2 (cos(pi/2) = 6.1e-17 in float64, any libm or SIMD gives it to an ulp): atol 4.5 EPS
     T = tf.elementary(5, np.pi / 2)
     np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-15)
     np.testing.assert_allclose(T[:3, :3] @ [0, 1, 0], [-1, 0, 0], atol=1e-15)
@@ -56,6 +58,7 @@ def test_identity_shape():
 def test_skew_is_cross_product(seed):
     rng = np.random.default_rng(seed)
     a, b = rng.normal(size=(2, 4, 3))
+    # two products per entry of O(1) normal numbers: round-off ~ 1e-15, 1e-12 leaves 1000x
     np.testing.assert_allclose(np.einsum("nij,nj->ni", tf.skew(a), b), np.cross(a, b), atol=1e-12)
 
 
@@ -67,6 +70,8 @@ def test_rotvec_round_trip_against_scipy(seed):
     r *= (rng.uniform(0, np.pi - 1e-3, (2, 3)) / np.linalg.norm(r, axis=-1))[..., None]
     R = tf.matrix_from_rotvec(r)
     assert R.shape == (2, 3, 3, 3)
+    # exp map: O(1) entries from sin/cos of |r| <= pi, a few ulps each (1e-14 = 45 EPS); the log map
+    # back is conditioned ~ |r| / (2 sin|r|) <= 1.6e3 for |r| <= pi - 1e-3: 1e-10 >> 1.6e3 * 45 EPS
     np.testing.assert_allclose(R, Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(R.shape),
                                atol=1e-14)
     np.testing.assert_allclose(tf.rotvec_from_matrix(R), r, atol=1e-10)
@@ -77,7 +82,8 @@ def test_pose_matrix_broadcasts():
     r = np.array([0.0, 0.0, np.pi / 2])
     T = tf.pose_matrix(p, r)
     assert T.shape == (2, 4, 4)
-    np.testing.assert_allclose(T[1, :3, 3], p[1])
+    np.testing.assert_allclose(T[1, :3, 3], p[1])   # copied: rtol 1e-7 (default), exact in fact
+    # rotation vector (0, 0, pi/2) through the exp map: O(1) entries to a few ulps (4.5 EPS)
     np.testing.assert_allclose(T[0, :3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-15)
     np.testing.assert_allclose(tf.pose_matrix([1.0, 2.0, 3.0]), rigid(p=[1, 2, 3]))
 
@@ -87,6 +93,8 @@ def test_pose_matrix_broadcasts():
 def test_inverse(seed):
     rng = np.random.default_rng(seed)
     T = np.stack([random_rigid(rng, 2.0) for _ in range(3)])
+    # translations ~ N(0, 2^2) (|p| < ~10): products of a few O(10) terms, round-off ~ 1e-14;
+    # np.linalg.inv of a 4x4 with cond ~ |p|^2 < ~100 adds ~ 100 EPS: 1e-12 leaves > 40x
     np.testing.assert_allclose(T @ tf.inverse(T), np.broadcast_to(np.eye(4), T.shape), atol=1e-12)
     np.testing.assert_allclose(tf.inverse(T), np.linalg.inv(T), atol=1e-12)
 
@@ -104,6 +112,7 @@ def test_adjoint_is_the_rigid_body_velocity_map(seed):
     tB = rng.normal(size=6)
     wA = R @ tB[3:]
     vA = R @ tB[:3] + np.cross(wA, -p)
+    # the same few products of O(10) numbers in another order: round-off ~ 1e-14, 1e-12 is 100x
     np.testing.assert_allclose(tf.adjoint(T) @ tB, np.concatenate([vA, wA]), atol=1e-12)
 
 
@@ -127,6 +136,8 @@ def test_adjoint_against_finite_difference_of_a_motion(seed):
     # velocity of the body point at A's origin, and angular velocity, in A
     vA = (Dp[:3, 3] - Dm[:3, 3]) / (2 * h)
     wA = Rotation.from_matrix(Dp[:3, :3] @ Dm[:3, :3].T).as_rotvec() / (2 * h)
+    # central difference, h = 1e-6: truncation h^2 |t|^3 |p| / 6 ~ 1e-11, cancellation
+    # EPS |p| / h ~ 1e-9 (|p| ~ 10): atol 1e-6 leaves > 100x
     np.testing.assert_allclose(tf.adjoint(T_AB) @ tB, np.concatenate([vA, wA]), atol=1e-6)
 
 
@@ -135,6 +146,8 @@ def test_adjoint_against_finite_difference_of_a_motion(seed):
 def test_adjoint_group_properties(seed):
     rng = np.random.default_rng(seed)
     T1, T2 = random_rigid(rng, 2.0), random_rigid(rng, 2.0)
+    # 6x6 products / inverse of adjoints with entries ~ |p| < ~10 (cond(Ad) ~ |p|^2): round-off
+    # ~ 100 * 100 EPS = 2e-12 at worst, 1e-10 leaves 50x
     np.testing.assert_allclose(tf.adjoint(T1 @ T2), tf.adjoint(T1) @ tf.adjoint(T2), atol=1e-10)
     np.testing.assert_allclose(tf.adjoint(tf.inverse(T1)), np.linalg.inv(tf.adjoint(T1)), atol=1e-10)
     np.testing.assert_allclose(tf.adjoint(np.eye(4)), np.eye(6))
@@ -152,6 +165,8 @@ def test_wrench_transform_moment_formula_and_power(seed):
     fA = R @ wB[:3]
     mA = R @ wB[3:] + np.cross(p, fA)
     W = tf.wrench_transform(T)
+    # as for the adjoint: O(10) entries, round-off ~ 1e-14 for the products (1e-12) and ~ 2e-12
+    # for the power (a 6-term sum of O(100) products) and the 6x6 inverse (1e-10)
     np.testing.assert_allclose(W @ wB, np.concatenate([fA, mA]), atol=1e-12)
     np.testing.assert_allclose((W @ wB) @ (tf.adjoint(T) @ tB), wB @ tB, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(W, np.linalg.inv(tf.adjoint(T)).T, atol=1e-10)
@@ -162,11 +177,14 @@ def test_batched_adjoint_and_wrench_transform():
     T = np.stack([random_rigid(rng) for _ in range(6)]).reshape(2, 3, 4, 4)
     A, W = tf.adjoint(T), tf.wrench_transform(T)
     assert A.shape == W.shape == (2, 3, 6, 6)
+    # the batch is computed elementwise like the single transform: identical up to rtol 1e-7
     np.testing.assert_allclose(A[1, 2], tf.adjoint(T[1, 2]))
     np.testing.assert_allclose(W[0, 1], tf.wrench_transform(T[0, 1]))
 
 
 def test_random_rotation_helper_is_a_rotation():
     R = random_rotation(np.random.default_rng(0))
+    # scipy's quaternion -> matrix is orthogonal to a few ulps; 1e-12 and approx's 1e-6 are loose
+    # bounds (a non-rotation would be off by O(1))
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
