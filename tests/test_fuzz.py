@@ -14,8 +14,10 @@ with ``--hypothesis-seed`` / ``HYPOTHESIS_PROFILE`` for longer sessions.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
+import json
 import math
 import re
 import time
@@ -137,11 +139,11 @@ def _assert_valid_stiffness(result, L):
 
 
 def _run_bounded(fn):
-    """Run ``fn`` under tracemalloc; fail beyond the time and memory bounds."""
+    """``fn()`` run under tracemalloc; fail beyond the time and memory bounds."""
     tracemalloc.start()
     t0 = time.perf_counter()
     try:
-        fn()
+        return fn()
     finally:
         elapsed = time.perf_counter() - t0
         _, peak = tracemalloc.get_traced_memory()
@@ -208,12 +210,17 @@ def analyze_args(draw):
     return args
 
 
+def _assert_clean_exit(args, status, err):
+    """Exit 0, or 2/3 with a message and no traceback."""
+    assert status in (0, 2, 3), (args, status, err)
+    assert "Traceback" not in err
+    assert status == 0 or err.strip(), "non-zero exit without a message"
+
+
 def _cli(args):
     """Exit status of ``pkmstiff ARGS`` run in-process; argparse's usage errors exit 2 through
     SystemExit. Any other exception escaping ``main`` would be a traceback for the user."""
     out, err = io.StringIO(), io.StringIO()
-    import contextlib
-
     with contextlib.redirect_stderr(err):
         try:
             status = cli.main(args, out=out)
@@ -226,25 +233,13 @@ def _cli(args):
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(analyze_args())
 def test_analyze_arguments_give_a_usage_error_or_a_result(args):
-    status, out, err = [None], [None], [None]
-
-    def run():
-        status[0], out[0], err[0] = _cli(args)
-
-    _run_bounded(run)
-    assert status[0] in (0, 2, 3), (args, status[0], err[0])
-    assert "Traceback" not in err[0]
-    if status[0] == 0:
-        assert not re.search(r"\bnan\b|\binf\b", out[0].lower()), "NaN/inf printed as a result"
+    status, out, err = _run_bounded(lambda: _cli(args))
+    _assert_clean_exit(args, status, err)
+    if status == 0:
+        assert not re.search(r"\bnan\b|\binf\b", out.lower()), "NaN/inf printed as a result"
         if "--json" in args:
-            import json
-
-            doc = json.loads(out[0])  # strict JSON: no NaN (allow_nan=False in the CLI)
-            K = np.array(doc["stiffness"]) if "stiffness" in doc else None
-            if K is not None:
-                assert np.isfinite(K).all()
-    else:
-        assert err[0].strip(), "non-zero exit without a message"
+            doc = json.loads(out)  # strict JSON: no NaN (allow_nan=False in the CLI)
+            assert np.isfinite(np.array(doc["stiffness"])).all()
 
 
 @settings(max_examples=30, deadline=None, derandomize=True,
@@ -256,14 +251,8 @@ def test_analyze_arguments_give_a_usage_error_or_a_result(args):
 def test_map_arguments_give_a_usage_error_or_a_result(tmp_path_factory, tokens):
     out_dir = tmp_path_factory.mktemp("map")
     args = ["map", str(EXAMPLES / "orthoglide_3puu.yaml"), *tokens, "-o", str(out_dir / "m.npz")]
-    status, out, err = [None], [None], [None]
-
-    def run():
-        status[0], out[0], err[0] = _cli(args)
-
-    _run_bounded(run)
-    assert status[0] in (0, 2, 3), (args, status[0], err[0])
-    assert "Traceback" not in err[0]
+    status, _, err = _run_bounded(lambda: _cli(args))
+    _assert_clean_exit(args, status, err)
 
 
 def test_the_fuzz_contract_can_fail():

@@ -70,10 +70,31 @@ class NumericalError(PkmstiffError, ArithmeticError):
     indefinite). Raised rather than returning a number that no spring system can have.
     ``indices`` holds the failing postures of a batch (flat indices) where relevant."""
 
-    def __init__(self, message: str, *, indices=None, chain=None):
+    def __init__(self, message: str, *, indices=None, chain=None, file=None):
         self.indices = indices
         self.chain = chain
-        super().__init__(message)
+        self.file = file
+        super().__init__(f"{file}, {message}" if file is not None else message)
+        self.reason = message
+
+
+def names_robot_file(function):
+    """Decorator of the algorithms taking ``robot`` first: a :class:`NumericalError` raised inside
+    (where only the chain is known) gets the robot's file (``robot.source``) named in front."""
+    import functools
+
+    @functools.wraps(function)
+    def wrapper(robot, *args, **kwargs):
+        try:
+            return function(robot, *args, **kwargs)
+        except NumericalError as exc:
+            source = getattr(robot, "source", None)
+            if source is None or exc.file is not None:
+                raise
+            raise NumericalError(exc.reason, indices=exc.indices, chain=exc.chain,
+                                 file=source) from None
+
+    return wrapper
 
 
 class ModelError(PkmstiffError, ValueError):

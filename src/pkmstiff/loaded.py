@@ -35,7 +35,8 @@ import numpy as np
 
 from . import _kernels
 from ._checks import choice, finite_array, positive_float, positive_int
-from .errors import ConvergenceError, InputError, NumericalError, SingularStiffnessError
+from .errors import (ConvergenceError, InputError, NumericalError, SingularStiffnessError,
+                     names_robot_file)
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
@@ -708,6 +709,7 @@ def _empty_result(robot, posture, method, steps) -> "LoadedResult":
                         z(6, 6) if _is_serial(robot) else None)
 
 
+@names_robot_file
 def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, method="newton",
                  tol=1e-10, max_iter=None, on_unstable="raise"):
     """Loaded equilibrium and loaded stiffness K^F at every posture of a batch.

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ChainRigidityError, NumericalError, SingularStiffnessError
+from .errors import ChainRigidityError, NumericalError, SingularStiffnessError, names_robot_file
 from .kinematics import jacobian, jacobian_t
 from .transforms import AXES
 from ._kernels import use_numba
@@ -569,6 +569,7 @@ def _chain_stiffness_fast(chain, xT, length_scale: float):
     return K, ok
 
 
+@names_robot_file
 def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 4096) -> StiffnessResult:
     """Cartesian stiffness K = sum_i K_i of the manipulator at every posture of a batch.
 
