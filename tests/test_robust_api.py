@@ -442,3 +442,17 @@ def test_builder_still_builds_what_it_built():
     np.testing.assert_array_equal(chain.initial[[0, 2, 3]], [1.0, 0.1, -0.2])
     robot = Robot("r", [chain])
     assert isinstance(robot.chains, tuple) and robot.chain("c") is chain
+
+
+def test_pose_beyond_the_float_range_is_unreachable_without_numpy_warnings(every_backend):
+    """A target of 1e308 overflows the pose error (inf residual): reported as unreachable, with no
+    RuntimeWarning printed on the way (the CLI's stderr is one line)."""
+    import warnings
+
+    robot = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(pkmstiff.UnreachablePoseError, match="cannot reach"):
+            robot.posture([1e308, 0.0, 0.0])
+        marked = robot.posture([[1e308, 0.0, 0.0], [0.0, 0.0, 0.0]], on_unreachable="mark")
+    assert marked.reachable.tolist() == [False, True]

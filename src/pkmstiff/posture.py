@@ -535,8 +535,11 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
         start = starts.get(chain.name)
         if start is not None and start.ndim == 2:
             start = start[rows]
-        x, res, it = chain_ik(chain, ps, Rm, length_scale=L, initial=start, tol=tol_,
-                              max_iter=max_iter)
+        # a pose far outside the float range of the chain (1e308) overflows the pose error: its
+        # residual is inf and the pose is reported unreachable below, so numpy need not warn
+        with np.errstate(over="ignore", invalid="ignore"):
+            x, res, it = chain_ik(chain, ps, Rm, length_scale=L, initial=start, tol=tol_,
+                                  max_iter=max_iter)
         bad = ~(res <= tol_)
         if bad.any() and on_unreachable == "raise":
             i = int(np.nonzero(bad)[0][0])
