@@ -1121,6 +1121,11 @@ def _yaml_message(exc: yaml.YAMLError, text: str) -> str:
     mark = getattr(exc, "problem_mark", None)
     at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
     problem = str(getattr(exc, "problem", None) or exc)
+    if "maximum nesting depth" in problem:
+        # libyaml's own limit (1,000 levels, PyYAML >= 6.0.5 wheels): its scanner runs ahead of
+        # the bounded composer on flow collections, so it can speak first; same meaning as ours
+        return (f"lists and mappings are nested too deeply{at} (more than {MAX_DEPTH} levels; a "
+                "robot file needs about 10): is a bracket left open?")
     context, cmark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
     where = f" at line {cmark.line + 1}, column {cmark.column + 1}" if cmark is not None else ""
     if isinstance(exc, yaml.composer.ComposerError) and context:
