@@ -16,7 +16,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["short_repr", "positive_int", "finite_float", "positive_float", "choice", "finite_array"]
+__all__ = ["short_repr", "positive_int", "finite_float", "positive_float", "choice", "finite_array",
+           "memory_room", "available_memory", "format_bytes"]
 
 #: the most characters of a user's value that an error message echoes
 REPR_LIMIT = 120
@@ -138,62 +139,91 @@ def _bad_rows(a, trailing):
     return np.flatnonzero(~np.isfinite(flat).reshape(len(flat), -1).all(axis=1))
 
 
-def _read_int(path):
+def _read_number(path):
+    """The number a one-line system file holds (cgroup limits), None if absent or not a number."""
     try:
-        with open(path, encoding="ascii") as fh:
+        with open(path) as fh:
             text = fh.read().strip()
-    except (OSError, UnicodeDecodeError):
+    except OSError:
         return None
-    return int(text) if text.isdigit() else None
-
-
-def available_memory():
-    """Bytes this process may still allocate, as far as the system says (None if unknown).
-
-    The smallest of: the kernel's ``MemAvailable`` (/proc/meminfo), the room left under a cgroup
-    memory limit (v2 ``memory.max``, v1 ``memory.limit_in_bytes``; containers, batch jobs) and
-    under ``RLIMIT_AS`` / ``RLIMIT_DATA`` (``ulimit -v``). An estimate for refusing work that
-    cannot fit before it starts, not a promise that smaller work will.
-    """
-    limits = []
     try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def memory_room():
+    """``(bytes, source)``: how much memory this process may still allocate, and where the figure
+    comes from (``(inf, "unknown")`` where nothing can be read).
+
+    The smallest of: the system's available memory (psutil where installed, else /proc/meminfo's
+    MemAvailable, else ``os.sysconf``), the room left under a cgroup memory limit (v2 for the
+    process's own group or the namespace root, else v1; containers, batch jobs), and the room left
+    under an address-space limit (``ulimit -v``: RLIMIT_AS minus the process's virtual size). An
+    estimate for refusing work that cannot fit before it starts, not a promise that smaller work
+    will.
+    """
+    import os
+
+    found = []
+    try:
+        import psutil
+
+        found.append((float(psutil.virtual_memory().available), "available memory"))
+    except Exception:  # noqa: BLE001 - psutil is optional
+        try:
+            with open("/proc/meminfo") as fh:
+                for line in fh:
+                    if line.startswith("MemAvailable:"):
+                        found.append((float(line.split()[1]) * 1024, "available memory"))
+                        break
+        except (OSError, ValueError, IndexError):
+            pass
+        if not found:
+            try:
+                found.append((float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")),
+                              "available memory"))
+            except (ValueError, OSError, AttributeError):
+                pass
+    group = ""
+    try:
+        with open("/proc/self/cgroup") as fh:
             for line in fh:
-                if line.startswith("MemAvailable:"):
-                    limits.append(int(line.split()[1]) * 1024)
-                    break
-    except (OSError, ValueError, IndexError):
+                if line.startswith("0::"):
+                    group = line[3:].strip().lstrip("/")
+    except OSError:
         pass
-    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
-        limit, usage = _read_int(limit_file), _read_int(usage_file)
-        if limit is not None and usage is not None and limit < 1 << 60:
-            limits.append(max(limit - usage, 0))
+    for base in dict.fromkeys([os.path.join("/sys/fs/cgroup", group), "/sys/fs/cgroup"]):
+        limit = _read_number(os.path.join(base, "memory.max"))
+        if limit is not None:
+            used = _read_number(os.path.join(base, "memory.current")) or 0.0
+            found.append((limit - used, "room under the container's memory limit"))
+            break
+    else:
+        limit = _read_number("/sys/fs/cgroup/memory/memory.limit_in_bytes")
+        if limit is not None and limit < 2.0**60:
+            used = _read_number("/sys/fs/cgroup/memory/memory.usage_in_bytes") or 0.0
+            found.append((limit - used, "room under the container's memory limit"))
     try:
         import resource
 
-        vm = 0
-        with open("/proc/self/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("VmSize:"):
-                    vm = int(line.split()[1]) * 1024
-        for which in (resource.RLIMIT_AS, getattr(resource, "RLIMIT_DATA", None)):
-            if which is None:
-                continue
-            soft = resource.getrlimit(which)[0]
-            if soft != resource.RLIM_INFINITY and soft > 0:
-                limits.append(max(soft - vm, 0))
-    except (ImportError, OSError, ValueError, IndexError):
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/statm") as fh:
+                size = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            found.append((soft - size, "room under the address-space limit (ulimit -v)"))
+    except (ImportError, OSError, ValueError, AttributeError):
         pass
-    if not limits:
-        import os
+    if not found:
+        return math.inf, "unknown"
+    room, where = min(found)
+    return max(room, 0.0), where
 
-        try:
-            limits.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-        except (ValueError, OSError, AttributeError):
-            return None
-    return min(limits)
+
+def available_memory():
+    """Bytes this process may still allocate (:func:`memory_room`), None if unknown."""
+    room, _ = memory_room()
+    return None if math.isinf(room) else int(room)
 
 
 def format_bytes(n) -> str:

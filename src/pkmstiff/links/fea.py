@@ -52,6 +52,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from .._checks import memory_room as available_memory  # (bytes, source); public here
 from .._checks import short_repr
 from .._progress import ProgressBar, status
 from ..errors import InputError, ModelError, ResourceLimitError
@@ -765,83 +766,6 @@ def _rss() -> float:
             return float(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError, IndexError, AttributeError):
         return 0.0
-
-
-def _read_number(path):
-    try:
-        with open(path) as fh:
-            text = fh.read().strip()
-    except OSError:
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        return None
-
-
-def available_memory():
-    """Memory this process can still allocate, in bytes, and where the figure comes from.
-
-    The smallest of: the system's available memory (psutil where installed, else /proc/meminfo's
-    MemAvailable, else ``os.sysconf``), the room left under a cgroup memory limit (containers), and
-    the room left under an address-space limit (``ulimit -v``). ``(inf, "unknown")`` where none
-    can be read.
-    """
-    found = []
-    try:
-        import psutil
-
-        found.append((float(psutil.virtual_memory().available), "available memory"))
-    except Exception:  # noqa: BLE001 - psutil is optional
-        try:
-            with open("/proc/meminfo") as fh:
-                for line in fh:
-                    if line.startswith("MemAvailable:"):
-                        found.append((float(line.split()[1]) * 1024, "available memory"))
-                        break
-        except (OSError, ValueError, IndexError):
-            pass
-        if not found:
-            try:
-                found.append((float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")),
-                              "available memory"))
-            except (ValueError, OSError, AttributeError):
-                pass
-    # cgroup v2 (the process's own group, or the namespace root), then v1
-    group = ""
-    try:
-        with open("/proc/self/cgroup") as fh:
-            for line in fh:
-                if line.startswith("0::"):
-                    group = line[3:].strip().lstrip("/")
-    except OSError:
-        pass
-    for base in dict.fromkeys([os.path.join("/sys/fs/cgroup", group), "/sys/fs/cgroup"]):
-        limit = _read_number(os.path.join(base, "memory.max"))
-        if limit is not None:
-            used = _read_number(os.path.join(base, "memory.current")) or 0.0
-            found.append((limit - used, "room under the container's memory limit"))
-            break
-    else:
-        limit = _read_number("/sys/fs/cgroup/memory/memory.limit_in_bytes")
-        if limit is not None and limit < 2.0**60:
-            used = _read_number("/sys/fs/cgroup/memory/memory.usage_in_bytes") or 0.0
-            found.append((limit - used, "room under the container's memory limit"))
-    try:
-        import resource
-
-        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
-        if soft != resource.RLIM_INFINITY:
-            size = 0.0
-            with open("/proc/self/statm") as fh:
-                size = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-            found.append((soft - size, "room under the address-space limit (ulimit -v)"))
-    except (ImportError, OSError, ValueError, AttributeError):
-        pass
-    if not found:
-        return math.inf, "unknown"
-    room, where = min(found)
-    return max(room, 0.0), where
 
 
 class _Guard:

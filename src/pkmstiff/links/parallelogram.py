@@ -37,8 +37,8 @@ def parallelogram_motion(axis: str, length: float, q) -> np.ndarray:
     """Unit twist directions (N, 6) of the parallelogram's own motion at angles q (N,)."""
     a, _ = PARALLELOGRAM_AXES[axis]
     q = np.atleast_1d(np.asarray(q, dtype=float))
-    d = np.array([elementary(a, v)[:3, :3] @ elementary(a, np.pi / 2)[:3, :3] @ [1.0, 0, 0]
-                  for v in q])
+    # the bars' direction (x turned by q + pi/2 about the axis), batched (an empty q gives (0, 6))
+    d = (elementary(a, q)[:, :3, :3] @ elementary(a, np.pi / 2)[:3, :3])[:, :, 0]
     t = np.zeros((len(q), 6))
     t[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True)
     return t
