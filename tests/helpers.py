@@ -23,7 +23,8 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

@@ -10,7 +10,8 @@ from hypothesis import given
 import pkmstiff
 from helpers import HYPOTHESIS, random_chains, spanning_chains
 from pkmstiff import _soa
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 from pkmstiff.stiffness import chain_stiffness, chain_stiffness_fast
 from pkmstiff.transforms import elementary
 

@@ -14,7 +14,8 @@ import pkmstiff
 from pkmstiff.errors import ConvergenceError
 from pkmstiff.kinematics import forward, jacobian, load_hessian
 from pkmstiff.loaded import InstabilityError, chain_loaded_stiffness
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 from pkmstiff.transforms import elementary, matrix_from_rotvec, rotvec_from_matrix
 
 from helpers import eps_tol

@@ -18,7 +18,7 @@ import pkmstiff
 from pkmstiff import ModelError, RobotFileError
 from pkmstiff.links import sections as sec
 from pkmstiff.links.beams import euler_bernoulli_compliance, timoshenko_compliance
-from pkmstiff.links.parallelogram import parallelogram_motion, parallelogram_stiffness
+from pkmstiff.links.parallelogram import parallelogram, parallelogram_motion, parallelogram_stiffness
 from pkmstiff.loaded import chain_loaded_stiffness
 from pkmstiff.model import ChainBuilder
 from pkmstiff.robotfile import robot_from_dict
@@ -195,7 +195,7 @@ def test_free_stiffness_is_added_along_the_motion_only():
 # -- the element in a chain ----------------------------------------------------------------------
 def test_parallelogram_element_kinematics_and_posture_dependent_spring():
     Kb = bar_stiffness()
-    chain = (ChainBuilder("c").actuator("tx", 1e3).parallelogram("ry", L_BAR, WIDTH, Kb, initial=0.2)
+    chain = (parallelogram(ChainBuilder("c").actuator("tx", 1e3), "ry", L_BAR, WIDTH, Kb, initial=0.2)
              .passive("rz").build())
     (q_index,) = [i for i, v in enumerate(chain.variables) if v.label == "parallelogram ry"]
     assert chain.variables[q_index].role == "passive" and not chain.variables[q_index].prismatic
@@ -239,7 +239,7 @@ def test_chain_builder_rejects_bad_parallelograms(kwargs, match):
     args = dict(axis="ry", length=L_BAR, width=WIDTH, bar_stiffness=bar_stiffness())
     args.update(kwargs)
     with pytest.raises(ModelError, match=match) as info:
-        ChainBuilder("c").actuator("tx", 1e3).parallelogram(**args)
+        parallelogram(ChainBuilder("c").actuator("tx", 1e3), **args)
     assert info.value.chain == "c" and info.value.element == 1
 
 

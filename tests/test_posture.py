@@ -6,7 +6,8 @@ import pytest
 
 import pkmstiff
 from pkmstiff import UnreachablePoseError
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 from pkmstiff.posture import check_round_trip, solve_posture
 from pkmstiff.transforms import matrix_from_rotvec
 

@@ -18,7 +18,8 @@ import pkmstiff
 from pkmstiff import InputError
 from pkmstiff.loaded import MAX_ITER as LOADED_MAX_ITER
 from pkmstiff.loaded import MAX_STEPS, chain_equilibrium, solve_loaded
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 from pkmstiff.posture import MAX_ITER, chain_ik, solve_posture
 from pkmstiff.stiffness import manipulator_stiffness
 

@@ -24,6 +24,7 @@ import yaml
 
 import pkmstiff
 from pkmstiff import RobotFileError, model, robotfile
+from pkmstiff._util import yamlio
 from pkmstiff.cli import main
 from pkmstiff.errors import InputError, ModelError
 
@@ -33,13 +34,13 @@ PRPAR = (EXAMPLES / "orthoglide_3prpar.yaml").read_text(encoding="utf-8")
 ACTUATOR = "stiffness: 7907.66"  # element 0 of chain 'x' in both examples (the alias &chain)
 LEG = "beam: {length: 310.25, material: aluminium, section: {circle: {diameter: 15.911}}}"
 
-LOADERS = [robotfile._Loader] + ([robotfile._FastLoader] if robotfile._CParser else [])
+LOADERS = [yamlio._Loader] + ([yamlio._FastLoader] if yamlio._CParser else [])
 
 
 @pytest.fixture(params=LOADERS, ids=lambda L: L.__name__)
 def loader(request, monkeypatch):
     """Run a test with each YAML parser the reader may use (libyaml's, PyYAML's pure Python)."""
-    monkeypatch.setattr(robotfile, "_LOADER", request.param)
+    monkeypatch.setattr(yamlio, "_LOADER", request.param)
     return request.param
 
 
@@ -230,7 +231,7 @@ def test_pipe_is_read_up_to_the_limit(tmp_path, monkeypatch):
     thread.join(10)
     os.unlink(fifo)
     # a pipe that goes on past the limit (set small here) is refused after limit + 1 bytes
-    monkeypatch.setattr(robotfile, "MAX_FILE_BYTES", 10_000)
+    monkeypatch.setattr(yamlio, "MAX_FILE_BYTES", 10_000)
     thread = feed(PUU.encode() * 10)
     refused(fifo, "larger than 10,000 bytes")
     thread.join(10)
@@ -492,5 +493,5 @@ def test_both_parsers_read_the_examples_identically():
         pytest.skip("PyYAML without libyaml")
     for path in sorted(EXAMPLES.glob("*.yaml")):
         text = path.read_text(encoding="utf-8")
-        assert yaml.load(text, Loader=robotfile._Loader) == yaml.load(
-            text, Loader=robotfile._FastLoader)
+        assert yaml.load(text, Loader=yamlio._Loader) == yaml.load(
+            text, Loader=yamlio._FastLoader)

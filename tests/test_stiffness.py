@@ -22,7 +22,8 @@ from pkmstiff import ChainRigidityError, SingularStiffnessError, robot_from_dict
 from pkmstiff.kinematics import jacobian
 from pkmstiff.links.beams import euler_bernoulli_compliance
 from pkmstiff.links.sections import custom, tube
-from pkmstiff.model import ChainBuilder, Robot
+from pkmstiff.model import ChainBuilder
+from pkmstiff.robot import Robot
 from pkmstiff.stiffness import chain_stiffness, describe_twist, manipulator_stiffness
 from pkmstiff.transforms import adjoint, elementary, inverse, matrix_from_rotvec, rotvec_from_matrix
 

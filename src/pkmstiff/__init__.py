@@ -26,7 +26,8 @@ from .errors import (
     UnreachablePoseError,
 )
 from ._kernels import backend, get_backend, set_backend
-from .model import Chain, ChainBuilder, Robot
+from .model import Chain, ChainBuilder
+from .robot import Robot
 from .robotfile import load, robot_from_dict
 
 __version__ = "0.1.0"

@@ -213,7 +213,7 @@ def run(args, out) -> int:
     from .errors import InputError, ResourceLimitError
     from .maps import (DEFAULT_CHUNK, INDEX_INFO, MATRICES, OPTIONAL_INDICES, ProgressBar,
                        _index_names, check_map_resources, map_resources, stiffness_map)
-    from ._checks import format_bytes
+    from ._util.checks import format_bytes
     from .robotfile import load
 
     robot = load(args.robot)

@@ -73,7 +73,7 @@ def _save(result, args):
 
 
 def _sweep(args, out):
-    from ._progress import ProgressBar, status
+    from ._util.progress import ProgressBar, status
     from .sweep import SweepInterrupted, load_study, run_study
 
     _check_outputs(args)

@@ -19,6 +19,21 @@ __all__ = [
     "ConvergenceError",
     "UnreachablePoseError",
     "SingularStiffnessError",
+    "InstabilityError",
+    "MissingDependencyError",
+    "MeasurementError",
+    "FEAError",
+    "FEADependencyError",
+    "MeshFileError",
+    "InterfaceNotFoundError",
+    "SingularFEAError",
+    "SweepError",
+    "StudyFileError",
+    "ParameterPathError",
+    "NothingReachableError",
+    "DaskUnavailableError",
+    "WorkersUnavailableError",
+    "SweepInterrupted",
 ]
 
 
@@ -166,3 +181,123 @@ class SingularStiffnessError(PkmstiffError, ArithmeticError):
         self.directions = directions
         self.indices = indices
         super().__init__(message)
+
+
+class InstabilityError(ConvergenceError):
+    """The loaded equilibrium lost stability (buckling, snap-through) during load stepping.
+
+    Attributes: ``step`` (1-based load step), ``load_factor``, ``eigenvalue`` (smallest eigenvalue of
+    the symmetric part of the scaled tangent stiffness), ``direction`` (its twist direction),
+    ``curve`` (the force-deflection curve up to and including the unstable step), ``indices``.
+    """
+
+    def __init__(self, message, *, step, load_factor, eigenvalue, direction, curve, indices):
+        self.step, self.load_factor = step, load_factor
+        self.eigenvalue, self.direction, self.curve = eigenvalue, direction, curve
+        super().__init__(message, indices=indices)
+
+
+# -- optional dependencies ----------------------------------------------------------------------------
+class MissingDependencyError(PkmstiffError, ImportError):
+    """An optional dependency is not installed (matplotlib for plots, scikit-fem and gmsh for the
+    FEA, dask.distributed for distributed sweeps, numba for the compiled kernels).
+
+    ``extra`` names the pkmstiff extra that installs it (``pip install 'pkmstiff[extra]'``),
+    ``package`` the missing package."""
+
+    def __init__(self, message: str, *, extra: str | None = None, package: str | None = None):
+        self.extra, self.package = extra, package
+        super().__init__(message)
+
+
+# -- identification -------------------------------------------------------------------------------------
+class MeasurementError(ModelError):
+    """Measurement data that cannot be used: a malformed measurements file or CSV, too few or
+    degenerate data, shapes that do not fit. ``file`` and ``key`` tell where."""
+
+
+# -- link FEA -------------------------------------------------------------------------------------------
+class FEAError(ModelError):
+    """An FEA input that cannot be analysed (bad geometry, material, mesh, options)."""
+
+
+class FEADependencyError(FEAError, MissingDependencyError):
+    """scikit-fem or gmsh is not installed (``pip install pkmstiff[fea]``)."""
+
+    def __init__(self, message: str, *, extra: str | None = "fea", package: str | None = None,
+                 **where):
+        FEAError.__init__(self, message, **where)  # (reaches MissingDependencyError.__init__)
+        self.extra, self.package = extra, package
+
+
+class MeshFileError(FEAError):
+    """A mesh or CAD file that does not exist, cannot be read, or holds no volume."""
+
+
+class InterfaceNotFoundError(FEAError):
+    """The fixed or interface region named by the user is not in the mesh."""
+
+
+class SingularFEAError(FEAError, ArithmeticError):
+    """The FEA system is singular: (part of) the link is not attached to its fixed face."""
+
+
+# -- design studies (sweeps) ----------------------------------------------------------------------------
+class SweepError(PkmstiffError):
+    """A design study that cannot be run (base class of the errors of :mod:`pkmstiff.sweep`)."""
+
+
+class StudyFileError(SweepError, ValueError):
+    """A study file that cannot be read or does not follow the ``pkmstiff-study/1`` format.
+
+    Attributes ``file`` and ``key`` (e.g. ``"variables[1].values"``) locate the problem."""
+
+    def __init__(self, message: str, *, file=None, key=None):
+        self.reason = message
+        self.file = None if file is None else str(file)
+        self.key = key
+        where = ": ".join(str(w) for w in (self.file, key) if w)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class ParameterPathError(StudyFileError):
+    """A design variable's parameter path that does not lead to a value of the robot file.
+
+    ``path`` holds the path as written."""
+
+    def __init__(self, message: str, *, path=None, **where):
+        self.path = path
+        super().__init__(message, **where)
+
+
+class NothingReachableError(SweepError):
+    """No (variant, point) pair of the study has a reachable, non-singular posture.
+
+    ``result`` holds the (useless but complete) :class:`StudyResult`."""
+
+    def __init__(self, message: str, *, result=None):
+        self.result = result
+        super().__init__(message)
+
+
+class DaskUnavailableError(SweepError, MissingDependencyError):
+    """A scheduler or workers were asked for, but ``dask.distributed`` is not installed."""
+
+    def __init__(self, message: str, *, extra: str | None = "dask",
+                 package: str | None = "dask.distributed"):
+        MissingDependencyError.__init__(self, message, extra=extra, package=package)
+
+
+class WorkersUnavailableError(SweepError):
+    """No Dask worker came up within the run's ``worker_timeout``: a local cluster whose worker
+    processes failed to start, or a scheduler that no worker joined. The message names the
+    scheduler (or the local cluster), the timeout and what to check."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The run was interrupted (Ctrl-C); ``result`` holds the tasks finished so far, the other points
+    have status 1 (not evaluated). A KeyboardInterrupt, not a PkmstiffError: Ctrl-C stays Ctrl-C."""
+
+    def __init__(self, result):
+        self.result = result
+        super().__init__("study interrupted")

@@ -39,8 +39,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import ConvergenceError, ModelError, PkmstiffError
-from .paths import format_path, parse_path
+from .errors import (ConvergenceError, MeasurementError, MissingDependencyError, ModelError,
+                     PkmstiffError)
+from .robotdict import format_path, parse_path
 
 __all__ = [
     "MeasurementError",
@@ -79,15 +80,6 @@ BLOCKS = {
     "coupling": (slice(0, 3), slice(3, 6)),
 }
 COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
-
-
-class MeasurementError(ModelError):
-    """Measurement data that cannot be used: a malformed measurements file or CSV, too few or
-    degenerate data, shapes that do not fit. ``file`` and ``key`` tell where."""
-
-
-class MissingDependencyError(PkmstiffError, ImportError):
-    """An optional dependency is not installed (e.g. matplotlib for plots)."""
 
 
 # =================================================================================================
@@ -306,7 +298,7 @@ def read_load_csv(path, *, load_column: str = "load", deflection_column: str = "
     columns are ignored) or no header and exactly the two columns load, deflection. Delimiter
     comma, semicolon or tab; lines starting with ``#`` and blank lines are skipped.
     """
-    from ._checks import available_memory, format_bytes
+    from ._util.checks import available_memory, format_bytes
 
     path = Path(path)
     if path.exists() and not path.is_dir() and not path.is_file():
@@ -1689,7 +1681,7 @@ class _Robot:
 
 def _read_robot(robot):
     """(parsed dict, source file or None) of a robot file's path, its dict or a Robot from a file."""
-    from .model import Robot
+    from .robot import Robot
 
     if isinstance(robot, Robot):
         if not robot.source:
@@ -1863,7 +1855,7 @@ class _Reporter:
 
         self.delayed = False
         if progress is True:
-            from ._progress import status as progress
+            from ._util.progress import status as progress
 
             isatty = getattr(sys.stderr, "isatty", None)
             if not (isatty and isatty()):
@@ -1963,7 +1955,7 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     """
     from scipy.optimize import least_squares
 
-    from ._checks import positive_int
+    from ._util.checks import positive_int
 
     if max_nfev is not None:
         max_nfev = positive_int(max_nfev, "max_nfev")

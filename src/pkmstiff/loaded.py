@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ._checks import choice, finite_array, positive_float, positive_int
-from .errors import (ConvergenceError, InputError, NumericalError, SingularStiffnessError,
+from ._util.checks import choice, finite_array, positive_float, positive_int
+from .errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
@@ -54,20 +54,6 @@ __all__ = [
 ]
 
 METHODS = ("newton", "fixed-point")
-
-
-class InstabilityError(ConvergenceError):
-    """The loaded equilibrium lost stability (buckling, snap-through) during load stepping.
-
-    Attributes: ``step`` (1-based load step), ``load_factor``, ``eigenvalue`` (smallest eigenvalue of
-    the symmetric part of the scaled tangent stiffness), ``direction`` (its twist direction),
-    ``curve`` (the force-deflection curve up to and including the unstable step), ``indices``.
-    """
-
-    def __init__(self, message, *, step, load_factor, eigenvalue, direction, curve, indices):
-        self.step, self.load_factor = step, load_factor
-        self.eigenvalue, self.direction, self.curve = eigenvalue, direction, curve
-        super().__init__(message, indices=indices)
 
 
 @dataclass(frozen=True, eq=False)

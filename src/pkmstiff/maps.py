@@ -53,9 +53,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import (available_memory, finite_array, finite_float, format_bytes, positive_int,
+from ._util.checks import (available_memory, finite_array, finite_float, format_bytes, positive_int,
                       short_repr)
-from ._progress import ProgressBar
+from ._util.progress import ProgressBar
 from .errors import ConvergenceError, InputError, PkmstiffError, ResourceLimitError
 
 __all__ = [
@@ -1426,7 +1426,7 @@ def map_resources(n_points: int, *, robot=None, chunk: int = DEFAULT_CHUNK, wren
 
 def check_map_resources(n_points: int, *, out=None, what: str = "the map", **options) -> dict:
     """:func:`map_resources`, refused with a :class:`~pkmstiff.errors.ResourceLimitError` when the
-    memory exceeds what is available (:func:`pkmstiff._checks.available_memory`) or, with ``out``
+    memory exceeds what is available (:func:`pkmstiff._util.checks.available_memory`) or, with ``out``
     (a path), the file exceeds the free space of its directory, or the point count exceeds
     :data:`MAX_POINTS`. The message gives the estimates and how to make the map smaller."""
     n = int(n_points)

@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import finite_float, positive_float, short_repr
+from ._util.checks import finite_float, positive_float, short_repr
 from .errors import InputError, ModelError
-from .transforms import AXES, is_prismatic
+from .transforms import AXES, elementary, is_prismatic
 
-__all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "Robot"]
+__all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "RobotModel",
+           "is_spd_scaled"]
 
 ROLES = ("actuated", "passive", "spring")
 
@@ -185,7 +186,7 @@ class Chain:
         return float(np.linalg.norm(self.constants[:, :3, 3], axis=1).sum())
 
 
-def _is_spd_scaled(M: np.ndarray) -> bool:
+def is_spd_scaled(M: np.ndarray) -> bool:
     """Whether M is symmetric positive definite, judged on D^-1/2 M D^-1/2 (D its diagonal), so
     that graded matrices (N/mm beside N mm/rad entries, 1e8 apart) are judged by their
     correlations, not by their units. Symmetry to 1e-9 of the diagonal scale (what a hand-typed or
@@ -239,6 +240,11 @@ class ChainBuilder:
         self._n_theta = 0
 
     # -- argument checks (InputError naming the chain, the element and the argument) -------------
+    @property
+    def elements(self) -> tuple:
+        """The elements added so far (ElementInfo), in order."""
+        return tuple(self._elements)
+
     def _where(self) -> str:
         return f"chain {self.name!r}, element {len(self._elements)}"
 
@@ -395,31 +401,15 @@ class ChainBuilder:
                 self._op(AXES.index(o[0]), {v: float(o[1])})
         return self._element("coupled", name, (v,))
 
-    def parallelogram(self, axis: str, length: float, width: float, bar_stiffness, *,
-                      initial: float = 0.0, free_stiffness=None, name: str = "parallelogram"):
-        """Parallelogram (paper eq. 22): passive q with R_axis(q) Tx(length) R_axis(-q), then a 6-dof
-        spring whose stiffness comes from the two bars (see :mod:`pkmstiff.links.parallelogram`),
-        evaluated at the posture's q."""
-        from .links.parallelogram import PARALLELOGRAM_AXES, parallelogram_stiffness
-        from .transforms import elementary
-
-        if axis not in PARALLELOGRAM_AXES:
-            raise ModelError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
-                             f"got {axis!r}", chain=self.name, element=len(self._elements))
-        where = dict(chain=self.name, element=len(self._elements))
-        for what, v in (("length", length), ("width", width), ("free_stiffness", free_stiffness)):
-            if (v is not None or what != "free_stiffness") and not (np.isfinite(v) and v > 0):
-                raise ModelError(f"parallelogram {what} must be a positive number, got {v!r}", **where)
-        bar = np.array(bar_stiffness, dtype=float)
-        if bar.shape != (6, 6):
-            raise ModelError(f"parallelogram bar stiffness must be 6x6, got shape {bar.shape}", **where)
-        if not _is_spd_scaled(bar):
-            raise ModelError("parallelogram bar stiffness must be symmetric positive definite "
-                             "(checked after scaling by its diagonal)", **where)
-
-        def stiffness(q):
-            return parallelogram_stiffness(axis, length, width, bar, q, free_stiffness)
-
+    def parallelogram_joint(self, axis: str, length: float, stiffness, *, initial: float = 0.0,
+                            name: str = "parallelogram") -> "ChainBuilder":
+        """A parallelogram element (paper eq. 22): passive q with R_axis(q) Tx(length) R_axis(-q),
+        then a 6-dof spring whose stiffness ``stiffness(q)`` (q (N,) -> (N, 6, 6), local frame)
+        depends on the posture's q. :func:`pkmstiff.links.parallelogram.parallelogram` adds one
+        with the stiffness of its two bars; this is the builder's primitive."""
+        if not callable(stiffness):
+            raise ModelError("a parallelogram's stiffness is a function of its angle q, got "
+                             f"{short_repr(stiffness)}", chain=self.name, element=len(self._elements))
         element = len(self._elements)
         q = self._new_var("passive", f"{name} {axis}", False, initial)
         self._op(AXES.index(axis), {q: 1.0})
@@ -458,12 +448,10 @@ class ChainBuilder:
 
 
 @dataclass(frozen=True, eq=False)
-class Robot:
-    """A manipulator: one or more chains ending at one common tool point (a serial arm is one chain).
-
-    Use :func:`pkmstiff.load` to read one from a ``pkmstiff/1`` file, or build chains with
-    :class:`ChainBuilder`. The methods are thin conveniences over the free functions of
-    :mod:`pkmstiff.posture` and :mod:`pkmstiff.stiffness`.
+class RobotModel:
+    """A manipulator's description, data only: one or more chains ending at one common tool point
+    (a serial arm is one chain). The algorithms (:mod:`pkmstiff.posture`, :mod:`pkmstiff.stiffness`,
+    :mod:`pkmstiff.loaded`) take one; :class:`pkmstiff.Robot` adds them as methods.
 
     Attributes
     ----------
@@ -518,37 +506,3 @@ class Robot:
         more = f", ... ({len(self.chains)} chains)" if len(self.chains) > 12 else ""
         raise InputError(f"no chain named {short_repr(name)}; the robot's chains are "
                          f"{listed}{more}", argument="name")
-
-    # -- pipeline conveniences --------------------------------------------------------------------
-    def posture(self, position, rotation=None, **options):
-        """Inverse kinematics: see :func:`pkmstiff.posture.solve_posture`."""
-        from .posture import solve_posture
-
-        return solve_posture(self, position, rotation, **_options(solve_posture, options))
-
-    def stiffness(self, posture, **options):
-        """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
-        from .stiffness import manipulator_stiffness
-
-        return manipulator_stiffness(self, posture, **_options(manipulator_stiffness, options))
-
-    def loaded(self, posture, *, displacement=None, wrench=None, **options):
-        """Loaded equilibrium and loaded stiffness: see :func:`pkmstiff.loaded.solve_loaded`."""
-        from .loaded import solve_loaded
-
-        return solve_loaded(self, posture, displacement=displacement, wrench=wrench,
-                            **_options(solve_loaded, options))
-
-
-def _options(function, options) -> dict:
-    """``options`` if each is a keyword-only option of ``function``, else an InputError naming the
-    unknown one and listing the options (rather than Python's TypeError)."""
-    import inspect
-
-    allowed = [p.name for p in inspect.signature(function).parameters.values()
-               if p.kind is inspect.Parameter.KEYWORD_ONLY]
-    unknown = [k for k in options if k not in allowed]
-    if unknown:
-        raise InputError(f"{function.__name__}() has no option {unknown[0]!r}; its options are "
-                         f"{', '.join(allowed)}", argument=unknown[0])
-    return options

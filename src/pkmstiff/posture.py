@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ._checks import choice, positive_float, positive_int, short_repr
+from ._util.checks import choice, positive_float, positive_int, short_repr
 from .errors import InputError, UnreachablePoseError
+from .model import RobotModel
 from .kinematics import forward, pose_error
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
@@ -424,9 +425,7 @@ def _initial_values(robot, initial, N, batch_shape):
 def require_posture(robot, posture, name: str = "posture") -> None:
     """Raise InputError unless ``posture`` is a :class:`Posture` solved for ``robot`` (the same
     object, or a robot with the same chains and geometry, e.g. one differing in stiffness only)."""
-    from .model import Robot
-
-    if not isinstance(robot, Robot):
+    if not isinstance(robot, RobotModel):
         raise InputError(f"robot must be a pkmstiff Robot (pkmstiff.load or Robot(...)), got "
                          f"{short_repr(robot)}", argument="robot")
     if not isinstance(posture, Posture):
@@ -505,9 +504,7 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
     InputError
         A bad argument (shape, type, range, unknown chain in ``initial``), naming it.
     """
-    from .model import Robot
-
-    if not isinstance(robot, Robot):
+    if not isinstance(robot, RobotModel):
         raise InputError(f"robot must be a pkmstiff Robot (pkmstiff.load or Robot(...)), got "
                          f"{short_repr(robot)}", argument="robot")
     choice(on_unreachable, "on_unreachable", ("raise", "mark"))

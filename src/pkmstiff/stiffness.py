@@ -597,7 +597,7 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     the robust bordered solve (:func:`chain_stiffness`, SVD of J_q) and its rank decided from the
     chains' constraint wrenches. An empty batch gives empty results of the batch's shape.
     """
-    from ._checks import positive_int, short_repr
+    from ._util.checks import positive_int, short_repr
     from .errors import InputError
     from .posture import require_posture
 

@@ -45,10 +45,12 @@ from pathlib import Path
 import numpy as np
 
 from . import maps
-from ._checks import available_memory, format_bytes
-from .errors import ModelError, PkmstiffError, ResourceLimitError
+from ._util.checks import available_memory, format_bytes
+from .errors import (DaskUnavailableError, ModelError, NothingReachableError,  # noqa: F401
+                     ParameterPathError, PkmstiffError, ResourceLimitError, StudyFileError, SweepError,
+                     SweepInterrupted, WorkersUnavailableError)
 from .maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
-from .paths import format_path, parse_path
+from .robotdict import format_path, parse_path
 
 __all__ = [
     "FORMAT",
@@ -107,62 +109,6 @@ _FLOAT = re.compile(rf"^\s*{_NUMBER}\s*$")  # YAML 1.1 reads 7e4 and 2.1e5 as st
 
 
 # -- errors -------------------------------------------------------------------------------------------
-class SweepError(PkmstiffError):
-    """A design study that cannot be run (base class of the errors of this module)."""
-
-
-class StudyFileError(SweepError, ValueError):
-    """A study file that cannot be read or does not follow the ``pkmstiff-study/1`` format.
-
-    Attributes ``file`` and ``key`` (e.g. ``"variables[1].values"``) locate the problem."""
-
-    def __init__(self, message: str, *, file=None, key=None):
-        self.reason = message
-        self.file = None if file is None else str(file)
-        self.key = key
-        where = ": ".join(str(w) for w in (self.file, key) if w)
-        super().__init__(f"{where}: {message}" if where else message)
-
-
-class ParameterPathError(StudyFileError):
-    """A design variable's parameter path that does not lead to a value of the robot file.
-
-    ``path`` holds the path as written."""
-
-    def __init__(self, message: str, *, path=None, **where):
-        self.path = path
-        super().__init__(message, **where)
-
-
-class NothingReachableError(SweepError):
-    """No (variant, point) pair of the study has a reachable, non-singular posture.
-
-    ``result`` holds the (useless but complete) :class:`StudyResult`."""
-
-    def __init__(self, message: str, *, result=None):
-        self.result = result
-        super().__init__(message)
-
-
-class DaskUnavailableError(SweepError, ImportError):
-    """A scheduler or workers were asked for, but ``dask.distributed`` is not installed."""
-
-
-class WorkersUnavailableError(SweepError):
-    """No Dask worker came up within the run's ``worker_timeout``: a local cluster whose worker
-    processes failed to start, or a scheduler that no worker joined. The message names the
-    scheduler (or the local cluster), the timeout and what to check."""
-
-
-class SweepInterrupted(KeyboardInterrupt):
-    """The run was interrupted (Ctrl-C); ``result`` holds the tasks finished so far, the other points
-    have status 1 (not evaluated)."""
-
-    def __init__(self, result):
-        self.result = result
-        super().__init__("study interrupted")
-
-
 # -- parameter paths ----------------------------------------------------------------------------------
 def _walk(data, tokens, path: str, where: dict):
     """The container holding the last token of ``tokens`` (every earlier step must exist)."""
@@ -1064,7 +1010,7 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
         :class:`WorkersUnavailableError`. None waits without a bound.
     report : callable(message), optional
         Called with a one-line message at each stage of a Dask run (starting the local cluster,
-        connecting, waiting for workers), e.g. :func:`pkmstiff._progress.status`.
+        connecting, waiting for workers), e.g. :func:`pkmstiff._util.progress.status`.
 
     Returns
     -------

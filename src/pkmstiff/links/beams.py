@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import short_repr
+from .._util.checks import short_repr
 from .sections import Section
 
 __all__ = ["euler_bernoulli_compliance", "timoshenko_compliance", "beam_compliance", "shear_modulus",

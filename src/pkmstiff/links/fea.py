@@ -52,10 +52,11 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from .._checks import memory_room as available_memory  # (bytes, source); public here
-from .._checks import short_repr
-from .._progress import ProgressBar, status
-from ..errors import InputError, ModelError, ResourceLimitError
+from .._util.checks import memory_room as available_memory  # (bytes, source); public here
+from .._util.checks import short_repr
+from .._util.progress import ProgressBar, status
+from ..errors import (FEADependencyError, FEAError, InputError, InterfaceNotFoundError,  # noqa: F401
+                      MeshFileError, ModelError, ResourceLimitError, SingularFEAError)
 
 __all__ = [
     "FEAError",
@@ -79,26 +80,6 @@ __all__ = [
 
 
 # -- errors ---------------------------------------------------------------------------------------
-
-class FEAError(ModelError):
-    """An FEA input that cannot be analysed (bad geometry, material, mesh, options)."""
-
-
-class FEADependencyError(FEAError, ImportError):
-    """scikit-fem or gmsh is not installed (``pip install pkmstiff[fea]``)."""
-
-
-class MeshFileError(FEAError):
-    """A mesh or CAD file that does not exist, cannot be read, or holds no volume."""
-
-
-class InterfaceNotFoundError(FEAError):
-    """The fixed or interface region named by the user is not in the mesh."""
-
-
-class SingularFEAError(FEAError, ArithmeticError):
-    """The FEA system is singular: (part of) the link is not attached to its fixed face."""
-
 
 def _require():
     """Import scikit-fem and gmsh, or raise FEADependencyError."""

@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import short_repr
+from .._util.checks import short_repr
 from ..errors import NumericalError
-from ..model import ChainBuilder
+from ..errors import ModelError
+from ..model import ChainBuilder, is_spd_scaled
+from ..stiffness import chain_stiffness
 from ..transforms import elementary
 
-__all__ = ["PARALLELOGRAM_AXES", "parallelogram_stiffness", "parallelogram_motion"]
+__all__ = ["PARALLELOGRAM_AXES", "parallelogram", "parallelogram_stiffness", "parallelogram_motion"]
 
 #: joint axis -> (axis index, offset axis index between the bars)
 PARALLELOGRAM_AXES = {"ry": (4, 2), "rz": (5, 1)}
@@ -42,6 +44,35 @@ def parallelogram_motion(axis: str, length: float, q) -> np.ndarray:
     t = np.zeros((len(q), 6))
     t[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True)
     return t
+
+
+def parallelogram(builder: ChainBuilder, axis: str, length: float, width: float, bar_stiffness, *,
+                  initial: float = 0.0, free_stiffness=None,
+                  name: str = "parallelogram") -> ChainBuilder:
+    """Add a parallelogram (paper eq. 22) to ``builder``: passive q with R_axis(q) Tx(length)
+    R_axis(-q), then a 6-dof spring whose stiffness comes from the two bars
+    (:func:`parallelogram_stiffness`), evaluated at the posture's q. Returns the builder.
+
+    ``axis`` "ry" or "rz"; ``length`` and ``width`` positive (length unit); ``bar_stiffness``
+    (6, 6) symmetric positive definite; ``free_stiffness`` positive or None (the default)."""
+    where = dict(chain=builder.name, element=len(builder.elements))
+    if axis not in PARALLELOGRAM_AXES:
+        raise ModelError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
+                         f"got {axis!r}", **where)
+    for what, v in (("length", length), ("width", width), ("free_stiffness", free_stiffness)):
+        if (v is not None or what != "free_stiffness") and not (np.isfinite(v) and v > 0):
+            raise ModelError(f"parallelogram {what} must be a positive number, got {v!r}", **where)
+    bar = np.array(bar_stiffness, dtype=float)
+    if bar.shape != (6, 6):
+        raise ModelError(f"parallelogram bar stiffness must be 6x6, got shape {bar.shape}", **where)
+    if not is_spd_scaled(bar):
+        raise ModelError("parallelogram bar stiffness must be symmetric positive definite "
+                         "(checked after scaling by its diagonal)", **where)
+
+    def stiffness(q):
+        return parallelogram_stiffness(axis, length, width, bar, q, free_stiffness)
+
+    return builder.parallelogram_joint(axis, length, stiffness, initial=initial, name=name)
 
 
 def _bar_chain(axis: str, length: float, offset: float, bar_stiffness) -> object:
@@ -69,8 +100,6 @@ def parallelogram_stiffness(axis: str, length: float, width: float, bar_stiffnes
     -------
     (N, 6, 6) symmetric positive definite.
     """
-    from ..stiffness import chain_stiffness
-
     if axis not in PARALLELOGRAM_AXES:
         raise ValueError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
                          f"got {short_repr(axis)}")

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .._checks import short_repr
+from .._util.checks import short_repr
 
 __all__ = [
     "Section",

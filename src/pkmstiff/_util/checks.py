@@ -14,7 +14,7 @@ import numbers
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["short_repr", "positive_int", "finite_float", "positive_float", "choice", "finite_array",
            "memory_room", "available_memory", "format_bytes"]

@@ -1,10 +1,10 @@
-"""The one grammar of parameter paths (pkmstiff.paths), shared by identify and sweep."""
+"""The one grammar of parameter paths (pkmstiff.robotdict), shared by identify and sweep."""
 
 import pytest
 
 from pkmstiff import identify, sweep
 from pkmstiff.errors import ModelError
-from pkmstiff.paths import format_path, parse_path
+from pkmstiff.robotdict import format_path, parse_path
 
 GOOD = {
     "springs.leg.scale": ("springs", "leg", "scale"),

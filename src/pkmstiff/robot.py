@@ -1,0 +1,63 @@
+"""The :class:`Robot`: a :class:`~pkmstiff.model.RobotModel` with the pipeline as methods.
+
+It sits above the algorithms, as Pinocchio's RobotWrapper sits above its algorithms: the methods are
+thin conveniences over the free functions :func:`pkmstiff.posture.solve_posture`,
+:func:`pkmstiff.stiffness.manipulator_stiffness` and :func:`pkmstiff.loaded.solve_loaded`, which take
+any RobotModel.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+
+from .errors import InputError
+from .loaded import solve_loaded
+from .model import RobotModel
+from .posture import solve_posture
+from .stiffness import manipulator_stiffness
+
+__all__ = ["Robot"]
+
+
+@dataclass(frozen=True, eq=False)
+class Robot(RobotModel):
+    """A manipulator: one or more chains ending at one common tool point (a serial arm is one chain).
+
+    Use :func:`pkmstiff.load` to read one from a ``pkmstiff/1`` file, or build chains with
+    :class:`~pkmstiff.ChainBuilder`. The data attributes are those of
+    :class:`~pkmstiff.model.RobotModel`:
+
+    Attributes
+    ----------
+    name : str
+    chains : tuple of Chain
+    units : dict, e.g. ``{"length": "mm", "force": "N"}`` (informative)
+    source : str or None, the file it was read from
+    """
+
+    # -- pipeline conveniences --------------------------------------------------------------------
+    def posture(self, position, rotation=None, **options):
+        """Inverse kinematics: see :func:`pkmstiff.posture.solve_posture`."""
+        return solve_posture(self, position, rotation, **_options(solve_posture, options))
+
+    def stiffness(self, posture, **options):
+        """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
+        return manipulator_stiffness(self, posture, **_options(manipulator_stiffness, options))
+
+    def loaded(self, posture, *, displacement=None, wrench=None, **options):
+        """Loaded equilibrium and loaded stiffness: see :func:`pkmstiff.loaded.solve_loaded`."""
+        return solve_loaded(self, posture, displacement=displacement, wrench=wrench,
+                            **_options(solve_loaded, options))
+
+
+def _options(function, options) -> dict:
+    """``options`` if each is a keyword-only option of ``function``, else an InputError naming the
+    unknown one and listing the options (rather than Python's TypeError)."""
+    allowed = [p.name for p in inspect.signature(function).parameters.values()
+               if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    unknown = [k for k in options if k not in allowed]
+    if unknown:
+        raise InputError(f"{function.__name__}() has no option {unknown[0]!r}; its options are "
+                         f"{', '.join(allowed)}", argument=unknown[0])
+    return options
