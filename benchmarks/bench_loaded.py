@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 import pkmstiff
-from pkmstiff import _kernels
+from pkmstiff import _backends
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,10 +40,10 @@ def main():
     N = len(grid)
     dt = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
     t_ik, posture = median_time(lambda: robot.posture(grid), args.repeat)
-    backends = ["numba", "numpy"] if _kernels._numba_available() else ["numpy"]
+    backends = ["numba", "numpy"] if _backends._numba_available() else ["numpy"]
     rows = [("inverse kinematics", t_ik, None, None)]
     for backend in backends:
-        with _kernels.backend(backend):
+        with pkmstiff.backend(backend):
             few = posture.select(np.arange(3))
             robot.stiffness(few)  # compile / load the kernels first
             robot.loaded(few, displacement=dt)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import pkmstiff
-from pkmstiff import _kernels
+from pkmstiff import _backends
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,10 +44,10 @@ def main():
     grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     N = len(grid)
     posture = robot.posture(grid)
-    backends = ["numba", "numpy"] if _kernels._numba_available() else ["numpy"]
+    backends = ["numba", "numpy"] if _backends._numba_available() else ["numpy"]
     rows = []
     for backend in backends:
-        with _kernels.backend(backend):
+        with pkmstiff.backend(backend):
             robot.stiffness(posture.select(np.arange(3)))  # compile / load the kernels first
             t_ik = median_time(lambda: robot.posture(grid), args.repeat)
             t_k = median_time(lambda: robot.stiffness(posture).compliance, args.repeat)

@@ -22,16 +22,16 @@ def prpar():
 
 
 def _available_backends():
-    from pkmstiff import _kernels
+    from pkmstiff import _backends
 
-    return ["numba", "numpy"] if _kernels._numba_available() else ["numpy"]
+    return ["numba", "numpy"] if _backends._numba_available() else ["numpy"]
 
 
 @pytest.fixture(params=_available_backends())
 def every_backend(request):
     """Run a test on each compute backend (numba kernels and the pure-numpy path). Test modules
     that import it under an autouse fixture run all their tests on both."""
-    from pkmstiff import _kernels
+    from pkmstiff import _backends
 
-    with _kernels.backend(request.param):
+    with _backends.backend(request.param):
         yield request.param

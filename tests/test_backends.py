@@ -2,6 +2,8 @@
 references elsewhere: same results to round-off, batch-size independence on each backend, the
 hand-over of hard postures, and the backend choice itself."""
 
+import ast
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +12,8 @@ from hypothesis import given
 
 import pkmstiff
 from helpers import HYPOTHESIS, random_chains, spanning_chains, twist_scale
-from pkmstiff import _kernels, loaded
+from pkmstiff import _backends, loaded
+from pkmstiff._backends import numpy as numpy_backend
 from pkmstiff.errors import PkmstiffError
 from pkmstiff.kinematics import forward
 from pkmstiff.loaded import chain_equilibrium, chain_loaded_stiffness
@@ -19,7 +22,7 @@ from pkmstiff.transforms import rotvec_from_matrix
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BACKENDS = ["numpy", "numba"]
-needs_numba = pytest.mark.skipif(not _kernels._numba_available(), reason="numba not installed")
+needs_numba = pytest.mark.skipif(not _backends._numba_available(), reason="numba not installed")
 PAPER_DT = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
 
 
@@ -31,6 +34,12 @@ PAPER_DT = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
 # normwise ~ 1e-13 (bound 1e-10; measured 4e-14). Iterative solves (IK, equilibria) take the same
 # iterations on both (asserted), so their results also differ by round-off, amplified by the
 # conditioning of the solve: 1e-10..1e-9 relative bounds (measured <= 1e-12).
+
+
+def numba_backend():
+    from pkmstiff._backends import numba
+
+    return numba
 
 
 def scaled_error(A, B, L):
@@ -45,7 +54,7 @@ def grid(n, lo=-73.65, hi=126.35):
 
 
 def on(backend, fn, *args, **kwargs):
-    with _kernels.backend(backend):
+    with _backends.backend(backend):
         return fn(*args, **kwargs)
 
 
@@ -81,7 +90,7 @@ def _home_posture(robot):
 
 
 @pytest.mark.parametrize("backend", [b for b in BACKENDS
-                                     if b == "numpy" or _kernels._numba_available()])
+                                     if b == "numpy" or _backends._numba_available()])
 def test_unloaded_results_do_not_depend_on_the_chunk(puu, backend):
     posture = puu.posture(grid(4))
     whole = on(backend, puu.stiffness, posture)
@@ -99,7 +108,7 @@ def test_chain_kernel_equals_bordered_solve_on_random_chains(case):
     chain, x, _ = case
     L = 2.0
     K = np.empty((1, 6, 6))
-    ok = _kernels.chain_stiffness(chain, x[None], L, out=K)
+    ok = numba_backend().chain_stiffness(chain, x[None], L, out=K)
     K_ref = chain_stiffness(chain, x[None], L).stiffness
     # random chains (cond of the systems < ~1e2, measured <= 9e-15): 1e-8 as in test_fast_path
     if ok[0]:
@@ -114,7 +123,7 @@ def test_chain_kernel_flags_what_it_cannot_do(case):
     chain, x = case
     L = 2.0
     K = np.empty((1, 6, 6))
-    ok = _kernels.chain_stiffness(chain, x[None], L, out=K)
+    ok = numba_backend().chain_stiffness(chain, x[None], L, out=K)
     if ok[0]:
         assert np.isfinite(K).all()
         K_ref = chain_stiffness(chain, x[None], L, check=False).stiffness
@@ -217,9 +226,19 @@ def test_loaded_kernels_agree_on_random_chains(seed):
     Kb = on("numba", chain_loaded_stiffness, chain, xa, Wa, L)
     assert scaled_error(Kb, Ka, L) <= 1e-9
     sc = loaded._Scaled(chain, L)
-    _, internal, fail = _kernels.loaded_stiffness(chain, sc, xa, Wa)
+    handed_back = []
+    real = numpy_backend.loaded_stiffness
+
+    def spy(*args, **kwargs):
+        handed_back.append(1)
+        return real(*args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(numpy_backend, "loaded_stiffness", spy)
+        _, internal = numba_backend().loaded_stiffness(chain, sc, xa, Wa)
     ref = on("numpy", loaded.chain_internal_stability, chain, xa, Wa, L)
-    assert not fail.any() and np.array_equal(internal > 0, ref > 0)
+    # the kernel did every posture itself (no hand-back to numpy) and agrees on the sign
+    assert not handed_back and np.array_equal(internal > 0, ref > 0)
 
 
 @needs_numba
@@ -234,7 +253,7 @@ def test_two_bars_buckle_at_the_classical_load_on_the_kernels():
     critical = (3 - np.sqrt(5)) / 2 * k / L
     # +-0.1 % of the load moves the smallest eigenvalue by ~ 1e-3 of its scale, far beyond the
     # model's ~1e-9 (stiff directions 1e9 times stiffer) and round-off
-    with _kernels.backend("numba"):
+    with _backends.backend("numba"):
         below = robot.loaded(posture, wrench=[-0.999 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
         above = robot.loaded(posture, wrench=[-1.001 * critical, 0, 0, 0, 0, 0], on_unstable="mark")
     assert bool(below.stable) and not bool(above.stable)
@@ -243,7 +262,7 @@ def test_two_bars_buckle_at_the_classical_load_on_the_kernels():
 @needs_numba
 def test_loaded_batch_composition_does_not_change_a_bit_on_the_kernels(puu):
     points = np.random.default_rng(2).uniform(-70, 120, (4, 3))
-    with _kernels.backend("numba"):
+    with _backends.backend("numba"):
         batch = puu.loaded(puu.posture(points), displacement=PAPER_DT)
         for i, p in enumerate(points):
             alone = puu.loaded(puu.posture(p), displacement=PAPER_DT)
@@ -255,17 +274,18 @@ def test_loaded_batch_composition_does_not_change_a_bit_on_the_kernels(puu):
 def test_singular_newton_matrices_are_redone_by_the_numpy_path(puu, monkeypatch):
     """Postures that the kernel reports as exactly singular are solved again by the numpy path
     (least squares): their results are the numpy path's, the others the kernel's."""
-    posture = puu.posture(grid(2))
-    real = _kernels.newton_equilibrium
+    from pkmstiff._backends import _nb_kernels
 
-    def flag_second(*args, **kwargs):
-        out = real(*args, **kwargs)
-        out[-1][1] = True
-        return out
+    posture = puu.posture(grid(2))
+    real = _nb_kernels.newton_equilibrium
+
+    def flag_second(*args):
+        real(*args)
+        args[-1][1] = True   # singular_out: posture 1's Newton matrix "was exactly singular"
 
     reference = on("numpy", puu.loaded, posture, displacement=PAPER_DT)
     kernel = on("numba", puu.loaded, posture, displacement=PAPER_DT)
-    monkeypatch.setattr(_kernels, "newton_equilibrium", flag_second)
+    monkeypatch.setattr(_nb_kernels, "newton_equilibrium", flag_second)
     mixed = on("numba", puu.loaded, posture, displacement=PAPER_DT)
     for cm, cr, ck in zip(mixed.chains, reference.chains, kernel.chains):
         assert np.array_equal(cm.variables[1], cr.variables[1])
@@ -276,17 +296,18 @@ def test_singular_newton_matrices_are_redone_by_the_numpy_path(puu, monkeypatch)
 def test_postures_the_stability_kernel_gives_up_on_are_redone_by_numpy(puu, monkeypatch):
     """Postures the eq. 21 / stability kernel flags (a singular matrix, or J without 6 good
     pivots) get the numpy path's stiffness and internal stability; the others keep the kernel's."""
-    posture = puu.posture(grid(2))
-    real = _kernels.loaded_stiffness
+    from pkmstiff._backends import _nb_kernels
 
-    def flag_first(*args, **kwargs):
-        K, internal, fail = real(*args, **kwargs)
-        fail[0] = True
-        return K, internal, fail
+    posture = puu.posture(grid(2))
+    real = _nb_kernels.loaded_stiffness
+
+    def flag_first(*args):
+        real(*args)
+        args[-1][0] = True   # fail_out: the kernel gives up on posture 0
 
     reference = on("numpy", puu.loaded, posture, displacement=PAPER_DT)
     kernel = on("numba", puu.loaded, posture, displacement=PAPER_DT)
-    monkeypatch.setattr(_kernels, "loaded_stiffness", flag_first)
+    monkeypatch.setattr(_nb_kernels, "loaded_stiffness", flag_first)
     mixed = on("numba", puu.loaded, posture, displacement=PAPER_DT)
     L = puu.length_scale
     for cm, cr, ck in zip(mixed.chains, reference.chains, kernel.chains):
@@ -300,25 +321,120 @@ def test_postures_the_stability_kernel_gives_up_on_are_redone_by_numpy(puu, monk
 
 # -- choosing the backend ------------------------------------------------------------------------
 def test_backend_choice_and_errors(monkeypatch):
-    with _kernels.backend("numpy"):
-        assert _kernels.get_backend() == "numpy"
+    with _backends.backend("numpy"):
+        assert _backends.get_backend() == "numpy"
     with pytest.raises(PkmstiffError, match="unknown backend"):
-        _kernels.set_backend("fortran")
-    monkeypatch.setattr(_kernels, "_requested", None)
+        _backends.set_backend("fortran")
+    monkeypatch.setattr(_backends, "_requested", None)
     monkeypatch.setenv("PKMSTIFF_BACKEND", "cuda")
     with pytest.raises(PkmstiffError, match="PKMSTIFF_BACKEND"):
-        _kernels.get_backend()
+        _backends.get_backend()
     monkeypatch.setenv("PKMSTIFF_BACKEND", "numpy")
-    assert _kernels.get_backend() == "numpy"
+    assert _backends.get_backend() == "numpy"
 
 
 def test_without_numba_auto_falls_back_to_numpy_and_numba_is_refused(monkeypatch):
-    monkeypatch.setattr(_kernels, "_numba_ok", False)
-    monkeypatch.setattr(_kernels, "_requested", None)
+    monkeypatch.setattr(_backends, "_numba_ok", False)
+    monkeypatch.setattr(_backends, "_requested", None)
     monkeypatch.delenv("PKMSTIFF_BACKEND", raising=False)
-    assert _kernels.get_backend() == "numpy"
+    assert _backends.get_backend() == "numpy"
     with pytest.raises(PkmstiffError, match=r"pkmstiff\[fast\]"):
-        _kernels.set_backend("numba")
+        _backends.set_backend("numba")
     monkeypatch.setenv("PKMSTIFF_BACKEND", "numba")
     with pytest.raises(PkmstiffError, match=r"pkmstiff\[fast\]"):
-        _kernels.get_backend()
+        _backends.get_backend()
+
+
+# -- one interface -------------------------------------------------------------------------------
+def _backend_modules():
+    modules = [numpy_backend]
+    if _backends._numba_available():
+        modules.append(numba_backend())
+    return modules
+
+
+def test_interface_is_declared_and_each_backend_implements_it_with_one_signature():
+    """Every INTERFACE function exists in every backend module with the numpy reference's exact
+    signature; a public function of a backend that is not in the interface (a kernel without its
+    twin) fails too, except the documented helpers of each module."""
+    assert len(_backends.INTERFACE) >= 5
+    extras = {"numpy": {"chain_stiffness_fast", "fixed_point_equilibrium", "loaded_terms",
+                        "eq21_stiffness", "internal_stability", "solve", "mv"},
+              "numba": {"op_trig"}}
+    for module in _backend_modules():
+        kind = module.__name__.rsplit(".", 1)[1]
+        for name in _backends.INTERFACE:
+            fn = getattr(module, name, None)
+            assert callable(fn), f"{module.__name__} lacks {name}"
+            assert (inspect.signature(fn) == inspect.signature(getattr(numpy_backend, name))), \
+                f"{module.__name__}.{name} has another signature than the numpy backend's"
+        assert set(module.__all__) == set(_backends.INTERFACE) | extras[kind]
+        public = {n for n, v in vars(module).items() if inspect.isfunction(v)
+                  and v.__module__ == module.__name__ and not n.startswith("_")}
+        assert public <= set(_backends.INTERFACE) | extras[kind], public
+
+
+def test_current_is_the_chosen_backend_module():
+    with _backends.backend("numpy"):
+        assert _backends.current() is numpy_backend
+    if _backends._numba_available():
+        with _backends.backend("numba"):
+            assert _backends.current() is numba_backend()
+
+
+def test_library_code_never_changes_the_global_backend():
+    """Only the dispatch module (and the package root, re-exporting it) may name set_backend or
+    the backend context manager; a hand-back to numpy calls the numpy module directly."""
+    root = Path(pkmstiff.__file__).parent
+    allowed = {root / "_backends" / "__init__.py", root / "__init__.py"}
+    for path in root.rglob("*.py"):
+        if path in allowed:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr in ("set_backend", "backend"):
+                pytest.fail(f"{path.relative_to(root)}:{node.lineno} switches the backend")
+            if isinstance(node, ast.ImportFrom) and any(a.name in ("set_backend", "backend")
+                                                        for a in node.names):
+                pytest.fail(f"{path.relative_to(root)}:{node.lineno} imports the backend switch")
+
+
+@needs_numba
+def test_interface_functions_agree_between_the_backends(puu):
+    """Each INTERFACE function called directly on both backends: the same results to round-off
+    (the unloaded stiffness and the Newton step use different algorithms: docs/architecture.md)."""
+    nb_ = numba_backend()
+    posture = puu.posture(grid(3))
+    L = puu.length_scale
+    xs = list(posture.variables)
+    c, x = puu.chains[0], xs[0]
+    Ka, Kb = np.empty((len(x), 6, 6)), np.empty((len(x), 6, 6))
+    oka = numpy_backend.chain_stiffness(c, x, L, out=Ka)
+    okb = nb_.chain_stiffness(c, x, L, out=Kb)
+    assert oka.all() and okb.all() and scaled_error(Kb, Ka, L) <= 1e-11
+    out = []
+    for module in (numpy_backend, nb_):
+        Kc, K, C = np.empty((3, len(x), 6, 6)), np.empty((len(x), 6, 6)), np.empty((len(x), 6, 6))
+        slow = module.stiffness_chunk(puu.chains, xs, L, Kc, 0, K, C)
+        out.append((slow, K, C))
+    assert not out[0][0].any() and not out[1][0].any()
+    assert scaled_error(out[1][1], out[0][1], L) <= 1e-11
+    assert scaled_error(out[1][2], out[0][2], L) <= 1e-10
+    from pkmstiff.kinematics import forward as fk
+
+    frames = fk(c, x)
+    p = frames.position + PAPER_DT[:3]
+    sc = loaded._Scaled(c, L)
+    ra = numpy_backend.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation,
+                                          1e-10, 50, 0)
+    rb = nb_.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation, 1e-10, 50, 0)
+    assert ra[4].all() and rb[4].all() and np.array_equal(ra[2], rb[2])
+    assert np.abs(rb[1] - ra[1]).max() <= 1e-10 * np.abs(ra[1]).max()
+    Ka, ia = numpy_backend.loaded_stiffness(c, sc, ra[0], ra[1])
+    Kb, ib = nb_.loaded_stiffness(c, sc, ra[0], ra[1])
+    assert scaled_error(Kb, Ka, L) <= 1e-10 and np.array_equal(ia > 0, ib > 0)
+    x0 = np.broadcast_to(c.initial, x.shape).copy()
+    x0[:, c.theta] = 0.0
+    ia_ = numpy_backend.inverse_kinematics(c, x0, frames.position, frames.rotation, L, 1e-10 * L, 100)
+    ib_ = nb_.inverse_kinematics(c, x0, frames.position, frames.rotation, L, 1e-10 * L, 100)
+    assert ia_[2] == ib_[2] and np.abs(ib_[0] - ia_[0]).max() <= 1e-9 * max(1.0, np.abs(ia_[0]).max())

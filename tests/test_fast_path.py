@@ -9,10 +9,11 @@ from hypothesis import given
 
 import pkmstiff
 from helpers import HYPOTHESIS, random_chains, spanning_chains
-from pkmstiff import _soa
+from pkmstiff._backends import _soa
 from pkmstiff.model import ChainBuilder
 from pkmstiff.robot import Robot
-from pkmstiff.stiffness import chain_stiffness, chain_stiffness_fast
+from pkmstiff._backends.numpy import chain_stiffness_fast
+from pkmstiff.stiffness import chain_stiffness
 from pkmstiff.transforms import elementary
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -242,7 +242,7 @@ def test_vectorized_assembly_equals_scikit_fem_weak_form(kind):
     vb = Basis(m, ElementVector(elem), intorder=4)
     # the same quadrature (intorder 4) summed in another order: round-off ~ n EPS |K| (measured
     # 2e-17 |K|): atol 1e-9 |K| is loose
-    K = fea._assemble_elasticity(sb, lam, mu).toarray()
+    K = fea.assembly._assemble_elasticity(sb, lam, mu).toarray()
     Kref = asm(linear_elasticity(lam, mu), vb).toarray()
     perm = np.empty(K.shape[0], dtype=int)
     for c in range(3):
@@ -327,22 +327,23 @@ def test_msh_file_with_physical_groups(tmp_path):
 
 def test_linear_msh_and_split_refinement_keep_the_volume(tmp_path):
     path = write_cylinder_msh(tmp_path / "lin.msh", order=1, size=6.0)
-    with fea._Gmsh() as gmsh:
-        fea._load_file(gmsh, MeshFile(path, "root", "tip"), None, 2)
-        points, t, mid, _ = fea._extract(gmsh)
+    with fea.mesh._Gmsh() as gmsh:
+        fea.mesh._load_file(gmsh, MeshFile(path, "root", "tip"), None, 2)
+        points, t, mid, _ = fea.mesh._extract(gmsh)
     assert mid is None
 
     def volume(p, t):
         a, b, c, d = (p[t[:, k]] for k in range(4))
         return np.abs(np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a))).sum() / 6
 
-    bnd = fea._boundary_facets(t)
-    p2, t2, m2, (bnd2,) = fea._split(points, t, None, [bnd])
+    bnd = fea.tetra._boundary_facets(t)
+    p2, t2, m2, (bnd2,) = fea.tetra._split(points, t, None, [bnd])
     # a sum of ~ 1e3 positive tetrahedron volumes, each split into 8 exactly (midpoints): the two
     # sums differ by ~ n EPS relative at most (rel 1e-12; measured identical)
     assert volume(p2, t2) == pytest.approx(volume(points, t), rel=1e-12)
     assert len(t2) == 8 * len(t) and len(bnd2) == 4 * len(bnd)
-    assert {tuple(f) for f in np.sort(bnd2, axis=1)} == {tuple(f) for f in fea._boundary_facets(t2)}
+    assert {tuple(f) for f in np.sort(bnd2, axis=1)} == \
+        {tuple(f) for f in fea.tetra._boundary_facets(t2)}
     r = link_compliance_fea(MeshFile(path, "root", "tip"), E, NU)
     assert not r.mesh["curved"]                          # straight edges: faceted cylinder
 

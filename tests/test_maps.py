@@ -23,6 +23,7 @@ from pkmstiff import maps as M
 from pkmstiff.cli import main
 from pkmstiff.maps import (INDEX_INFO, MATRICES, STATUS, PointSet, ProgressBar, StiffnessMap,
                            box_grid, index_ratio, load_map, load_points, plane_grid, stiffness_map)
+from pkmstiff.maps import run as maps_run  # the module whose _evaluate_chunk stiffness_map calls
 
 ROOT = Path(__file__).resolve().parents[1]
 PUU = ROOT / "examples" / "orthoglide_3puu.yaml"
@@ -167,6 +168,51 @@ def test_load_points_errors(tmp_path):
         load_points(tmp_path / "c.csv")
     with pytest.raises(PkmstiffError, match="not found"):
         load_points(tmp_path / "missing.csv")
+
+
+def test_load_points_labels_separators_and_error_type(tmp_path):
+    """The one points reader serves maps, studies and the report: labels on request ('LABEL X Y Z'
+    or a label column; "Q<i>" otherwise), separators that differ between lines, the caller's
+    error type, and a size limit."""
+    from pkmstiff.errors import StudyFileError
+
+    (tmp_path / "q.txt").write_text("# label x y z\nQ0 0 0 0\nA, 126.35, 126.35, 126.35\n1 2 3\n")
+    ps = load_points(tmp_path / "q.txt", labels=True)
+    assert ps.labels == ("Q0", "A", "Q2") and ps.points.tolist()[1] == [126.35] * 3
+    with pytest.raises(PkmstiffError, match=r"line 2, column 1: cannot read 'Q0' as a number"):
+        load_points(tmp_path / "q.txt")                    # labels only when asked for
+    (tmp_path / "col.csv").write_text("label, x, y, z\nP, 1, 2, 3\n, 4, 5, 6\n")
+    assert load_points(tmp_path / "col.csv", labels=True).labels == ("P", "Q1")
+    assert load_points(tmp_path / "col.csv").points.tolist() == [[1, 2, 3], [4, 5, 6]]
+    (tmp_path / "mix.csv").write_text("1,2,3\n4 5 6\n7;8;9\n")
+    assert load_points(tmp_path / "mix.csv").points.tolist() == [[1, 2, 3], [4, 5, 6], [7, 8, 9]]
+    (tmp_path / "bad.txt").write_text("1 2\n")
+    with pytest.raises(PkmstiffError, match=r"line 1: expected 'X Y Z' or 'LABEL X Y Z'"):
+        load_points(tmp_path / "bad.txt", labels=True)
+    with pytest.raises(StudyFileError, match=r"s\.yaml: points\.file: .*bad\.txt.*3 columns"):
+        load_points(tmp_path / "bad.txt",
+                    error=lambda m: StudyFileError(m, file="s.yaml", key="points.file"))
+    with pytest.raises(PkmstiffError, match=r"too large for the report \(at most 10 bytes\)"):
+        load_points(tmp_path / "q.txt", max_bytes=10, purpose="the report")
+    with pytest.raises(PkmstiffError, match="cannot read points file: not found"):
+        load_points(tmp_path / "nofile.txt")
+
+
+def test_load_points_yaml(tmp_path):
+    (tmp_path / "p.yaml").write_text("- [1, 2, 3]\n- [4, 5, 7e4]\n")
+    assert load_points(tmp_path / "p.yaml").points.tolist() == [[1, 2, 3], [4, 5, 7e4]]
+    (tmp_path / "r.yml").write_text("points:\n  - {x: 1, y: 2, z: 3, rx: 90deg, ry: 0, rz: 0, "
+                                    "label: A}\n  - [B, 4, 5, 6, 0, 0, 0.5]\n")
+    ps = load_points(tmp_path / "r.yml", labels=True)
+    assert ps.labels == ("A", "B") and ps.rotation.tolist() == [[np.pi / 2, 0, 0], [0, 0, 0.5]]
+    for text, match in [("- [1, 2, 3]\n- [1, 2, 3, 4, 5, 6]\n", r"points\[1\]: 6 numbers"),
+                        ("- {x: 1, y: 2, z: 3deg}\n", r"points\[0\]\.z: cannot read '3deg'"),
+                        ("- {x: 1, y: 2, x: 3}\n", "appears twice"),
+                        ("- [1, 2, .nan]\n", "NaN or inf at point 0"),
+                        ("foo: 1\n", "a list of points or a mapping")]:
+        (tmp_path / "e.yaml").write_text(text)
+        with pytest.raises(PkmstiffError, match=match):
+            load_points(tmp_path / "e.yaml")
 
 
 # == values against the single-posture library =====================================================
@@ -484,7 +530,7 @@ def test_interrupt_keeps_the_points_done(puu, big_box, box_map):
 
 
 def test_interrupt_during_a_chunk_discards_that_chunk(puu, monkeypatch):
-    real = M._evaluate_chunk
+    real = maps_run._evaluate_chunk
     calls = []
 
     def interrupt_third(*a, **kw):
@@ -493,7 +539,7 @@ def test_interrupt_during_a_chunk_discards_that_chunk(puu, monkeypatch):
             raise KeyboardInterrupt
         return real(*a, **kw)
 
-    monkeypatch.setattr(M, "_evaluate_chunk", interrupt_third)
+    monkeypatch.setattr(maps_run, "_evaluate_chunk", interrupt_third)
     pts = box_grid(-50, 50, -50, 50, 0, 0, (5, 2, 1))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -777,7 +823,7 @@ def test_cli_errors_are_one_line(argv, match, capsys, tmp_path, monkeypatch):
 
 
 def test_cli_interrupt_saves_the_partial_map(tmp_path, monkeypatch, capsys):
-    real = M._evaluate_chunk
+    real = maps_run._evaluate_chunk
     calls = []
 
     def interrupt_second(*a, **kw):
@@ -786,7 +832,7 @@ def test_cli_interrupt_saves_the_partial_map(tmp_path, monkeypatch, capsys):
             raise KeyboardInterrupt
         return real(*a, **kw)
 
-    monkeypatch.setattr(M, "_evaluate_chunk", interrupt_second)
+    monkeypatch.setattr(maps_run, "_evaluate_chunk", interrupt_second)
     code, text = run_cli("map", PUU, "--box", -50, 50, -50, 50, -50, 50, "--n", 3, "--chunk", 10,
                          "--no-progress", "-o", tmp_path / "m.npz")
     assert code == 130
@@ -794,3 +840,23 @@ def test_cli_interrupt_saves_the_partial_map(tmp_path, monkeypatch, capsys):
     m = load_map(tmp_path / "m.npz")
     assert m.interrupted and m.evaluated.sum() == 10
     assert "17 not evaluated" in text
+
+
+def test_points_header_never_drops_rotations_unseen(tmp_path):
+    # rotations under other names: ignored as "other columns" by a map (a map CSV has index
+    # columns), refused where other columns are not allowed (a study); a partial rx ry rz always
+    from pkmstiff.maps import load_points
+
+    other = tmp_path / "rpy.txt"
+    other.write_text("x y z roll pitch yaw\n1 2 3 0.1 0 0\n")
+    assert load_points(other).rotation is None
+    with pytest.raises(pkmstiff.InputError, match="column 'roll', which is none of x, y, z"):
+        load_points(other, other_columns=False)
+    partial = tmp_path / "partial.txt"
+    partial.write_text("x y z rx ry\n1 2 3 0.1 0\n")
+    for strict in (True, False):
+        with pytest.raises(pkmstiff.InputError, match="names rx, ry but not all of rx, ry, rz"):
+            load_points(partial, other_columns=not strict)
+    full = tmp_path / "full.txt"
+    full.write_text("x y z rx ry rz\n1 2 3 0.1 0 0.2\n")
+    np.testing.assert_array_equal(load_points(full, other_columns=False).rotation, [[0.1, 0, 0.2]])

@@ -26,6 +26,10 @@ from pkmstiff import PkmstiffError
 from pkmstiff import maps as M
 from pkmstiff.cli import main
 from pkmstiff.maps import MATRICES, box_grid, load_map, stiffness_map
+from pkmstiff.maps import blocks as maps_blocks  # block size read by the statistics
+from pkmstiff.maps import indices as maps_indices
+from pkmstiff.maps import npz as maps_npz  # the .npz writer of streamed maps
+from pkmstiff.maps import run as maps_run  # the module whose _evaluate_chunk stiffness_map calls
 
 ROOT = Path(__file__).resolve().parents[1]
 PUU = ROOT / "examples" / "orthoglide_3puu.yaml"
@@ -192,7 +196,7 @@ def test_statistics_and_masks_in_many_blocks_agree(reference, streamed, monkeypa
     ref, _ = reference
     m, _ = streamed
     whole = ref.statistics()
-    monkeypatch.setattr(M, "_BLOCK_BYTES", 64)
+    monkeypatch.setattr(maps_blocks, "_BLOCK_BYTES", 64)
     for mp in (m, ref):
         for name, s in mp.statistics().items():
             w = whole[name]
@@ -209,7 +213,8 @@ def test_statistics_and_masks_in_many_blocks_agree(reference, streamed, monkeypa
             finite = np.isfinite(v).reshape(len(v), -1).all(axis=1)
             np.testing.assert_array_equal(mp.valid_mask(name), ref._group_mask(
                 M.INDEX_INFO[name][0] if name in M.INDEX_INFO else M.VECTOR_INFO[name][0]
-                if name in M.VECTOR_INFO else M._MATRIX_GROUP[name]) & finite, err_msg=name)
+                if name in M.VECTOR_INFO else maps_indices._MATRIX_GROUP[name]) & finite,
+                err_msg=name)
 
 
 def test_csv_of_a_streamed_map_equals_the_in_memory_csv(reference, streamed, tmp_path):
@@ -281,7 +286,7 @@ def test_interrupt_leaves_a_valid_partial_file(puu, tmp_path):
 
 
 def test_interrupt_during_a_chunk_discards_it(puu, tmp_path, monkeypatch):
-    real = M._evaluate_chunk
+    real = maps_run._evaluate_chunk
     calls = []
 
     def interrupt_third(*a, **kw):
@@ -290,7 +295,7 @@ def test_interrupt_during_a_chunk_discards_it(puu, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*a, **kw)
 
-    monkeypatch.setattr(M, "_evaluate_chunk", interrupt_third)
+    monkeypatch.setattr(maps_run, "_evaluate_chunk", interrupt_third)
     m = quiet(stiffness_map, puu, BOX, wrench=WRENCH, chunk=30, out=tmp_path / "s.npz")
     calls.clear()
     ref = quiet(stiffness_map, puu, BOX, wrench=WRENCH, chunk=30)
@@ -304,7 +309,7 @@ def test_interrupt_while_a_chunk_is_written(puu, tmp_path, monkeypatch, member):
     """KeyboardInterrupt after the k-th result array of the third chunk went to the file (all 13
     of them for k = 12): that chunk is marked not evaluated and NaN in the file, which stays valid
     (its CRCs are those of what it holds)."""
-    real = M._NpzWriter.append
+    real = maps_npz._NpzWriter.append
     streamed_calls = []
 
     def append(self, m, block):
@@ -314,7 +319,7 @@ def test_interrupt_while_a_chunk_is_written(puu, tmp_path, monkeypatch, member):
             if len(streamed_calls) == 2 * 13 + member + 1:
                 raise KeyboardInterrupt
 
-    monkeypatch.setattr(M._NpzWriter, "append", append)
+    monkeypatch.setattr(maps_npz._NpzWriter, "append", append)
     m = quiet(stiffness_map, puu, BOX, chunk=20, out=tmp_path / "s.npz")
     assert len(m.indices) + len(m.vectors) + len(m.matrices) == 13
     np.testing.assert_array_equal(m.evaluated, np.arange(125) < 40)
@@ -339,7 +344,7 @@ def test_interrupt_can_raise_with_the_partial_map(puu, tmp_path):
 def test_a_failed_run_leaves_the_old_file_and_no_temporary(puu, tmp_path, monkeypatch):
     target = tmp_path / "m.npz"
     target.write_bytes(b"the previous map")
-    real = M._evaluate_chunk
+    real = maps_run._evaluate_chunk
     calls = []
 
     def fail_second(*a, **kw):
@@ -348,7 +353,7 @@ def test_a_failed_run_leaves_the_old_file_and_no_temporary(puu, tmp_path, monkey
             raise PkmstiffError("boom (test)")
         return real(*a, **kw)
 
-    monkeypatch.setattr(M, "_evaluate_chunk", fail_second)
+    monkeypatch.setattr(maps_run, "_evaluate_chunk", fail_second)
     with pytest.raises(PkmstiffError, match="boom"):
         stiffness_map(puu, BOX, chunk=50, out=target)
     assert target.read_bytes() == b"the previous map"
@@ -365,7 +370,7 @@ def test_a_full_disk_is_a_clear_error(puu, tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd, data, offset)
 
-    monkeypatch.setattr(M.os, "pwrite", pwrite)
+    monkeypatch.setattr(maps_npz.os, "pwrite", pwrite)
     with pytest.raises(PkmstiffError, match="cannot write map .*No space left on device"):
         stiffness_map(puu, BOX, chunk=20, out=tmp_path / "m.npz")
     assert not (tmp_path / "m.npz").exists() and part_files(tmp_path) == []
@@ -377,7 +382,7 @@ def no_compute(monkeypatch):
     def fail(*a, **kw):
         raise AssertionError("computed before the output was checked")
 
-    monkeypatch.setattr(M, "_evaluate_chunk", fail)
+    monkeypatch.setattr(maps_run, "_evaluate_chunk", fail)
 
 
 @pytest.mark.parametrize("name, match", [

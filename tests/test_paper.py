@@ -21,6 +21,9 @@ import yaml
 
 import pkmstiff
 from pkmstiff import cli, paper
+from pkmstiff.paper.mirror import _mirror_transform
+from pkmstiff.paper.render import _num
+from pkmstiff.paper.tables import _block_values, _principal
 from pkmstiff.identify import get_value
 
 from helpers import AXES, EXAMPLES, ref_elementary
@@ -157,7 +160,7 @@ def test_matched_force_diagnostic_is_a_loaded_solve_of_the_library(doc):
 
 # -- the text report shows the same numbers -----------------------------------------------------------
 def num(v):
-    return paper._num(v)
+    return _num(v)
 
 
 def test_text_report_rows_show_the_library_numbers(text, direct):
@@ -208,8 +211,8 @@ def test_text_report_principal_compliances_and_conclusions(text, doc):
         for mode in paper.MODES:
             for q in paper.POINTS:
                 ours = t[name][mode][q]["k_tran"]["ours"]
-                along, across = paper._principal(ours["diagonal"], ours["off_diagonal"])
-                pa, px = paper._principal(*paper.PAPER[name][mode][q]["k_tran"])
+                along, across = _principal(ours["diagonal"], ours["off_diagonal"])
+                pa, px = _principal(*paper.PAPER[name][mode][q]["k_tran"])
                 row = re.search(rf"^  {re.escape(name)}\s+{mode}\s+{q}\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)$",
                                 text, re.M).groups()
                 # the printed 3 digits of the same numbers, rounded here the same way
@@ -345,7 +348,7 @@ def test_joint_fit_is_one_identify_over_both_robots(fit):
         for q, m in zip(paper.POINTS, t.residuals):
             assert fit.residuals[t.name][q]["k_tran"] == m.blocks["translational"]
             np.testing.assert_allclose(fit.tables[t.name][q]["k_rot"][0],
-                                       paper._block_values(m.model, "k_rot")[:2])
+                                       _block_values(m.model, "k_rot")[:2])
 
 
 def test_cli_identify_json_from_the_files(fit, tmp_path):
@@ -392,12 +395,12 @@ def test_mirror_image_has_the_same_blocks_and_opposite_moments():
     ops = [{"tx": 100.0}, {"tz": 5.0}, {"rz": "90deg"}, {"rx": 0.3}]
     T = np.linalg.multi_dot([ref_elementary(AXES.index(k), np.deg2rad(90) if v == "90deg" else v)
                              for op in ops for k, v in op.items()])
-    mirrored = paper._mirror_transform(ops)
+    mirrored = _mirror_transform(ops)
     assert mirrored == [{"tx": 100.0}, {"ty": 5.0}, {"ry": -np.pi / 2}, {"rx": -0.3}]
     Tm = np.linalg.multi_dot([ref_elementary(AXES.index(k), v) for op in mirrored
                               for k, v in op.items()])
     S = np.eye(4)[[0, 2, 1, 3]]
     # products of four 4x4 transforms with translations ~ 100: round-off ~ 100 EPS ~ 2e-14
     np.testing.assert_allclose(Tm, S @ T @ S, atol=1e-12)
-    np.testing.assert_allclose(paper._mirror_transform({"matrix": T.tolist()})["matrix"], Tm,
+    np.testing.assert_allclose(_mirror_transform({"matrix": T.tolist()})["matrix"], Tm,
                                atol=1e-12)

@@ -29,7 +29,8 @@ import yaml
 
 import pkmstiff
 from pkmstiff import maps
-from pkmstiff.cli import _change_threshold, _relative_change, main
+from pkmstiff.cli import main
+from pkmstiff.cli.analyze import _change_threshold, _relative_change
 from pkmstiff.errors import InputError, PkmstiffError, ResourceLimitError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,7 +160,7 @@ def test_map_resource_estimate_matches_the_array_shapes(puu):
     storage_per_point): float64 compliance and stiffness (N, 6, 6) each, the (N, 3) points and
     c_tran_max_dir, the masks and rank, one float per scalar index."""
     n = 1000
-    names, vectors = maps._index_names(None, False)
+    names, vectors = maps.index_names(None, False)
     per_point = 8 * 3 + 3 + 1 + 8 * len(names) + 8 * 3 * len(vectors) + 2 * 36 * 8
     need = maps.map_resources(n, robot=puu, chunk=10**6)
     assert need["results"] == n * per_point
@@ -170,8 +171,9 @@ def test_map_resource_estimate_matches_the_array_shapes(puu):
 
 def test_library_refuses_before_any_work(puu, monkeypatch, tmp_path):
     calls = []
-    monkeypatch.setattr(maps, "_evaluate_chunk", lambda *a, **k: calls.append(1))
-    monkeypatch.setattr(maps, "available_memory", lambda: 10**6)         # 1 MB "available"
+    monkeypatch.setattr(maps.run, "_evaluate_chunk", lambda *a, **k: calls.append(1))
+    for module in (maps.points, maps.resources):        # where maps read the memory available
+        monkeypatch.setattr(module, "available_memory", lambda: 10**6)   # 1 MB "available"
     with pytest.raises(ResourceLimitError, match="box grid of 100 x 100 x 100") as exc:
         maps.box_grid(0, 1, 0, 1, 0, 1, 100)           # 24 MB of positions
     assert exc.value.estimate == 100**3 * 24 and isinstance(exc.value, ValueError)
@@ -181,7 +183,8 @@ def test_library_refuses_before_any_work(puu, monkeypatch, tmp_path):
     assert exc.value.estimate >= 2000 * 2 * 36 * 8      # at least the two kept matrices
     assert calls == []
     # streamed: the disk is checked against its folder's free space
-    monkeypatch.setattr(maps, "available_memory", lambda: None)         # unknown: no memory check
+    for module in (maps.points, maps.resources):        # unknown: no memory check
+        monkeypatch.setattr(module, "available_memory", lambda: None)
     usage = type("usage", (), {"free": 1000})
     monkeypatch.setattr(maps.shutil, "disk_usage", lambda p: usage)
     with pytest.raises(ResourceLimitError, match=r"needs .* GB and .* GB free"):
@@ -199,7 +202,7 @@ def test_map_disk_check_on_the_command_line(tmp_path, monkeypatch, capsys):
 
 def test_map_csv_disk_check(tmp_path, monkeypatch, capsys):
     usage = type("usage", (), {"free": 10**6})
-    monkeypatch.setattr("pkmstiff.cli_map.shutil.disk_usage", lambda p: usage)
+    monkeypatch.setattr("pkmstiff.cli.map.shutil.disk_usage", lambda p: usage)
     code, _, err = run(["map", PUU, "--box", 0, 1, 0, 1, 0, 1, "--n", 40, "--csv",
                         tmp_path / "m.csv", "--no-progress"], capsys)
     assert code == 2 and one_line_error(err) and "cannot write CSV" in err and "1 MB free" in err
@@ -217,7 +220,7 @@ def test_report_map_grid_is_checked_before_any_work(tmp_path, capsys):
 def test_study_too_large_for_memory(tmp_path, monkeypatch):
     from pkmstiff import sweep
 
-    monkeypatch.setattr(sweep, "available_memory", lambda: 10**6)       # 1 MB "available"
+    monkeypatch.setattr(sweep.memory, "available_memory", lambda: 10**6)  # 1 MB "available"
     data = yaml.safe_load(Path(STUDY).read_text())
     data["robot"] = PUU
     big = dict(data, points={"box": [-1, 1, -1, 1, -1, 1], "n": 100})   # 10^6 points x 72 B

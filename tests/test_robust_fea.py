@@ -39,8 +39,8 @@ def _no_meshing(*args, **kwargs):
 def test_issue_command_is_refused_before_meshing(monkeypatch, capsys):
     """The exact call of the issue (142 s, 5 GB, then a MemoryError traceback) on a machine with
     8 GB available: exit 2 at once, one line with the estimate and how to coarsen it."""
-    monkeypatch.setattr(fea, "available_memory", lambda: (8e9, "available memory"))
-    monkeypatch.setattr(fea, "_generate", _no_meshing)
+    monkeypatch.setattr(fea.guard, "available_memory", lambda: (8e9, "available memory"))
+    monkeypatch.setattr(fea.mesh, "_generate", _no_meshing)
     start = time.perf_counter()
     rc = main(ISSUE)
     elapsed = time.perf_counter() - start
@@ -83,16 +83,16 @@ def test_issue_command_under_an_address_space_limit_exits_2_without_traceback():
 def _gmsh_mesh(geometry, h, order):
     """Mesh the geometry as the FEA does; count its FE nodes with gmsh (the nodes its tetrahedra
     use) and, independently, with numpy (vertices + distinct edges for P2)."""
-    with fea._Gmsh() as gmsh:
+    with fea.mesh._Gmsh() as gmsh:
         geometry._build(gmsh)
         gmsh.model.occ.synchronize()
-        fea._mesh_options(gmsh, h, order)
-        fea._generate(gmsh, h, order, geometry.describe())
+        fea.mesh._mesh_options(gmsh, h, order)
+        fea.mesh._generate(gmsh, h, order, geometry.describe())
         etype = 11 if order == 2 else 4
         _, enodes = gmsh.model.mesh.getElementsByType(etype)
         gmsh_nodes = np.unique(enodes).size
-        points, t, _, _ = fea._extract(gmsh)
-    edges = np.unique(np.sort(t[:, fea.LOCAL_EDGES], axis=2).reshape(-1, 2), axis=0)
+        points, t, _, _ = fea.mesh._extract(gmsh)
+    edges = np.unique(np.sort(t[:, fea.tetra.LOCAL_EDGES], axis=2).reshape(-1, 2), axis=0)
     numpy_nodes = points.shape[0] + (edges.shape[0] if order == 2 else 0)
     assert gmsh_nodes == numpy_nodes
     return numpy_nodes, t.shape[0], points, t
@@ -115,8 +115,8 @@ def test_estimate_is_within_the_stated_factor_of_the_real_dofs(geometry, h, orde
     assert est.source == "geometry"
     assert 0.9 <= est.dofs / (3 * nodes) <= 1.6
     assert 0.8 <= est.elements / elements <= 1.6
-    nbf = fea._boundary_facets(t).shape[0]
-    post = fea._estimate_counts(points.shape[0], t.shape[0], nbf, order, h, 1.0, h)
+    nbf = fea.tetra._boundary_facets(t).shape[0]
+    post = fea.estimate._estimate_counts(points.shape[0], t.shape[0], nbf, order, h, 1.0, h)
     # Euler characteristic: 1 for a solid ball, 0 for the tube (a solid torus), whose edges the
     # formula (written for chi = 1) counts one short
     chi = 0 if isinstance(geometry, Tube) else 1
@@ -128,18 +128,18 @@ def test_estimate_is_within_the_stated_factor_of_the_real_dofs(geometry, h, orde
 def test_split_refinement_counts_are_exact():
     """A mesh file refined by 1:8 splits: each split multiplies the tetrahedra by exactly 8 and
     its vertices are the old vertices plus the edges; the plan from counts predicts both."""
-    with fea._Gmsh() as gmsh:
+    with fea.mesh._Gmsh() as gmsh:
         Cylinder(60, 10)._build(gmsh)
         gmsh.model.occ.synchronize()
-        fea._mesh_options(gmsh, 4.0, 2)
-        fea._generate(gmsh, 4.0, 2, "cylinder")
-        points, t, mid, _ = fea._extract(gmsh)
-    bnd = fea._boundary_facets(t)
-    plan = fea._plan_counts(points.shape[0], t.shape[0], bnd.shape[0], 2, 4.0, 60.0, 2)
+        fea.mesh._mesh_options(gmsh, 4.0, 2)
+        fea.mesh._generate(gmsh, 4.0, 2, "cylinder")
+        points, t, mid, _ = fea.mesh._extract(gmsh)
+    bnd = fea.tetra._boundary_facets(t)
+    plan = fea.estimate._plan_counts(points.shape[0], t.shape[0], bnd.shape[0], 2, 4.0, 60.0, 2)
     p, tt, m, b = points, t, mid, [bnd]
     for level in (1, 2):
-        p, tt, m, b = fea._split(p, tt, m, b)
-        edges = np.unique(np.sort(tt[:, fea.LOCAL_EDGES], axis=2).reshape(-1, 2), axis=0)
+        p, tt, m, b = fea.tetra._split(p, tt, m, b)
+        edges = np.unique(np.sort(tt[:, fea.tetra.LOCAL_EDGES], axis=2).reshape(-1, 2), axis=0)
         assert plan[level].elements == tt.shape[0] == 8**level * t.shape[0]
         assert plan[level].nodes == pytest.approx(p.shape[0] + edges.shape[0], abs=0.5)
 
@@ -148,7 +148,7 @@ def _box_files(tmp_path):
     """A 60 x 10 x 8 box as STEP, as a closed STL surface, and as a P2 .msh with groups."""
     import gmsh
 
-    with fea._Gmsh():
+    with fea.mesh._Gmsh():
         gmsh.model.occ.addBox(0, -5, -4, 60, 10, 8)
         gmsh.model.occ.synchronize()
         gmsh.write(str(tmp_path / "box.step"))
@@ -224,12 +224,12 @@ def test_envelope_of_matrices_with_a_known_profile(n):
     """Envelope = sum over columns of (column - first stored row): tridiagonal n - 1, dense
     n (n - 1) / 2, arrow (first row and column full) n (n - 1) / 2, diagonal 0."""
     tri = sp.diags([np.ones(n - 1), 2 * np.ones(n), np.ones(n - 1)], [-1, 0, 1]).tocsc()
-    assert fea._envelope(tri) == n - 1
-    assert fea._envelope(sp.csc_matrix(np.ones((n, n)))) == n * (n - 1) // 2
+    assert fea.solve._envelope(tri) == n - 1
+    assert fea.solve._envelope(sp.csc_matrix(np.ones((n, n)))) == n * (n - 1) // 2
     arrow = np.eye(n)
     arrow[0, :] = arrow[:, 0] = 1
-    assert fea._envelope(sp.csc_matrix(arrow)) == n * (n - 1) // 2
-    assert fea._envelope(sp.identity(n, format="csc")) == 0
+    assert fea.solve._envelope(sp.csc_matrix(arrow)) == n * (n - 1) // 2
+    assert fea.solve._envelope(sp.identity(n, format="csc")) == 0
 
 
 # -- limits ---------------------------------------------------------------------------------------
@@ -250,14 +250,14 @@ def test_max_memory_refusal_api_and_cli(capsys):
 @pytest.mark.parametrize("text, expected", [("8G", 8e9), ("8 GB", 8e9), ("1.5GiB", 1.5 * 2**30),
                                             ("500m", 5e8), ("2e3M", 2e9), (4e9, 4e9)])
 def test_memory_sizes(text, expected):
-    assert fea._parse_memory(text) == pytest.approx(expected)
+    assert fea.options.parse_memory(text) == pytest.approx(expected)
 
 
 @pytest.mark.parametrize("bad", ["12", "8 parsecs", "-1G", "G", "nanG", True, 0, -5.0,
                                  float("inf"), [8]])
 def test_bad_memory_sizes_are_input_errors(bad, capsys):
     with pytest.raises(InputError, match="max_memory"):
-        fea._parse_memory(bad)
+        fea.options.parse_memory(bad)
     if isinstance(bad, str):
         rc = main(["link-fea", "bar", "--length", "100", "--width", "10", "--height", "10",
                    "--E", "70000", "--nu", "0.3", f"--max-memory={bad}"])
@@ -268,7 +268,7 @@ def test_bad_memory_sizes_are_input_errors(bad, capsys):
 def test_checks_after_meshing_and_before_factorizing(monkeypatch):
     """The checks with real counts: a mesh larger than its estimate is refused after meshing,
     and an envelope larger than the room left is refused before the factorization."""
-    guard = fea._Guard(Cylinder(100, 12), 2, 0, 2.0, 4.0, 50e6, None)
+    guard = fea.guard._Guard(Cylinder(100, 12), 2, 0, 2.0, 4.0, 50e6, None)
     guard.plan = [estimate_fea(Cylinder(100, 12), mesh_size=4.0)[0]]
     points = np.random.default_rng(0).random((50_000, 3)) * [100, 12, 12]
     t = np.zeros((200_000, 4), dtype=np.int64)
@@ -281,7 +281,7 @@ def test_checks_after_meshing_and_before_factorizing(monkeypatch):
 
 @pytest.mark.slow        # meshes (a tiny mesh: well under a second)
 def test_more_max_memory_than_available_overrides_the_check(monkeypatch):
-    monkeypatch.setattr(fea, "available_memory", lambda: (1e6, "available memory"))
+    monkeypatch.setattr(fea.guard, "available_memory", lambda: (1e6, "available memory"))
     with pytest.raises(ResourceLimitError, match="1 MB of available memory"):
         link_compliance_fea(Bar(40, 10, 10), E, NU, mesh_size=10)
     r = link_compliance_fea(Bar(40, 10, 10), E, NU, mesh_size=10, max_memory="4G")
@@ -328,7 +328,7 @@ def test_gmsh_allocation_failure_while_meshing_is_a_resource_limit_error(monkeyp
     monkeypatch.setattr(gmsh.model.mesh, "generate", generate)
     with pytest.raises(ResourceLimitError, match="out of memory while meshing bar 40 x 10 x 10"):
         link_compliance_fea(Bar(40, 10, 10), E, NU, mesh_size=10)
-    with fea._Gmsh():       # gmsh was left clean for the next FEA
+    with fea.mesh._Gmsh():       # gmsh was left clean for the next FEA
         pass
 
 
@@ -365,7 +365,7 @@ def test_progress_callable_and_bad_values():
 def test_cli_progress_on_stderr_and_no_progress(monkeypatch, capsys):
     """The CLI's default shows progress when the FEA is expected to take more than ~1.5 s (here
     made 0 s so that a tiny FEA shows it); --no-progress silences it; stdout is the same."""
-    monkeypatch.setattr(fea, "_AUTO_PROGRESS_SECONDS", 0.0)
+    monkeypatch.setattr(fea.guard, "_AUTO_PROGRESS_SECONDS", 0.0)
     args = ["link-fea", "bar", "--length", "40", "--width", "10", "--height", "10", "--E",
             "70000", "--nu", "0.33", "--size", "10", "--json"]
     assert main(args) == 0
@@ -385,7 +385,7 @@ def test_docs_example_commands_fit_a_small_machine():
     from pathlib import Path
 
     from pkmstiff.cli import build_parser
-    from pkmstiff.cli_fea import _geometry
+    from pkmstiff.cli.fea import _geometry
 
     doc = Path(__file__).resolve().parents[1] / "docs" / "fea.md"
     text = doc.read_text(encoding="utf-8")

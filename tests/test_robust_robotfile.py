@@ -387,11 +387,11 @@ def test_builder_errors_name_the_file_and_key(tmp_path, monkeypatch):
     # the model's own check (chain 'x', element 5: parallelogram bar stiffness must be symmetric
     # positive definite) named no file or key; forced here, since the reader's checks of the bar
     # usually catch a bad matrix first
-    def parallelogram(self, *args, **kw):
+    def parallelogram_joint(self, *args, **kw):
         raise ModelError("parallelogram bar stiffness must be symmetric positive definite",
                          chain=self.name, element=len(self._elements))
 
-    monkeypatch.setattr(model.ChainBuilder, "parallelogram", parallelogram)
+    monkeypatch.setattr(model.ChainBuilder, "parallelogram_joint", parallelogram_joint)
     err = refused(write(tmp_path, PRPAR), "parallelogram bar stiffness must be symmetric positive "
                   "definite (spring 'bar')", chain="x", element=5, key="parallelogram.bar")
     assert str(err).count("element 5") == 1

@@ -25,7 +25,7 @@ from .errors import (
     SingularStiffnessError,
     UnreachablePoseError,
 )
-from ._kernels import backend, get_backend, set_backend
+from ._backends import backend, get_backend, set_backend
 from .model import Chain, ChainBuilder
 from .robot import Robot
 from .robotfile import load, robot_from_dict

@@ -9,11 +9,16 @@ variable, computed from the joint screws (never by finite differences).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .model import Chain
+from ._numerics import ROTVEC_NEAR_PI, ROTVEC_SMALL
+from .errors import InputError
 from .transforms import rotvec_from_matrix
+
+if TYPE_CHECKING:  # annotations only
+    from .model import Chain
 
 __all__ = ["ChainFrames", "forward", "op_jacobian", "jacobian", "pose_error"]
 
@@ -52,8 +57,8 @@ def _as_batch(chain: Chain, x) -> np.ndarray:
     if x.ndim == 1:
         x = x[None, :]
     if x.ndim != 2 or x.shape[1] != chain.n_vars:
-        raise ValueError(f"chain {chain.name!r}: expected variables of shape (N, {chain.n_vars}), "
-                         f"got {x.shape}")
+        raise InputError(f"chain {chain.name!r}: expected variables of shape (N, {chain.n_vars}), "
+                         f"got {x.shape}", argument="x")
     return x
 
 
@@ -273,10 +278,10 @@ def rotvec_t(M: np.ndarray) -> np.ndarray:
     s = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
     angle = np.arctan2(s, c)
-    small = s < 1e-8
+    small = s < ROTVEC_SMALL
     factor = np.where(small, 1.0 + angle ** 2 / 6.0, angle / np.where(small, 1.0, s))
     out = v * factor
-    near_pi = c < -1.0 + 5e-7
+    near_pi = c < -1.0 + ROTVEC_NEAR_PI
     if near_pi.any():
         out[:, near_pi] = rotvec_from_matrix(np.moveaxis(M[:, :, near_pi], -1, 0)).T
     return out

@@ -33,11 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from . import _backends
+from ._backends import numpy as _np_backend
+from ._backends.numpy import loaded_terms as _terms, mv as _mv, solve as _solve
+from ._numerics import SINGULAR_TOL, STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scale
 from ._util.checks import choice, finite_array, positive_float, positive_int
 from .errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
-from .kinematics import forward, jacobian, jacobian_fast, load_hessian, rotvec_t
+from .kinematics import forward, jacobian, jacobian_fast, load_hessian
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
 __all__ = [
@@ -152,7 +155,7 @@ class LoadedResult:
         D = _twist_scale(self.length_scale)
         Ks = self.stiffness.reshape(-1, 6, 6) / np.outer(D, D)
         sv = np.linalg.svd(Ks, compute_uv=False)
-        bad = sv[:, -1] <= 1e-15 * sv[:, 0]
+        bad = sv[:, -1] <= SINGULAR_TOL * sv[:, 0]
         if bad.any():
             raise SingularStiffnessError(
                 f"the loaded stiffness matrix is singular at {int(bad.sum())} posture(s) (first: flat "
@@ -162,162 +165,8 @@ class LoadedResult:
         return (Cs / np.outer(D, D)).reshape(self.stiffness.shape)
 
 
-def _twist_scale(L):
-    return np.array([1.0, 1.0, 1.0, L, L, L])
-
-
-class _Scaled:
-    """Scalings of one chain: twist rows D, variable columns col (1 for lengths, 1/L for angles),
-    and the spring stiffness over the free variables (passive and theta), per posture.
-
-    ``K_theta`` is (N, m, m) or (1, m, m) (broadcast over the batch); for a posture-dependent
-    spring it is the value at the unloaded posture, held constant during the loaded solve."""
-
-    def __init__(self, chain, L, K_theta=None):
-        self.L = float(L)
-        self.D = _twist_scale(L)
-        self.col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
-        self.free = np.sort(np.concatenate([chain.passive, chain.theta])).astype(int)
-        self.nf = nf = len(self.free)
-        Kt = chain.spring_stiffness[None] if K_theta is None else np.asarray(K_theta)
-        self.K_theta = Kt
-        pos = np.searchsorted(self.free, chain.theta)
-        K = np.zeros((len(Kt), nf, nf))
-        K[:, pos[:, None], pos[None, :]] = Kt
-        self.K_free = K
-        cf = self.col[self.free]
-        self.K_free_s = K * np.outer(cf, cf)
-        diag = np.diagonal(self.K_free_s, axis1=1, axis2=2)
-        # the force scale of the static tolerance: the stiffest spring (scaled), with no absolute
-        # floor, so that scaling every spring by s scales the tolerance by s (a floor of 1 made
-        # the statics of springs of 1e-30 "converge" at any wrench)
-        k_ref = np.max(diag, axis=1, initial=0.0)
-        self.k_ref = np.where(k_ref > 0, k_ref, 1.0)
-        self._ct = self.col[chain.theta]
-
-    @property
-    def K_theta_s(self):
-        return self.K_theta * np.outer(self._ct, self._ct)
-
-    def subset(self, idx) -> "_Scaled":
-        if len(self.K_free) == 1:
-            return self
-        out = object.__new__(_Scaled)
-        out.__dict__.update(self.__dict__)
-        out.K_theta, out.K_free, out.K_free_s = self.K_theta[idx], self.K_free[idx], self.K_free_s[idx]
-        out.k_ref = self.k_ref[idx]
-        return out
-
-
-def _residuals(chain, sc: _Scaled, x, W, target_p, target_R):
-    """Scaled pose error (N, 6), scaled static residual (N, nf), op Jacobian and J."""
-    R, p, J, Jops = jacobian_fast(chain, x)
-    e = np.empty((len(x), 6))
-    e[:, :3] = target_p - p
-    e[:, 3:] = rotvec_t(np.moveaxis(target_R @ np.swapaxes(R, 1, 2), 0, -1)).T
-    e *= sc.D
-    Jf = J[:, :, sc.free]
-    r = _mv(np.swapaxes(Jf, 1, 2), W) - _mv(sc.K_free, x[:, sc.free])
-    return e, r * sc.col[sc.free], Jops, J
-
-
-def _tolerances(sc: _Scaled, W, tol):
-    tol_len = tol * sc.L
-    Ws = W / sc.D
-    tol_force = tol * np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol_len)
-    return tol_len, tol_force
-
-
-def _mv(M, v):
-    """Batched matrix-vector product (N|1, a, b) x (N, b) -> (N, a), each row reduced on its own
-    (einsum and broadcast matmul choose loop orders, and so roundings, by the batch size)."""
-    return np.sum(M * v[:, None, :], axis=-1)
-
-
-def _solve(M, rhs):
-    """Batched solve of (N, k, k) systems, falling back to least squares for the (numerically)
-    singular ones, matrix by matrix (so that a singular posture does not change the others).
-    A system with a NaN or inf entry (an iterate that overflowed), or one whose least-squares SVD
-    does not converge, gets a NaN solution: the callers treat non-finite values as a failed
-    posture (not converged), never as a result."""
-    vector = rhs.ndim == M.ndim - 1
-    b = rhs[..., None] if vector else rhs
-    with np.errstate(all="ignore"):
-        try:
-            z = np.linalg.solve(M, b)
-        except np.linalg.LinAlgError:
-            z = np.empty(np.broadcast_shapes(M.shape[:-2], b.shape[:-2]) + b.shape[-2:])
-            M, b = np.broadcast_to(M, z.shape[:-2] + M.shape[-2:]), np.broadcast_to(b, z.shape)
-            for i in np.ndindex(z.shape[:-2]):
-                try:
-                    z[i] = np.linalg.solve(M[i], b[i])
-                except np.linalg.LinAlgError:
-                    z[i] = np.nan
-                    if np.isfinite(M[i]).all() and np.isfinite(b[i]).all():
-                        try:
-                            z[i] = np.linalg.pinv(M[i]) @ b[i]
-                        except np.linalg.LinAlgError:  # SVD did not converge: extreme entries
-                            pass
-    return z[..., 0] if vector else z
-
-
 def _fmt6(w) -> str:
     return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(w)) + ")"
-
-
-def _power_of_two(v) -> np.ndarray:
-    """The power of two at or below each positive finite v (1 elsewhere): an exact scale."""
-    v = np.asarray(v, dtype=float)
-    ok = np.isfinite(v) & (v > 0)
-    _, e = np.frexp(np.where(ok, v, 1.0))
-    return np.where(ok, np.ldexp(1.0, e - 1), 1.0)
-
-
-def _newton_step(chain, sc, x, W, e, r, frames, J):
-    if W.any():
-        H = load_hessian(chain, frames, W, sc.free)
-    else:  # no load yet (the first step from the unloaded posture): no geometric stiffness
-        H = np.zeros((len(x), sc.nf, sc.nf))
-    cf = sc.col[sc.free]
-    N, nf = len(x), sc.nf
-    Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
-    # the statics rows and the wrench unknowns in units of the stiffest spring (an exact power of
-    # two): the LU of this KKT matrix pivots on the O(1) Jacobian entries, and a spring block of
-    # 1e-100 beside them would be lost to round-off (the motions along J's null space, which only
-    # the springs fix); so scaled, the solve does not depend on the springs' magnitude (the
-    # compiled kernel eliminates J's null space instead, which needs no such scaling)
-    k = _power_of_two(sc.k_ref)[:, None, None]
-    M = np.zeros((N, nf + 6, nf + 6))
-    M[:, :6, :nf] = Jfs
-    M[:, 6:, :nf] = (H * np.outer(cf, cf) - sc.K_free_s) / k
-    M[:, 6:, nf:] = np.swapaxes(Jfs, 1, 2)
-    dz = _solve(M, np.concatenate([e, -r / k[:, :, 0]], axis=1))
-    x = x.copy()
-    x[:, sc.free] += dz[:, :nf] * cf
-    return x, W + dz[:, nf:] * k[:, :, 0] * sc.D
-
-
-def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
-    th, qp = chain.theta, chain.passive
-    col = sc.col
-    Jts = J[:, :, th] * sc.D[:, None] * col[th]
-    Jqs = J[:, :, qp] * sc.D[:, None] * col[qp]
-    Cs = np.linalg.inv(sc.K_theta_s)
-    S = Jts @ Cs @ np.swapaxes(Jts, 1, 2)
-    N, n = len(x), len(qp)
-    A = np.zeros((N, 6 + n, 6 + n))
-    A[:, :6, :6] = S
-    A[:, :6, 6:] = Jqs
-    A[:, 6:, :6] = np.swapaxes(Jqs, 1, 2)
-    theta_s = x[:, th] / col[th]
-    rhs = np.zeros((N, 6 + n))
-    rhs[:, :6] = e + _mv(Jts, theta_s)
-    z = _solve(A, rhs)
-    Ws = z[:, :6]
-    x = x.copy()
-    x[:, qp] += z[:, 6:] * col[qp]
-    x[:, th] = _mv(Cs, _mv(np.swapaxes(Jts, 1, 2), Ws)) * col[th]
-    return x, Ws * sc.D
 
 
 def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale, *,
@@ -351,61 +200,14 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
                 else positive_int(max_iter, "max_iter", maximum=MAX_ITER))
     min_iter = positive_int(min_iter, "min_iter", minimum=0, maximum=max_iter)
     positive_float(length_scale, "length_scale")
-    step = _newton_step if method == "newton" else _fixed_point_step
     x = np.array(x0, dtype=float)
     if spring_stiffness is None and chain.posture_dependent:
         spring_stiffness = chain.spring_matrices(x)[0]
-    sc_all = _Scaled(chain, length_scale, spring_stiffness)
-    N = len(x)
-    W = np.zeros((N, 6)) if wrench0 is None else np.array(wrench0, dtype=float)
-    if method == "newton" and _kernels.use_numba():
-        out = _kernels.newton_equilibrium(chain, sc_all, x, W, target_position, target_rotation,
-                                          tol, max_iter, min_iter)
-        redo = np.nonzero(out[-1])[0]
-        if len(redo):  # exactly singular Newton matrices: numpy's least-squares fallback
-            with _kernels.backend("numpy"):
-                sub = chain_equilibrium(chain, x[redo], target_position[redo],
-                                        target_rotation[redo], length_scale, wrench0=W[redo],
-                                        method=method, tol=tol, max_iter=max_iter,
-                                        spring_stiffness=_rows(spring_stiffness, redo),
-                                        min_iter=min_iter)
-            for full, part in zip(out, sub):
-                full[redo] = part
-        return out[:5]
-    iterations = np.zeros(N, dtype=int)
-    residual = np.full(N, np.inf)
-    converged = np.zeros(N, dtype=bool)
-    active = np.arange(N)
-    for it in range(max_iter + 1):
-        xa, Wa = x[active], W[active]
-        sc = sc_all.subset(active)
-        e, r, frames, J = _residuals(chain, sc, xa, Wa, target_position[active], target_rotation[active])
-        tol_len, tol_force = _tolerances(sc, Wa, tol)
-        pose_res = np.linalg.norm(e, axis=1)
-        stat_res = np.linalg.norm(r, axis=1)
-        finite = np.isfinite(pose_res) & np.isfinite(stat_res)
-        residual[active] = np.where(finite, np.maximum(pose_res, stat_res), np.inf)
-        done = finite & (pose_res <= tol_len) & (stat_res <= tol_force) & (it >= min_iter)
-        converged[active[done]] = True
-        iterations[active] = it
-        keep = ~done & finite
-        if not keep.any() or it == max_iter:
-            break
-        active = active[keep]
-        x[active], W[active] = step(chain, sc.subset(keep), xa[keep], Wa[keep], e[keep], r[keep],
-                                    frames[keep], J[keep])
-    return x, W, iterations, residual, converged
-
-
-def _free(chain):
-    return np.sort(np.concatenate([chain.passive, chain.theta])).astype(int)
-
-
-def _terms(chain, x, W):
-    """Geometric Jacobian (N, 6, n_vars) and load Hessian over the free variables
-    (N, n_free, n_free), passive and springs in chain order, at (x, W)."""
-    _, _, J, Jops = jacobian_fast(chain, x)
-    return J, load_hessian(chain, Jops, W, _free(chain))
+    sc = _Scaled(chain, length_scale, spring_stiffness)
+    W = np.zeros((len(x), 6)) if wrench0 is None else np.array(wrench0, dtype=float)
+    solve = (_backends.current().newton_equilibrium if method == "newton"
+             else _np_backend.fixed_point_equilibrium)
+    return solve(chain, sc, x, W, target_position, target_rotation, tol, max_iter, min_iter)
 
 
 def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
@@ -416,30 +218,9 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    if terms is None and _kernels.use_numba():
-        return _loaded_terms_numba(chain, sc, x, W, length_scale, spring_stiffness)[0]
-    J, H = terms or _terms(chain, x, W)
-    col, D = sc.col, sc.D
-    th, qp = chain.theta, chain.passive
-    cf = col[sc.free]
-    Hs = H * np.outer(cf, cf)
-    t, q = np.searchsorted(sc.free, th), np.searchsorted(sc.free, qp)  # positions among the free
-    Jt = J[:, :, th] * D[:, None] * col[th]
-    Jq = J[:, :, qp] * D[:, None] * col[qp]
-    A = sc.K_theta_s - Hs[:, t][:, :, t]              # (K_theta - H_thth), scaled
-    H_tq, H_qt, H_qq = Hs[:, t][:, :, q], Hs[:, q][:, :, t], Hs[:, q][:, :, q]
-    N, n = len(x), len(qp)
-    kJH = _solve(A, np.concatenate([np.swapaxes(Jt, 1, 2), H_tq], axis=2))
-    kJ, kH = kJH[:, :, :6], kJH[:, :, 6:]             # k Jt^T (m, 6), k H_thq (m, n)
-    B = np.zeros((N, 6 + n, 6 + n))
-    B[:, :6, :6] = Jt @ kJ
-    B[:, :6, 6:] = Jq + Jt @ kH
-    B[:, 6:, :6] = np.swapaxes(Jq, 1, 2) + H_qt @ kJ
-    B[:, 6:, 6:] = H_qq + H_qt @ kH
-    rhs = np.zeros((N, 6 + n, 6))
-    rhs[:, :6] = np.eye(6)
-    Ks = _solve(B, rhs)[:, :6]
-    return Ks * np.outer(D, D)
+    if terms is None:
+        return _backends.current().loaded_stiffness(chain, sc, x, W, internal=False)[0]
+    return _np_backend.eq21_stiffness(chain, sc, *terms)
 
 
 def _rows(a, idx):
@@ -448,19 +229,6 @@ def _rows(a, idx):
         return None
     a = np.asarray(a)
     return a if a.ndim < 3 or len(a) == 1 else a[idx]
-
-
-def _loaded_terms_numba(chain, sc, x, W, length_scale, spring_stiffness):
-    """Eq. (21) stiffness and internal stability by the compiled kernel; postures where one of
-    its matrices is exactly singular are redone by the numpy path (least squares)."""
-    K, internal, fail = _kernels.loaded_stiffness(chain, sc, x, W)
-    redo = np.nonzero(fail)[0]
-    if len(redo):
-        Kt = _rows(spring_stiffness, redo)
-        with _kernels.backend("numpy"):
-            K[redo] = chain_loaded_stiffness(chain, x[redo], W[redo], length_scale, Kt)
-            internal[redo] = chain_internal_stability(chain, x[redo], W[redo], length_scale, Kt)
-    return K, internal
 
 
 def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
@@ -492,17 +260,7 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     J, H = terms or _terms(chain, x, W)
-    cf = sc.col[sc.free]
-    Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
-    if sc.nf <= 6:
-        return np.full(len(x), np.inf)
-    Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
-    Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
-    H = H * np.outer(cf, cf)
-    M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
-    from . import _soa
-
-    return _soa.cholesky(np.ascontiguousarray(np.moveaxis(0.5 * (M + np.swapaxes(M, 1, 2)), 0, -1)))[1]
+    return _np_backend.internal_stability(chain, sc, J, H)
 
 
 def _k_theta(chain, x, spring_stiffness):
@@ -602,13 +360,8 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
     L = robot.length_scale
     chains, internal = [], []
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
-        if _kernels.use_numba():
-            sc = _Scaled(chain, L, _k_theta(chain, x, Kt))
-            K, lam_internal = _loaded_terms_numba(chain, sc, x, W, L, Kt)
-        else:
-            terms = _terms(chain, x, W)
-            K = chain_loaded_stiffness(chain, x, W, L, Kt, terms=terms)
-            lam_internal = chain_internal_stability(chain, x, W, L, Kt, terms=terms)
+        sc = _Scaled(chain, L, _k_theta(chain, x, Kt))
+        K, lam_internal = _backends.current().loaded_stiffness(chain, sc, x, W)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K, W = _finite_totals(robot, chains)
@@ -772,11 +525,7 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
 
 #: halvings of a load increment before the load stepping gives up (per posture)
 _MAX_HALVINGS = 12
-#: the largest relative wrench error (of the load's size) with which the platform Newton accepts
-#: an iterate once the pose can no longer be resolved (a very stiff structure under a small load):
-#: six significant digits of the load. The default tolerance (1e-10) is met well before that on
-#: ordinary structures; what stalls above it has no meaningful answer at this pose resolution.
-STALL_TOL = 1e-6
+# STALL_TOL (pkmstiff._numerics): the platform Newton's acceptance of a stalled iterate
 
 
 def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,

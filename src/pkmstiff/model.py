@@ -113,6 +113,15 @@ class Chain:
     theta: np.ndarray = field(init=False, repr=False)
     spring_stiffness: np.ndarray = field(init=False, repr=False)
     spring_compliance: np.ndarray = field(init=False, repr=False)
+    #: the chain's description as the compiled kernels' arguments, built here once:
+    #: (axes (n_ops,), consts (n_ops + 1, 4, 4), moves (n_ops + 1,) whether C_k is not the
+    #: identity, and the incidence matrix as triplets top, tvar, tcoef (op, variable, coefficient))
+    kernel_pack: tuple = field(init=False, repr=False)
+    #: [(op, [(variable, coefficient), ...])] for the rotation ops driven by some variable
+    trig_terms: tuple = field(init=False, repr=False)
+    #: per-length-scale values the backends derive from the constant springs (their Cholesky
+    #: factors), filled on first use; the chain itself never changes
+    kernel_cache: dict = field(init=False, repr=False)
 
     def __post_init__(self):
         roles = [v.role for v in self.variables]
@@ -131,6 +140,23 @@ class Chain:
         set_(self, "spring_compliance", C)
         for arr in (self.constants, self.op_axes, self.incidence, self.initial, K, C):
             arr.setflags(write=False)
+        self._build_kernel_pack()
+
+    def _build_kernel_pack(self):
+        """Set :attr:`kernel_pack`, :attr:`trig_terms` and an empty :attr:`kernel_cache`."""
+        consts = np.ascontiguousarray(self.constants, dtype=float)
+        eye = np.eye(4)
+        moves = np.array([not np.array_equal(C, eye) for C in consts])
+        top, tvar = np.nonzero(self.incidence)
+        tcoef = np.ascontiguousarray(self.incidence[top, tvar], dtype=float)
+        axes = np.ascontiguousarray(self.op_axes, dtype=np.int64)
+        packed = (axes, consts, moves, top.astype(np.int64), tvar.astype(np.int64), tcoef)
+        terms = tuple((k, [(int(tvar[t]), float(tcoef[t])) for t in np.nonzero(top == k)[0]])
+                      for k in range(len(axes)) if axes[k] >= 3 and np.any(top == k))
+        set_ = object.__setattr__
+        set_(self, "kernel_pack", packed)
+        set_(self, "trig_terms", terms)
+        set_(self, "kernel_cache", {})
 
     @property
     def posture_dependent(self) -> bool:

@@ -1,5 +1,9 @@
 """Plots of stiffness maps (matplotlib, an optional dependency: ``pip install 'pkmstiff[plot]'``).
 
+matplotlib is imported through :func:`pkmstiff._util.optional.require`: without it every function
+raises :class:`~pkmstiff.errors.MissingDependencyError` (a :class:`PkmstiffError`) naming the extra
+``plot``.
+
 Every function draws on a new :class:`matplotlib.figure.Figure` (no pyplot, so no GUI backend is
 touched and nothing global changes; files are rendered by the Agg/SVG/PDF canvases), or on the
 axes passed as ``ax``, returns the Figure, and saves it when ``path`` is given (format from the
@@ -18,20 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import PkmstiffError
+from ._util.checks import finite_array, finite_float, positive_float, positive_int
+from ._util.optional import require
+from .errors import InputError, PkmstiffError
 
 __all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "ellipsoid_surface",
            "require_matplotlib"]
 
 
 def require_matplotlib():
-    """Import matplotlib, or raise :class:`PkmstiffError` saying how to install it."""
-    try:
-        import matplotlib
-        import matplotlib.figure  # noqa: F401  (the Figure class used by every plot)
-    except ImportError:
-        raise PkmstiffError("plots need matplotlib: pip install 'pkmstiff[plot]' "
-                            "(or pip install matplotlib)") from None
+    """Import and return matplotlib (with :mod:`matplotlib.figure`, the Figure class every plot
+    uses), or raise :class:`~pkmstiff.errors.MissingDependencyError` (extra ``plot``) saying how
+    to install it."""
+    matplotlib = require("matplotlib", "plot", "plotting")
+    require("matplotlib.figure", "plot", "plotting", package="matplotlib")
     return matplotlib
 
 
@@ -49,7 +53,7 @@ def _finish(fig, path, dpi):
     if path is not None:
         path = Path(path)
         if path.suffix.lower() not in (".png", ".svg", ".pdf"):
-            raise PkmstiffError(f"{path}: plots are saved as .png, .svg or .pdf")
+            raise InputError(f"{path}: plots are saved as .png, .svg or .pdf", argument="path")
         fig.savefig(path, dpi=dpi)
     return fig
 
@@ -73,7 +77,8 @@ def _norm(values, log, vmin=None, vmax=None):
         log = lo > 0 and hi / lo > 30
     if log:
         if lo is not None and lo <= 0:
-            raise PkmstiffError("a log colour scale needs positive values; pass log=False")
+            raise InputError("a log colour scale needs positive values; pass log=False",
+                             argument="log")
         return LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10)
     return Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1)
 
@@ -88,8 +93,8 @@ def _plane_of(smap, plane):
 
 
 def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True):
-    from matplotlib.patches import Patch
     from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     A, B = np.meshgrid(pm.axes[0], pm.axes[1], indexing="ij")
     values = pm.grid(name)
@@ -159,6 +164,10 @@ def plot_scatter3d(smap, index: str = "c_tran_max", *, ax=None, log=None, cmap: 
     subsample, same every time); ``show_invalid`` adds unreachable and singular points as small
     grey and red dots.
     """
+    max_points = positive_int(max_points, "max_points")
+    size = positive_float(size, "size")
+    above = None if above is None else finite_float(above, "above")
+    below = None if below is None else finite_float(below, "below")
     fig, ax = _figure(ax, (6.8, 5.6), projection="3d")
     v = smap.index(index).astype(float)
     m = smap.valid_mask(index)
@@ -220,7 +229,7 @@ def _ellipsoid_targets(smap, points, max_count):
             raise PkmstiffError("ellipsoids need valid map points; points "
                                 f"{idx[~valid[idx]].tolist()} are unreachable or singular")
         return idx
-    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    pts = np.atleast_2d(finite_array(points, "points", last=(3,)))
     d = np.linalg.norm(smap.points[None, :, :] - pts[:, None, :], axis=2)
     d[:, ~valid] = np.inf
     if not np.isfinite(d).any():
@@ -232,6 +241,8 @@ def ellipsoid_surface(C, centre, scale: float = 1.0, resolution: int = 24) -> np
     """Points p + scale * C u for unit vectors u on a (resolution // 2, resolution) latitude-
     longitude grid: the surface of the deflection ellipsoid of a 3x3 compliance C (symmetric) at
     p, shape (resolution // 2, resolution, 3)."""
+    resolution = positive_int(resolution, "resolution", minimum=2)
+    scale = finite_float(scale, "scale")
     u, t = np.meshgrid(np.linspace(0, 2 * np.pi, resolution), np.linspace(0, np.pi, resolution // 2))
     sphere = np.stack([np.cos(u) * np.sin(t), np.sin(u) * np.sin(t), np.cos(t)], axis=-1)
     return np.asarray(centre, dtype=float) + scale * (sphere @ np.asarray(C, dtype=float).T)
@@ -259,6 +270,8 @@ def plot_ellipsoids(source, points=None, *, rotation=None, scale=None, max_count
     """
     from .maps import StiffnessMap, stiffness_map
 
+    max_count = positive_int(max_count, "max_count")
+    scale = None if scale is None else positive_float(scale, "scale")
     if isinstance(source, StiffnessMap):
         smap = source
         if "compliance" not in smap.matrices:
@@ -266,8 +279,8 @@ def plot_ellipsoids(source, points=None, *, rotation=None, scale=None, max_count
                                 "matrices=('compliance', ...) to draw ellipsoids")
     else:
         if points is None:
-            raise PkmstiffError("give the points at which to draw ellipsoids")
-        smap = stiffness_map(source, np.atleast_2d(np.asarray(points, dtype=float)),
+            raise InputError("give the points at which to draw ellipsoids", argument="points")
+        smap = stiffness_map(source, np.atleast_2d(finite_array(points, "points", last=(3,))),
                              rotation=rotation, matrices=("compliance",))
         points = None
     idx = _ellipsoid_targets(smap, points, max_count)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from . import _backends
 from ._util.checks import choice, positive_float, positive_int, short_repr
 from .errors import InputError, UnreachablePoseError
 from .model import RobotModel
@@ -99,13 +99,6 @@ class Posture:
         return values.reshape(self.batch_shape + values.shape[1:])
 
 
-def _weights(chain, L):
-    """Scalings: twist rows (1,1,1,L,L,L) and variable columns (1 for lengths, 1/L for angles)."""
-    rows = np.array([1.0, 1.0, 1.0, L, L, L])
-    cols = np.where(chain.var_prismatic, 1.0, 1.0 / L)
-    return rows, cols
-
-
 def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, tol=None,
              max_iter=100):
     """Solve one chain's inverse kinematics for N target tool poses (batched Levenberg-Marquardt).
@@ -126,65 +119,16 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     residual : (N,) final residual (length units).
     iterations : int
     """
-    from . import _soa
-    from .kinematics import jacobian_t, rotvec_t
-
     N = len(position)
     L = positive_float(length_scale, "length_scale")
     tol = _ik_tolerance(tol, L)
     max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
-    rows, cols = _weights(chain, L)
-    unknown = chain.ik_unknowns
-    n_u = len(unknown)
     x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
                   dtype=float)
     x0[:, chain.theta] = 0.0
-    if _kernels.use_numba():
-        x, residual, iterations = _kernels.inverse_kinematics(chain, x0, position, rotation_matrix,
-                                                              L, tol, max_iter)
-        return _wrap_angles(chain, x), residual, iterations
-    xT = x0.T.copy()
-    pT = np.ascontiguousarray(position.T)
-    RT = np.ascontiguousarray(np.moveaxis(rotation_matrix, 0, -1))
-    cu = cols[unknown][:, None]
-
-    def evaluate(xv, sel):
-        """Scaled pose error (6, n) and scaled Jacobian of the unknowns (6, n_u, n)."""
-        J, R, p = jacobian_t(chain, xv, with_pose=True)
-        e = np.empty((6, xv.shape[1]))
-        e[:3] = pT[:, sel] - p
-        e[3:] = rotvec_t(_soa.matmul_nt(RT[:, :, sel], R))
-        return e * rows[:, None], J[:, unknown] * rows[:, None, None] * cu[None]
-
-    e, Js = evaluate(xT, slice(None))
-    cost = _soa._sum0(e ** 2)
-    lam = np.full(N, 1e-3)
-    iterations = 0
-    while iterations < max_iter and n_u:
-        active = (np.sqrt(cost) > tol) & (lam < 1e12)
-        if not active.any():
-            break
-        iterations += 1
-        idx = np.nonzero(active)[0]
-        Ja, ea = Js[:, :, idx], e[:, idx]
-        A = _soa.matmul_tn(Ja, Ja)
-        g = _soa._sum0(Ja * ea[:, None])
-        diag = A[np.arange(n_u), np.arange(n_u)]
-        floor = 1e-6 * diag.max(axis=0) + 1e-300
-        A[np.arange(n_u), np.arange(n_u)] += lam[idx] * (diag + floor)
-        Lc, _ = _soa.cholesky(A)
-        step = _soa.cho_solve(Lc, g[:, None, :])[:, 0, :]
-        trial = xT[:, idx]
-        trial[unknown] += step * cu
-        e_t, Js_t = evaluate(trial, idx)
-        cost_t = _soa._sum0(e_t ** 2)
-        better = cost_t < cost[idx]
-        acc = idx[better]
-        xT[:, acc], e[:, acc], Js[:, :, acc] = trial[:, better], e_t[:, better], Js_t[:, :, better]
-        cost[acc] = cost_t[better]
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
-        lam[idx[~better]] *= 4.0
-    return _wrap_angles(chain, xT.T.copy()), np.sqrt(cost), iterations
+    x, residual, iterations = _backends.current().inverse_kinematics(
+        chain, x0, position, rotation_matrix, L, tol, max_iter)
+    return _wrap_angles(chain, x), residual, iterations
 
 
 def _wrap_angles(chain, x):
@@ -463,6 +407,42 @@ def _same_geometry(a, b) -> bool:
     return True
 
 
+def _solve_chain(chain, start, rows, ps, rs, Rm, L, tol, max_iter, on_unreachable):
+    """One chain's IK at the poses solved (ps, rs; rotation matrices Rm), from its starting
+    values ``start`` ((n_vars,), (N, n_vars) over the whole batch, or None); raises
+    UnreachablePoseError for an unreachable pose unless ``on_unreachable`` is "mark"."""
+    if start is not None and start.ndim == 2:
+        start = start[rows]
+    # a pose far outside the float range of the chain (1e308) overflows the pose error: its
+    # residual is inf and the pose is reported unreachable below, so numpy need not warn
+    with np.errstate(over="ignore", invalid="ignore"):
+        x, res, it = chain_ik(chain, ps, Rm, length_scale=L, initial=start, tol=tol,
+                              max_iter=max_iter)
+    bad = ~(res <= tol)
+    if bad.any() and on_unreachable == "raise":
+        i = int(np.nonzero(bad)[0][0])
+        where = f" (posture index {i} of {len(ps)})" if len(ps) > 1 else ""
+        raise UnreachablePoseError(
+            f"chain {chain.name!r} cannot reach the pose position {_fmt(ps[i])}, rotation "
+            f"{_fmt(rs[i])}{where}: IK residual {res[i]:.4g} (length units, rotations weighed "
+            f"by {L:.4g}) after {it} iterations, tolerance {tol:.3g}; "
+            f"{int(bad.sum())} of {len(ps)} poses unreachable by this chain",
+            iterations=it, residual=res[bad], indices=np.nonzero(bad)[0], chain=chain.name)
+    return x, res, it
+
+
+def _with_marked_rows(chain, given, rows, x, res, N):
+    """The chain's variables (N, n_vars) and residuals (N,) over the whole batch: the solved rows
+    from x, res, the marked (not finite) ones at the starting values with residual inf."""
+    full = np.empty((N, chain.n_vars))
+    full[:] = chain.initial if given is None else given       # (n_vars,) or (N, n_vars)
+    full[:, chain.theta] = 0.0
+    full[rows] = x
+    res_full = np.full(N, np.inf)
+    res_full[rows] = res
+    return full, res_full
+
+
 def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max_iter=100,
                   on_unreachable="raise", rotation_form="auto"):
     """Inverse kinematics of every chain for one platform pose or a batch of them.
@@ -529,33 +509,10 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
     Rm = matrix_from_rotvec(rs)
     variables, residuals, iterations = [], [], []
     for chain in robot.chains:
-        start = starts.get(chain.name)
-        if start is not None and start.ndim == 2:
-            start = start[rows]
-        # a pose far outside the float range of the chain (1e308) overflows the pose error: its
-        # residual is inf and the pose is reported unreachable below, so numpy need not warn
-        with np.errstate(over="ignore", invalid="ignore"):
-            x, res, it = chain_ik(chain, ps, Rm, length_scale=L, initial=start, tol=tol_,
-                                  max_iter=max_iter)
-        bad = ~(res <= tol_)
-        if bad.any() and on_unreachable == "raise":
-            i = int(np.nonzero(bad)[0][0])
-            where = f" (posture index {i} of {len(ps)})" if len(ps) > 1 else ""
-            raise UnreachablePoseError(
-                f"chain {chain.name!r} cannot reach the pose position {_fmt(ps[i])}, rotation "
-                f"{_fmt(rs[i])}{where}: IK residual {res[i]:.4g} (length units, rotations weighed "
-                f"by {L:.4g}) after {it} iterations, tolerance {tol_:.3g}; "
-                f"{int(bad.sum())} of {len(ps)} poses unreachable by this chain",
-                iterations=it, residual=res[bad], indices=np.nonzero(bad)[0], chain=chain.name)
+        x, res, it = _solve_chain(chain, starts.get(chain.name), rows, ps, rs, Rm, L, tol_,
+                                  max_iter, on_unreachable)
         if nonfinite.size:  # the marked rows: the chain's starting values, no residual reached
-            full = np.empty((N, chain.n_vars))
-            given = starts.get(chain.name)                  # (n_vars,) or (N, n_vars)
-            full[:] = chain.initial if given is None else given
-            full[:, chain.theta] = 0.0
-            full[rows] = x
-            res_full = np.full(N, np.inf)
-            res_full[rows] = res
-            x, res = full, res_full
+            x, res = _with_marked_rows(chain, starts.get(chain.name), rows, x, res, N)
         variables.append(x)
         residuals.append(res)
         iterations.append(it)

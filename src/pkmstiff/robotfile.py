@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ._util.checks import short_repr
+from ._util.numbers import ANGLE, FLOAT, FLOAT_MAX, MAX_NUMBER_TEXT
 from ._util.yamlio import (MAX_ALIAS_EXPANSION, MAX_DEPTH, MAX_FILE_BYTES, OutOfRange, literal,
                            read_text, read_yaml)
 from .errors import ChainRigidityError, ModelError, PkmstiffError, RobotFileError
@@ -70,14 +71,6 @@ SECTIONS = {
     "custom": (sec.custom, ("A", "Iy", "Iz", "J"), ("ky", "kz")),
 }
 BEAM_KEYS = {"length", "material", "section", "model", "rotation"}
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_ANGLE = re.compile(rf"^\s*({_NUMBER})\s*(deg|rad)\s*$")
-# PyYAML follows YAML 1.1, where 7e4 and 2.1e5 (no dot, or no exponent sign) are strings, not numbers
-_FLOAT = re.compile(rf"^\s*{_NUMBER}\s*$")
-#: longer strings are not tried as numbers (the patterns above backtrack quadratically on a long
-#: run of digits that does not match; no sensible number needs more characters)
-_MAX_NUMBER_TEXT = 400
-_FLOAT_MAX = np.finfo(float).max
 
 
 class _Where:
@@ -114,16 +107,16 @@ def _kind_of(value) -> str:
 
 def _out_of_range(text: str, where: _Where) -> RobotFileError:
     return where.error(f"the number {text} is out of the float range (a number's magnitude must be "
-                       f"below about {_FLOAT_MAX:.3g})")
+                       f"below about {FLOAT_MAX:.3g})")
 
 
 def _number(value, where: _Where, *, positive=False, angle=False) -> float:
-    if isinstance(value, str) and len(value) <= _MAX_NUMBER_TEXT and _FLOAT.match(value):
+    if isinstance(value, str) and len(value) <= MAX_NUMBER_TEXT and FLOAT.match(value):
         text, value = value, float(value)  # e.g. 7e4, which YAML 1.1 reads as a string
         if math.isinf(value):
             raise _out_of_range(literal(text), where)
     if isinstance(value, str) and angle:
-        m = _ANGLE.match(value) if len(value) <= _MAX_NUMBER_TEXT else None
+        m = ANGLE.match(value) if len(value) <= MAX_NUMBER_TEXT else None
         if not m:
             raise where.error(f"cannot read angle {short_repr(value)}; write a number in rad or e.g. "
                               "'90deg'")

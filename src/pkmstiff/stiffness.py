@@ -21,10 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _backends
+from ._backends.numpy import chain_stiffness_fast  # noqa: F401  (public here before the backends)
+from ._numerics import (ACCURACY_TOL, EPS, FAST_PIVOT_TOL, MOBILITY_TOL, RANK_TOL,  # noqa: F401
+                        ROUNDOFF_TOL, not_finite as _not_finite, twist_scale as _twist_scale,
+                        variable_scale)
 from .errors import ChainRigidityError, NumericalError, SingularStiffnessError, names_robot_file
-from .kinematics import jacobian, jacobian_t
+from .kinematics import jacobian
 from .transforms import AXES
-from ._kernels import use_numba
 
 __all__ = [
     "ChainStiffness",
@@ -36,32 +40,8 @@ __all__ = [
     "describe_twist",
 ]
 
-#: relative singular-value tolerance for the rank of scaled Jacobians
-RANK_TOL = 1e-9
-#: eigenvalue tolerance of the summed constraint projectors (manipulator rank)
-MOBILITY_TOL = 1e-12
-#: relative round-off of a computed 6x6 stiffness in scaled coordinates (twists (v, L w)): the
-#: robust path's K has entry errors of a few EPS lambda_max per rounding stage (bordered LU solve,
-#: its two substitutions, the product with the basis, the symmetrisation, the sum over chains:
-#: c = 10 stages), and the 2-norm of an n x n error is at most n times its largest entry (n = 6);
-#: eigvalsh, which checks it, adds about n EPS lambda_max of its own. So a computed eigenvalue
-#: below -ROUNDOFF_TOL lambda_max cannot come from a positive semidefinite matrix plus round-off
-#: (the result is garbage: NumericalError), and eigenvalues within ROUNDOFF_TOL lambda_max of zero
-#: are zero to working accuracy (a singular stiffness). 1.3e-14; the shipped examples' chains,
-#: which are exactly semidefinite, come out at -4.4e-16 lambda_max at worst (2 EPS).
-EPS = float(np.finfo(float).eps)
-ROUNDOFF_TOL = 10 * 6 * EPS
-#: the largest estimated relative error (of a chain stiffness, relative to its largest entry in
-#: scaled coordinates) with which the robust path returns a result, else NumericalError: three
-#: significant digits by an a-priori bound (:func:`chain_stiffness`) that is pessimistic where
-#: springs are far apart (it bounds the error of the stiff directions by the conditioning, while
-#: the soft directions, which make the compliance, are usually accurate to round-off: a 6-dof
-#: spring 1e9 times stiffer in five directions than in the sixth, tests/test_loaded.py's bar,
-#: estimates 1.4e-5 and is right to 1e-9). The shipped examples estimate at most 2.4e-11; the
-#: 3-PUU variants this refuses estimate 3e2 to 1e228 (a leg beam 1e12 times longer, a platform
-#: offset 1e12 times longer, actuators 1e200 times softer, a foot section area of 1e-308), where
-#: the computed stiffness was wrong in its leading digits (1e-3 off for the leg) or indefinite.
-ACCURACY_TOL = 1e-3
+# the tolerances (RANK_TOL, MOBILITY_TOL, ROUNDOFF_TOL, ACCURACY_TOL, FAST_PIVOT_TOL) are
+# pkmstiff._numerics', documented there; they stay importable from here
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,12 +123,10 @@ class StiffnessResult:
         return self.compliance[..., 3:, 3:]
 
 
-def _twist_scale(L: float) -> np.ndarray:
-    return np.array([1.0, 1.0, 1.0, L, L, L])
-
-
 def describe_twist(t, digits: int = 3) -> str:
-    """A unit twist direction as text, e.g. ``'rz'`` or ``'0.707 tx + 0.707 ty'``."""
+    """A twist direction as text, scaled so that its largest component is 1 (sign included),
+    components below ``10**-digits`` left out: e.g. ``'rz'``, ``'1 tx + 1 ty'`` for
+    (0.707, 0.707, 0, 0, 0, 0), ``'1 tx - 0.5 rz'``."""
     t = np.asarray(t, dtype=float)
     t = t / (np.abs(t).max() or 1.0)
     k = np.argmax(np.abs(t))
@@ -200,7 +178,7 @@ def _chain_numbers(chains, length_scale) -> str:
     offsets = [np.zeros(0)]
     with np.errstate(all="ignore"):
         for chain in (chains if many else (chains,)):
-            col = np.where(chain.var_prismatic, 1.0, 1.0 / L)[chain.theta]
+            col = variable_scale(chain, L)[chain.theta]
             for b in chain.springs:
                 name = f"chain {chain.name!r} spring {b.name!r}" if many else f"{b.name!r}"
                 d = np.abs(np.diag(np.asarray(b.stiffness, dtype=float))) * col[list(b.theta)] ** 2
@@ -240,11 +218,6 @@ def _numerical_error(chain, length_scale, what, bad, indices=None, *, chains=())
         chain=None if chain is None else chain.name)
 
 
-def _not_finite(a) -> np.ndarray:
-    """(N,) True where a (N, ...) has a NaN or inf entry."""
-    return ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
-
-
 def span_rank(chain, x, length_scale: float, J=None):
     """How many twist directions the chain's springs and passive joints span at postures x.
 
@@ -260,7 +233,7 @@ def span_rank(chain, x, length_scale: float, J=None):
         with np.errstate(all="ignore"):  # lengths that overflow: refused below, with the reason
             _, J = jacobian(chain, x)
     scale = _twist_scale(length_scale)
-    col = np.where(chain.var_prismatic, 1.0, 1.0 / length_scale)
+    col = variable_scale(chain, length_scale)
     with np.errstate(all="ignore"):
         Js = (J * scale[:, None] * col)[:, :, np.concatenate([chain.theta, chain.passive])]
     bad = _not_finite(Js)
@@ -337,15 +310,42 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
     N = J.shape[0]
     L = float(length_scale)
     scale = _twist_scale(L)
-    col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
+    col = variable_scale(chain, L)
     with np.errstate(all="ignore"):
         Js = J * scale[:, None] * col  # scaled Jacobian, O(1) entries
-    th, qp = chain.theta, chain.passive
+    th = chain.theta
     if check:
         assert_chain_spans(chain, x, L, source=source, J=J)
     bad = _not_finite(Js)
     if bad.any():
         raise _numerical_error(chain, L, "the Jacobian overflows the float range", bad, indices)
+    S, S_abs, sigma = _scaled_compliance(chain, x, Js, L, col, indices, estimate)
+    Ks, rank, projector, lu_error, u_error = _constrained_solve(chain, Js, S, L, indices,
+                                                                estimate)
+    K, error = _unscaled_with_error(Ks, S_abs, sigma, scale, len(th), lu_error, u_error,
+                                    estimate)
+    bad = _not_finite(K)
+    if bad.any():
+        raise _numerical_error(chain, L, "the chain stiffness overflows the float range", bad,
+                               indices)
+    bad = np.zeros(N, dtype=bool) if error is None else ~(error <= ACCURACY_TOL)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise _numerical_error(
+            chain, L, f"the chain stiffness has lost its accuracy: its estimated relative error "
+            f"is {error[i]:.2g} (round-off in the compliance J_theta K_theta^-1 J_theta^T, whose "
+            "largest terms swamp the ones that fix the stiffness; the limit is "
+            f"{ACCURACY_TOL:.0e})", bad, indices)
+    return ChainStiffness(chain.name, K, rank, projector, error)
+
+
+def _scaled_compliance(chain, x, Js, L, col, indices, estimate):
+    """The chain's spring compliance in scaled coordinates, balanced: S / sigma (N, 6, 6) with
+    S = Js_th Cs Js_th^T, its entrywise rounding bound S_abs (zeros without ``estimate``) in the
+    same units, and sigma (N,) (a power of two per posture); NumericalError where it leaves the
+    float range (or a posture-dependent spring is singular)."""
+    N = len(Js)
+    th = chain.theta
     # S in scaled coordinates: Js_th (Cs) Js_th^T with Cs = C / (col col^T), formed from Cs / 2^a
     # and then divided by 2^b (a, b per posture, from the diagonals: _balance), so that the
     # bordered system sees S / sigma, sigma = 2^(a+b), with its largest diagonal entry in [1, 2)
@@ -382,6 +382,16 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
     if bad.any():
         raise _numerical_error(chain, L, "the spring compliance J_theta K_theta^-1 J_theta^T "
                                "leaves the float range", bad, indices)
+    return S, S_abs, sigma
+
+
+def _constrained_solve(chain, Js, S, L, indices, estimate):
+    """The bordered system of eq. (9) with an orthonormal basis of range J_q (from its SVD), for
+    the balanced S (N, 6, 6): the balanced chain stiffness Ks (N, 6, 6) (not yet symmetrized),
+    rank J_q (N,), the projector onto the constraint wrenches (N, 6, 6), and the error bounds
+    (N,) of the LU solve and of the basis (zeros without ``estimate``)."""
+    N = len(Js)
+    qp = chain.passive
     n = len(qp)
     eye6 = np.broadcast_to(np.eye(6), (N, 6, 6))
     if n == 0:
@@ -419,6 +429,13 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
                 KU = (np.abs(Ks) / np.where(top > 0, top, 1.0)[:, None, None]) @ (
                     np.ones((6, nb)) @ np.abs(X[:, 6:, :]))
                 u_error = 4 * EPS * cond_q * 2 * KU.max(axis=(1, 2))
+    return Ks, rank, projector, lu_error, u_error
+
+
+def _unscaled_with_error(Ks, S_abs, sigma, scale, n_springs, lu_error, u_error, estimate):
+    """The chain stiffness K (N, 6, 6), symmetrized and unscaled (world frame, tool point), from
+    the balanced Ks, and its estimated relative error (N,) (None without ``estimate``):
+    first-order bounds of the round-off in S, in the basis of range J_q and in the LU solve."""
     with np.errstate(all="ignore"):
         Ks = 0.5 * (Ks + np.swapaxes(Ks, 1, 2))  # still times sigma (balanced units)
         # first-order error of K = (S restricted to the constraint wrenches)^-1 from the errors
@@ -426,7 +443,7 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
         # the springs' variables, plus the Jacobian's own rounding), so relative to max |K|
         error = None
         if estimate:
-            gamma = (2 * len(th) + 4) * EPS
+            gamma = (2 * n_springs + 4) * EPS
             absK = np.abs(Ks)
             top = absK.max(axis=(1, 2))
             # (|K| |S|) first, then times |K| / max|K|: no intermediate larger than the bound
@@ -435,19 +452,7 @@ def chain_stiffness(chain, x, length_scale: float, *, check: bool = True,
             error = np.maximum(s_error + u_error + lu_error, ROUNDOFF_TOL)
         Ks = Ks / sigma[:, None, None]
         K = Ks * np.outer(scale, scale)
-    bad = _not_finite(K)
-    if bad.any():
-        raise _numerical_error(chain, L, "the chain stiffness overflows the float range", bad,
-                               indices)
-    bad = np.zeros(N, dtype=bool) if error is None else ~(error <= ACCURACY_TOL)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise _numerical_error(
-            chain, L, f"the chain stiffness has lost its accuracy: its estimated relative error "
-            f"is {error[i]:.2g} (round-off in the compliance J_theta K_theta^-1 J_theta^T, whose "
-            "largest terms swamp the ones that fix the stiffness; the limit is "
-            f"{ACCURACY_TOL:.0e})", bad, indices)
-    return ChainStiffness(chain.name, K, rank, projector, error)
+    return K, error
 
 
 def _balance(M) -> np.ndarray:
@@ -497,76 +502,6 @@ def _bordered_solve(A, rhs, chain, length_scale, indices, estimate=True):
     raise _numerical_error(chain, length_scale, "the bordered system of eq. (9) is singular to "
                            "working precision although the springs and passive joints span all "
                            "six twist directions", bad, indices)
-
-
-#: pivot ratio below which the fast (Cholesky) path hands a posture to the robust (SVD) path
-FAST_PIVOT_TOL = 1e-9
-
-
-def chain_stiffness_fast(chain, xT, length_scale: float):
-    """Chain stiffness by the null-space elimination of the bordered system, batch axis last.
-
-    The second block row of eq. (9), J_q^T F = 0, says that the chain's wrench lies in the
-    constraint space spanned by the columns of N (an orthonormal basis of the complement of
-    range J_q, from a Householder QR of J_q). Writing F = N f, the first row projected on N gives
-    N^T S N f = N^T dt, so the bordered system's 6x6 block is::
-
-        K = N (N^T S N)^-1 N^T,        S = J_theta K_theta^-1 J_theta^T,
-
-    and N^T S N is positive definite exactly when springs and passive joints span all six twist
-    directions. Computed with unrolled Householder and Cholesky steps on (k, k, N) arrays
-    (:mod:`pkmstiff._soa`); S itself is never formed (N^T S N = (N^T A)(N^T A)^T with
-    A = J_theta chol(K_theta^-1)).
-
-    Parameters
-    ----------
-    chain : Chain
-    xT : (n_vars, N) chain variables, batch last.
-    length_scale : float
-
-    Returns
-    -------
-    Ks : (6, 6, N) chain stiffness in scaled coordinates (wrench (f, m/L) per twist (v, L w)).
-    ok : (N,) bool, False where a pivot was too small (rigid direction, dependent passive joints,
-        or a very ill-conditioned chain): those postures need :func:`chain_stiffness`.
-    """
-    with np.errstate(all="ignore"):  # overflow, NaN: the postures go to the robust path, which
-        return _chain_stiffness_fast(chain, xT, length_scale)  # raises a NumericalError there
-
-
-def _chain_stiffness_fast(chain, xT, length_scale: float):
-    from . import _soa
-
-    L = float(length_scale)
-    scale = _twist_scale(L)
-    col = np.where(chain.var_prismatic, 1.0, 1.0 / L)
-    J = jacobian_t(chain, xT) * scale[:, None, None] * col[None, :, None]
-    th, qp = chain.theta, chain.passive
-    Jt = J[:, th]
-    # A = J_theta chol(K_theta^-1), so that S = A A^T
-    try:
-        if chain.posture_dependent:
-            Lc = np.linalg.cholesky(chain.spring_matrices(xT.T)[1] / np.outer(col[th], col[th]))
-            A = _soa.matmul(Jt, np.ascontiguousarray(np.moveaxis(Lc, 0, -1)))
-        else:
-            Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col[th], col[th]))
-            A = _soa.matmul_const(Jt, Lc)
-    except np.linalg.LinAlgError:  # the scaled compliance overflows or is not numerically PD
-        return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
-    if len(qp) == 0:
-        Ls, ratio = _soa.cholesky(_soa.matmul_nt(A, A))             # S = A A^T
-        K = _soa.spd_inverse(Ls)
-        return K, (ratio > FAST_PIVOT_TOL) & np.isfinite(K).all(axis=(0, 1))
-    if len(qp) >= 6:  # no constraint wrench unless the passive joints are dependent: robust path
-        return np.zeros((6, 6, J.shape[2])), np.zeros(J.shape[2], dtype=bool)
-    Nc, ratio_q = _soa.complement_basis(J[:, qp])               # constraint wrenches (6, 6-n, N)
-    B = _soa.matmul_tn(Nc, A)                                   # N^T A
-    W = _soa.matmul_nt(B, B)                                    # N^T S N, (6-n, 6-n, N)
-    Lw, ratio = _soa.cholesky(W, reference=_soa._sum0(_soa._sum0(A ** 2)))  # vs trace S
-    K = _soa.matmul_nt(_soa.matmul(Nc, _soa.spd_inverse(Lw)), Nc)
-    K = 0.5 * (K + np.swapaxes(K, 0, 1))
-    ok = (ratio > FAST_PIVOT_TOL) & (ratio_q > 1e-6) & np.isfinite(K).all(axis=(0, 1))
-    return K, ok
 
 
 @names_robot_file
@@ -620,11 +555,11 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     compliance = np.zeros((N, 6, 6))
     rank = np.full(N, 6, dtype=int)
     unconstrained = {}
-    fast_chunk = _fast_chunk_numba if use_numba() else _fast_chunk_numpy
+    stiffness_chunk = _backends.current().stiffness_chunk
     for start in range(0, N, chunk):
         sl = slice(start, min(N, start + chunk))
-        slow = fast_chunk(robot, [x[sl] for x in posture.variables], K_chain, sl, K[sl],
-                          compliance[sl])
+        slow = stiffness_chunk(robot.chains, [x[sl] for x in posture.variables],
+                               robot.length_scale, K_chain, start, K[sl], compliance[sl])
         for i in range(n_chain):
             passive_rank[i, sl] = len(robot.chains[i].passive)
         if slow.any():
@@ -645,60 +580,6 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )
-
-
-def _fast_chunk_numpy(robot, xs, K_chain, sl, K, C):
-    """Fast path on the numpy backend for the chunk sl (chain variables xs, (n, n_vars) each):
-    writes the chain stiffnesses K_chain[:, sl] (K_chain (n_chain, N, 6, 6)), their sum K and its
-    inverse C (n, 6, 6), all exactly symmetric, and returns the postures that need the robust path
-    (n,) bool."""
-    from . import _soa
-
-    L = robot.length_scale
-    n = len(xs[0])
-    Ks_sum = np.zeros((6, 6, n))
-    slow = np.zeros(n, dtype=bool)
-    fast = []
-    for c, x in zip(robot.chains, xs):
-        Ks, ok = chain_stiffness_fast(c, np.ascontiguousarray(x.T), L)
-        fast.append(Ks)
-        slow |= ~ok
-        Ks_sum += Ks
-    with np.errstate(all="ignore"):  # non-finite values: those postures go to the robust path
-        Lk, ratio = _soa.cholesky(Ks_sum)
-        slow |= ~(ratio > FAST_PIVOT_TOL)
-        C_fast = _soa.spd_inverse(Lk)
-        outer = np.outer(_twist_scale(L), _twist_scale(L))
-        K_chain[:, sl] = np.moveaxis(np.array(fast), -1, 1) * outer
-        Ks = np.moveaxis(Ks_sum, -1, 0)
-        K[:] = 0.5 * (Ks + np.swapaxes(Ks, 1, 2)) * outer
-        C[:] = np.moveaxis(C_fast, -1, 0) / outer
-    # a sum or an unscaling that overflows (a finite Cholesky pivot ratio says nothing about it)
-    slow |= _not_finite(K) | _not_finite(C)
-    return slow
-
-
-def _fast_chunk_numba(robot, xs, K_chain, sl, K, C):
-    """:func:`_fast_chunk_numpy` by the compiled kernels."""
-    from . import _kernels
-
-    L = robot.length_scale
-    n = len(xs[0])
-    slow = np.zeros(n, dtype=bool)
-    for i, (c, x) in enumerate(zip(robot.chains, xs)):
-        Cs = None
-        if c.posture_dependent:
-            col = np.where(c.var_prismatic, 1.0, 1.0 / L)[c.theta]
-            try:
-                with np.errstate(all="ignore"):
-                    Cs = c.spring_matrices(x)[1] / np.outer(col, col)
-            except np.linalg.LinAlgError:  # a singular spring: the robust path explains it
-                slow[:] = True
-                continue
-        slow |= ~_kernels.chain_stiffness(c, x, L, Cs, out=K_chain[i, sl])
-    # the kernel's ratio is NaN where K or C is not finite (an overflow): robust path
-    slow |= ~(_kernels.sum_and_invert(K_chain, sl.start, L, K, C) > FAST_PIVOT_TOL)
-    return slow
 
 
 def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):

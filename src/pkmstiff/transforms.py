@@ -13,6 +13,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ._util.checks import short_repr
+from .errors import InputError
+
 __all__ = [
     "AXES",
     "axis_index",
@@ -32,11 +35,13 @@ AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 
 
 def axis_index(name: str) -> int:
-    """Index 0..5 of an elementary axis name (``tx`` .. ``rz``); ValueError for anything else."""
+    """Index 0..5 of an elementary axis name (``tx`` .. ``rz``); an InputError (a ValueError) for
+    anything else."""
     try:
         return AXES.index(name)
     except ValueError:
-        raise ValueError(f"unknown axis {name!r}; expected one of {', '.join(AXES)}") from None
+        raise InputError(f"unknown axis {short_repr(name)}; expected one of {', '.join(AXES)}",
+                         argument="axis") from None
 
 
 def is_prismatic(axis: int) -> bool:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._util.checks import short_repr
+from ..errors import InputError
 from .sections import Section
 
 __all__ = ["euler_bernoulli_compliance", "timoshenko_compliance", "beam_compliance", "shear_modulus",
@@ -22,7 +23,7 @@ BEAM_MODELS = ("euler-bernoulli", "timoshenko")
 def shear_modulus(E: float, nu: float) -> float:
     """G = E / (2 (1 + nu)) for an isotropic material (-1 < nu < 0.5)."""
     if not -1.0 < nu < 0.5:
-        raise ValueError(f"Poisson's ratio nu must lie in (-1, 0.5), got {short_repr(nu)}")
+        raise InputError(f"Poisson's ratio nu must lie in (-1, 0.5), got {short_repr(nu)}")
     return E / (2.0 * (1.0 + nu))
 
 
@@ -40,7 +41,7 @@ def euler_bernoulli_compliance(length: float, E: float, G: float, section: Secti
     """
     for name, v in (("length", length), ("E", E), ("G", G)):
         if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"beam {name} must be a positive number, got {short_repr(v)}")
+            raise InputError(f"beam {name} must be a positive number, got {short_repr(v)}")
     L, E, G = np.float64(length), np.float64(E), np.float64(G)  # out of range: inf/0, no raise
     C = np.zeros((6, 6))
     with np.errstate(all="ignore"):
@@ -57,12 +58,12 @@ def euler_bernoulli_compliance(length: float, E: float, G: float, section: Secti
 
 
 def _check_range(C, L, E, G, section):
-    """ValueError if a compliance entry overflowed (inf, NaN) or a diagonal one underflowed to 0:
+    """InputError if a compliance entry overflowed (inf, NaN) or a diagonal one underflowed to 0:
     a beam with extreme but finite data that float64 cannot represent (E: 5e-324 gives inf)."""
     if np.isfinite(C).all() and (np.diag(C) > 0).all():
         return
     what = "is not finite" if not np.isfinite(C).all() else "underflows to 0"
-    raise ValueError(f"the beam's compliance {what} (L = {L:.6g}, E = {E:.6g}, G = {G:.6g}, "
+    raise InputError(f"the beam's compliance {what} (L = {L:.6g}, E = {E:.6g}, G = {G:.6g}, "
                      f"A = {section.A:.6g}, Iy = {section.Iy:.6g}, Iz = {section.Iz:.6g}, "
                      f"J = {section.J:.6g} overflow or underflow the float range): check these "
                      "for extreme magnitudes")
@@ -100,7 +101,7 @@ def beam_compliance(length: float, E: float, G: float, section: Section, *,
     model : ``"euler-bernoulli"`` or ``"timoshenko"``.
     """
     if model not in BEAM_MODELS:
-        raise ValueError(f"unknown beam model {short_repr(model)}; expected one of "
+        raise InputError(f"unknown beam model {short_repr(model)}; expected one of "
                          f"{', '.join(BEAM_MODELS)}")
     C = (euler_bernoulli_compliance if model == "euler-bernoulli" else timoshenko_compliance)(
         length, E, G, section)

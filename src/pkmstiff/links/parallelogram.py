@@ -24,7 +24,7 @@ import numpy as np
 
 from .._util.checks import short_repr
 from ..errors import NumericalError
-from ..errors import ModelError
+from ..errors import InputError, ModelError
 from ..model import ChainBuilder, is_spd_scaled
 from ..stiffness import chain_stiffness
 from ..transforms import elementary
@@ -101,8 +101,8 @@ def parallelogram_stiffness(axis: str, length: float, width: float, bar_stiffnes
     (N, 6, 6) symmetric positive definite.
     """
     if axis not in PARALLELOGRAM_AXES:
-        raise ValueError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
-                         f"got {short_repr(axis)}")
+        raise InputError(f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, "
+                         f"got {short_repr(axis)}", argument="axis")
     q = np.atleast_1d(np.asarray(q, dtype=float))
     scale = max(float(length), float(width))
     K = 0.0

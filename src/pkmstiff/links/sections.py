@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from .._util.checks import short_repr
+from ..errors import InputError
 
 __all__ = [
     "Section",
@@ -52,31 +53,31 @@ class Section:
         for name in ("A", "Iy", "Iz", "J"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"section property {name} must be a positive number, got "
+                raise InputError(f"section property {name} must be a positive number, got "
                                  f"{short_repr(value)}")
 
     def shear_coefficients(self, nu: float) -> tuple:
         """(ky, kz) for Poisson's ratio nu."""
         ky, kz = self.shear(nu)
         if not (0 < ky <= 1.5 and 0 < kz <= 1.5):
-            raise ValueError(f"shear coefficients must lie in (0, 1.5], got ({ky}, {kz})")
+            raise InputError(f"shear coefficients must lie in (0, 1.5], got ({ky}, {kz})")
         return float(ky), float(kz)
 
 
 def _positive(**values):
     for name, v in values.items():
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {short_repr(v)}")
+            raise InputError(f"{name} must be a positive number, got {short_repr(v)}")
 
 
 def _computed(A, Iy, Iz, J, shear, name) -> Section:
     """The Section of properties computed from a factory's dimensions (numpy floats, so that an
     out-of-range value is inf, NaN or 0 rather than an OverflowError or ZeroDivisionError): a
-    property that left the float range is a ValueError saying so and naming the section."""
+    property that left the float range is an InputError saying so and naming the section."""
     for prop, v in (("A", A), ("Iy", Iy), ("Iz", Iz), ("J", J)):
         if not (np.isfinite(v) and v > 0):
             side = "underflows to 0 in" if v == 0 else "overflows"
-            raise ValueError(f"{name}: its {prop} {side} the float range (second moments are 4th "
+            raise InputError(f"{name}: its {prop} {side} the float range (second moments are 4th "
                              "powers of the dimensions, so these must lie between about 1e-77 "
                              "and 1e77 length units)")
     return Section(float(A), float(Iy), float(Iz), float(J), shear, name)
@@ -102,7 +103,7 @@ def tube(outer: float, inner: float) -> Section:
     k = 6(1+nu)(1+m^2)^2 / ((7+6nu)(1+m^2)^2 + (20+12nu) m^2), m = inner/outer."""
     _positive(outer=outer)
     if not (isinstance(inner, (int, float)) and 0 <= inner < outer):
-        raise ValueError(f"tube inner diameter must satisfy 0 <= inner < outer = {outer}, got "
+        raise InputError(f"tube inner diameter must satisfy 0 <= inner < outer = {outer}, got "
                          f"{short_repr(inner)}")
     D, d = np.float64(outer), np.float64(inner)
     with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
@@ -153,7 +154,7 @@ def rectangular_tube(width: float, height: float, thickness: float) -> Section:
     _positive(width=width, height=height, thickness=thickness)
     w, h, t = np.float64(width), np.float64(height), np.float64(thickness)
     if 2 * t >= min(w, h):
-        raise ValueError(f"wall thickness {t:g} must be less than half the smaller side {min(w, h):g}")
+        raise InputError(f"wall thickness {t:g} must be less than half the smaller side {min(w, h):g}")
     with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
         wi, hi = w - 2 * t, h - 2 * t
         A = w * h - wi * hi
@@ -173,7 +174,7 @@ def i_section(width: float, height: float, flange: float, web: float) -> Section
     _positive(width=width, height=height, flange=flange, web=web)
     b, h, tf, tw = np.float64(width), np.float64(height), np.float64(flange), np.float64(web)
     if 2 * tf >= h or tw >= b:
-        raise ValueError("i_section needs 2 * flange < height and web < width")
+        raise InputError("i_section needs 2 * flange < height and web < width")
     with np.errstate(all="ignore"):  # out of range: inf, NaN or 0, refused by _computed
         hw = h - 2 * tf
         A = 2 * b * tf + hw * tw
@@ -189,6 +190,6 @@ def custom(A: float, Iy: float, Iz: float, J: float, ky: float = 5.0 / 6.0,
     """User-given section properties and shear coefficients (default 5/6)."""
     _positive(A=A, Iy=Iy, Iz=Iz, J=J, ky=ky, kz=kz)
     if ky > 1.5 or kz > 1.5:
-        raise ValueError(f"shear coefficients must lie in (0, 1.5], got ky={short_repr(ky)}, "
+        raise InputError(f"shear coefficients must lie in (0, 1.5], got ky={short_repr(ky)}, "
                          f"kz={short_repr(kz)}")
     return Section(float(A), float(Iy), float(Iz), float(J), _nu_free(float(ky), float(kz)))

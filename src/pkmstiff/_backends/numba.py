@@ -1,0 +1,175 @@
+"""The numba backend: the :data:`pkmstiff._backends.INTERFACE` functions by the compiled
+per-posture kernels of :mod:`pkmstiff._backends._nb_kernels`.
+
+Each function has the signature and the contract of its twin in :mod:`pkmstiff._backends.numpy`
+(the reference); the postures a kernel cannot do (an exactly singular matrix, a basis without
+good pivots) are handed to that twin directly, never by switching the global backend. The chain's
+kernel arguments come from :attr:`pkmstiff.model.Chain.kernel_pack`, built with the chain.
+"""
+
+from __future__ import annotations
+
+import numba  # noqa: F401  (an ImportError here tells the dispatcher that numba is missing)
+import numpy as np
+
+from .. import _numerics as nx
+from . import _nb_kernels as nb
+from . import numpy as reference
+
+__all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
+           "inverse_kinematics", "op_trig"]
+
+
+def op_trig(chain, x, skip_zero=True):
+    """Cosines and sines (n_ops, N) of the rotation ops' values s = P x for chain variables x
+    (N, n_vars), by numpy's vectorized functions (each value computed on its own, so independent
+    of the batch size). With ``skip_zero``, ops whose value is zero in the whole batch (the virtual
+    springs of the unloaded posture) are left uninitialised: the kernels skip zero values."""
+    n_ops, N = len(chain.kernel_pack[0]), len(x)
+    CS, SN = np.empty((n_ops, N)), np.empty((n_ops, N))
+    for k, terms in chain.trig_terms:
+        s = None
+        for v, c in terms:
+            term = c * x[:, v]
+            s = term if s is None else s + term
+        if skip_zero and not s.any():
+            continue
+        np.cos(s, out=CS[k])
+        np.sin(s, out=SN[k])
+    return CS, SN
+
+
+def _spring_factor(chain, length_scale):
+    """(Lc (1, m, m), li, lj) of the chain's constant spring compliance for the unloaded kernel
+    (in the chain's kernel cache, per length scale): see :func:`chain_stiffness`."""
+    cache = chain.kernel_cache.setdefault("spring_factor", {})
+    L = float(length_scale)
+    if L not in cache:
+        col = nx.variable_scale(chain, L)[chain.theta]
+        Lc = np.linalg.cholesky(chain.spring_compliance / np.outer(col, col))[None]
+        cache[L] = _sparse_factor(Lc, col)
+    return cache[L]
+
+
+def _sparse_factor(Lc, col):
+    """Cholesky factors Lc (M, m, m) of the scaled compliance with their rows multiplied by the
+    springs' col (the kernel takes J_theta unscaled in its columns), and the (row, column) lists of
+    their nonzero pattern (the springs' block structure)."""
+    Lc = np.ascontiguousarray(Lc * col[:, None])
+    li, lj = np.nonzero(np.any(Lc != 0.0, axis=0))
+    return Lc, li.astype(np.int64), lj.astype(np.int64)
+
+
+def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
+    """Chain stiffness by the compiled kernel (eq. 9, null-space elimination with a basis of the
+    constraint wrenches from pivoted Gaussian elimination of J_q): as
+    :func:`pkmstiff._backends.numpy.chain_stiffness`."""
+    L = float(length_scale)
+    col = nx.variable_scale(chain, L)
+    th = chain.theta
+    if spring_compliance_s is None and chain.posture_dependent:
+        try:
+            with np.errstate(all="ignore"):
+                spring_compliance_s = chain.spring_matrices(x)[1] / np.outer(col[th], col[th])
+        except np.linalg.LinAlgError:  # a singular spring: the robust path explains it
+            out[:] = 0.0
+            return np.zeros(len(x), dtype=bool)
+    try:
+        with np.errstate(all="ignore"):
+            if spring_compliance_s is None:
+                Lc, li, lj = _spring_factor(chain, L)
+            else:
+                Lc, li, lj = _sparse_factor(np.linalg.cholesky(spring_compliance_s), col[th])
+    except np.linalg.LinAlgError:
+        # the scaled compliance overflows or is not positive definite to working precision: the
+        # robust path (no factor of the compliance) computes these postures or says what is wrong
+        out[:] = 0.0
+        return np.zeros(len(x), dtype=bool)
+    x = np.ascontiguousarray(x, dtype=float)
+    ok = np.empty(len(x), dtype=bool)
+    nb.chain_stiffness(*chain.kernel_pack, th.astype(np.int64), chain.passive.astype(np.int64),
+                       col, nx.twist_scale(L), Lc, li, lj, x, *op_trig(chain, x),
+                       nx.FAST_PIVOT_TOL, out, ok)
+    return ok
+
+
+def stiffness_chunk(chains, xs, length_scale, K_chain, start, K, C):
+    """The fast path of the unloaded stiffness for a chunk of postures, by the compiled kernels:
+    as :func:`pkmstiff._backends.numpy.stiffness_chunk`."""
+    L = float(length_scale)
+    n = len(xs[0])
+    sl = slice(start, start + n)
+    slow = np.zeros(n, dtype=bool)
+    for i, (c, x) in enumerate(zip(chains, xs)):
+        slow |= ~chain_stiffness(c, x, L, out=K_chain[i, sl])
+    # the kernel's ratio is NaN where K or C is not finite (an overflow): robust path
+    ratio = np.empty(n)
+    nb.sum_and_invert(K_chain, int(start), nx.twist_scale(L), K, C, ratio)
+    return slow | ~(ratio > nx.FAST_PIVOT_TOL)
+
+
+def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol, max_iter,
+                       min_iter):
+    """Newton's method for one chain's dual problem by the compiled kernel (each step by the null
+    space of J, the full bordered system where J has no 6 good pivots): as
+    :func:`pkmstiff._backends.numpy.newton_equilibrium`. Postures whose Newton matrix is exactly
+    singular are redone by the numpy backend (least squares)."""
+    free, fpos, _, _ = nx.free_layout(chain)
+    x = np.array(x0, dtype=float, order="C")
+    W = np.array(W0, dtype=float, order="C")
+    N = len(x)
+    it, res, conv = np.empty(N, dtype=np.int64), np.empty(N), np.empty(N, dtype=bool)
+    singular = np.empty(N, dtype=bool)
+    nb.newton_equilibrium(*chain.kernel_pack, free, fpos, sc.col, sc.D,
+                          np.ascontiguousarray(np.swapaxes(sc.K_free, 1, 2)),
+                          np.ascontiguousarray(sc.K_free_s),
+                          np.ascontiguousarray(sc.k_ref, dtype=float), x, W,
+                          np.ascontiguousarray(target_position, dtype=float),
+                          np.ascontiguousarray(target_rotation, dtype=float),
+                          float(tol), int(max_iter), int(min_iter), it, res, conv, singular)
+    out = (x, W, it.astype(int), res, conv)
+    redo = np.nonzero(singular)[0]
+    if len(redo):
+        sub = reference.newton_equilibrium(
+            chain, sc.subset(redo), np.array(x0, dtype=float)[redo],
+            np.array(W0, dtype=float)[redo], target_position[redo], target_rotation[redo], tol,
+            max_iter, min_iter)
+        for full, part in zip(out, sub):
+            full[redo] = part
+    return out
+
+
+def loaded_stiffness(chain, sc, x, W, internal=True):
+    """Loaded stiffness (eq. 21) and internal stability of one chain by the compiled kernel: as
+    :func:`pkmstiff._backends.numpy.loaded_stiffness`, except that the internal stability is the
+    Cholesky pivot ratio of Z^T (K - H) Z with Z from pivoted Gaussian elimination of J (not
+    orthonormal: the same sign, another value). The kernel computes it whatever ``internal`` says.
+    Postures where a matrix is exactly singular, or J has no 6 good pivots, are redone by the
+    numpy backend."""
+    free, fpos, tpos, qpos = nx.free_layout(chain)
+    xc = np.ascontiguousarray(x, dtype=float)
+    Wc = np.ascontiguousarray(W, dtype=float)
+    N = len(xc)
+    K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
+    nb.loaded_stiffness(*chain.kernel_pack, free, fpos, tpos, qpos, sc.col, sc.D,
+                        np.ascontiguousarray(sc.K_free_s), xc, Wc, K, stability, fail)
+    redo = np.nonzero(fail)[0]
+    if len(redo):
+        K[redo], stability[redo] = reference.loaded_stiffness(
+            chain, sc.subset(redo), x[redo], W[redo], internal=True)
+    return K, stability
+
+
+def inverse_kinematics(chain, x0, position, rotation_matrix, length_scale, tol, max_iter):
+    """Levenberg-Marquardt inverse kinematics of one chain by the compiled kernel: as
+    :func:`pkmstiff._backends.numpy.inverse_kinematics` (the same iterations)."""
+    L = float(length_scale)
+    x = np.array(x0, dtype=float, order="C")
+    N = len(x)
+    cost, it = np.empty(N), np.zeros(N, dtype=np.int64)
+    nb.inverse_kinematics(*chain.kernel_pack, chain.ik_unknowns.astype(np.int64),
+                          nx.variable_scale(chain, L), nx.twist_scale(L), x,
+                          np.ascontiguousarray(position, dtype=float),
+                          np.ascontiguousarray(rotation_matrix, dtype=float), float(tol),
+                          int(max_iter), cost, it)
+    return x, np.sqrt(cost), int(it.max(initial=0))

@@ -1,0 +1,317 @@
+"""The map run: :func:`stiffness_map` checks its options, refuses what would not fit, allocates
+(in memory or a streamed file), evaluates chunk by chunk (:func:`_evaluate_chunk`) and assembles the
+:class:`StiffnessMap`, also when interrupted.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._util.checks import finite_array, positive_int, short_repr
+from .._util.progress import ProgressBar
+from ..errors import InputError, ResourceLimitError
+from .evaluate import _evaluate_chunk
+from .indices import MATRICES, VECTOR_INFO, _check_extra_indices, index_names
+from .points import as_point_set
+from .resources import DEFAULT_CHUNK, check_map_resources, storage_per_point
+from .result import StiffnessMap
+from .storage import _InMemory, _Streamed
+
+__all__ = ["stiffness_map"]
+
+
+def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
+                  chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
+                  dtype="float64", ik_options=None, loaded_options=None,
+                  on_interrupt: str = "return", out=None, extra_indices=()) -> StiffnessMap:
+    """Evaluate the stiffness model at every point of a point set.
+
+    Parameters
+    ----------
+    robot : Robot
+    points : PointSet, path of a points file, or array_like (..., 3)
+        Tool-point positions, world frame, robot length unit (see :func:`box_grid`,
+        :func:`plane_grid`, :func:`load_points`).
+    rotation : array_like (3,) or (N, 3), optional
+        Platform orientation, rotation vector(s) in rad, world frame; default the point set's
+        per-point rotations, else zero.
+    wrench : array_like (6,), optional
+        External wrench on the platform (force at the tool point, moment; world frame, robot units):
+        adds the linear deflection ``C w`` (vector ``deflection``, indices ``defl_t``, ``defl_r``).
+    loaded : bool
+        Also solve the loaded equilibrium under ``wrench`` (:func:`pkmstiff.loaded.solve_loaded`,
+        ``on_unstable="mark"``): vector ``loaded_displacement`` and the ``loaded_*`` indices.
+    chunk : int
+        Points evaluated at once. Results do not depend on it for the unloaded quantities (bit for
+        bit); working memory is about 7 kB per point of the chunk (3-PUU), plus what is kept.
+    progress : None, True, or callable(done, total)
+        Called after every chunk with the number of points done and the total; ``True`` shows a
+        :class:`ProgressBar` on stderr. A callback may raise ``KeyboardInterrupt`` to stop.
+    matrices : iterable of str
+        6x6 matrices to keep per point (:data:`MATRICES`); ``()`` keeps only indices and vectors.
+    dtype : ``"float64"`` or ``"float32"``
+        Storage type of indices, vectors and matrices (points stay float64; computation is float64).
+    ik_options : dict, optional
+        Passed to :func:`pkmstiff.posture.solve_posture`: ``tol``, ``max_iter``, ``initial``
+        (starting values per chain, (n_vars,) each: the same for every point).
+    loaded_options : dict, optional
+        Passed to :func:`pkmstiff.loaded.solve_loaded` (``steps`` (default 5), ``method``, ``tol``,
+        ``max_iter``).
+    on_interrupt : ``"return"`` (default) or ``"raise"``
+        On KeyboardInterrupt (Ctrl-C, or raised by ``progress``): return the partial map (the chunk in
+        progress and all later points marked not evaluated, ``interrupted`` True), or re-raise it
+        after attaching the partial map as the exception's ``partial_map`` attribute.
+    out : path of a ``.npz`` file, optional
+        Stream the results to this file as the chunks are done instead of keeping them in memory
+        (out-of-core): memory is then the chunk's working set plus about 8 B per point of masks
+        (and the input points), whatever is stored. The file holds exactly the arrays
+        ``StiffnessMap.save(out)`` of the in-memory map would (same values, bit for bit; ``meta``
+        is the last member), is readable by :func:`load_map`, and is built under a temporary name
+        next to ``out`` (``.NAME.XXXX.part``), renamed onto ``out`` only when complete, also after
+        an interrupt (the points not evaluated are NaN in it). The directory must be writable and
+        have room for the whole map (checked before computing). The returned map's points,
+        indices, vectors and matrices are read-only :class:`numpy.memmap` views of ``out`` (as
+        ``load_map(out, mmap=True)``); its statistics, summary, CSV export and ``save`` read the
+        file in blocks.
+    extra_indices : iterable of str
+        Indices computed only on request (:data:`OPTIONAL_INDICES`): ``k_rot_min``, and, with a
+        wrench, the components ``defl_tx`` ... ``defl_rz`` of the vector ``deflection``. Kept
+        after the other indices of their group, in :data:`INDEX_INFO` order.
+
+    Returns
+    -------
+    StiffnessMap
+    """
+    ps = as_point_set(points)
+    N = len(ps)
+    rot, rot_all = _rotations(rotation, ps, N)
+    opts = _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_interrupt,
+                          ik_options, loaded_options, out)
+    if progress is True:
+        progress = ProgressBar()
+    # refuse what cannot fit before allocating anything (the points are the caller's already)
+    check_map_resources(N, out=opts.out, robot=robot, chunk=opts.chunk,
+                        wrench=opts.wrench is not None, loaded=opts.loaded, matrices=opts.keep,
+                        dtype=opts.dtype, per_point_rotation=rot.ndim == 2,
+                        extra_indices=opts.extra, points_allocated=True)
+    masks, results = _allocate(N, opts, rot)
+    t0 = time.perf_counter()
+    interrupted = _evaluate_all(robot, ps.points, rot_all, opts, masks, results, progress)
+    elapsed = time.perf_counter() - t0
+    result = _assemble(robot, ps, rot, opts, masks, results, elapsed, interrupted is not None)
+    if interrupted is not None:
+        done = int(result.evaluated.sum())
+        if on_interrupt == "raise":
+            interrupted.partial_map = result
+            raise interrupted
+        warnings.warn(f"stiffness map interrupted: {done} of {N} points evaluated; the rest are "
+                      "marked not evaluated", RuntimeWarning, stacklevel=2)
+    return result
+
+
+@dataclass(frozen=True)
+class _Options:
+    """The checked options of one :func:`stiffness_map` run (see its parameters)."""
+
+    wrench: np.ndarray | None      # (6,) or None
+    loaded: bool
+    extra: tuple                   # optional indices asked for
+    chunk: int
+    keep: tuple                    # matrices kept
+    dtype: str                     # "float64" or "float32"
+    ik_options: dict
+    loaded_options: dict
+    out: Path | None               # the streamed .npz, or None (in memory)
+
+    def layout(self) -> dict:
+        """{group: {name: trailing shape}} of the result arrays a map with these options keeps."""
+        names, vectors = index_names(self.wrench, self.loaded, self.extra)
+        return {"indices": {k: () for k in names},
+                "vectors": {k: (len(VECTOR_INFO[k][1]),) for k in vectors},
+                "matrices": {k: (6, 6) for k in self.keep}}
+
+    def record(self) -> dict:
+        """The options as :attr:`StiffnessMap.options` records them."""
+        return {"chunk": self.chunk, "dtype": self.dtype, "matrices": list(self.keep),
+                "ik_options": {k: v for k, v in self.ik_options.items() if k != "initial"},
+                "loaded_options": self.loaded_options if self.loaded else None}
+
+
+def _rotations(rotation, ps, N: int):
+    """(rotation as kept by the map: (3,) or (N, 3); the same broadcast to (N, 3)), rad: the
+    ``rotation`` argument, else the point set's per-point rotations, else zero."""
+    if rotation is not None:
+        rot = np.asarray(rotation, dtype=float)
+        if rot.shape == (3,):
+            rot_all = np.broadcast_to(rot, (N, 3))
+        elif rot.shape[-1:] == (3,) and rot.size == 3 * N:
+            rot = rot_all = np.ascontiguousarray(rot.reshape(N, 3))
+        else:
+            raise InputError(f"rotation must have shape (3,) or ({N}, 3), got {rot.shape}",
+                             argument="rotation")
+    elif ps.rotation is not None:
+        rot = rot_all = np.asarray(ps.rotation, dtype=float)
+    else:
+        rot = np.zeros(3)
+        rot_all = np.broadcast_to(rot, (N, 3))
+    if not np.isfinite(rot).all():
+        raise InputError("rotation must be finite", argument="rotation")
+    return rot, rot_all
+
+
+def _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_interrupt,
+                   ik_options, loaded_options, out) -> _Options:
+    """The arguments of :func:`stiffness_map` but the robot, points, rotation and progress,
+    checked (an :class:`InputError` naming the argument) and normalised."""
+    if wrench is not None:
+        wrench = finite_array(wrench, "wrench").reshape(-1)
+        if wrench.shape != (6,):
+            raise InputError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)",
+                             argument="wrench")
+    if loaded and wrench is None:
+        raise InputError("the loaded mode needs a wrench", argument="loaded")
+    extra = _check_extra_indices(extra_indices, wrench)
+    chunk = positive_int(chunk, "chunk")
+    keep = tuple(dict.fromkeys(matrices or ()))
+    for k in keep:
+        if k not in MATRICES:
+            raise InputError(f"unknown matrix {short_repr(k)}; choose from {', '.join(MATRICES)}",
+                             argument="matrices")
+        if k.startswith("loaded") and not loaded:
+            raise InputError(f"matrix {k!r} needs loaded=True", argument="matrices")
+    try:
+        dtype_name = np.dtype(dtype).name
+    except TypeError:
+        dtype_name = None
+    if dtype_name not in ("float64", "float32"):
+        raise InputError(f"dtype must be float64 or float32, got {short_repr(dtype)}",
+                         argument="dtype")
+    if on_interrupt not in ("return", "raise"):
+        raise InputError(f"on_interrupt must be 'return' or 'raise', got "
+                         f"{short_repr(on_interrupt)}", argument="on_interrupt")
+    if out is not None:
+        out = Path(out)
+        if out.suffix.lower() != ".npz":
+            raise InputError(f"out must be a .npz path (load_map reads .npz by its suffix), "
+                             f"got {str(out)!r}", argument="out")
+    return _Options(wrench=wrench, loaded=bool(loaded), extra=extra, chunk=chunk, keep=keep,
+                    dtype=dtype_name, ik_options=dict(ik_options or {}),
+                    loaded_options={"steps": 5, **(loaded_options or {})}, out=out)
+
+
+class _Masks:
+    """The per-point masks of a run, (N,) each: ``evaluated``, ``reachable``, ``singular``,
+    ``rank`` (int8, -1 where unknown) and, in loaded mode, ``loaded_converged`` and ``stable``
+    (None otherwise)."""
+
+    def __init__(self, n: int, loaded: bool):
+        self.evaluated = np.zeros(n, dtype=bool)
+        self.reachable = np.zeros(n, dtype=bool)
+        self.singular = np.zeros(n, dtype=bool)
+        self.rank = np.full(n, -1, dtype=np.int8)
+        self.loaded_converged = np.zeros(n, dtype=bool) if loaded else None
+        self.stable = np.zeros(n, dtype=bool) if loaded else None
+
+    def put(self, s: slice, r: dict) -> None:
+        """The masks of the chunk ``s`` from its results ``r`` (:func:`_evaluate_chunk`)."""
+        self.reachable[s] = r["reachable"]
+        self.singular[s] = r["singular"]
+        self.rank[s] = r["rank"]
+        if self.loaded_converged is not None:
+            self.loaded_converged[s] = r["loaded_converged"]
+            self.stable[s] = r["stable"]
+        self.evaluated[s] = True
+
+    def discard(self, s: slice) -> None:
+        """Mark the chunk ``s`` not evaluated again (the chunk in progress at an interrupt)."""
+        self.reachable[s] = self.singular[s] = self.evaluated[s] = False
+        self.rank[s] = -1
+        if self.loaded_converged is not None:
+            self.loaded_converged[s] = self.stable[s] = False
+
+
+def _allocate(N: int, opts: _Options, rot):
+    """(masks, results) of a run: :class:`_Masks` and where the results go, a :class:`_Streamed`
+    file (created here, so that an unwritable ``out`` fails before computing) or
+    :class:`_InMemory` arrays; running out of memory is a :class:`ResourceLimitError`."""
+    layout = opts.layout()
+    dt = np.dtype(opts.dtype)
+    results = None
+    if opts.out is not None:
+        fixed = {"points": (np.float64, (N, 3)), "rotation": (np.float64, np.shape(rot)),
+                 "evaluated": (bool, (N,)), "reachable": (bool, (N,)), "singular": (bool, (N,)),
+                 "rank": (np.int8, (N,))}
+        if opts.loaded:
+            fixed.update(loaded_converged=(bool, (N,)), stable=(bool, (N,)))
+        results = _Streamed(opts.out, fixed, layout, dt)        # fails here, before computing
+    try:
+        masks = _Masks(N, opts.loaded)
+        if opts.out is None:
+            results = _InMemory(N, layout, dt)
+    except MemoryError:
+        if opts.out is not None:
+            results.abort()
+        need = N * storage_per_point(wrench=opts.wrench is not None, loaded=opts.loaded,
+                                     matrices=opts.keep, dtype=opts.dtype,
+                                     per_point_rotation=rot.ndim == 2, extra_indices=opts.extra)
+        raise ResourceLimitError(
+            f"not enough memory for a map of {N} points ({need / 1e9:.3g} GB of results); stream "
+            "it to disk (out='map.npz', pkmstiff map -o), keep fewer matrices (matrices=(), or "
+            "--store indices) and/or store float32", estimate=need) from None
+    return masks, results
+
+
+def _evaluate_all(robot, points, rot_all, opts: _Options, masks: _Masks, results, progress):
+    """Evaluate the points chunk by chunk into ``masks`` and ``results``, calling ``progress``
+    after each chunk. Returns the KeyboardInterrupt that stopped the run (the chunk in progress
+    discarded), or None; any other exception aborts ``results`` and propagates."""
+    N = len(points)
+    current = slice(0, 0)
+    try:
+        for start in range(0, N, opts.chunk):
+            current = slice(start, min(N, start + opts.chunk))
+            r = _evaluate_chunk(robot, points[current], rot_all[current], opts.wrench,
+                                opts.loaded, opts.ik_options, opts.loaded_options, opts.keep,
+                                opts.extra)
+            results.put(current, r)
+            masks.put(current, r)
+            current_stop, current = current.stop, slice(0, 0)
+            if progress is not None:
+                progress(current_stop, N)
+    except KeyboardInterrupt as exc:
+        if current.stop > current.start:                  # the chunk in progress: not evaluated
+            masks.discard(current)
+            results.discard(current)
+        return exc
+    except BaseException:
+        results.abort()
+        raise
+    finally:
+        if isinstance(progress, ProgressBar):
+            progress.close()
+    return None
+
+
+def _assemble(robot, ps, rot, opts: _Options, masks: _Masks, results, elapsed: float,
+              interrupted: bool) -> StiffnessMap:
+    """The :class:`StiffnessMap` of a run; for a streamed run the file is completed here and the
+    map returned reads its values from it."""
+    arrays = (results.arrays if opts.out is None else   # a streamed map's values are in the file
+              {group: dict.fromkeys(members) for group, members in opts.layout().items()})
+    result = StiffnessMap(
+        points=ps.points, rotation=np.array(rot, dtype=float), shape=tuple(ps.shape),
+        kind=ps.kind, axes=tuple(ps.axes), axis_names=tuple(ps.axis_names), plane=ps.plane,
+        evaluated=masks.evaluated, reachable=masks.reachable, singular=masks.singular,
+        rank=masks.rank, indices=arrays["indices"], vectors=arrays["vectors"],
+        matrices=arrays["matrices"], wrench=opts.wrench, loaded=opts.loaded,
+        loaded_converged=masks.loaded_converged, stable=masks.stable,
+        robot_name=robot.name, robot_source=robot.source, units=dict(robot.units),
+        elapsed=elapsed, interrupted=interrupted, options=opts.record())
+    if opts.out is not None:
+        result = results.finish(result)
+    return result

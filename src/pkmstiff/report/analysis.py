@@ -1,0 +1,107 @@
+"""The report's numbers at the characteristic points: unloaded stiffness and compliance, and the
+loaded mode (wrench, loaded compliance, stability), point by point, from :meth:`Robot.stiffness`
+and :meth:`Robot.loaded`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import PkmstiffError, SingularStiffnessError
+from .points import DEFAULT_DISPLACEMENT
+
+__all__ = ["PointAnalysis", "RobotAnalysis", "analyze_points"]
+
+
+@dataclass
+class PointAnalysis:
+    """The report's results at one characteristic point for one robot.
+
+    ``compliance`` (6, 6) or None (unreachable or singular); ``loaded_*`` None when the loaded mode
+    was not computed or failed (``loaded_error`` then says why)."""
+
+    label: str
+    position: np.ndarray
+    reachable: bool = False
+    rank: int | None = None
+    stiffness: np.ndarray | None = None
+    compliance: np.ndarray | None = None
+    error: str | None = None
+    loaded_wrench: np.ndarray | None = None
+    loaded_compliance: np.ndarray | None = None
+    loaded_stable: bool | None = None
+    loaded_iterations: int | None = None
+    loaded_error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.compliance is not None
+
+
+@dataclass
+class RobotAnalysis:
+    """One robot's :class:`PointAnalysis` list (``points``), the loaded mode's ``displacement``
+    ((6,) or None) and the workspace maps the report computed for it (``maps["plane"]``)."""
+
+    robot: object
+    points: list
+    displacement: np.ndarray | None
+    maps: dict = field(default_factory=dict)
+
+
+def analyze_points(robot, points, displacement=DEFAULT_DISPLACEMENT, *, loaded_options=None) -> list:
+    """Unloaded (and, with a ``displacement``, loaded) results at every point: PointAnalysis list.
+
+    Each point is computed on its own so that a failure (unreachable, singular, loaded equilibrium
+    not found) is reported at that point and does not stop the others."""
+    out = []
+    for label, pos in points:
+        pa = PointAnalysis(label, np.asarray(pos, dtype=float))
+        out.append(pa)
+        posture = _unloaded_at(robot, pa)
+        if posture is None or displacement is None:
+            continue
+        _loaded_at(robot, posture, pa, displacement, loaded_options)
+    return out
+
+
+def _unloaded_at(robot, pa: PointAnalysis):
+    """Fill ``pa``'s unloaded results; the posture, or None when the point failed (``pa.error``
+    says why: inverse kinematics, unreachable, stiffness, singular)."""
+    try:
+        posture = robot.posture(pa.position, on_unreachable="mark")
+    except PkmstiffError as exc:
+        pa.error = f"inverse kinematics failed: {exc}"
+        return None
+    pa.reachable = bool(np.all(posture.reachable))
+    if not pa.reachable:
+        pa.error = "unreachable"
+        return None
+    try:
+        res = robot.stiffness(posture)
+    except PkmstiffError as exc:
+        pa.error = str(exc)
+        return None
+    pa.rank = int(res.rank)
+    pa.stiffness = np.array(res.stiffness)
+    if bool(res.singular):
+        pa.error = f"singular posture (rank {pa.rank})"
+        return None
+    pa.compliance = np.array(res.compliance)
+    return posture
+
+
+def _loaded_at(robot, posture, pa: PointAnalysis, displacement, loaded_options) -> None:
+    """Fill ``pa``'s loaded-mode results at ``posture`` (or ``pa.loaded_error``)."""
+    try:
+        ld = robot.loaded(posture, displacement=np.asarray(displacement, dtype=float),
+                          **(loaded_options or {}))
+        pa.loaded_wrench = np.array(ld.wrench)
+        pa.loaded_stable = bool(ld.stable)
+        pa.loaded_iterations = int(ld.iterations)
+        pa.loaded_compliance = np.array(ld.compliance)
+    except SingularStiffnessError as exc:
+        pa.loaded_error = f"loaded stiffness singular: {exc}"
+    except PkmstiffError as exc:
+        pa.loaded_error = f"loaded equilibrium not found: {exc}"

@@ -1,0 +1,192 @@
+"""Running a study: :func:`run_study` cuts it into tasks (variant x chunk of points), evaluates
+them in-process or on Dask (:mod:`.cluster`) and puts the results back by task index.
+
+Determinism: the tasks, their chunks of points and their order are a function of the study and
+``chunk`` only, each task is a pure function of its inputs (:func:`~.evaluate.evaluate_task`), and
+results are put back by task index; so the same study gives bit-for-bit identical results
+in-process and on any number of worker processes (with the same numpy/scipy builds and CPU type).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+from ..errors import (ModelError, NothingReachableError, ResourceLimitError, RobotFileError,
+                      StudyFileError, SweepError, SweepInterrupted)
+from ..maps import NOT_EVALUATED, OK, SINGULAR
+from .cluster import run_dask
+from .evaluate import evaluate_task
+from .memory import check_size
+from .results import StudyResult
+from .study import Study, load_study
+from .variants import label
+
+__all__ = ["DEFAULT_CHUNK", "MAX_WORKERS_PER_CORE", "run_study"]
+
+#: points per task unless the study or the caller says otherwise (a task's stiffness map is
+#: evaluated in batches of :data:`pkmstiff.maps.DEFAULT_CHUNK` points)
+DEFAULT_CHUNK = 1024
+#: most local worker processes per core that ``workers=N`` starts (more only add overhead)
+MAX_WORKERS_PER_CORE = 4
+
+
+def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None, check=True,
+              connect_timeout=10.0, worker_timeout=60.0, report=None) -> StudyResult:
+    """Evaluate a study: every variant at every point.
+
+    Parameters
+    ----------
+    study : Study or path of a study file
+    scheduler : None, ``"tcp://host:port"`` or a ``dask.distributed.Client``
+        None (default, with ``workers`` None): in-process, a plain loop over the tasks (no Dask
+        needed). An address: connect a Client to that running Dask scheduler. A Client: use it.
+    workers : int, optional
+        Start a ``LocalCluster`` with that many worker processes (one thread each) for this run and
+        close it afterwards. Not together with ``scheduler``.
+    chunk : int, optional
+        Points per task; default the study's ``chunk`` or :data:`DEFAULT_CHUNK`. Tasks are
+        (variant, consecutive chunk of points), V * ceil(P / chunk) of them.
+    progress : callable(done, total), optional
+        Called after each finished task.
+    check : bool
+        Build every variant's robot here first (reports a bad value before any work is sent out).
+    connect_timeout : float
+        Seconds to wait for a scheduler given by address.
+    worker_timeout : float or None
+        Seconds to wait for Dask workers: for the worker processes of ``workers=N`` to start, and
+        for at least one worker to join a scheduler that has none. Past it,
+        :class:`WorkersUnavailableError`. None waits without a bound.
+    report : callable(message), optional
+        Called with a one-line message at each stage of a Dask run (starting the local cluster,
+        connecting, waiting for workers), e.g. :func:`pkmstiff._util.progress.status`.
+
+    Returns
+    -------
+    StudyResult with values (V, P, k) and status (V, P).
+
+    Raises
+    ------
+    StudyFileError, ParameterPathError : a bad study or a variant that is not a valid robot.
+    NothingReachableError : no (variant, point) pair is reachable and non-singular.
+    DaskUnavailableError : a scheduler or workers without dask.distributed installed.
+    WorkersUnavailableError : no Dask worker came up within ``worker_timeout``.
+    ResourceLimitError : the results would not fit in memory, or more worker processes than
+        :data:`MAX_WORKERS_PER_CORE` per core.
+    SweepInterrupted : Ctrl-C; its ``result`` holds what was finished (status 1 elsewhere).
+    """
+    if not isinstance(study, Study):
+        study = load_study(study)
+    chunk = _check_options(study, scheduler, workers, chunk, worker_timeout)
+    check_size(study, chunk)
+    variants, assignments, tasks = _tasks(study, chunk)
+    if check:
+        _check_variants(study, variants)
+    V, P, k = len(variants), study.n_points, len(study.indices)
+    values = np.full((V, P, k), np.nan)
+    status = np.full((V, P), NOT_EVALUATED, dtype=np.int8)
+    t0 = time.perf_counter()
+    where = "in-process"
+
+    def store(i, out):
+        v, sl = tasks[i]
+        values[v, sl], status[v, sl] = out
+
+    def result():
+        return StudyResult(study, variants, values, status, chunk, where, time.perf_counter() - t0)
+
+    def args(i):
+        v, sl = tasks[i]
+        return (study.robot_data, study.robot_source, assignments[v], study.points[sl],
+                study.rotation[sl], study.wrench, study.indices)
+
+    try:
+        if scheduler is None and workers is None:
+            _run_in_process(tasks, args, store, progress)
+        else:
+            where = run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout,
+                             worker_timeout, report)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(result()) from None
+    res = result()
+    _check_reachable(res)
+    return res
+
+
+def _check_options(study, scheduler, workers, chunk, worker_timeout) -> int:
+    """The points per task of a run (``chunk``, else the study's, else :data:`DEFAULT_CHUNK`),
+    after checking the run's options: a :class:`SweepError` for a bad value, a
+    :class:`ResourceLimitError` for more than :data:`MAX_WORKERS_PER_CORE` workers per core."""
+    if scheduler is not None and workers is not None:
+        raise SweepError("give either a scheduler address or a number of workers, not both")
+    if chunk is None:
+        chunk = study.chunk or DEFAULT_CHUNK
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise SweepError(f"chunk must be a positive integer, got {chunk!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or workers < 1):
+        raise SweepError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        cores = os.cpu_count() or 1
+        if workers > MAX_WORKERS_PER_CORE * cores:
+            raise ResourceLimitError(
+                f"{workers} worker processes on {cores} core(s): at most "
+                f"{MAX_WORKERS_PER_CORE * cores} ({MAX_WORKERS_PER_CORE} per core; each process "
+                "holds its own interpreter, numpy and robot, and one per core is the efficient "
+                "layout); use --workers "
+                f"{cores} or a cluster (--scheduler)", estimate=workers)
+    if worker_timeout is not None:
+        if isinstance(worker_timeout, bool) or not isinstance(worker_timeout, (int, float)) \
+                or not worker_timeout > 0 or not math.isfinite(worker_timeout):
+            raise SweepError(f"worker_timeout must be a positive number of seconds or None, got "
+                             f"{worker_timeout!r}")
+    return int(chunk)
+
+
+def _tasks(study: Study, chunk: int):
+    """(variant index, chunk slice) pairs in order, and the assignments of each variant."""
+    variants = study.variants()
+    P = study.n_points
+    slices = [slice(s, min(P, s + chunk)) for s in range(0, P, chunk)]
+    assignments = [tuple((var.tokens, value) for var, value in zip(study.variables, variant))
+                   for variant in variants]
+    tasks = [(v, sl) for v in range(len(variants)) for sl in slices]
+    return variants, assignments, tasks
+
+
+def _check_variants(study: Study, variants) -> None:
+    """Build every variant's robot once, here, so that a bad value is reported before any work."""
+    for i, variant in enumerate(variants):
+        try:
+            study.robot(variant)
+        except (RobotFileError, ModelError) as exc:
+            what = ", ".join(f"{v.name} = {label(x)}" for v, x in zip(study.variables, variant))
+            raise StudyFileError(f"variant {i} ({what}) does not give a valid robot: {exc}",
+                                 file=study.source, key="variables") from None
+
+
+def _run_in_process(tasks, args, store, progress) -> None:
+    """Evaluate the tasks in order in this process (no Dask)."""
+    for i in range(len(tasks)):
+        store(i, evaluate_task(*args(i)))
+        if progress is not None:
+            progress(i + 1, len(tasks))
+
+
+def _check_reachable(res: StudyResult) -> None:
+    """A :class:`NothingReachableError` (holding ``res``) when no (variant, point) pair is
+    reachable with a regular stiffness."""
+    status, study = res.status, res.study
+    if np.any(status == OK):
+        return
+    bad = "unreachable" if not np.any(status == SINGULAR) else "unreachable or singular"
+    p = study.points[0]
+    raise NothingReachableError(
+        f"no point of any variant is reachable with a regular stiffness: all {status.size} "
+        f"(variant, point) pairs are {bad} (e.g. point ({', '.join(f'{c:g}' for c in p)}) with "
+        f"rotation ({', '.join(f'{c:g}' for c in study.rotation[0])})); check the points box or "
+        f"file against the robot's workspace and length unit ({study.units()['length']})",
+        result=res)
