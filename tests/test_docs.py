@@ -711,7 +711,9 @@ def _row_key_and_numbers(cells):
 def test_the_validation_tables_are_what_pkmstiff_paper_prints(tmp_path):
     """docs/validation.md, section 3, shows the tables of ``pkmstiff paper`` (both robots, both
     modes, the wrenches): every number of its rows is the printed one, to the digits shown."""
-    done = subprocess.run([sys.executable, "-c", CLI, "paper"], cwd=tmp_path, capture_output=True,
+    # run in the repository (its examples/), as validation.md does: an installed, non-editable
+    # pkmstiff finds the example robot files only there (CI installs it that way)
+    done = subprocess.run([sys.executable, "-c", CLI, "paper"], cwd=ROOT, capture_output=True,
                           text=True, timeout=TIMEOUT, check=True)
     printed, section = {}, None
     for line in done.stdout.splitlines():
