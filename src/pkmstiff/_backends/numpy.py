@@ -274,8 +274,9 @@ def _iterate(step, chain, sc_all, x, W, target_position, target_rotation, tol, m
         e, r, frames, J = _residuals(chain, sc, xa, Wa, target_position[active],
                                      target_rotation[active])
         tol_len, tol_force = _tolerances(sc, Wa, tol)
-        pose_res = np.linalg.norm(e, axis=1)
-        stat_res = np.linalg.norm(r, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging posture: inf, refused
+            pose_res = np.linalg.norm(e, axis=1)                # below as not finite, no warning
+            stat_res = np.linalg.norm(r, axis=1)
         finite = np.isfinite(pose_res) & np.isfinite(stat_res)
         residual[active] = np.where(finite, np.maximum(pose_res, stat_res), np.inf)
         done = finite & (pose_res <= tol_len) & (stat_res <= tol_force) & (it >= min_iter)
