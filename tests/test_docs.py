@@ -598,6 +598,13 @@ def run_document(doc: str, workdir: Path) -> list[str]:
     failures, namespace, stopped = [], {"__name__": "__main__"}, None
     cwd = os.getcwd()
     os.chdir(workdir)
+    # The python blocks run on one backend whatever this process did before: under "auto" they
+    # would run on the kernels once an earlier test loaded them, where a reader's fresh process
+    # runs such small examples on numpy (the automatic choice); round-off of the other backend
+    # would then change printed digits (an identification's evaluation count). The commands run
+    # in fresh processes, under the automatic choice, as a reader runs them.
+    block_backend = os.environ.get("PKMSTIFF_BACKEND", "numpy")
+    pkmstiff.set_backend(block_backend)
     try:
         for item in examples_of(doc):
             if skip_reason(item):

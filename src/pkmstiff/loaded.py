@@ -205,7 +205,7 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
         spring_stiffness = chain.spring_matrices(x)[0]
     sc = _Scaled(chain, length_scale, spring_stiffness)
     W = np.zeros((len(x), 6)) if wrench0 is None else np.array(wrench0, dtype=float)
-    solve = (_backends.current().newton_equilibrium if method == "newton"
+    solve = (_backends.current(len(x)).newton_equilibrium if method == "newton"
              else _np_backend.fixed_point_equilibrium)
     return solve(chain, sc, x, W, target_position, target_rotation, tol, max_iter, min_iter)
 
@@ -219,7 +219,7 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     if terms is None:
-        return _backends.current().loaded_stiffness(chain, sc, x, W, internal=False)[0]
+        return _backends.current(len(x)).loaded_stiffness(chain, sc, x, W, internal=False)[0]
     return _np_backend.eq21_stiffness(chain, sc, *terms)
 
 
@@ -361,7 +361,7 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
     chains, internal = [], []
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
         sc = _Scaled(chain, L, _k_theta(chain, x, Kt))
-        K, lam_internal = _backends.current().loaded_stiffness(chain, sc, x, W)
+        K, lam_internal = _backends.current(len(x)).loaded_stiffness(chain, sc, x, W)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K, W = _finite_totals(robot, chains)

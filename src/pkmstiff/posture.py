@@ -7,6 +7,7 @@ against translations with the robot's length scale, so tolerances are in length 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -126,7 +127,7 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
                   dtype=float)
     x0[:, chain.theta] = 0.0
-    x, residual, iterations = _backends.current().inverse_kinematics(
+    x, residual, iterations = _backends.current(N).inverse_kinematics(
         chain, x0, position, rotation_matrix, L, tol, max_iter)
     return _wrap_angles(chain, x), residual, iterations
 
@@ -443,6 +444,88 @@ def _with_marked_rows(chain, given, rows, x, res, N):
     return full, res_full
 
 
+#: the most poses :func:`solve_posture` (and :func:`pkmstiff.stiffness.manipulator_stiffness`)
+#: solve by the lean path for small batches (:func:`_small_batch`): one call of the backend's
+#: robot-level kernel for every chain, with the argument handling cut to what plain arguments
+#: need; larger batches amortise the general path's fixed cost (about 0.2 ms)
+SMALL_BATCH = 64
+_NO_ROTATION = []  # matrix_from_rotvec of the zero rotation vector (1, 3, 3), computed once
+
+
+def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachable,
+                 rotation_form):
+    """The :class:`Posture` of up to :data:`SMALL_BATCH` poses by one robot-level IK call, or
+    None where the arguments need the general path of :func:`solve_posture`.
+
+    Taken only for plain arguments: a real array of positions (3,) or (N, 3), no rotation or one
+    rotation vector (3,) for all, no ``initial``, the default ``rotation_form``, an int
+    ``max_iter``, every number finite. Everything else -- and a pose some chain cannot reach
+    under ``on_unreachable="raise"`` -- goes to the general path, which then computes the same
+    numbers (the same kernels, per chain) and raises its errors, so that results and messages do
+    not depend on the path (tests/test_single_posture.py compares them bit for bit)."""
+    if (initial is not None or rotation_form != "auto" or not isinstance(robot, RobotModel)
+            or not isinstance(on_unreachable, str) or on_unreachable not in ("raise", "mark")
+            or type(max_iter) is not int or not 1 <= max_iter <= MAX_ITER):
+        return None
+    position = _plain_array(position)
+    if (position is None or position.dtype.kind not in "iuf" or position.shape[-1:] != (3,)
+            or position.ndim > 2):
+        return None
+    N = 1 if position.ndim == 1 else len(position)
+    if not 0 < N <= SMALL_BATCH:
+        return None
+    p = position.reshape(N, 3).astype(float)
+    if rotation is None:
+        r = np.zeros((N, 3))
+    else:
+        rotation = _plain_array(rotation)
+        if rotation is None or rotation.dtype.kind not in "iuf" or rotation.shape != (3,):
+            return None
+        r = np.empty((N, 3))
+        r[:] = rotation
+    values = p.tolist() + r.tolist() if N < 8 else None
+    if not (all(map(_finite3, values)) if values is not None
+            else np.isfinite(p).all() and np.isfinite(r).all()):
+        return None
+    L = robot.length_scale
+    tol_ = _ik_tolerance(tol, L)
+    if rotation is None:
+        if not _NO_ROTATION:
+            _NO_ROTATION.append(matrix_from_rotvec(np.zeros((1, 3))))
+        Rm = _NO_ROTATION[0] if N == 1 else np.repeat(_NO_ROTATION[0], N, axis=0)
+    else:
+        Rm = matrix_from_rotvec(r)
+    pack = robot.kernel_pack
+    X = np.empty((N, pack.n_vars))
+    X[:] = pack.start
+    ik = _backends.current(N * len(robot.chains)).robot_inverse_kinematics
+    residual, iterations, reached = ik(robot, X, p, Rm, tol_, max_iter)
+    if not reached and on_unreachable == "raise":
+        return None  # the general path raises the UnreachablePoseError, with the same numbers
+    variables = (tuple(X[:, s] for s in pack.var_slices) if N == 1
+                 else tuple(X[:, s].copy() for s in pack.var_slices))
+    reachable = np.ones(N, dtype=bool) if reached else np.all(residual <= tol_, axis=1)
+    return Posture(robot, p, r, variables, residual, iterations, reachable,
+                   tuple(position.shape[:-1]))
+
+
+def _plain_array(value):
+    """``value`` if it is an ndarray, as an ndarray if it is a list or tuple numpy reads, else
+    None (anything else is for the general path's checks)."""
+    if type(value) is np.ndarray:
+        return value
+    if type(value) not in (list, tuple):
+        return None
+    try:
+        return np.asarray(value)
+    except Exception:  # noqa: BLE001 - ragged or odd: the general path says what is wrong
+        return None
+
+
+def _finite3(row) -> bool:
+    return math.isfinite(row[0]) and math.isfinite(row[1]) and math.isfinite(row[2])
+
+
 def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max_iter=100,
                   on_unreachable="raise", rotation_form="auto"):
     """Inverse kinematics of every chain for one platform pose or a batch of them.
@@ -484,6 +567,10 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
     InputError
         A bad argument (shape, type, range, unknown chain in ``initial``), naming it.
     """
+    lean = _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachable,
+                        rotation_form)
+    if lean is not None:
+        return lean
     if not isinstance(robot, RobotModel):
         raise InputError(f"robot must be a pkmstiff Robot (pkmstiff.load or Robot(...)), got "
                          f"{short_repr(robot)}", argument="robot")

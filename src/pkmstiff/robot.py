@@ -54,6 +54,8 @@ class Robot(RobotModel):
 def _options(function, options) -> dict:
     """``options`` if each is a keyword-only option of ``function``, else an InputError naming the
     unknown one and listing the options (rather than Python's TypeError)."""
+    if not options:  # the common call: nothing to check (and inspect.signature costs ~10 us)
+        return options
     allowed = [p.name for p in inspect.signature(function).parameters.values()
                if p.kind is inspect.Parameter.KEYWORD_ONLY]
     unknown = [k for k in options if k not in allowed]

@@ -28,6 +28,7 @@ from ._numerics import (ACCURACY_TOL, EPS, FAST_PIVOT_TOL, MOBILITY_TOL, RANK_TO
                         variable_scale)
 from .errors import ChainRigidityError, NumericalError, SingularStiffnessError, names_robot_file
 from .kinematics import jacobian
+from .posture import SMALL_BATCH, Posture, require_posture
 from .transforms import AXES
 
 __all__ = [
@@ -532,9 +533,11 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     the robust bordered solve (:func:`chain_stiffness`, SVD of J_q) and its rank decided from the
     chains' constraint wrenches. An empty batch gives empty results of the batch's shape.
     """
+    lean = _small_batch(robot, posture, check, chunk)
+    if lean is not None:
+        return lean
     from ._util.checks import positive_int, short_repr
     from .errors import InputError
-    from .posture import require_posture
 
     require_posture(robot, posture)
     if not isinstance(check, (bool, np.bool_)):
@@ -555,7 +558,7 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     compliance = np.zeros((N, 6, 6))
     rank = np.full(N, 6, dtype=int)
     unconstrained = {}
-    stiffness_chunk = _backends.current().stiffness_chunk
+    stiffness_chunk = _backends.current(N * n_chain).stiffness_chunk
     for start in range(0, N, chunk):
         sl = slice(start, min(N, start + chunk))
         slow = stiffness_chunk(robot.chains, [x[sl] for x in posture.variables],
@@ -577,6 +580,51 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         singular=singular.reshape(shape),
         unconstrained=unconstrained,
         chains=chains,
+        batch_shape=shape,
+        _compliance=compliance.reshape(shape + (6, 6)),
+    )
+
+
+def _small_batch(robot, posture, check, chunk):
+    """The :class:`StiffnessResult` of a small batch (up to :data:`pkmstiff.posture.SMALL_BATCH`
+    postures) by one robot-level call of the backend's fast path, or None where the general path
+    of :func:`manipulator_stiffness` is needed: a posture not solved by this robot object (or not
+    of the shapes :func:`~pkmstiff.posture.solve_posture` makes), an option that is not plain
+    (``check`` not a bool, ``chunk`` not an int at least the batch), an unreachable posture, or a
+    posture the fast path hands to the robust one (a small pivot, a value that is not finite).
+    The general path then computes the same numbers with the same kernels and raises its errors,
+    so that results and messages do not depend on the path (tests/test_single_posture.py)."""
+    if (type(posture) is not Posture or posture.robot is not robot
+            or (check is not True and check is not False) or type(chunk) is not int):
+        return None
+    N = len(posture.position)
+    chains, variables = robot.chains, posture.variables
+    reachable = posture.reachable
+    if (not 0 < N <= min(SMALL_BATCH, chunk) or type(variables) is not tuple
+            or len(variables) != len(chains) or type(reachable) is not np.ndarray
+            or reachable.shape != (N,) or not all(reachable.tolist())):
+        return None
+    for c, x in zip(chains, variables):
+        if type(x) is not np.ndarray or x.shape != (N, c.n_vars) or x.dtype != np.float64:
+            return None
+    X = np.concatenate(variables, axis=1)
+    n = len(chains)
+    K_chain = np.empty((n, N, 6, 6))
+    K = np.empty((N, 6, 6))
+    compliance = np.zeros((N, 6, 6))
+    if _backends.current(N * n).robot_stiffness(robot, X, K_chain, K, compliance) is not None:
+        return None  # some posture needs the robust path: the general path does it all
+    passive_rank = np.empty((n, N), dtype=int)
+    passive_rank[:] = robot.kernel_pack.n_passive[:, None]
+    shape = posture.batch_shape
+    rank = np.full(N, 6, dtype=int)
+    return StiffnessResult(
+        stiffness=K.reshape(shape + (6, 6)),
+        rank=rank.reshape(shape),
+        singular=(rank < 6).reshape(shape),
+        unconstrained={},
+        chains=tuple(ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
+                     for i, c in enumerate(chains)),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )

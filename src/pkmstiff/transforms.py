@@ -11,7 +11,6 @@ axes) and numbered 0..5 in that order, the order of the 6-dof virtual springs.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ._util.checks import short_repr
 from .errors import InputError
@@ -32,6 +31,18 @@ __all__ = [
 ]
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+_ROTATION = []  # scipy's Rotation, imported on first use: scipy.spatial costs ~0.4 s to import
+
+
+def _rotation():
+    """``scipy.spatial.transform.Rotation`` (imported by the first call, so that ``import pkmstiff``
+    does not pay for scipy.spatial)."""
+    if not _ROTATION:
+        from scipy.spatial.transform import Rotation
+
+        _ROTATION.append(Rotation)
+    return _ROTATION[0]
 
 
 def axis_index(name: str) -> int:
@@ -99,14 +110,14 @@ def matrix_from_rotvec(rotvec) -> np.ndarray:
     """Rotation matrices ``exp([r]x)``, shape (..., 3, 3), from rotation vectors (..., 3)."""
     rotvec = np.asarray(rotvec, dtype=float)
     flat = np.array(rotvec.reshape(-1, 3))  # a copy: scipy rejects read-only (e.g. broadcast) views
-    return Rotation.from_rotvec(flat).as_matrix().reshape(rotvec.shape[:-1] + (3, 3))
+    return _rotation().from_rotvec(flat).as_matrix().reshape(rotvec.shape[:-1] + (3, 3))
 
 
 def rotvec_from_matrix(R) -> np.ndarray:
     """Rotation vectors (..., 3) of rotation matrices (..., 3, 3) (angle in [0, pi])."""
     R = np.asarray(R, dtype=float)
     flat = np.array(R.reshape(-1, 3, 3))  # a copy: scipy rejects read-only (e.g. broadcast) views
-    return Rotation.from_matrix(flat).as_rotvec().reshape(R.shape[:-2] + (3,))
+    return _rotation().from_matrix(flat).as_rotvec().reshape(R.shape[:-2] + (3,))
 
 
 def pose_matrix(position, rotvec=None) -> np.ndarray:

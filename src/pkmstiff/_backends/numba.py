@@ -14,10 +14,11 @@ import numpy as np
 
 from .. import _numerics as nx
 from . import _nb_kernels as nb
+from . import _nb_robot as nbr
 from . import numpy as reference
 
 __all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
-           "inverse_kinematics", "op_trig"]
+           "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness", "op_trig"]
 
 
 def op_trig(chain, x, skip_zero=True):
@@ -173,3 +174,56 @@ def inverse_kinematics(chain, x0, position, rotation_matrix, length_scale, tol, 
                           np.ascontiguousarray(rotation_matrix, dtype=float), float(tol),
                           int(max_iter), cost, it)
     return x, np.sqrt(cost), int(it.max(initial=0))
+
+
+# -- robot-level: every chain in one compiled call (small batches, one posture) -----------------
+
+def _robot_arrays(robot):
+    """The robot's arrays for the robot-level kernels, (I, F) of :func:`_nb_robot.pack`, and
+    whether they hold every chain's constant spring factor (:func:`_spring_factor`; not where a
+    chain's springs depend on the posture or its scaled compliance has no Cholesky factor: then
+    the unloaded stiffness goes through :func:`stiffness_chunk`). Built once per robot, in its
+    kernel cache."""
+    cache = robot.kernel_cache
+    if "numba" not in cache:
+        factor = None
+        if not robot.kernel_pack.posture_dependent:
+            try:
+                with np.errstate(all="ignore"):
+                    factor = [_spring_factor(c, robot.length_scale) for c in robot.chains]
+            except np.linalg.LinAlgError:
+                factor = None
+        I, F = nbr.pack(robot.kernel_pack, factor)
+        cache["numba"] = (I, F, factor is not None)
+    return cache["numba"]
+
+
+def robot_stiffness(robot, X, K_chain, K, C):
+    """The fast path of the unloaded stiffness of every chain of ``robot`` and its sum, by one
+    compiled call: as :func:`pkmstiff._backends.numpy.robot_stiffness`, with the arithmetic of
+    :func:`stiffness_chunk` (the same steps, the same cosines and sines: bit for bit the same
+    results). Robots with posture-dependent springs go through :func:`stiffness_chunk`."""
+    I, F, factored = _robot_arrays(robot)
+    X = np.ascontiguousarray(X, dtype=float)
+    S = np.empty((robot.kernel_pack.n_ops, len(X)))
+    if not factored or not nbr.robot_op_values(I, F, X, S):
+        slow = stiffness_chunk(robot.chains, [X[:, s] for s in robot.kernel_pack.var_slices],
+                               robot.length_scale, K_chain, 0, K, C)
+        return slow if slow.any() else None
+    slow = np.empty(len(X), dtype=bool)
+    if nbr.robot_stiffness(I, F, X, np.cos(S), np.sin(S), K_chain, K, C, slow):
+        return None
+    return slow
+
+
+def robot_inverse_kinematics(robot, X, position, rotation_matrix, tol, max_iter):
+    """Inverse kinematics of every chain of ``robot`` by one compiled call: as
+    :func:`pkmstiff._backends.numpy.robot_inverse_kinematics` (the iterations of
+    :func:`inverse_kinematics`, bit for bit)."""
+    I, F, _ = _robot_arrays(robot)
+    res = np.empty((len(X), len(robot.chains)))
+    it = np.empty(len(robot.chains), dtype=np.int64)
+    reached = nbr.robot_inverse_kinematics(I, F, X, np.ascontiguousarray(position, dtype=float),
+                                           np.ascontiguousarray(rotation_matrix, dtype=float),
+                                           float(tol), int(max_iter), res, it)
+    return res, it, reached

@@ -21,7 +21,8 @@ from ..kinematics import jacobian_fast, jacobian_t, load_hessian, rotvec_t
 from . import _soa
 
 __all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
-           "inverse_kinematics", "chain_stiffness_fast", "fixed_point_equilibrium",
+           "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness",
+           "chain_stiffness_fast", "fixed_point_equilibrium",
            "loaded_terms", "eq21_stiffness", "internal_stability", "solve", "mv"]
 
 
@@ -433,3 +434,42 @@ def _lm_step(Ja, ea, lam, n_u):
     A[np.arange(n_u), np.arange(n_u)] += lam * (diag + floor)
     Lc, _ = _soa.cholesky(A)
     return _soa.cho_solve(Lc, g[:, None, :])[:, 0, :]
+
+
+# -- robot-level: every chain in one call (small batches, one posture) --------------------------
+
+def robot_stiffness(robot, X, K_chain, K, C):
+    """The fast path of the unloaded stiffness of every chain of ``robot`` and its sum: the
+    robot-level form of :func:`stiffness_chunk` (the same results, bit for bit).
+
+    X : (N, n_vars total) the chains' variables side by side
+    (:attr:`pkmstiff.model.RobotPack.var_slices`); writes the chain stiffnesses K_chain
+    (n_chain, N, 6, 6), their sum K and its inverse C (N, 6, 6), unscaled and exactly symmetric.
+    Returns None where every posture took the fast path, else the postures (N,) bool that need
+    the robust path."""
+    slow = stiffness_chunk(robot.chains, [X[:, s] for s in robot.kernel_pack.var_slices],
+                           robot.length_scale, K_chain, 0, K, C)
+    return slow if slow.any() else None
+
+
+def robot_inverse_kinematics(robot, X, position, rotation_matrix, tol, max_iter):
+    """Inverse kinematics of every chain of ``robot``: :func:`inverse_kinematics` per chain, in
+    place on X (N, n_vars total) (the starting values in, springs zero; the solution out, revolute
+    variables wrapped to (-pi, pi] as :func:`pkmstiff.posture.chain_ik` wraps them).
+
+    position (N, 3), rotation_matrix (N, 3, 3) targets; tol in length units. Returns the residual
+    (N, n_chain) (length units), the iterations (n_chain,) int64 (the most LM steps of any
+    posture per chain) and whether every residual is at most tol. A pose far outside the float
+    range overflows the pose error: its residual is inf (the caller reports it unreachable),
+    without a warning."""
+    pack = robot.kernel_pack
+    res = np.empty((len(X), len(robot.chains)))
+    it = np.empty(len(robot.chains), dtype=np.int64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i, (chain, s) in enumerate(zip(robot.chains, pack.var_slices)):
+            x, res[:, i], it[i] = inverse_kinematics(chain, X[:, s], position, rotation_matrix,
+                                                     robot.length_scale, tol, max_iter)
+            revolute = ~chain.var_prismatic
+            x[:, revolute] = np.mod(x[:, revolute] + np.pi, 2 * np.pi) - np.pi
+            X[:, s] = x
+    return res, it, bool((res <= tol).all())

@@ -2,7 +2,7 @@
 
 One module per command (:mod:`.analyze`, :mod:`.map`, :mod:`.fea` for ``link-fea``,
 :mod:`.identify` for ``identify`` and ``fit-actuator``, :mod:`.sweep`, :mod:`.report`,
-:mod:`.paper`), each with a ``register(subparsers)`` that adds its subcommand and a function that
+:mod:`.paper`, :mod:`.compile`), each with a ``register(subparsers)`` that adds its subcommand and a function that
 runs it; what they share is in :mod:`._common`. A command imports its heavy modules only when it
 runs, so that ``pkmstiff --help`` stays fast.
 
@@ -20,6 +20,7 @@ import sys
 from .. import __version__
 from ..errors import ConvergenceError, NumericalError, PkmstiffError
 from . import analyze, fea, identify, paper, report, sweep
+from . import compile as compile_command
 from . import map as map_command
 from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
                       accept_negative_numbers, error)
@@ -27,7 +28,7 @@ from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
 #: the commands' modules, in the order of ``pkmstiff --help``
-_COMMANDS = (analyze, fea, identify, map_command, sweep, report, paper)
+_COMMANDS = (analyze, fea, identify, map_command, sweep, report, paper, compile_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -76,6 +76,13 @@ def register(subparsers) -> None:
                     help="equilibrium solver of --loaded (default newton)")
     ev.add_argument("--chunk", type=positive_int, default=None, metavar="N",
                     help="points evaluated at once (default: pkmstiff.maps.DEFAULT_CHUNK)")
+    ev.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                    help="threads evaluating chunks at once (default: every core this process "
+                         "may use); the results do not depend on it")
+    ev.add_argument("--no-continuation", action="store_true",
+                    help="solve every point's inverse kinematics from the elements' starting "
+                         "values, not by grid continuation (values differ by the IK tolerance; "
+                         "slower)")
     ev.add_argument("--store", choices=("indices", "compliance", "all"), default="compliance",
                     help="per-point 6x6 matrices to keep: none, the compliance and stiffness "
                          "(default), or also the loaded ones")
@@ -184,6 +191,10 @@ def _map_options(args, extra) -> dict:
                    extra_indices=extra)
     if args.chunk is not None:
         options["chunk"] = args.chunk
+    if args.workers is not None:
+        options["workers"] = args.workers
+    if args.no_continuation:
+        options["continuation"] = False
     return options
 
 
@@ -194,6 +205,7 @@ def _resource_check(args, options, robots):
     from .._util.checks import format_bytes
     from ..errors import ResourceLimitError
     from ..maps import DEFAULT_CHUNK, check_map_resources, map_resources
+    from ..maps.run import default_workers
 
     n_maps = len(robots)
     heaviest = max(robots, key=lambda r: sum(c.n_vars for c in r.chains))
@@ -205,7 +217,8 @@ def _resource_check(args, options, robots):
         kw = dict(robot=heaviest, chunk=options.get("chunk", DEFAULT_CHUNK),
                   wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
                   dtype=options["dtype"], per_point_rotation=per_point_rotation,
-                  extra_indices=extra, points_allocated=allocated, copies=n_maps)
+                  extra_indices=extra, points_allocated=allocated, copies=n_maps,
+                  workers=options.get("workers") or default_workers())
         check_map_resources(n, out=args.output, what=what, **kw)
         if args.csv is not None:
             size = _csv_bytes(n, n_maps, args.wrench, args.loaded, matrices, extra,

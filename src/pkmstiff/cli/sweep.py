@@ -27,6 +27,9 @@ def register(subparsers) -> None:
                        help="run on a running Dask scheduler, e.g. tcp://10.0.0.1:8786")
     where.add_argument("--workers", type=positive_int, metavar="N",
                        help="start a local Dask cluster with N worker processes for this run")
+    where.add_argument("-j", "--jobs", type=positive_int, metavar="N",
+                       help="in-process: evaluate N tasks at once, on threads (default: every "
+                            "core this process may use); the results do not depend on it")
     p.add_argument("--chunk", type=positive_int, metavar="N",
                    help="points per task (default: the study's chunk, else 1024); results are "
                         "bit-for-bit reproducible for a given chunk")
@@ -71,7 +74,7 @@ def run(args, out) -> int:
     try:
         result = run_study(study, scheduler=args.scheduler, workers=args.workers, chunk=args.chunk,
                            progress=bar, worker_timeout=args.worker_timeout,
-                           report=None if args.quiet else status)
+                           report=None if args.quiet else status, n_jobs=args.jobs)
     except SweepInterrupted as exc:
         if bar is not None:
             bar.close()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _backends
 from .._util.checks import positive_int
 from ..errors import ConvergenceError, ModelError, PkmstiffError
 from .parameters import Coordinates, start_values
@@ -94,9 +95,27 @@ def identify(robot=None, parameters=None, measurements=None, *, targets=None, bo
     setup = parameter_setup(parameters, robots, bounds, initial, prefixed=targets is not None)
     coords = Coordinates.build(setup.params, *start_values(setup, robots, len(robots) > 1), log)
     model = _Residuals(_problems(robots, setup, coords.p0))
-    optimum = _fit(model, coords, setup.params, report, max_nfev, diff_step)
+    # one backend for the whole fit (a fit switching backend between evaluations would see
+    # their round-off differences as changes of the model): decided for its expected work
+    with _backends.workload(_expected_work(robots, setup), FIT_FUNCTIONS):
+        optimum = _fit(model, coords, setup.params, report, max_nfev, diff_step)
     return _result(optimum, model, setup, coords, robots, report, identifiability_tol,
                    confidence)
+
+
+#: the backend functions a fit's model evaluations call
+FIT_FUNCTIONS = ("inverse_kinematics", "stiffness_chunk", "robot_inverse_kinematics",
+                 "robot_stiffness", "newton_equilibrium", "loaded_stiffness")
+#: model evaluations a fit is expected to take per parameter (the optimizer's steps and its
+#: finite-difference Jacobians: a few iterations of n + 1 evaluations each, docs/identification.md)
+_EVALUATIONS_PER_PARAMETER = 10
+
+
+def _expected_work(robots, setup) -> int:
+    """Postures x chains a fit is expected to evaluate, for the backend choice."""
+    per_evaluation = sum(len(rb.measurements) * max(1, len(rb.data.get("chains", ())))
+                         for rb in robots)
+    return per_evaluation * _EVALUATIONS_PER_PARAMETER * (len(setup.params) + 1)
 
 
 class _Residuals:

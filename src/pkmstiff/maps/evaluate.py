@@ -1,9 +1,10 @@
 """Evaluation of one chunk of points: inverse kinematics, unloaded stiffness and compliance, the
 indices, the linear deflection under a wrench and, in loaded mode, the loaded equilibrium.
 
-:func:`_evaluate_chunk` computes in float64 and returns NaN where a value is not defined; it is the
-one place a map calls the algorithms (:func:`pkmstiff.posture.solve_posture`,
-:func:`pkmstiff.stiffness.manipulator_stiffness`, :func:`pkmstiff.loaded.solve_loaded`).
+:func:`_evaluate_chunk` computes in float64 and returns NaN where a value is not defined; it is
+where a map calls the algorithms (:func:`pkmstiff.stiffness.manipulator_stiffness`,
+:func:`pkmstiff.loaded.solve_loaded`; the inverse kinematics, :func:`pkmstiff.posture.solve_posture`,
+is called by :mod:`~.continuation`, or here for a chunk given without its posture).
 """
 
 from __future__ import annotations
@@ -55,10 +56,13 @@ def _loaded_compliance(res):
         return out
 
 
-def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options, keep, extra=()):
+def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options, keep, extra=(),
+                    posture=None):
     """Everything at the n points of one chunk, float64; values NaN where undefined.
 
-    ``pts`` (n, 3) tool points and ``rot`` (n, 3) rotation vectors (world frame, robot units).
+    ``pts`` (n, 3) tool points and ``rot`` (n, 3) rotation vectors (world frame, robot units);
+    ``posture`` their solved :class:`~pkmstiff.posture.Posture` (n postures, unreachable ones
+    marked: :func:`~.continuation.solve_chunk`), else solved here independently.
     Returns ``{"reachable", "singular": (n,) bool, "rank": (n,) int8, "indices": {name: (n,)},
     "vectors": {name: (n, k)}, "matrices": {name: (n, 6, 6)}}`` and, in loaded mode,
     ``"loaded_converged"`` and ``"stable"`` (n,) bool."""
@@ -66,9 +70,10 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
     from ..stiffness import manipulator_stiffness
 
     n = len(pts)
-    pad = np.repeat(np.arange(n), 2) if n == 1 else np.arange(n)
-    posture = solve_posture(robot, pts[pad], rot[pad], rotation_form="rotvec", on_unreachable="mark",
-                            **ik_options)
+    if posture is None:
+        pad = np.repeat(np.arange(n), 2) if n == 1 else np.arange(n)
+        posture = solve_posture(robot, pts[pad], rot[pad], rotation_form="rotvec",
+                                on_unreachable="mark", **ik_options)
     reachable = np.array(posture.reachable[:n], dtype=bool)
     names, vectors = index_names(wrench, loaded, extra)
     r = _blank_chunk(reachable, keep, names, vectors)

@@ -55,7 +55,7 @@ def work_per_point(robot=None, *, loaded: bool = False) -> int:
 def map_resources(n_points: int, *, robot=None, chunk: int = DEFAULT_CHUNK, wrench: bool = False,
                   loaded: bool = False, matrices=("compliance", "stiffness"), dtype="float64",
                   per_point_rotation: bool = False, extra_indices=(), out: bool = False,
-                  points_allocated: bool = True, copies: int = 1) -> dict:
+                  points_allocated: bool = True, copies: int = 1, workers: int = 1) -> dict:
     """Memory and disk a :func:`stiffness_map` of ``n_points`` points needs, bytes.
 
     Returns ``{"memory": ..., "disk": ..., "results": ..., "work": ...}``: without ``out`` the
@@ -71,7 +71,8 @@ def map_resources(n_points: int, *, robot=None, chunk: int = DEFAULT_CHUNK, wren
     per = storage_per_point(wrench=wrench, loaded=loaded, matrices=matrices, dtype=dtype,
                             per_point_rotation=per_point_rotation, extra_indices=extra_indices)
     point_bytes = 24 + (24 if per_point_rotation else 0)
-    work = work_per_point(robot, loaded=loaded) * min(int(chunk), max(n, 1))
+    in_flight = 1 if int(workers) <= 1 else int(workers) + 1
+    work = work_per_point(robot, loaded=loaded) * min(int(chunk), max(n, 1)) * in_flight
     results = n * per * copies
     if out:
         memory = work + n * (6 if loaded else 4) * copies + _BLOCK_BYTES
@@ -103,12 +104,16 @@ def check_map_resources(n_points: int, *, out=None, what: str = "the map", **opt
                     "keep fewer matrices (matrices=(), --store indices)",
                     "store float32 (--float32)"]
         if need["work"] > free / 4:
-            how.append("evaluate fewer points at once (chunk, --chunk)")
+            how.append("evaluate fewer points at once (chunk, --chunk"
+                       + (", or fewer workers, --workers)" if options.get("workers", 1) > 1
+                          else ")"))
         kept = (f"results {format_bytes(need['results'])}" if out is None else
                 f"positions and masks {format_bytes(need['memory'] - need['work'])}")
         raise ResourceLimitError(
             f"{what} of {n:,} points needs about {format_bytes(need['memory'])} of memory ({kept}, "
-            f"working memory {format_bytes(need['work'])} for chunks of {chunk:,} points) and "
+            f"working memory {format_bytes(need['work'])} for chunks of {chunk:,} points"
+            + (f", {options['workers'] + 1} at a time" if options.get("workers", 1) > 1 else "")
+            + ") and "
             f"{format_bytes(free)} is available: "
             + (how[0] if len(how) == 1 else ", ".join(how[:-1]) + " or " + how[-1]),
             estimate=need["memory"])

@@ -1,20 +1,32 @@
 """The map run: :func:`stiffness_map` checks its options, refuses what would not fit, allocates
-(in memory or a streamed file), evaluates chunk by chunk (:func:`_evaluate_chunk`) and assembles the
-:class:`StiffnessMap`, also when interrupted.
+(in memory or a streamed file), evaluates chunk by chunk (the inverse kinematics by
+:func:`~.continuation.solve_chunk`, the rest by :func:`_evaluate_chunk`), on ``workers`` threads,
+and assembles the :class:`StiffnessMap`, also when interrupted.
+
+Workers: the chunks are evaluated by a thread pool (the compiled kernels and numpy's linear
+algebra release the GIL), at most ``workers + 1`` chunks at a time, and their results are put in
+chunk order by the calling thread (the streamed ``.npz`` writer appends them; progress and Ctrl-C
+as on one worker). A point's result depends neither on its chunk nor on the thread that computed
+it, so any number of workers gives the same bits.
 """
 
 from __future__ import annotations
 
+import collections
+import os
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .. import _backends
 from .._util.checks import finite_array, positive_int, short_repr
 from .._util.progress import ProgressBar
 from ..errors import InputError, ResourceLimitError
+from .continuation import Layout, line_length, solve_chunk
 from .evaluate import _evaluate_chunk
 from .indices import MATRICES, VECTOR_INFO, _check_extra_indices, index_names
 from .points import as_point_set
@@ -22,13 +34,26 @@ from .resources import DEFAULT_CHUNK, check_map_resources, storage_per_point
 from .result import StiffnessMap
 from .storage import _InMemory, _Streamed
 
-__all__ = ["stiffness_map"]
+__all__ = ["stiffness_map", "default_workers"]
+
+#: maps of fewer points are evaluated on one thread whatever ``workers`` says (they take well under
+#: a second; a pool would only add its start and hand-offs)
+PARALLEL_MIN_POINTS = 4096
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its CPU affinity mask; else ``os.cpu_count()``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
                   chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
                   dtype="float64", ik_options=None, loaded_options=None,
-                  on_interrupt: str = "return", out=None, extra_indices=()) -> StiffnessMap:
+                  on_interrupt: str = "return", out=None, extra_indices=(), workers=None,
+                  continuation: bool = True) -> StiffnessMap:
     """Evaluate the stiffness model at every point of a point set.
 
     Parameters
@@ -82,6 +107,19 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         Indices computed only on request (:data:`OPTIONAL_INDICES`): ``k_rot_min``, and, with a
         wrench, the components ``defl_tx`` ... ``defl_rz`` of the vector ``deflection``. Kept
         after the other indices of their group, in :data:`INDEX_INFO` order.
+    workers : int, optional
+        Threads evaluating chunks at once; default every core this process may use
+        (:func:`default_workers`). Results are the same bits for any number; memory grows to
+        ``workers + 1`` chunks' working sets. Maps of fewer than :data:`PARALLEL_MIN_POINTS`
+        points run on one thread.
+    continuation : bool
+        Solve the inverse kinematics by grid continuation (default): along each line of the point
+        set (the fastest grid axis; a list of points is one line) every fourth point is solved
+        from the elements' starting values as before, the others from the interpolation of
+        those solutions, checked to be on the same branch and solved again from the starting
+        values where not (``docs/maps.md``, "Continuation"). Values differ from
+        ``continuation=False`` (every point from the starting values) by the IK tolerance; both
+        are independent of ``chunk`` and ``workers``.
 
     Returns
     -------
@@ -91,17 +129,22 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
     N = len(ps)
     rot, rot_all = _rotations(rotation, ps, N)
     opts = _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_interrupt,
-                          ik_options, loaded_options, out)
+                          ik_options, loaded_options, out, workers, continuation)
     if progress is True:
         progress = ProgressBar()
     # refuse what cannot fit before allocating anything (the points are the caller's already)
     check_map_resources(N, out=opts.out, robot=robot, chunk=opts.chunk,
                         wrench=opts.wrench is not None, loaded=opts.loaded, matrices=opts.keep,
                         dtype=opts.dtype, per_point_rotation=rot.ndim == 2,
-                        extra_indices=opts.extra, points_allocated=True)
+                        extra_indices=opts.extra, points_allocated=True,
+                        workers=_threads(opts, N))
     masks, results = _allocate(N, opts, rot)
     t0 = time.perf_counter()
-    interrupted = _evaluate_all(robot, ps.points, rot_all, opts, masks, results, progress)
+    # one backend for the whole map, chosen for its total work (_backends.workload)
+    with _backends.workload(N * len(robot.chains), ("inverse_kinematics", "stiffness_chunk")
+                            + (("newton_equilibrium", "loaded_stiffness") if opts.loaded else ())):
+        interrupted = _evaluate_all(robot, ps, rot_all, rot.ndim == 2, opts, masks, results,
+                                    progress)
     elapsed = time.perf_counter() - t0
     result = _assemble(robot, ps, rot, opts, masks, results, elapsed, interrupted is not None)
     if interrupted is not None:
@@ -127,6 +170,8 @@ class _Options:
     ik_options: dict
     loaded_options: dict
     out: Path | None               # the streamed .npz, or None (in memory)
+    workers: int                   # threads evaluating chunks
+    continuation: bool             # IK by grid continuation
 
     def layout(self) -> dict:
         """{group: {name: trailing shape}} of the result arrays a map with these options keeps."""
@@ -165,7 +210,7 @@ def _rotations(rotation, ps, N: int):
 
 
 def _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_interrupt,
-                   ik_options, loaded_options, out) -> _Options:
+                   ik_options, loaded_options, out, workers=None, continuation=True) -> _Options:
     """The arguments of :func:`stiffness_map` but the robot, points, rotation and progress,
     checked (an :class:`InputError` naming the argument) and normalised."""
     if wrench is not None:
@@ -199,9 +244,22 @@ def _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_int
         if out.suffix.lower() != ".npz":
             raise InputError(f"out must be a .npz path (load_map reads .npz by its suffix), "
                              f"got {str(out)!r}", argument="out")
+    workers = default_workers() if workers is None else positive_int(workers, "workers")
+    if not isinstance(continuation, (bool, np.bool_)):
+        raise InputError(f"continuation must be True or False, got {short_repr(continuation)}",
+                         argument="continuation")
     return _Options(wrench=wrench, loaded=bool(loaded), extra=extra, chunk=chunk, keep=keep,
                     dtype=dtype_name, ik_options=dict(ik_options or {}),
-                    loaded_options={"steps": 5, **(loaded_options or {})}, out=out)
+                    loaded_options={"steps": 5, **(loaded_options or {})}, out=out,
+                    workers=workers, continuation=bool(continuation))
+
+
+def _threads(opts: _Options, N: int) -> int:
+    """Threads a run of N points uses: ``workers``, but one for small maps and no more than
+    there are chunks."""
+    if N < PARALLEL_MIN_POINTS:
+        return 1
+    return max(1, min(opts.workers, -(-N // opts.chunk)))
 
 
 class _Masks:
@@ -266,35 +324,81 @@ def _allocate(N: int, opts: _Options, rot):
     return masks, results
 
 
-def _evaluate_all(robot, points, rot_all, opts: _Options, masks: _Masks, results, progress):
+def _chunk(robot, layout, points, rot_all, n_line, check, grid, opts: _Options, s: slice) -> dict:
+    """The results of the chunk ``s`` (:func:`_evaluate_chunk`), its IK by
+    :func:`~.continuation.solve_chunk` over the whole point set (its stencils reach beyond the
+    chunk)."""
+    posture, _ = solve_chunk(robot, layout, points, rot_all, s, n_line, opts.ik_options,
+                             opts.continuation, check, grid)
+    return _evaluate_chunk(robot, points[s], rot_all[s], opts.wrench, opts.loaded, opts.ik_options,
+                           opts.loaded_options, opts.keep, opts.extra, posture=posture)
+
+
+def _evaluate_all(robot, ps, rot_all, per_point_rotation, opts: _Options, masks: _Masks, results,
+                  progress):
     """Evaluate the points chunk by chunk into ``masks`` and ``results``, calling ``progress``
-    after each chunk. Returns the KeyboardInterrupt that stopped the run (the chunk in progress
-    discarded), or None; any other exception aborts ``results`` and propagates."""
+    after each chunk, on :func:`_threads` threads (results put in chunk order here). Returns the
+    KeyboardInterrupt that stopped the run (the chunks not yet put discarded), or None; any other
+    exception aborts ``results`` and propagates."""
+    points = ps.points
     N = len(points)
+    n_line = line_length(ps.kind, ps.shape, N)
+    grid = ps.kind in ("box", "plane")
+    check = not grid or per_point_rotation              # a grid's stencils fit by construction
+    layout = Layout(robot) if opts.continuation else None
+    slices = (slice(start, min(N, start + opts.chunk)) for start in range(0, N, opts.chunk))
+    threads = _threads(opts, N)
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="pkmstiff-map") if threads > 1 else None
+    pending = collections.deque()
+
+    def task(s):
+        return _chunk(robot, layout, points, rot_all, n_line, check, grid, opts, s)
+
+    def submit():
+        s = next(slices, None)
+        if s is not None:
+            pending.append((s, pool.submit(task, s) if pool is not None else None))
+
     current = slice(0, 0)
     try:
-        for start in range(0, N, opts.chunk):
-            current = slice(start, min(N, start + opts.chunk))
-            r = _evaluate_chunk(robot, points[current], rot_all[current], opts.wrench,
-                                opts.loaded, opts.ik_options, opts.loaded_options, opts.keep,
-                                opts.extra)
+        for _ in range(threads + 1 if pool is not None else 1):
+            submit()
+        while pending:
+            current, future = pending[0]
+            r = future.result() if future is not None else task(current)
+            pending.popleft()
+            submit()                      # keep the workers busy while this chunk is put
             results.put(current, r)
             masks.put(current, r)
             current_stop, current = current.stop, slice(0, 0)
             if progress is not None:
                 progress(current_stop, N)
     except KeyboardInterrupt as exc:
+        _stop(pool, pending)
         if current.stop > current.start:                  # the chunk in progress: not evaluated
             masks.discard(current)
             results.discard(current)
         return exc
     except BaseException:
+        _stop(pool, pending)
         results.abort()
         raise
     finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
         if isinstance(progress, ProgressBar):
             progress.close()
     return None
+
+
+def _stop(pool, pending) -> None:
+    """Cancel the chunks not started and wait for those running (at most one chunk's time;
+    nothing of theirs is put), so that no thread of the map outlives it."""
+    for _, future in pending:
+        if future is not None:
+            future.cancel()
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _assemble(robot, ps, rot, opts: _Options, masks: _Masks, results, elapsed: float,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import pickle
+import threading
 
 import numpy as np
 
@@ -40,7 +41,8 @@ DEFAULT_INDICES = ("c_tx", "c_ty", "c_tz", "c_rx", "c_ry", "c_rz",
 DEFAULT_WRENCH_INDICES = ("defl_t", "defl_r")
 
 
-def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_INDICES):
+def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_INDICES, *,
+                    workers=None):
     """Stiffness indices of one robot at a batch of tool poses: the columns ``indices`` of
     :func:`pkmstiff.maps.stiffness_map` (which computes the optional ones, ``k_rot_min`` and
     ``defl_tx`` ... ``defl_rz``, on request).
@@ -53,6 +55,9 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     wrench : (6,) external wrench (force, moment) at the tool point, world frame, or None (needed by
         the ``defl_*`` indices).
     indices : sequence of names from :data:`INDICES`.
+    workers : int, optional
+        Threads of the map (:func:`pkmstiff.maps.stiffness_map`); default every core. The values
+        do not depend on it.
 
     Returns
     -------
@@ -72,7 +77,7 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     if rotation is not None and np.shape(rotation) != (3,):
         rotation = np.broadcast_to(np.asarray(rotation, dtype=float), points.shape)
     m = maps.stiffness_map(robot, points, rotation=rotation, wrench=wrench, matrices=(),
-                           on_interrupt="raise",
+                           on_interrupt="raise", workers=workers,
                            extra_indices=[k for k in names if k in maps.OPTIONAL_INDICES])
     values = np.full((len(points), len(names)), np.nan)
     for j, name in enumerate(names):
@@ -80,33 +85,45 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     return values, m.status.astype(np.int8)
 
 
-def evaluate_task(robot_data, robot_source, assignments, points, rotation, wrench, indices):
+def evaluate_task(robot_data, robot_source, assignments, points, rotation, wrench, indices,
+                  backend=None):
     """One task of a sweep: build the variant's robot and evaluate a chunk of points.
 
     robot_data : dict, the base robot file's contents (not modified).
     robot_source : str, the robot file's path (error messages, relative ``file:`` springs).
     assignments : tuple of (tuple of parsed paths, value), one per design variable.
     points, rotation : (n, 3) each.  wrench : (6,) or None.  indices : tuple of str.
+    backend : ``"numba"`` or ``"numpy"``, the run's backend (:func:`pkmstiff._backends.decide`),
+    pinned for this task's thread; None: this process's choice.
 
     Returns ``(values (n, k) float64, status (n,) int8)`` as :func:`evaluate_points`. A pure function
-    of its arguments: the same inputs give the same bits on any worker."""
+    of its arguments: the same inputs give the same bits on any worker. One thread: the tasks are
+    what runs in parallel (threads of :func:`~.run.run_study`, or Dask's workers)."""
     robot = _variant_robot(robot_data, robot_source, assignments)
-    return evaluate_points(robot, points, rotation, wrench, indices)
+    if backend is None:
+        return evaluate_points(robot, points, rotation, wrench, indices, workers=1)
+    from .. import _backends
+
+    with _backends.pinned(backend):
+        return evaluate_points(robot, points, rotation, wrench, indices, workers=1)
 
 
 #: robots built by this process, keyed by a digest of (robot file contents, source, assignments):
 #: the chunks of one variant that land on the same process build its robot once
 _ROBOTS: dict = {}
 _ROBOT_CACHE_SIZE = 8
+_ROBOTS_LOCK = threading.Lock()   # tasks run on several threads of one process (run_study)
 
 
 def _variant_robot(robot_data, robot_source, assignments):
     """The robot of one variant, from this process's cache of :data:`_ROBOT_CACHE_SIZE` robots."""
     key = hashlib.sha256(pickle.dumps((robot_data, robot_source, assignments), protocol=4)).hexdigest()
-    robot = _ROBOTS.get(key)
+    with _ROBOTS_LOCK:
+        robot = _ROBOTS.get(key)
     if robot is None:
         robot = robot_from_dict(variant_data(robot_data, assignments), robot_source)
-        while len(_ROBOTS) >= _ROBOT_CACHE_SIZE:
-            _ROBOTS.pop(next(iter(_ROBOTS)))
-        _ROBOTS[key] = robot
+        with _ROBOTS_LOCK:
+            robot = _ROBOTS.setdefault(key, robot)   # another thread's build wins, if first
+            while len(_ROBOTS) > _ROBOT_CACHE_SIZE:
+                _ROBOTS.pop(next(iter(_ROBOTS)))
     return robot

@@ -4,17 +4,21 @@ them in-process or on Dask (:mod:`.cluster`) and puts the results back by task i
 Determinism: the tasks, their chunks of points and their order are a function of the study and
 ``chunk`` only, each task is a pure function of its inputs (:func:`~.evaluate.evaluate_task`), and
 results are put back by task index; so the same study gives bit-for-bit identical results
-in-process and on any number of worker processes (with the same numpy/scipy builds and CPU type).
+in-process (on any number of threads, ``n_jobs``) and on any number of worker processes (with the
+same numpy/scipy builds and CPU type).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .. import _backends
 from ..errors import (ModelError, NothingReachableError, ResourceLimitError, RobotFileError,
                       StudyFileError, SweepError, SweepInterrupted)
 from ..maps import NOT_EVALUATED, OK, SINGULAR
@@ -32,18 +36,22 @@ __all__ = ["DEFAULT_CHUNK", "MAX_WORKERS_PER_CORE", "run_study"]
 DEFAULT_CHUNK = 1024
 #: most local worker processes per core that ``workers=N`` starts (more only add overhead)
 MAX_WORKERS_PER_CORE = 4
+#: the backend functions a task calls (the backend choice of a run weighs their work)
+TASK_FUNCTIONS = ("inverse_kinematics", "stiffness_chunk", "robot_inverse_kinematics",
+                  "robot_stiffness")
 
 
 def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None, check=True,
-              connect_timeout=10.0, worker_timeout=60.0, report=None) -> StudyResult:
+              connect_timeout=10.0, worker_timeout=60.0, report=None, n_jobs=None) -> StudyResult:
     """Evaluate a study: every variant at every point.
 
     Parameters
     ----------
     study : Study or path of a study file
     scheduler : None, ``"tcp://host:port"`` or a ``dask.distributed.Client``
-        None (default, with ``workers`` None): in-process, a plain loop over the tasks (no Dask
-        needed). An address: connect a Client to that running Dask scheduler. A Client: use it.
+        None (default, with ``workers`` None): in-process, the tasks evaluated by ``n_jobs``
+        threads (no Dask needed). An address: connect a Client to that running Dask scheduler.
+        A Client: use it.
     workers : int, optional
         Start a ``LocalCluster`` with that many worker processes (one thread each) for this run and
         close it afterwards. Not together with ``scheduler``.
@@ -63,6 +71,11 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     report : callable(message), optional
         Called with a one-line message at each stage of a Dask run (starting the local cluster,
         connecting, waiting for workers), e.g. :func:`pkmstiff._util.progress.status`.
+    n_jobs : int, optional
+        In-process runs: tasks evaluated at once, by threads of this process (the kernels release
+        the GIL); default every core it may use (:func:`pkmstiff.maps.run.default_workers`). The
+        results do not depend on it; tasks finish and ``progress`` is called in task order.
+        Not with ``scheduler`` or ``workers`` (Dask's workers are the parallelism there).
 
     Returns
     -------
@@ -81,6 +94,7 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     if not isinstance(study, Study):
         study = load_study(study)
     chunk = _check_options(study, scheduler, workers, chunk, worker_timeout)
+    n_jobs = _check_jobs(n_jobs, scheduler, workers)
     check_size(study, chunk)
     variants, assignments, tasks = _tasks(study, chunk)
     if check:
@@ -98,14 +112,18 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     def result():
         return StudyResult(study, variants, values, status, chunk, where, time.perf_counter() - t0)
 
+    # one backend for the whole run, decided here and passed to every task (in-process threads
+    # and Dask's workers alike): the same study gives the same bits wherever its tasks run
+    backend = _backends.decide(V * P * _n_chains(study, variants), TASK_FUNCTIONS)
+
     def args(i):
         v, sl = tasks[i]
         return (study.robot_data, study.robot_source, assignments[v], study.points[sl],
-                study.rotation[sl], study.wrench, study.indices)
+                study.rotation[sl], study.wrench, study.indices, backend)
 
     try:
         if scheduler is None and workers is None:
-            _run_in_process(tasks, args, store, progress)
+            _run_in_process(tasks, args, store, progress, n_jobs)
         else:
             where = run_dask(tasks, args, store, progress, scheduler, workers, connect_timeout,
                              worker_timeout, report)
@@ -168,12 +186,65 @@ def _check_variants(study: Study, variants) -> None:
                                  file=study.source, key="variables") from None
 
 
-def _run_in_process(tasks, args, store, progress) -> None:
-    """Evaluate the tasks in order in this process (no Dask)."""
-    for i in range(len(tasks)):
-        store(i, evaluate_task(*args(i)))
-        if progress is not None:
-            progress(i + 1, len(tasks))
+def _check_jobs(n_jobs, scheduler, workers) -> int:
+    """The threads of an in-process run: ``n_jobs`` checked (a :class:`SweepError`), default every
+    core this process may use."""
+    if n_jobs is None:
+        from ..maps.run import default_workers
+
+        return default_workers()
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+        raise SweepError(f"n_jobs must be a positive integer, got {n_jobs!r}")
+    if scheduler is not None or workers is not None:
+        raise SweepError("n_jobs is for in-process runs; with a scheduler or Dask workers, the "
+                         "workers are the parallelism")
+    return int(n_jobs)
+
+
+def _n_chains(study, variants) -> int:
+    """Chains of the study's robot (the same for every variant: the variables change springs and
+    dimensions, not the structure)."""
+    try:
+        return max(1, len(study.robot(variants[0]).chains)) if variants else 1
+    except Exception:  # noqa: BLE001 - a bad variant is reported by the tasks themselves
+        return 1
+
+
+def _run_in_process(tasks, args, store, progress, n_jobs: int = 1) -> None:
+    """Evaluate the tasks in this process (no Dask): in order on this thread, or by ``n_jobs``
+    threads with at most ``n_jobs + 1`` tasks in flight, stored and reported in task order (a
+    Ctrl-C keeps the tasks finished before the first unfinished one)."""
+    n = len(tasks)
+    if n_jobs <= 1 or n <= 1:
+        for i in range(n):
+            store(i, evaluate_task(*args(i)))
+            if progress is not None:
+                progress(i + 1, n)
+        return
+    pool = ThreadPoolExecutor(min(n_jobs, n), thread_name_prefix="pkmstiff-sweep")
+    pending = collections.deque()
+    following = iter(range(n))
+
+    def submit():
+        i = next(following, None)
+        if i is not None:
+            pending.append((i, pool.submit(evaluate_task, *args(i))))
+
+    try:
+        for _ in range(min(n_jobs, n) + 1):
+            submit()
+        while pending:
+            i, future = pending[0]
+            out = future.result()
+            pending.popleft()
+            submit()
+            store(i, out)
+            if progress is not None:
+                progress(i + 1, n)
+    finally:
+        for _, future in pending:
+            future.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)  # no task outlives the run
 
 
 def _check_reachable(res: StudyResult) -> None:
