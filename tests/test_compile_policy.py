@@ -109,7 +109,7 @@ def policy(monkeypatch):
     monkeypatch.setattr(_backends, "_kernels", kernels)
     monkeypatch.setattr(_backends, "_in_disk_cache", lambda d: state.get(d.key) == "cached")
     for attr, value in [("_ready", set()), ("_absent", {}), ("_announced", set()),
-                        ("_spent", 0.0), ("_hinted", False), ("_pin", None),
+                        ("_spent", 0.0), ("_spent_by", {}), ("_pin", None),
                         ("_requested", None), ("_COMPILE_S", {})]:
         monkeypatch.setattr(_backends, attr, value)
     monkeypatch.delenv("PKMSTIFF_BACKEND", raising=False)
@@ -174,12 +174,22 @@ def test_kernels_loaded_in_this_process_are_used_at_once(policy):
     assert _backends.current(1).stiffness_chunk is numba_backend().stiffness_chunk
 
 
-def test_many_small_calls_on_numpy_say_once_how_to_compile(policy, capsys):
-    a = sum(_backends._NUMPY_COST["inverse_kinematics"])
-    calls = math.ceil(_backends._DEFAULT_COMPILE_S / a) + 10
-    assert all(ik(1) is numpy_backend.inverse_kinematics for _ in range(calls))
-    err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and "`pkmstiff compile`" in err[0] and err[0].startswith("pkmstiff: ")
+def test_many_small_calls_on_numpy_end_in_one_announced_compilation(policy, capsys):
+    """Rent or buy for the compilation: small calls run on numpy, silently, until their summed
+    numpy estimate reaches the compile estimate; that call announces the compilation (one line)
+    and uses the kernels, and so do the calls after it."""
+    a = sum(_backends._NUMPY_COST["inverse_kinematics"])      # one call of one posture
+    before = math.ceil(_backends._DEFAULT_COMPILE_S / a) - 1    # the rule, replayed: the calls
+    while (before + 1) * a < _backends._DEFAULT_COMPILE_S:      # whose sum stays below it
+        before += 1
+    while before * a >= _backends._DEFAULT_COMPILE_S:
+        before -= 1
+    assert all(ik(1) is numpy_backend.inverse_kinematics for _ in range(before))
+    assert capsys.readouterr().err == ""
+    assert ik(1) is numba_backend().inverse_kinematics
+    assert capsys.readouterr().err.splitlines() == [f"{COMPILING}10 s (cached for later runs)"]
+    assert ik(1) is numba_backend().inverse_kinematics
+    assert capsys.readouterr().err == ""
 
 
 def test_a_pinned_backend_is_obeyed(policy, monkeypatch, capsys):

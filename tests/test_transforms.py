@@ -77,6 +77,21 @@ def test_rotvec_round_trip_against_scipy(seed):
     np.testing.assert_allclose(tf.rotvec_from_matrix(R), r, atol=1e-10)
 
 
+@pytest.mark.parametrize("shape", [(3,), (1, 3), (4, 3), (2, 5, 3)])
+def test_zero_rotations_are_scipys_identity_exactly(shape):
+    """matrix_from_rotvec answers +0 rotation vectors without scipy (its import costs 0.4 s):
+    the result must be scipy's, bit for bit (the identity); with a -0.0 too (scipy's signed
+    zeros)."""
+    r = np.zeros(shape)
+    if len(shape) > 1:
+        r[0, 0] = -0.0          # scipy keeps the sign in its off-diagonal zeros
+    R = tf.matrix_from_rotvec(r)
+    ref = Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(shape[:-1] + (3, 3))
+    assert R.shape == ref.shape and R.tobytes() == ref.tobytes()
+    R[..., 0, 0] = 2.0                      # a fresh array each call, not a shared identity
+    assert tf.matrix_from_rotvec(r)[..., 0, 0].tolist() == ref[..., 0, 0].tolist()
+
+
 def test_pose_matrix_broadcasts():
     p = np.arange(6.0).reshape(2, 3)
     r = np.array([0.0, 0.0, np.pi / 2])

@@ -109,6 +109,11 @@ def skew(v) -> np.ndarray:
 def matrix_from_rotvec(rotvec) -> np.ndarray:
     """Rotation matrices ``exp([r]x)``, shape (..., 3, 3), from rotation vectors (..., 3)."""
     rotvec = np.asarray(rotvec, dtype=float)
+    if rotvec.shape[-1:] == (3,) and not rotvec.any() and not np.signbit(rotvec).any():
+        # only (+0) zero rotations (the common case of translational robots): the identity,
+        # exactly scipy's result for them (a -0.0 gives scipy signed zeros: left to scipy;
+        # tests/test_transforms.py), without scipy.spatial's import (0.4 s)
+        return np.array(np.broadcast_to(np.eye(3), rotvec.shape[:-1] + (3, 3)))
     flat = np.array(rotvec.reshape(-1, 3))  # a copy: scipy rejects read-only (e.g. broadcast) views
     return _rotation().from_rotvec(flat).as_matrix().reshape(rotvec.shape[:-1] + (3, 3))
 

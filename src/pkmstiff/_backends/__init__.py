@@ -34,15 +34,17 @@ plus some microseconds per posture (:data:`_NUMPY_COST`; all measured, benchmark
 2. its kernels are in numba's disk cache and the numpy work of this call plus the numpy work of
    the calls before it in this process (estimated, :data:`_NUMPY_COST`) reaches the load cost
    (a rent-or-buy rule: at most twice the time of the better choice made in hindsight); or
-3. they are not in the cache and this call alone would take numpy at least as long as their
-   compilation: then it prints one line, ``pkmstiff: compiling the numba kernels, once, ~N s
-   (cached for later runs)``, and waits for it.
+3. they are not in the cache and this call, plus the numpy work its functions did before in
+   this process for want of their kernels, would take numpy at least as long as their
+   compilation (rent or buy again): then it prints one line, ``pkmstiff: compiling the numba
+   kernels, once, ~N s (cached for later runs)``, and waits for it.
 
 Anything else runs on numpy without waiting: a single posture, a CLI ``analyze``, a batch below
 those thresholds; small calls never look at the disk cache (that needs numba's import, 0.2 s)
-before their numpy work adds up to the load cost, and small calls never compile. Once many small
-calls have run on numpy for want of compiled kernels, one line says so and how to compile them
-(``pkmstiff compile``, :func:`pkmstiff.compile_kernels`). A block of work announced by
+before their numpy work adds up to the load cost. A loop of many small calls (an optimiser, a
+notebook) thus runs on numpy until its numpy time reaches the compilation's, then compiles, with
+the line above, once. ``pkmstiff compile`` (:func:`pkmstiff.compile_kernels`) compiles ahead.
+A block of work announced by
 :func:`workload` (a map) is decided once, as a whole, and each call inside runs on that backend:
 a map is never half on one backend. The choice picks a backend and nothing else: a call's results
 are that backend's, bit for bit; the two differ by round-off, so the first small calls of a fresh
@@ -111,7 +113,7 @@ _ready = set()       # interface functions whose kernels this process uses (auto
 _absent = {}         # function -> seconds to compile its kernels (neither loaded nor cached)
 _announced = set()   # kernels whose compilation has been announced
 _spent = 0.0         # estimated numpy seconds of the automatic choice's calls run on numpy
-_hinted = False      # the "run pkmstiff compile" line has been printed
+_spent_by = {}       # function -> the same, of that function's calls run for want of kernels
 _pin = None          # the backend a workload() block decided, or None
 _kernel_index = {}   # function -> {kernel name: dispatcher} (see _kernels)
 _modules = {}        # "numpy" / "numba" -> the backend module
@@ -251,7 +253,6 @@ def _choose(name, size, mode):
 def _decide(names, size) -> str:
     """``"numba"`` or ``"numpy"`` for work of ``size`` postures x chains by each of the functions
     ``names`` under the automatic choice (module docs); call with the lock held."""
-    global _spent
     estimate = sum(_numpy_seconds(n, size) for n in names)
     if "pkmstiff._backends.numba" in sys.modules and _numba_ok \
             and not any(_missing(n, disk=False) for n in names):
@@ -259,12 +260,11 @@ def _decide(names, size) -> str:
         return "numba"
     if any(n in _absent for n in names):          # known: not in the cache
         compile_s = sum(_absent.get(n, 0.0) for n in names)
-        if estimate >= compile_s:
+        if estimate + _waited(names) >= compile_s:
             return _use(names)
-        return _on_numpy(estimate, compile_s)
+        return _on_numpy(names, size)
     if _spent + estimate < (_LOAD_NEXT_S if _ready else _LOAD_S):
-        _spent += estimate                        # not worth numba's import and a load
-        return "numpy"
+        return _on_numpy(names, size)             # not worth numba's import and a load
     if not _numba_available():
         return "numpy"
     missing = _missing_all(names)
@@ -272,12 +272,12 @@ def _decide(names, size) -> str:
         _ready.update(names)
         return "numba"
     compile_s = _compile_estimate(names, missing)
-    if estimate >= compile_s:
+    if estimate + _waited(names) >= compile_s:
         return _use(names)
     for n in names:
         if _missing(n):
             _absent[n] = _compile_estimate((n,), _missing(n))
-    return _on_numpy(estimate, compile_s)
+    return _on_numpy(names, size)
 
 
 def _use(names) -> str:
@@ -285,18 +285,22 @@ def _use(names) -> str:
     return "numba"
 
 
-def _on_numpy(estimate, compile_s) -> str:
-    """Run on numpy for want of compiled kernels; after enough such work, say how to compile."""
-    global _spent, _hinted
-    _spent += estimate
-    if not _hinted and _spent >= compile_s:
-        _hinted = True
-        from .._util.progress import status
-
-        status(f"these calls run on numpy as the numba kernels are not compiled; compile them "
-               f"once (~{compile_s:.0f} s, cached for later runs) with `pkmstiff compile` or "
-               "pkmstiff.compile_kernels()")
+def _on_numpy(names, size) -> str:
+    """Run a call of the functions ``names`` on numpy for want of compiled kernels, counting its
+    estimated numpy time (:func:`_waited`)."""
+    global _spent
+    for n in names:
+        seconds = _numpy_seconds(n, size)
+        _spent += seconds
+        _spent_by[n] = _spent_by.get(n, 0.0) + seconds
     return "numpy"
+
+
+def _waited(names) -> float:
+    """Estimated numpy seconds the functions ``names`` have run in this process for want of
+    their compiled kernels: once that and the call at hand reach the compilation's cost, the
+    kernels are compiled (rent or buy: the total is at most twice the better choice's)."""
+    return sum(_spent_by.get(n, 0.0) for n in names)
 
 
 def _prepare(names) -> None:
