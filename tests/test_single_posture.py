@@ -75,6 +75,7 @@ def assert_same_stiffness(a, b):
     for ca, cb in zip(a.chains, b.chains):
         assert ca.name == cb.name
         assert np.array_equal(ca.stiffness, cb.stiffness)
+        assert ca.passive_rank.dtype == cb.passive_rank.dtype
         assert np.array_equal(ca.passive_rank, cb.passive_rank)
 
 

@@ -449,7 +449,8 @@ def _with_marked_rows(chain, given, rows, x, res, N):
 #: robot-level kernel for every chain, with the argument handling cut to what plain arguments
 #: need; larger batches amortise the general path's fixed cost (about 0.2 ms)
 SMALL_BATCH = 64
-_NO_ROTATION = []  # matrix_from_rotvec of the zero rotation vector (1, 3, 3), computed once
+_IDENTITY = np.eye(3)  # matrix_from_rotvec of a zero rotation vector, exactly (test_transforms)
+_IDENTITY.setflags(write=False)
 
 
 def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachable,
@@ -487,23 +488,22 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
     if not (all(map(_finite3, values)) if values is not None
             else np.isfinite(p).all() and np.isfinite(r).all()):
         return None
-    L = robot.length_scale
-    tol_ = _ik_tolerance(tol, L)
+    tol_ = _ik_tolerance(tol, robot.length_scale)
     if rotation is None:
-        if not _NO_ROTATION:
-            _NO_ROTATION.append(matrix_from_rotvec(np.zeros((1, 3))))
-        Rm = _NO_ROTATION[0] if N == 1 else np.repeat(_NO_ROTATION[0], N, axis=0)
+        Rm = np.empty((N, 3, 3))
+        Rm[:] = _IDENTITY   # matrix_from_rotvec of zero rotation vectors, exactly
     else:
         Rm = matrix_from_rotvec(r)
     pack = robot.kernel_pack
     X = np.empty((N, pack.n_vars))
     X[:] = pack.start
-    ik = _backends.current(N * len(robot.chains)).robot_inverse_kinematics
+    ik = _backends.function("robot_inverse_kinematics", N * len(robot.chains))
     residual, iterations, reached = ik(robot, X, p, Rm, tol_, max_iter)
     if not reached and on_unreachable == "raise":
         return None  # the general path raises the UnreachablePoseError, with the same numbers
-    variables = (tuple(X[:, s] for s in pack.var_slices) if N == 1
-                 else tuple(X[:, s].copy() for s in pack.var_slices))
+    # one posture: views of X (disjoint columns, each contiguous); more: contiguous copies
+    variables = (tuple([X[:, s] for s in pack.var_slices]) if N == 1
+                 else tuple([X[:, s].copy() for s in pack.var_slices]))
     reachable = np.ones(N, dtype=bool) if reached else np.all(residual <= tol_, axis=1)
     return Posture(robot, p, r, variables, residual, iterations, reachable,
                    tuple(position.shape[:-1]))

@@ -600,31 +600,29 @@ def _small_batch(robot, posture, check, chunk):
     N = len(posture.position)
     chains, variables = robot.chains, posture.variables
     reachable = posture.reachable
+    n = len(chains)
     if (not 0 < N <= min(SMALL_BATCH, chunk) or type(variables) is not tuple
-            or len(variables) != len(chains) or type(reachable) is not np.ndarray
+            or len(variables) != n or type(reachable) is not np.ndarray
             or reachable.shape != (N,) or not all(reachable.tolist())):
         return None
     for c, x in zip(chains, variables):
         if type(x) is not np.ndarray or x.shape != (N, c.n_vars) or x.dtype != np.float64:
             return None
     X = np.concatenate(variables, axis=1)
-    n = len(chains)
-    K_chain = np.empty((n, N, 6, 6))
-    K = np.empty((N, 6, 6))
-    compliance = np.zeros((N, 6, 6))
-    if _backends.current(N * n).robot_stiffness(robot, X, K_chain, K, compliance) is not None:
+    out = np.empty((n + 2, N, 6, 6))      # the chains' K, their sum K and its inverse C
+    K_chain, K, compliance = out[:n], out[n], out[n + 1]
+    if _backends.function("robot_stiffness", N * n)(robot, X, K_chain, K, compliance) is not None:
         return None  # some posture needs the robust path: the general path does it all
-    passive_rank = np.empty((n, N), dtype=int)
-    passive_rank[:] = robot.kernel_pack.n_passive[:, None]
     shape = posture.batch_shape
-    rank = np.full(N, 6, dtype=int)
+    rank = np.full(shape, 6, dtype=int)
+    ranks = robot.kernel_pack.n_passive
     return StiffnessResult(
         stiffness=K.reshape(shape + (6, 6)),
-        rank=rank.reshape(shape),
-        singular=(rank < 6).reshape(shape),
+        rank=rank,
+        singular=np.zeros(shape, dtype=bool),
         unconstrained={},
-        chains=tuple(ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
-                     for i, c in enumerate(chains)),
+        chains=tuple([ChainStiffness(c.name, K_chain[i], np.full(N, ranks[i], dtype=int), None)
+                      for i, c in enumerate(chains)]),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )

@@ -71,7 +71,7 @@ from .._util.checks import short_repr
 from ..errors import InputError, MissingDependencyError
 
 __all__ = ["BACKENDS", "INTERFACE", "set_backend", "get_backend", "backend", "current",
-           "workload", "decide", "pinned", "compile_all"]
+           "function", "workload", "decide", "pinned", "compile_all"]
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -169,9 +169,16 @@ def _mode() -> str:
         return name
     name = _requested
     if name is None:
-        name = os.environ.get("PKMSTIFF_BACKEND", "auto").strip().lower() or "auto"
+        raw = os.environ.get("PKMSTIFF_BACKEND")
+        if raw == _env_read[0]:
+            return _env_read[1]
+        name = (raw or "auto").strip().lower() or "auto"
         _check(name, "PKMSTIFF_BACKEND")
+        _env_read[:] = [raw, name]
     return name
+
+
+_env_read = [None, "auto"]  # the last PKMSTIFF_BACKEND value read (None: unset) and its meaning
 
 
 def get_backend() -> str:
@@ -214,6 +221,18 @@ def current(size=None):
             raise _missing_numba("PKMSTIFF_BACKEND=numba: the numba backend")
         return _module("numba")
     return _Chooser(size, mode)
+
+
+def function(name, size=None):
+    """The :data:`INTERFACE` function ``name`` of the backend chosen for a call of ``size``
+    postures x chains: ``current(size).<name>`` without the intermediate object (the
+    single-posture path, where a microsecond counts)."""
+    mode = _mode()
+    if mode == "numpy":
+        return getattr(_module("numpy"), name)
+    if mode == "numba" and name in _ready:
+        return getattr(_module("numba"), name)
+    return getattr(_choose(name, size, mode), name)
 
 
 class _Chooser:
