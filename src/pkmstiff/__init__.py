@@ -61,12 +61,28 @@ _WARM_UP_ROBOT = {
 }
 
 
+# ... and its 3-PRPaR twin, whose parallelograms make the springs posture-dependent: the unloaded
+# stiffness of such robots runs on the per-chain kernels, not the lockstep one
+_WARM_UP_PARALLELOGRAM = {
+    **_WARM_UP_ROBOT, "name": "warm-up 3-PRPaR",
+    "springs": {**_WARM_UP_ROBOT["springs"],
+                "bar": {"beam": {"length": 310.25, "material": "aluminium",
+                                 "section": {"circle": {"diameter": 11.2508}}}}},
+    "chains": [{**c, "elements": _WARM_UP_CHAIN[:4] + [
+        {"passive": "ry"}, {"parallelogram": {"axis": "rz", "length": 310.25, "width": 199.256,
+                                              "bar": "bar"}},
+        {"passive": "ry"}, {"fixed": {"tx": 25.4316}}]} for c in _WARM_UP_ROBOT["chains"]],
+}
+
+
 def _warm_up():
     """Every public hot path on the numba backend, for one posture and for a batch, unloaded and
-    loaded (prescribed displacement and wrench): each compiled kernel is called once."""
+    loaded (prescribed displacement and wrench), for a robot with constant springs and one with
+    posture-dependent springs: each compiled kernel is called once."""
     import numpy as np
 
     robot = robot_from_dict(_WARM_UP_ROBOT, source="<pkmstiff warm-up>")
+    twin = robot_from_dict(_WARM_UP_PARALLELOGRAM, source="<pkmstiff warm-up>")
     grid = np.linspace(-20.0, 20.0, 7)
     batch = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
     with backend("numba"):
@@ -75,6 +91,7 @@ def _warm_up():
             robot.stiffness(posture)
             robot.loaded(posture, displacement=[0.05, 0.05, 0.05, 0.0, 0.0, 0.0])
             robot.loaded(posture, wrench=[10.0, 10.0, 10.0, 0.0, 0.0, 0.0])
+            twin.stiffness(twin.posture(points))
 
 
 def compile_kernels() -> dict:

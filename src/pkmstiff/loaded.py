@@ -28,7 +28,6 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -203,7 +202,7 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
     x = np.array(x0, dtype=float)
     if spring_stiffness is None and chain.posture_dependent:
         spring_stiffness = chain.spring_matrices(x)[0]
-    sc = _Scaled(chain, length_scale, spring_stiffness)
+    sc = _scaled(chain, length_scale, spring_stiffness)
     W = np.zeros((len(x), 6)) if wrench0 is None else np.array(wrench0, dtype=float)
     solve = (_backends.current(len(x)).newton_equilibrium if method == "newton"
              else _np_backend.fixed_point_equilibrium)
@@ -217,7 +216,7 @@ def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
     With W = 0 this is the unloaded stiffness of eq. (9). ``spring_stiffness`` (N, m, m): K_theta to
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
     """
-    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
+    sc = _scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     if terms is None:
         return _backends.current(len(x)).loaded_stiffness(chain, sc, x, W, internal=False)[0]
     return _np_backend.eq21_stiffness(chain, sc, *terms)
@@ -261,6 +260,20 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     J, H = terms or _terms(chain, x, W)
     return _np_backend.internal_stability(chain, sc, J, H)
+
+
+def _scaled(chain, length_scale, K_theta):
+    """The loaded mode's scalings of a chain (:class:`pkmstiff._numerics.Scaled`); for constant
+    springs (``K_theta`` None) one object per length scale, kept in the chain's kernel cache and
+    only read (each solve and each loaded stiffness of a batch used to build its own)."""
+    if K_theta is not None:
+        return _Scaled(chain, length_scale, K_theta)
+    cache = chain.kernel_cache.setdefault("loaded_scaled", {})
+    L = float(length_scale)
+    sc = cache.get(L)
+    if sc is None:
+        sc = cache[L] = _Scaled(chain, L)
+    return sc
 
 
 def _k_theta(chain, x, spring_stiffness):
@@ -356,11 +369,13 @@ def _raise_unconverged(robot, solved, method, what):
                 iterations=int(it[i]), residual=res[~ok], indices=np.nonzero(~ok)[0], chain=chain.name)
 
 
-def _package(robot, posture, solved, p, R, method, curve, springs):
+def _package(robot, posture, solved, p, R, method, curve, springs, displacement=None):
+    """The LoadedResult of the equilibria ``solved`` at platform poses (p, R); ``displacement``
+    (N, 6): the prescribed one (else it is computed from the poses)."""
     L = robot.length_scale
     chains, internal = [], []
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
-        sc = _Scaled(chain, L, _k_theta(chain, x, Kt))
+        sc = _scaled(chain, L, _k_theta(chain, x, Kt))
         K, lam_internal = _backends.current(len(x)).loaded_stiffness(chain, sc, x, W)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
@@ -368,9 +383,12 @@ def _package(robot, posture, solved, p, R, method, curve, springs):
     stable, lam, direction = _stability(K, L)
     for lam_internal in internal:
         stable &= lam_internal > 0.0
-    R0 = matrix_from_rotvec(posture.rotation)
-    disp = np.concatenate([p - posture.position,
-                           rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
+    if displacement is None:
+        R0 = matrix_from_rotvec(posture.rotation)
+        disp = np.concatenate([p - posture.position,
+                               rotvec_from_matrix(R @ np.swapaxes(R0, 1, 2))], axis=1)
+    else:
+        disp = displacement
     shape = posture.batch_shape
     serial = None
     if _is_serial(robot):
@@ -515,10 +533,9 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
             solved = _equilibria(robot, states, p, R, method, tol, max_iter, springs)
             _raise_unconverged(robot, solved, method, f"at displacement step {k} of {steps}")
             states = [(x, W) for x, W, *_ in solved]
-        result = _package(robot, posture, solved, p, R, method, None, springs)
         # the prescribed displacement as given: (p - p0, log(R R0^T)) would round the translation
         # and wrap a rotation vector longer than pi (10 rad -> -2.566 rad about the same axis)
-        return dataclasses.replace(result, displacement=d.reshape(result.displacement.shape))
+        return _package(robot, posture, solved, p, R, method, None, springs, displacement=d)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
                          on_unstable, states, p0, R0, springs)
 

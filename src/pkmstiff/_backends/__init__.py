@@ -102,7 +102,8 @@ _NUMPY_COST = {
 }
 _DEFAULT_NUMPY_COST = (1e-3, 20e-6)
 _COMPILE_S = {"inverse_kinematics": 10.0, "chain_stiffness": 8.5, "sum_and_invert": 1.0,
-              "newton_equilibrium": 17.0, "loaded_stiffness": 10.0,
+              "lockstep_stiffness": 45.0, "lockstep_op_values": 2.0,
+              "newton_equilibrium": 17.0, "loaded_stiffness": 11.0,
               "robot_inverse_kinematics": 10.0, "robot_stiffness": 12.0, "robot_op_values": 1.0}
 _DEFAULT_COMPILE_S = 10.0
 _LOAD_S = 0.5       # the first kernels of a process, from the disk cache

@@ -9,11 +9,15 @@ kernel arguments come from :attr:`pkmstiff.model.Chain.kernel_pack`, built with 
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numba  # noqa: F401  (an ImportError here tells the dispatcher that numba is missing)
 import numpy as np
 
 from .. import _numerics as nx
+from ..model import RobotPack
 from . import _nb_kernels as nb
+from . import _nb_lockstep as nbl
 from . import _nb_robot as nbr
 from . import numpy as reference
 
@@ -96,9 +100,26 @@ def chain_stiffness(chain, x, length_scale, spring_compliance_s=None, *, out):
 
 def stiffness_chunk(chains, xs, length_scale, K_chain, start, K, C):
     """The fast path of the unloaded stiffness for a chunk of postures, by the compiled kernels:
-    as :func:`pkmstiff._backends.numpy.stiffness_chunk`."""
+    as :func:`pkmstiff._backends.numpy.stiffness_chunk`. Robots whose springs are all constant
+    (and whose chains have fewer than 6 passive joints each) go through the lockstep kernel
+    (:func:`_nb_lockstep.lockstep_stiffness`: tiles of postures vectorized across postures,
+    bit for bit the per-posture kernels' results), the others through :func:`chain_stiffness`
+    per chain and :func:`_nb_kernels.sum_and_invert`."""
     L = float(length_scale)
     n = len(xs[0])
+    arrays = _lockstep_arrays(chains, L)
+    if arrays is not None and n:
+        I, F, n_ops = arrays
+        X = np.concatenate([np.asarray(x, dtype=float) for x in xs], axis=1)
+        S = np.empty((n_ops, n))
+        if nbl.lockstep_op_values(I, F, X, S):  # else a value is not finite: per chain
+            CS, SN = np.empty((n_ops, n)), np.empty((n_ops, n))
+            for k in np.flatnonzero(S.any(axis=1)):   # the kernel skips zero values
+                np.cos(S[k], out=CS[k])
+                np.sin(S[k], out=SN[k])
+            slow = np.empty(n, dtype=bool)
+            nbl.lockstep_stiffness(I, F, X, CS, SN, K_chain, int(start), K, C, slow)
+            return slow
     sl = slice(start, start + n)
     slow = np.zeros(n, dtype=bool)
     for i, (c, x) in enumerate(zip(chains, xs)):
@@ -107,6 +128,31 @@ def stiffness_chunk(chains, xs, length_scale, K_chain, start, K, C):
     ratio = np.empty(n)
     nb.sum_and_invert(K_chain, int(start), nx.twist_scale(L), K, C, ratio)
     return slow | ~(ratio > nx.FAST_PIVOT_TOL)
+
+
+def _lockstep_arrays(chains, L):
+    """(I, F, n_ops) of :func:`_nb_robot.pack` for the lockstep kernel (every chain's constant
+    spring factor, :func:`_spring_factor`), or None where it does not apply: a chain with
+    posture-dependent springs or 6 or more passive joints, a scaled compliance without a
+    Cholesky factor. Kept in the first chain's kernel cache, per length scale, with the chains
+    it was built for."""
+    cache = chains[0].kernel_cache.setdefault("lockstep", {})
+    hit = cache.get(L)
+    if hit is not None and len(hit[0]) == len(chains) and all(
+            a is b for a, b in zip(hit[0], chains)):
+        return hit[1]
+    arrays = None
+    if not any(c.posture_dependent or len(c.passive) >= 6 for c in chains):
+        try:
+            with np.errstate(all="ignore"):
+                factor = [_spring_factor(c, L) for c in chains]
+        except np.linalg.LinAlgError:
+            factor = None
+        if factor is not None:
+            pack = RobotPack.of(SimpleNamespace(chains=tuple(chains), length_scale=L))
+            arrays = nbr.pack(pack, factor) + (pack.n_ops,)
+    cache[L] = (tuple(chains), arrays)
+    return arrays
 
 
 def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol, max_iter,
@@ -121,9 +167,9 @@ def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
     N = len(x)
     it, res, conv = np.empty(N, dtype=np.int64), np.empty(N), np.empty(N, dtype=bool)
     singular = np.empty(N, dtype=bool)
-    nb.newton_equilibrium(*chain.kernel_pack, free, fpos, sc.col, sc.D,
-                          np.ascontiguousarray(np.swapaxes(sc.K_free, 1, 2)),
-                          np.ascontiguousarray(sc.K_free_s),
+    KfT = np.ascontiguousarray(np.swapaxes(sc.K_free, 1, 2))
+    nb.newton_equilibrium(*chain.kernel_pack, free, fpos, nb.free_ops(chain), sc.col, sc.D,
+                          KfT, *nb.nonzero_rows(KfT), np.ascontiguousarray(sc.K_free_s),
                           np.ascontiguousarray(sc.k_ref, dtype=float), x, W,
                           np.ascontiguousarray(target_position, dtype=float),
                           np.ascontiguousarray(target_rotation, dtype=float),
@@ -152,8 +198,8 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
     Wc = np.ascontiguousarray(W, dtype=float)
     N = len(xc)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
-    nb.loaded_stiffness(*chain.kernel_pack, free, fpos, tpos, qpos, sc.col, sc.D,
-                        np.ascontiguousarray(sc.K_free_s), xc, Wc, K, stability, fail)
+    nb.loaded_stiffness(*chain.kernel_pack, free, fpos, nb.free_ops(chain), tpos, qpos, sc.col,
+                        sc.D, np.ascontiguousarray(sc.K_free_s), xc, Wc, K, stability, fail)
     redo = np.nonzero(fail)[0]
     if len(redo):
         K[redo], stability[redo] = reference.loaded_stiffness(

@@ -369,8 +369,9 @@ def internal_stability(chain, sc, J, H):
     Z = Q[:, :, 6:]  # (N, nf, nf - 6): motions that keep the tool frame (J has rank 6 here)
     H = H * np.outer(cf, cf)
     M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H) @ Z
-    return _soa.cholesky(np.ascontiguousarray(np.moveaxis(0.5 * (M + np.swapaxes(M, 1, 2)),
-                                                          0, -1)))[1]
+    with np.errstate(all="ignore"):  # an overflowing posture: a NaN ratio, as the kernel gives it
+        return _soa.cholesky(np.ascontiguousarray(np.moveaxis(0.5 * (M + np.swapaxes(M, 1, 2)),
+                                                              0, -1)))[1]
 
 
 # -- inverse kinematics ---------------------------------------------------------------------------
@@ -432,8 +433,9 @@ def _lm_step(Ja, ea, lam, n_u):
     diag = A[np.arange(n_u), np.arange(n_u)]
     floor = nx.LM_FLOOR * diag.max(axis=0) + nx.LM_TINY
     A[np.arange(n_u), np.arange(n_u)] += lam * (diag + floor)
-    Lc, _ = _soa.cholesky(A)
-    return _soa.cho_solve(Lc, g[:, None, :])[:, 0, :]
+    with np.errstate(all="ignore"):  # an overflowing pose: a non-finite step, never accepted
+        Lc, _ = _soa.cholesky(A)     # (its trial cost is not below the current one)
+        return _soa.cho_solve(Lc, g[:, None, :])[:, 0, :]
 
 
 # -- robot-level: every chain in one call (small batches, one posture) --------------------------
