@@ -504,7 +504,11 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
     # one posture: views of X (disjoint columns, each contiguous); more: contiguous copies
     variables = (tuple([X[:, s] for s in pack.var_slices]) if N == 1
                  else tuple([X[:, s].copy() for s in pack.var_slices]))
-    reachable = np.ones(N, dtype=bool) if reached else np.all(residual <= tol_, axis=1)
+    if reached:
+        reachable = np.empty(N, dtype=bool)
+        reachable[:] = True
+    else:
+        reachable = np.all(residual <= tol_, axis=1)
     return Posture(robot, p, r, variables, residual, iterations, reachable,
                    tuple(position.shape[:-1]))
 

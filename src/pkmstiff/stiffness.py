@@ -614,14 +614,16 @@ def _small_batch(robot, posture, check, chunk):
     if _backends.function("robot_stiffness", N * n)(robot, X, K_chain, K, compliance) is not None:
         return None  # some posture needs the robust path: the general path does it all
     shape = posture.batch_shape
-    rank = np.full(shape, 6, dtype=int)
-    ranks = robot.kernel_pack.n_passive
+    rank = np.empty(shape, dtype=int)      # (np.full and np.ones cost more than this, ~0.5 us)
+    rank[...] = 6
+    passive_rank = np.empty((n, N), dtype=int)
+    passive_rank[:] = robot.kernel_pack.n_passive[:, None]
     return StiffnessResult(
         stiffness=K.reshape(shape + (6, 6)),
         rank=rank,
         singular=np.zeros(shape, dtype=bool),
         unconstrained={},
-        chains=tuple([ChainStiffness(c.name, K_chain[i], np.full(N, ranks[i], dtype=int), None)
+        chains=tuple([ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
                       for i, c in enumerate(chains)]),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
