@@ -25,8 +25,8 @@ import numpy as np
 
 from .._numerics import (BASIS_PIVOT_TOL, LM_FLOOR, LM_GROW, LM_LAMBDA0, LM_LAMBDA_MAX,
                          LM_LAMBDA_MIN, LM_SHRINK, LM_TINY)
-from ._nb_core import (_cholesky, _inline, _jacobian, _kinematics_scratch, _null_coefficients_t,
-                       _pivot_columns, _rotvec, _spd_inverse, _trig)
+from ._nb_core import (_cholesky, _forward, _inline, _jacobian, _kinematics_scratch,
+                       _null_coefficients_t, _pivot_columns, _rotvec, _spd_inverse, _trig)
 # the loaded mode (eq. 11-21) lives in _nb_loaded; its kernels are named here too (the numba
 # backend calls them through this module)
 from ._nb_loaded import free_ops, loaded_stiffness, newton_equilibrium, nonzero_rows  # noqa: F401
@@ -224,9 +224,44 @@ def sum_and_invert(Kc, start, D, K_out, C_out, ratio_out):
 def _ik_residual(axes, consts, moves, top, tvar, tcoef, unknown, col, D, x, TP, TR, n, s, CS, SN,
                  org, ax, R, p, Jops, Jv, E, e, Js):
     """Scaled pose error e (6,) of the tool frame at variables x against target n and the scaled
-    Jacobian of the unknowns Js (n_u, 6) (one row per unknown); returns the cost |e|^2."""
+    Jacobian of the unknowns Js (n_u, 6) (one row per unknown); returns the cost |e|^2.
+
+    Only the unknowns' Jacobian rows are formed (a chain's spring variables, most of its
+    variables, are not solved for): each as :func:`_nb_core._jacobian` forms it, the op twists of
+    the variable's incidence terms summed in term order from zero, so the same bits. Jops and Jv
+    are not written."""
     _trig(axes, top, tvar, tcoef, x, s, CS, SN)
-    _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
+    _forward(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p)
+    p0, p1, p2 = p[0], p[1], p[2]
+    for u in range(unknown.shape[0]):
+        v = unknown[u]
+        j0 = j1 = j2 = j3 = j4 = j5 = 0.0
+        for t in range(top.shape[0]):
+            if tvar[t] == v:
+                k, c = top[t], tcoef[t]
+                a0, a1, a2 = ax[k, 0], ax[k, 1], ax[k, 2]
+                if axes[k] < 3:
+                    j0 += c * a0
+                    j1 += c * a1
+                    j2 += c * a2
+                    j3 += c * 0.0
+                    j4 += c * 0.0
+                    j5 += c * 0.0
+                else:
+                    r0, r1, r2 = p0 - org[k, 0], p1 - org[k, 1], p2 - org[k, 2]
+                    j0 += c * (a1 * r2 - a2 * r1)
+                    j1 += c * (a2 * r0 - a0 * r2)
+                    j2 += c * (a0 * r1 - a1 * r0)
+                    j3 += c * a0
+                    j4 += c * a1
+                    j5 += c * a2
+        cv = col[v]
+        Js[u, 0] = j0 * D[0] * cv
+        Js[u, 1] = j1 * D[1] * cv
+        Js[u, 2] = j2 * D[2] * cv
+        Js[u, 3] = j3 * D[3] * cv
+        Js[u, 4] = j4 * D[4] * cv
+        Js[u, 5] = j5 * D[5] * cv
     for i in range(3):
         e[i] = TP[n, i] - p[i]
         for j in range(3):
@@ -236,10 +271,6 @@ def _ik_residual(axes, consts, moves, top, tvar, tcoef, unknown, col, D, x, TP, 
     for i in range(6):
         e[i] *= D[i]
         cost += e[i] * e[i]
-    for u in range(unknown.shape[0]):
-        v = unknown[u]
-        for i in range(6):
-            Js[u, i] = Jv[v, i] * D[i] * col[v]
     return cost
 
 
