@@ -60,9 +60,10 @@ def main():
     check(robot, peer, pts[:20])
     grid, grid_loaded = cube(args.batch), cube(args.loaded)
     dt = [0.5, 0.5, 0.5, 0.0, 0.0, 0.0]
-    t_peer = median_per(lambda: peer.loop(pts[:args.peer]), args.peer, args.repeat)
-
-    rows = [("peer loop (per posture)", "pinocchio", t_peer)]
+    # this VM's speed drifts over minutes: the peer is timed before, between and after the
+    # backends, and every ratio is to the median of those
+    peers = [median_per(lambda: peer.loop(pts[:args.peer]), args.peer, args.repeat)]
+    rows = []
     backends = ["numba", "numpy"] if _backends._numba_available() else ["numpy"]
     for name in backends:
         with pkmstiff.backend(name):
@@ -97,6 +98,10 @@ def main():
             rows.append((f"batch of {len(grid_loaded):,}: loaded Newton + eq. 21", name,
                          median_per(lambda: robot.loaded(loaded_posture, displacement=dt),
                                     len(grid_loaded), args.repeat)))
+        peers.append(median_per(lambda: peer.loop(pts[:args.peer]), args.peer, args.repeat))
+    t_peer = float(np.median(peers))
+    rows.insert(0, ("peer loop (per posture; median of "
+                    + ", ".join(f"{t * 1e6:.1f}" for t in peers) + " us)", "pinocchio", t_peer))
     print(f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"numpy {np.__version__}, {robot.name}; medians of {args.repeat} runs\n")
     print("| what | backend | us/posture | peer / this |")
