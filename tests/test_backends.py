@@ -411,6 +411,7 @@ def test_interface_functions_agree_between_the_backends(puu):
     Ka, Kb = np.empty((len(x), 6, 6)), np.empty((len(x), 6, 6))
     oka = numpy_backend.chain_stiffness(c, x, L, out=Ka)
     okb = nb_.chain_stiffness(c, x, L, out=Kb)
+    # bounds: the module's "Tolerances" comment (EPS cond(K_scaled) <= 5e3: ~1e-12 for K)
     assert oka.all() and okb.all() and scaled_error(Kb, Ka, L) <= 1e-11
     out = []
     for module in (numpy_backend, nb_):
@@ -419,12 +420,13 @@ def test_interface_functions_agree_between_the_backends(puu):
         out.append((slow, K, C))
     assert not out[0][0].any() and not out[1][0].any()
     assert scaled_error(out[1][1], out[0][1], L) <= 1e-11
-    assert scaled_error(out[1][2], out[0][2], L) <= 1e-10
+    assert scaled_error(out[1][2], out[0][2], L) <= 1e-10  # C = K^-1: cond x that, normwise
     from pkmstiff.kinematics import forward as fk
 
     frames = fk(c, x)
     p = frames.position + PAPER_DT[:3]
     sc = loaded._Scaled(c, L)
+    # the solver's own tolerance 1e-10 (residual, scaled): the same on both backends
     ra = numpy_backend.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation,
                                           1e-10, 50, 0)
     rb = nb_.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation, 1e-10, 50, 0)
