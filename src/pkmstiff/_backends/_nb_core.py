@@ -307,10 +307,9 @@ def _lu_solve(M, B, prow):
             prow[j] = M[c, c + 1 + j]
         for i in range(c + 1, k):
             f = M[i, c] * inv
-            if f != 0.0:
-                Mi = M[i, c + 1:]
-                for j in range(n):
-                    Mi[j] -= f * prow[j]
+            if f != 0.0:        # M indexed in two dimensions, no row view (a view costs a
+                for j in range(n):  # reference count in loops compiled with them: _nb_loaded)
+                    M[i, c + 1 + j] -= f * prow[j]
                 for j in range(r):
                     B[i, j] -= f * B[c, j]
     for i in range(k - 1, -1, -1):   # column-oriented back substitution

@@ -32,50 +32,7 @@ _loop = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 _pivot_columns = _loop(core._pivot_columns.py_func)
 _null_coefficients_t = _loop(core._null_coefficients_t.py_func)
 _load_hessian = _loop(core._load_hessian.py_func)
-
-
-@_loop
-def _lu_solve(M, B, prow):
-    """Solve M Z = B in place by Gaussian elimination with partial pivoting: the arithmetic of
-    :func:`pkmstiff._backends._nb_core._lu_solve` operation for operation (the same results),
-    indexing M in two dimensions instead of through row views (each view costs a reference
-    count, an atomic operation: a third of the loaded kernels' time went to them). Returns False
-    if a pivot is exactly zero."""
-    k = M.shape[0]
-    r = B.shape[1]
-    for c in range(k):
-        piv, big = c, abs(M[c, c])
-        for i in range(c + 1, k):
-            if abs(M[i, c]) > big:
-                piv, big = i, abs(M[i, c])
-        if big == 0.0 or big != big:
-            return False
-        if piv != c:
-            for j in range(k):
-                M[c, j], M[piv, j] = M[piv, j], M[c, j]
-            for j in range(r):
-                B[c, j], B[piv, j] = B[piv, j], B[c, j]
-        inv = 1.0 / M[c, c]
-        n = k - c - 1
-        for j in range(n):      # the pivot row in a separate array: the row updates vectorize
-            prow[j] = M[c, c + 1 + j]
-        for i in range(c + 1, k):
-            f = M[i, c] * inv
-            if f != 0.0:
-                for j in range(n):
-                    M[i, c + 1 + j] -= f * prow[j]
-                for j in range(r):
-                    B[i, j] -= f * B[c, j]
-    for i in range(k - 1, -1, -1):   # column-oriented back substitution
-        inv = 1.0 / M[i, i]
-        for j in range(r):
-            B[i, j] *= inv
-        for m in range(i):
-            f = M[m, i]
-            if f != 0.0:
-                for j in range(r):
-                    B[m, j] -= f * B[i, j]
-    return True
+_lu_solve = _loop(core._lu_solve.py_func)
 
 
 @_inline
