@@ -118,7 +118,8 @@ def _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, n, org, ax, R
 @_inline
 def _rotvec(M, out):
     """Rotation vector of a rotation matrix M (3, 3) into out[3:6] (angles up to pi; near pi by
-    the quaternion of the largest diagonal)."""
+    the quaternion of the largest diagonal, in scalars: nothing is allocated, so that loops
+    compiled without reference counting can call it)."""
     v0 = 0.5 * (M[2, 1] - M[1, 2])
     v1 = 0.5 * (M[0, 2] - M[2, 0])
     v2 = 0.5 * (M[1, 0] - M[0, 1])
@@ -137,17 +138,22 @@ def _rotvec(M, out):
         k = 2
     i, j = (k + 1) % 3, (k + 2) % 3
     w = sqrt(max(1.0 + M[k, k] - M[i, i] - M[j, j], 0.0))
-    a = np.zeros(3)
-    a[k] = 0.5 * w
-    a[i] = 0.5 * (M[i, k] + M[k, i]) / w
-    a[j] = 0.5 * (M[j, k] + M[k, j]) / w
-    skew = np.array([v0, v1, v2])
-    if a[0] * skew[0] + a[1] * skew[1] + a[2] * skew[2] < 0.0:
-        a = -a
-    n = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    ak = 0.5 * w
+    ai = 0.5 * (M[i, k] + M[k, i]) / w
+    aj = 0.5 * (M[j, k] + M[k, j]) / w
+    if k == 0:
+        a0, a1, a2 = ak, ai, aj
+    elif k == 1:
+        a0, a1, a2 = aj, ak, ai
+    else:
+        a0, a1, a2 = ai, aj, ak
+    if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:
+        a0, a1, a2 = -a0, -a1, -a2
+    n = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     angle = atan2(s, c)
-    for m in range(3):
-        out[3 + m] = a[m] / n * angle
+    out[3] = a0 / n * angle
+    out[4] = a1 / n * angle
+    out[5] = a2 / n * angle
 
 
 @_inline

@@ -12,14 +12,15 @@ matrix directly, :func:`_free_hessian`), else empty (the general form, :func:`_l
 
 from __future__ import annotations
 
-from math import atan2, sqrt
+from math import sqrt
 
 import numba
 import numpy as np
 
-from .._numerics import PIVOT_TOL, ROTVEC_NEAR_PI, ROTVEC_SMALL
+from .._numerics import PIVOT_TOL
 from . import _nb_core as core
-from ._nb_core import _cholesky, _hessian_scratch, _inline, _jacobian, _kinematics_scratch, _trig
+from ._nb_core import (_cholesky, _hessian_scratch, _inline, _jacobian, _kinematics_scratch,
+                       _rotvec, _trig)
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 #: the posture loops and the helpers they call are compiled without numba's reference counting
@@ -33,47 +34,6 @@ _pivot_columns = _loop(core._pivot_columns.py_func)
 _null_coefficients_t = _loop(core._null_coefficients_t.py_func)
 _load_hessian = _loop(core._load_hessian.py_func)
 _lu_solve = _loop(core._lu_solve.py_func)
-
-
-@_inline
-def _rotvec(M, out):
-    """Rotation vector of a rotation matrix M (3, 3) into out[3:6]: the arithmetic of
-    :func:`pkmstiff._backends._nb_core._rotvec` with the axis near pi in scalars (no array is
-    allocated: the loops run without reference counting)."""
-    v0 = 0.5 * (M[2, 1] - M[1, 2])
-    v1 = 0.5 * (M[0, 2] - M[2, 0])
-    v2 = 0.5 * (M[1, 0] - M[0, 1])
-    s = sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
-    if c > -1.0 + ROTVEC_NEAR_PI:
-        angle = atan2(s, c)
-        f = 1.0 + angle * angle / 6.0 if s < ROTVEC_SMALL else angle / s
-        out[3], out[4], out[5] = v0 * f, v1 * f, v2 * f
-        return
-    # near pi: axis from the symmetric part, sign from the skew part
-    k = 0
-    if M[1, 1] > M[k, k]:
-        k = 1
-    if M[2, 2] > M[k, k]:
-        k = 2
-    i, j = (k + 1) % 3, (k + 2) % 3
-    w = sqrt(max(1.0 + M[k, k] - M[i, i] - M[j, j], 0.0))
-    ak = 0.5 * w
-    ai = 0.5 * (M[i, k] + M[k, i]) / w
-    aj = 0.5 * (M[j, k] + M[k, j]) / w
-    if k == 0:
-        a0, a1, a2 = ak, ai, aj
-    elif k == 1:
-        a0, a1, a2 = aj, ak, ai
-    else:
-        a0, a1, a2 = ai, aj, ak
-    if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:
-        a0, a1, a2 = -a0, -a1, -a2
-    n = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    angle = atan2(s, c)
-    out[3] = a0 / n * angle
-    out[4] = a1 / n * angle
-    out[5] = a2 / n * angle
 
 
 def free_ops(chain) -> np.ndarray:
