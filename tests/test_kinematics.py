@@ -7,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from pkmstiff import _backends
 from pkmstiff.kinematics import forward, jacobian, pose_error
 from pkmstiff.model import ChainBuilder
 from pkmstiff.transforms import elementary
@@ -192,3 +193,32 @@ def test_pose_error_is_first_order_twist(data, eps):
     # second derivatives bounded by ~ scale^2 per variable pair; the factor 10 n_vars covers the
     # pairs' sum (n_vars^2 / 2 terms of mostly smaller size); round-off (~1e-15) is far below
     np.testing.assert_allclose(e, eps * J[0] @ dx, atol=10 * eps**2 * scale**2 * chain.n_vars)
+
+
+@pytest.mark.skipif(not _backends._numba_available(), reason="numba not installed")
+def test_kernel_rotation_vector_near_a_half_turn_against_scipy():
+    """The kernels' rotation vector of a matrix (pkmstiff._backends._nb_core._rotvec) on angles
+    within 1e-3 of pi, where it takes the axis from the symmetric part: the rotation it gives is
+    the matrix's. Its axis comes from sqrt(1 + M_kk - M_ii - M_jj) >= 2/sqrt(3) (the largest
+    diagonal) and the angle from atan2: each a few EPS, so the rebuilt O(1) matrix entries agree
+    to a few EPS; 1e-13 (450 EPS) leaves a wide margin."""
+    import numba
+
+    from pkmstiff._backends import _nb_core
+
+    @numba.njit
+    def rotvec(M):
+        out = np.zeros(6)
+        _nb_core._rotvec(M, out)
+        return out[3:]
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    angles = np.pi - rng.uniform(0.0, 1e-3, 200)
+    angles[:5] = np.pi
+    for a, t in zip(axes, angles):
+        M = Rotation.from_rotvec(a * t).as_matrix()
+        r = rotvec(np.ascontiguousarray(M))
+        assert abs(np.linalg.norm(r) - t) <= 1e-13
+        assert np.abs(Rotation.from_rotvec(r).as_matrix() - M).max() <= 1e-13

@@ -66,3 +66,4 @@ def test_a_singular_posture_is_handed_over_alike(monkeypatch):
     b = chunk(robot, posture, False, monkeypatch)
     assert a[3].tolist() == b[3].tolist() == [False, True]
     assert a[1][0].tobytes() == b[1][0].tobytes()
+
