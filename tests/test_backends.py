@@ -412,14 +412,14 @@ def test_interface_functions_agree_between_the_backends(puu):
     oka = numpy_backend.chain_stiffness(c, x, L, out=Ka)
     okb = nb_.chain_stiffness(c, x, L, out=Kb)
     # bounds: the module's "Tolerances" comment (EPS cond(K_scaled) <= 5e3: ~1e-12 for K)
-    assert oka.all() and okb.all() and scaled_error(Kb, Ka, L) <= 1e-11
+    assert oka.all() and okb.all() and scaled_error(Kb, Ka, L) <= 1e-11  # EPS cond, cond <= 5e3
     out = []
     for module in (numpy_backend, nb_):
         Kc, K, C = np.empty((3, len(x), 6, 6)), np.empty((len(x), 6, 6)), np.empty((len(x), 6, 6))
         slow = module.stiffness_chunk(puu.chains, xs, L, Kc, 0, K, C)
         out.append((slow, K, C))
     assert not out[0][0].any() and not out[1][0].any()
-    assert scaled_error(out[1][1], out[0][1], L) <= 1e-11
+    assert scaled_error(out[1][1], out[0][1], L) <= 1e-11  # K: EPS cond (module comment)
     assert scaled_error(out[1][2], out[0][2], L) <= 1e-10  # C = K^-1: cond x that, normwise
     from pkmstiff.kinematics import forward as fk
 
@@ -428,10 +428,11 @@ def test_interface_functions_agree_between_the_backends(puu):
     sc = loaded._Scaled(c, L)
     # the solver's own tolerance 1e-10 (residual, scaled): the same on both backends
     ra = numpy_backend.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation,
-                                          1e-10, 50, 0)
-    rb = nb_.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation, 1e-10, 50, 0)
+                                          1e-10, 50, 0)  # the solver's tolerance, not a bound
+    rb = nb_.newton_equilibrium(c, sc, x, np.zeros((len(x), 6)), p, frames.rotation,
+                                1e-10, 50, 0)  # the solver's tolerance, not a bound
     assert ra[4].all() and rb[4].all() and np.array_equal(ra[2], rb[2])
-    assert np.abs(rb[1] - ra[1]).max() <= 1e-10 * np.abs(ra[1]).max()
+    assert np.abs(rb[1] - ra[1]).max() <= 1e-10 * np.abs(ra[1]).max()  # iterative: cond x EPS
     Ka, ia = numpy_backend.loaded_stiffness(c, sc, ra[0], ra[1])
     Kb, ib = nb_.loaded_stiffness(c, sc, ra[0], ra[1])
     assert scaled_error(Kb, Ka, L) <= 1e-10 and np.array_equal(ia > 0, ib > 0)
