@@ -435,9 +435,15 @@ def test_interface_functions_agree_between_the_backends(puu):
     assert np.abs(rb[1] - ra[1]).max() <= 1e-10 * np.abs(ra[1]).max()  # iterative: cond x EPS
     Ka, ia = numpy_backend.loaded_stiffness(c, sc, ra[0], ra[1])
     Kb, ib = nb_.loaded_stiffness(c, sc, ra[0], ra[1])
+    # K^F: the same formula on different round-off paths, EPS times cond(K^F_scaled) <~ 1e4
+    # (the loaded stiffness near the equilibrium) ~ 1e-12: 1e-10 leaves a margin of 100
     assert scaled_error(Kb, Ka, L) <= 1e-10 and np.array_equal(ia > 0, ib > 0)
     x0 = np.broadcast_to(c.initial, x.shape).copy()
     x0[:, c.theta] = 0.0
-    ia_ = numpy_backend.inverse_kinematics(c, x0, frames.position, frames.rotation, L, 1e-10 * L, 100)
-    ib_ = nb_.inverse_kinematics(c, x0, frames.position, frames.rotation, L, 1e-10 * L, 100)
-    assert ia_[2] == ib_[2] and np.abs(ib_[0] - ia_[0]).max() <= 1e-9 * max(1.0, np.abs(ia_[0]).max())
+    tol = 1e-10 * L  # the IK's own residual tolerance (its default), not a bound of the test
+    ia_ = numpy_backend.inverse_kinematics(c, x0, frames.position, frames.rotation, L, tol, 100)
+    ib_ = nb_.inverse_kinematics(c, x0, frames.position, frames.rotation, L, tol, 100)
+    # the same LM iterations on both (asserted); the solutions differ by round-off amplified by
+    # the IK's conditioning (module comment: 1e-10..1e-9 relative bounds, measured <= 1e-12)
+    assert ia_[2] == ib_[2]
+    assert np.abs(ib_[0] - ia_[0]).max() <= 1e-9 * max(1.0, np.abs(ia_[0]).max())

@@ -50,11 +50,6 @@ def _backend(every_backend):
 
 
 @pytest.fixture(scope="module")
-def puu():
-    return pkmstiff.load(PUU)
-
-
-@pytest.fixture(scope="module")
 def hexapod():
     return pkmstiff.load(HEXAPOD)
 

@@ -157,6 +157,24 @@ def _rotvec(M, out):
 
 
 @_inline
+def _pose_error(TP, TR, n, R, p, E, e, D):
+    """The scaled pose error e (6,) of the tool frame R (3, 3), p (3,) against target n of
+    TP (N, 3), TR (N, 3, 3): (target position - p, rotation vector of TR R^T), times the twist
+    scale D (6,); E (3, 3) scratch. Returns |e|^2 (the IK's cost, the loaded residual's pose
+    part squared)."""
+    for i in range(3):
+        e[i] = TP[n, i] - p[i]
+        for j in range(3):
+            E[i, j] = TR[n, i, 0] * R[j, 0] + TR[n, i, 1] * R[j, 1] + TR[n, i, 2] * R[j, 2]
+    _rotvec(E, e)
+    cost = 0.0
+    for i in range(6):
+        e[i] *= D[i]
+        cost += e[i] * e[i]
+    return cost
+
+
+@_inline
 def _trig(axes, top, tvar, tcoef, x, s, CS, SN):
     """Cosines and sines (column 0 of CS, SN) of the rotation ops' values at variables x."""
     for k in range(axes.shape[0]):

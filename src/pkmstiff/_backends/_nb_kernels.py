@@ -26,7 +26,7 @@ import numpy as np
 from .._numerics import (BASIS_PIVOT_TOL, LM_FLOOR, LM_GROW, LM_LAMBDA0, LM_LAMBDA_MAX,
                          LM_LAMBDA_MIN, LM_SHRINK, LM_TINY)
 from ._nb_core import (_cholesky, _forward, _inline, _jacobian, _kinematics_scratch,
-                       _null_coefficients_t, _pivot_columns, _rotvec, _spd_inverse, _trig)
+                       _null_coefficients_t, _pivot_columns, _pose_error, _spd_inverse, _trig)
 # the loaded mode (eq. 11-21) lives in _nb_loaded; its kernels are named here too (the numba
 # backend calls them through this module)
 from ._nb_loaded import free_ops, loaded_stiffness, newton_equilibrium, nonzero_rows  # noqa: F401
@@ -262,16 +262,7 @@ def _ik_residual(axes, consts, moves, top, tvar, tcoef, unknown, col, D, x, TP, 
         Js[u, 3] = j3 * D[3] * cv
         Js[u, 4] = j4 * D[4] * cv
         Js[u, 5] = j5 * D[5] * cv
-    for i in range(3):
-        e[i] = TP[n, i] - p[i]
-        for j in range(3):
-            E[i, j] = TR[n, i, 0] * R[j, 0] + TR[n, i, 1] * R[j, 1] + TR[n, i, 2] * R[j, 2]
-    _rotvec(E, e)
-    cost = 0.0
-    for i in range(6):
-        e[i] *= D[i]
-        cost += e[i] * e[i]
-    return cost
+    return _pose_error(TP, TR, n, R, p, E, e, D)
 
 
 @_inline

@@ -20,7 +20,7 @@ import numpy as np
 from .._numerics import PIVOT_TOL
 from . import _nb_core as core
 from ._nb_core import (_cholesky, _hessian_scratch, _inline, _jacobian, _kinematics_scratch,
-                       _rotvec, _trig)
+                       _pose_error, _trig)
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 #: the posture loops and the helpers they call are compiled without numba's reference counting
@@ -120,16 +120,7 @@ def _newton_residuals(axes, consts, moves, top, tvar, tcoef, free, D, cf, Kn, kp
     scaled wrench entry)."""
     _trig(axes, top, tvar, tcoef, x, s, CS, SN)
     _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
-    for i in range(3):
-        e[i] = TP[n, i] - p[i]
-        for j in range(3):
-            E[i, j] = TR[n, i, 0] * R[j, 0] + TR[n, i, 1] * R[j, 1] + TR[n, i, 2] * R[j, 2]
-    _rotvec(E, e)
-    pose = 0.0
-    for i in range(6):
-        e[i] *= D[i]
-        pose += e[i] * e[i]
-    pose = sqrt(pose)
+    pose = sqrt(_pose_error(TP, TR, n, R, p, E, e, D))
     stat = 0.0
     wmax = 0.0
     for i in range(6):
