@@ -59,6 +59,20 @@ def test_help_imports_no_heavy_module():
     assert "compile" in out
 
 
+def test_rotation_arrays_without_a_turn_import_no_scipy_spatial():
+    """A batch given rotation vectors (the general path's check for a scipy Rotation) and a
+    single pose: neither needs scipy.spatial while no Rotation exists (maps pass their rotation
+    as an array: the import would cost them ~0.2 s)."""
+    code = ("import sys, numpy as np, pkmstiff\n"
+            f"robot = pkmstiff.load({str(EXAMPLE)!r})\n"
+            "with pkmstiff.backend('numpy'):\n"
+            "    robot.posture(np.zeros((100, 3)), np.zeros(3))\n"
+            "    robot.posture([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])\n"
+            "print('scipy.spatial' in sys.modules)")
+    out, _ = run_python(code)
+    assert out.split() == ["False"]
+
+
 def test_numba_is_a_core_dependency_and_fast_still_installs():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert any(d.startswith("numba") for d in project["dependencies"])

@@ -165,3 +165,55 @@ def test_a_singular_posture_takes_the_robust_path_with_the_same_result():
     assert_same_stiffness(lean, general)
     assert lean.rank.tolist() == [6, 3]
     assert np.array_equal(lean.unconstrained[1], general.unconstrained[1])
+
+
+def test_huge_finite_positions_take_the_general_path_with_its_result(puu):
+    """The lean path's finiteness test sums the numbers: a sum that overflows (finite inputs)
+    only sends the pose to the general path, which then decides (here: unreachable)."""
+    huge = [1e308, 1e308, 0.0]
+    with pytest.raises(UnreachablePoseError) as lean:
+        puu.posture(huge)
+    with pytest.raises(UnreachablePoseError) as general:
+        general_posture(puu, huge)
+    assert str(lean.value) == str(general.value)
+
+
+def test_stiffness_sees_variables_changed_in_place(puu):
+    """A one-posture Posture's variables are views of the packed array the stiffness reads
+    (Posture._packed): a change made in place through ``variables`` is what the stiffness sees,
+    exactly as for a posture built by hand with the same values; a Posture replaced by hand
+    (dataclasses.replace) does not carry the packed array."""
+    import dataclasses
+
+    lean = puu.posture([5.0, -3.0, 2.0])
+    chain = puu.chains[0]
+    lean.variables[0][0, chain.passive[0]] += 0.01
+    by_hand = posture_module.Posture(puu, lean.position, lean.rotation,
+                                     tuple(v.copy() for v in lean.variables), lean.residual,
+                                     lean.iterations, lean.reachable, lean.batch_shape)
+    assert by_hand._packed is None and lean._packed is not None
+    assert_same_stiffness(puu.stiffness(lean), puu.stiffness(by_hand, check=np.True_))
+    replaced = dataclasses.replace(lean, variables=by_hand.variables)
+    assert replaced._packed is None
+
+
+def test_the_lean_chain_results_are_plain_chain_stiffness(puu):
+    import dataclasses
+
+    from pkmstiff.stiffness import ChainStiffness
+
+    result = puu.stiffness(puu.posture([5.0, -3.0, 2.0]))
+    for cs in result.chains:
+        assert type(cs) is ChainStiffness
+        made = ChainStiffness(cs.name, cs.stiffness, cs.passive_rank, None)
+        assert vars(made).keys() == vars(cs).keys()
+        assert [f.name for f in dataclasses.fields(cs)] == list(vars(cs))
+        assert cs.constraint is None and cs.error is None
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            cs.name = "other"
+
+
+def test_posture_repr_is_a_summary(puu):
+    text = repr(puu.posture(np.zeros((2, 3, 3)), on_unreachable="mark"))
+    assert text == "Posture(robot='Orthoglide 3-PUU', postures=6, batch_shape=(2, 3), " \
+                   "reachable=6 of 6)"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from ._util.checks import choice, positive_float, positive_int, short_repr
 from .errors import InputError, UnreachablePoseError
 from .model import RobotModel
 from .kinematics import forward, pose_error
-from .transforms import matrix_from_rotvec, rotvec_from_matrix
+from .transforms import is_rotation, matrix_from_rotvec, rotvec_from_matrix
 
 __all__ = ["Posture", "solve_posture", "chain_ik", "MAX_ITER", "ROTATION_FORMS"]
 
@@ -63,9 +63,20 @@ class Posture:
     iterations: np.ndarray
     reachable: np.ndarray
     batch_shape: tuple = ()
+    # the single-posture path's robot-level variables (1, n_vars total), of which ``variables``
+    # are views (column blocks), so that the stiffness need not pack them again; None otherwise
+    # (not an argument: a Posture built or replaced by hand never has it)
+    _packed: np.ndarray = field(default=None, init=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.position)
+
+    def __repr__(self) -> str:
+        # a summary: the dataclass's default would print the whole robot and every array
+        n, reachable = len(self.position), int(np.count_nonzero(self.reachable))
+        name = getattr(self.robot, "name", None)
+        return (f"Posture(robot={name!r}, postures={n}, batch_shape={tuple(self.batch_shape)}, "
+                f"reachable={reachable} of {n})")
 
     def _chain_index(self, chain) -> int:
         names = [c.name for c in self.robot.chains]
@@ -246,12 +257,10 @@ def _rotation_vectors(rotation, position_shape, rotation_form, tol_rot):
     array is read; "auto" reads an array ending in (3, 3) as matrices when its leading shape is the
     positions' batch shape (a single 3x3 matrix for a single position), otherwise as rotation
     vectors, unless both readings are possible, which is an error saying how to choose."""
-    from scipy.spatial.transform import Rotation
-
     choice(rotation_form, "rotation_form", ROTATION_FORMS)
     if rotation is None:
         return np.zeros(3)
-    if isinstance(rotation, Rotation):
+    if is_rotation(rotation):
         if rotation_form != "auto":
             raise InputError(f"rotation_form={rotation_form!r} applies to arrays; a scipy "
                              "Rotation needs none (leave rotation_form='auto')",
@@ -451,6 +460,9 @@ def _with_marked_rows(chain, given, rows, x, res, N):
 SMALL_BATCH = 64
 _IDENTITY = np.eye(3)  # matrix_from_rotvec of a zero rotation vector, exactly (test_transforms)
 _IDENTITY.setflags(write=False)
+# the same for one pose, as the kernel takes it ((1, 3, 3); it only reads it, and a read-only
+# array would be another type to the compiled kernels)
+_IDENTITY_1 = np.eye(3)[None].copy()
 
 
 def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachable,
@@ -484,14 +496,13 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
             return None
         r = np.empty((N, 3))
         r[:] = rotation
-    values = p.tolist() + r.tolist() if N < 8 else None
-    if not (all(map(_finite3, values)) if values is not None
-            else np.isfinite(p).all() and np.isfinite(r).all()):
+    # a finite sum means every number is finite (a NaN or inf makes it NaN or inf); a sum that
+    # overflows only sends finite poses to the general path, which checks them one by one
+    if not math.isfinite(sum(p.ravel().tolist()) + sum(r.ravel().tolist())):
         return None
     tol_ = _ik_tolerance(tol, robot.length_scale)
-    if rotation is None:
-        Rm = np.empty((N, 3, 3))
-        Rm[:] = _IDENTITY   # matrix_from_rotvec of zero rotation vectors, exactly
+    if rotation is None:    # matrix_from_rotvec of zero rotation vectors, exactly
+        Rm = _IDENTITY_1 if N == 1 else np.broadcast_to(_IDENTITY, (N, 3, 3)).copy()
     else:
         Rm = matrix_from_rotvec(r)
     pack = robot.kernel_pack
@@ -509,8 +520,11 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
         reachable[:] = True
     else:
         reachable = np.all(residual <= tol_, axis=1)
-    return Posture(robot, p, r, variables, residual, iterations, reachable,
-                   tuple(position.shape[:-1]))
+    posture = Posture(robot, p, r, variables, residual, iterations, reachable,
+                      tuple(position.shape[:-1]))
+    if N == 1:
+        object.__setattr__(posture, "_packed", X)
+    return posture
 
 
 def _plain_array(value):
@@ -524,10 +538,6 @@ def _plain_array(value):
         return np.asarray(value)
     except Exception:  # noqa: BLE001 - ragged or odd: the general path says what is wrong
         return None
-
-
-def _finite3(row) -> bool:
-    return math.isfinite(row[0]) and math.isfinite(row[1]) and math.isfinite(row[2])
 
 
 def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max_iter=100,

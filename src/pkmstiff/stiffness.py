@@ -605,10 +605,12 @@ def _small_batch(robot, posture, check, chunk):
             or len(variables) != n or type(reachable) is not np.ndarray
             or reachable.shape != (N,) or not all(reachable.tolist())):
         return None
-    for c, x in zip(chains, variables):
-        if type(x) is not np.ndarray or x.shape != (N, c.n_vars) or x.dtype != np.float64:
-            return None
-    X = np.concatenate(variables, axis=1)
+    X = posture._packed   # one posture of the single-posture path: variables are its views
+    if X is None:
+        for c, x in zip(chains, variables):
+            if type(x) is not np.ndarray or x.shape != (N, c.n_vars) or x.dtype != np.float64:
+                return None
+        X = np.concatenate(variables, axis=1)
     out = np.empty((n + 2, N, 6, 6))      # the chains' K, their sum K and its inverse C
     K_chain, K, compliance = out[:n], out[n], out[n + 1]
     if _backends.function("robot_stiffness", N * n)(robot, X, K_chain, K, compliance) is not None:
@@ -623,11 +625,21 @@ def _small_batch(robot, posture, check, chunk):
         rank=rank,
         singular=np.zeros(shape, dtype=bool),
         unconstrained={},
-        chains=tuple([ChainStiffness(c.name, K_chain[i], passive_rank[i], None)
+        chains=tuple([_fast_chain_stiffness(c.name, K_chain[i], passive_rank[i])
                       for i, c in enumerate(chains)]),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )
+
+
+def _fast_chain_stiffness(name, stiffness, passive_rank):
+    """``ChainStiffness(name, stiffness, passive_rank, None)`` without the frozen dataclass's
+    ``__init__`` (one ``object.__setattr__`` per field: 0.4 us of the single-posture path's ~1 us
+    per chain); the same object, every field set."""
+    out = object.__new__(ChainStiffness)
+    out.__dict__.update(name=name, stiffness=stiffness, passive_rank=passive_rank,
+                        constraint=None, error=None)
+    return out
 
 
 def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):

@@ -10,6 +10,8 @@ axes) and numbered 0..5 in that order, the order of the 6-dof virtual springs.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from ._util.checks import short_repr
@@ -43,6 +45,13 @@ def _rotation():
 
         _ROTATION.append(Rotation)
     return _ROTATION[0]
+
+
+def is_rotation(value) -> bool:
+    """Whether ``value`` is a scipy ``Rotation``, without importing scipy.spatial where no
+    ``Rotation`` can exist yet (its module not imported: a map or a CLI call saves ~0.2 s)."""
+    module = sys.modules.get("scipy.spatial.transform")
+    return module is not None and isinstance(value, module.Rotation)
 
 
 def axis_index(name: str) -> int:
