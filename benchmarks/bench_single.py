@@ -6,7 +6,9 @@ runs, for the 3-PUU Orthoglide:
   * one posture, ``robot.stiffness(robot.posture(p))``, called once per point in a Python loop;
   * a batch: IK + stiffness and compliance of N postures in one call; the unloaded stiffness alone
     (postures given); the loaded Newton solve + eq. 21 of 1,000 postures (the prescribed
-    displacement (0.5, 0.5, 0.5, 0, 0, 0) mm of bench_loaded.py);
+    displacement (0.5, 0.5, 0.5, 0, 0, 0) mm of bench_loaded.py); a map's unloaded indices
+    of the batch (pkmstiff.maps.indices._unloaded_indices: three symmetric 3 x 3 eigenproblems
+    a point);
 each on both backends (kernels compiled or loaded from numba's cache before timing), and prints a
 table with the ratio to the peer. Run:
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_single.py [--single 2000] [--batch 27000]
@@ -53,6 +55,7 @@ def main():
     args = ap.parse_args()
 
     from peer_pinocchio import Peer, check, points
+    from pkmstiff.maps.indices import _unloaded_indices
 
     robot = pkmstiff.load(ROOT / "examples" / "orthoglide_3puu.yaml")
     peer = Peer(robot)
@@ -98,6 +101,12 @@ def main():
             rows.append((f"batch of {len(grid_loaded):,}: loaded Newton + eq. 21", name,
                          median_per(lambda: robot.loaded(loaded_posture, displacement=dt),
                                     len(grid_loaded), args.repeat)))
+            st = robot.stiffness(posture)
+            C, K = st.compliance, st.stiffness
+            with _backends.pinned(name):   # as a map pins its backend
+                rows.append((f"batch of {len(grid):,}: a map's indices (3 eigenproblems 3 x 3)",
+                             name, median_per(lambda: _unloaded_indices(C, K, ()), len(grid),
+                                              args.repeat)))
         peers.append(median_per(lambda: peer.loop(pts[:args.peer]), args.peer, args.repeat))
     t_peer = float(np.median(peers))
     rows.insert(0, ("peer loop (per posture; median of "

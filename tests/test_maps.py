@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import tracemalloc
 import warnings
 from pathlib import Path
@@ -39,6 +40,16 @@ HEXAPOD = ROOT / "examples" / "gough_stewart_6ups.yaml"
 # times cond for compliances: rtol 1e-7 / 1e-6.
 LEG = 310.25  # the 3-PUU's leg: joint centre to joint centre (examples/orthoglide_3puu.yaml)
 WRENCH = np.array([100.0, -50.0, 200.0, 2000.0, 0.0, -1000.0])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_backend():
+    """Every map of this module on one backend (the pinned one, else numpy): the automatic
+    choice may run a process's early maps on numpy and later ones on the kernels, which differ
+    by round-off, and these tests compare maps made at different times bit for bit."""
+    name = os.environ.get("PKMSTIFF_BACKEND", "auto")
+    with pkmstiff.backend("numpy" if name == "auto" else name):
+        yield
 
 
 @pytest.fixture(scope="module")

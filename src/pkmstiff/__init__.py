@@ -81,6 +81,8 @@ def _warm_up():
     posture-dependent springs: each compiled kernel is called once."""
     import numpy as np
 
+    from . import _backends
+
     robot = robot_from_dict(_WARM_UP_ROBOT, source="<pkmstiff warm-up>")
     twin = robot_from_dict(_WARM_UP_PARALLELOGRAM, source="<pkmstiff warm-up>")
     grid = np.linspace(-20.0, 20.0, 7)
@@ -92,6 +94,8 @@ def _warm_up():
             robot.loaded(posture, displacement=[0.05, 0.05, 0.05, 0.0, 0.0, 0.0])
             robot.loaded(posture, wrench=[10.0, 10.0, 10.0, 0.0, 0.0, 0.0])
             twin.stiffness(twin.posture(points))
+        robot.posture(np.zeros((8, 3)), rotation_form="rotvec")   # a small batch, per posture
+        _backends.current(1).eigh_3x3(np.eye(3)[None], vectors=True)   # the maps' indices
 
 
 def compile_kernels() -> dict:

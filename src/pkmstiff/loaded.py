@@ -199,6 +199,14 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
                 else positive_int(max_iter, "max_iter", maximum=MAX_ITER))
     min_iter = positive_int(min_iter, "min_iter", minimum=0, maximum=max_iter)
     positive_float(length_scale, "length_scale")
+    return _chain_solve(chain, x0, target_position, target_rotation, length_scale, wrench0,
+                        method, tol, max_iter, spring_stiffness, min_iter)
+
+
+def _chain_solve(chain, x0, target_position, target_rotation, length_scale, wrench0, method, tol,
+                 max_iter, spring_stiffness, min_iter):
+    """:func:`chain_equilibrium` after its argument checks (``max_iter`` an int): the loaded
+    solves call it with arguments :func:`solve_loaded` has checked once."""
     x = np.array(x0, dtype=float)
     if spring_stiffness is None and chain.posture_dependent:
         spring_stiffness = chain.spring_matrices(x)[0]
@@ -305,6 +313,14 @@ def _finite_totals(robot, chains):
     posture, never a NaN in the result (nor a LinAlgError of the eigensolver below)."""
     from .stiffness import _not_finite, _numerical_error
 
+    with np.errstate(over="ignore", invalid="ignore"):
+        K = sum(c.stiffness for c in chains)
+        W = sum(c.wrench for c in chains)
+    # the common case in one test: a chain's NaN or inf entry makes the sums' entry NaN or inf,
+    # so finite sums and finite variables mean that every array checked below is finite
+    if (np.isfinite(K).all() and np.isfinite(W).all()
+            and all(np.isfinite(c.variables).all() for c in chains)):
+        return K, W
     L = robot.length_scale
     for c in chains:
         for what, a in (("equilibrium (joint and spring coordinates)", c.variables),
@@ -315,9 +331,6 @@ def _finite_totals(robot, chains):
                 raise _numerical_error(
                     c.chain, L, f"the {what} is not finite at the equilibrium reached (residual "
                     f"{c.residual[i]:.3g} after {int(c.iterations[i])} iterations)", bad)
-    with np.errstate(over="ignore", invalid="ignore"):
-        K = sum(c.stiffness for c in chains)
-        W = sum(c.wrench for c in chains)
     bad = _not_finite(K) | _not_finite(W)
     if bad.any():
         raise _numerical_error(None, L, "the loaded stiffness or wrench (the sum of the chains') "
@@ -350,10 +363,11 @@ def _unloaded_springs(robot, posture):
 def _equilibria(robot, states, p, R, method, tol, max_iter, springs, min_iter=0):
     """Solve every chain's dual problem at platform poses (p, R), warm-started from states."""
     out = []
+    # the options were checked by solve_loaded (tol, max_iter; min_iter 0 or 1 <= max_iter)
+    max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
     for chain, (x, W), Kt in zip(robot.chains, states, springs):
-        x, W, it, res, ok = chain_equilibrium(chain, x, p, R, robot.length_scale, wrench0=W,
-                                              method=method, tol=tol, max_iter=max_iter,
-                                              spring_stiffness=Kt, min_iter=min_iter)
+        x, W, it, res, ok = _chain_solve(chain, x, p, R, robot.length_scale, W, method, tol,
+                                         max_iter, Kt, min_iter)
         out.append((x, W, it, res, ok))
     return out
 

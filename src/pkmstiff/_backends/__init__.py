@@ -78,7 +78,7 @@ BACKENDS = ("auto", "numba", "numpy")
 #: the functions every backend module implements, with the same signature in each
 #: (tests/test_backends.py checks it): see :mod:`pkmstiff._backends.numpy` for their contracts
 INTERFACE = ("chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
-             "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness")
+             "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness", "eigh_3x3")
 
 _requested = None  # set_backend's choice; None: the environment variable, else "auto"
 _numba_ok = None    # cached result of the import attempt
@@ -99,12 +99,14 @@ _NUMPY_COST = {
     "robot_stiffness": (3.5e-3, 5e-6),
     "newton_equilibrium": (3.3e-3, 65e-6),
     "loaded_stiffness": (1.5e-3, 27e-6),
+    "eigh_3x3": (2e-5, 1e-6),
 }
 _DEFAULT_NUMPY_COST = (1e-3, 20e-6)
 _COMPILE_S = {"inverse_kinematics": 10.0, "chain_stiffness": 8.5, "sum_and_invert": 1.0,
               "lockstep_stiffness": 45.0, "lockstep_op_values": 2.0,
               "newton_equilibrium": 17.0, "loaded_stiffness": 11.0,
-              "robot_inverse_kinematics": 10.0, "robot_stiffness": 12.0, "robot_op_values": 1.0}
+              "robot_inverse_kinematics": 10.0, "robot_stiffness": 12.0, "robot_op_values": 1.0,
+              "eigh_3x3": 4.0, "loaded_tangent": 1.0, "lockstep_inverse_kinematics": 20.0}
 _DEFAULT_COMPILE_S = 10.0
 _LOAD_S = 0.5       # the first kernels of a process, from the disk cache
 _LOAD_NEXT_S = 0.05  # a further kernel

@@ -58,6 +58,38 @@ def free_ops(chain) -> np.ndarray:
     return cache["free_ops"]
 
 
+def chain_layout(chain):
+    """(free, fpos, tpos, qpos) of :func:`pkmstiff._numerics.free_layout` and :func:`free_ops`
+    of ``chain``, kept in its kernel cache (the kernels only read them)."""
+    cache = chain.kernel_cache
+    hit = cache.get("loaded_layout")
+    if hit is None:
+        from .._numerics import free_layout
+
+        hit = cache["loaded_layout"] = tuple(free_layout(chain)) + (free_ops(chain),)
+    return hit
+
+
+def spring_arrays(chain, sc):
+    """The kernels' spring arguments for the scalings ``sc`` (:class:`pkmstiff._numerics.Scaled`)
+    of ``chain``: (KfT, kptr, kcol, Kfs, kref), KfT = K_free transposed and contiguous, (kptr,
+    kcol) its :func:`nonzero_rows`, Kfs = K_free_s and kref = k_ref contiguous. Where the springs
+    are one for the batch (constant springs: ``sc`` is the chain's cached one) they are kept in
+    the chain's kernel cache with the arrays they were made from, and reused while those are the
+    same objects (Scaled's arrays are only read, never changed in place)."""
+    K, Ks, kref = sc.K_free, sc.K_free_s, sc.k_ref
+    cache = chain.kernel_cache
+    hit = cache.get("loaded_springs")
+    if hit is not None and hit[0] is K and hit[1] is Ks and hit[2] is kref:
+        return hit[3]
+    KfT = np.ascontiguousarray(np.swapaxes(K, 1, 2))
+    out = (KfT,) + tuple(nonzero_rows(KfT)) + (np.ascontiguousarray(Ks),
+                                               np.ascontiguousarray(kref, dtype=float))
+    if len(K) == 1:
+        cache["loaded_springs"] = (K, Ks, kref, out)
+    return out
+
+
 def nonzero_rows(M):
     """The nonzero pattern of M (B, k, k) over its first axis, row by row: (kptr (k + 1,), kcol)
     int64, row i's nonzero columns kcol[kptr[i]:kptr[i + 1]] in ascending order. (A kernel that
@@ -484,6 +516,24 @@ def _internal_stability(Ksn, H, Jf, Sf, Jr, perm, G6, SG, Mz, Lz):
 def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
                      Kfs, X, W, K_out, internal_out, fail_out):
     """Loaded stiffness K_i^F of one chain by eq. (21) and its internal stability, per posture:
+    :func:`_loaded_stiffness` with the internal stability."""
+    _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
+                      Kfs, X, W, K_out, internal_out, fail_out, True)
+
+
+@_jit
+def loaded_tangent(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
+                   Kfs, X, W, K_out, internal_out, fail_out):
+    """:func:`loaded_stiffness` without the internal stability (the platform Newton's tangent of
+    the direct problem): the same K_out and fail_out, internal_out left as it is."""
+    _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
+                      Kfs, X, W, K_out, internal_out, fail_out, False)
+
+
+@_jit
+def _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
+                      Kfs, X, W, K_out, internal_out, fail_out, internal):
+    """Loaded stiffness K_i^F of one chain by eq. (21) and its internal stability, per posture:
     as :func:`pkmstiff.loaded.chain_loaded_stiffness` and
     :func:`pkmstiff.loaded.chain_internal_stability` (the latter with another basis of the
     motions that keep the tool frame, :func:`_reduced_hessian`: the same sign, another value).
@@ -493,7 +543,8 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpo
     K_out (N, 6, 6) unscaled; internal_out (N,) Cholesky pivot ratio (+inf if nf <= 6);
     fail_out (N,): a matrix of eq. 21 was exactly singular, or J has no 6 well-conditioned pivot
     columns for the basis of the internal motions: the numpy path (least squares, an orthonormal
-    basis) must redo these postures.
+    basis) must redo these postures. Without ``internal`` the internal stability is skipped but
+    for its pivot test (internal_out left as it is; K_out and fail_out the same).
     """
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     nth, nq = tpos.shape[0], qpos.shape[0]
@@ -517,16 +568,16 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpo
     for f in range(nf):
         cf[f] = col[free[f]]
     _stiffness_postures(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, D,
-                        Kfs, X, W, K_out, internal_out, fail_out, s, CS, SN, org, ax, R, p, Jops,
-                        Jv, G, U, Fw, JT, Gv, H, Jf, A, kJH, B, rhs, prow, Jr, Sf, perm, G6, SG,
-                        Mz, Lz, cf)
+                        Kfs, X, W, K_out, internal_out, fail_out, internal, s, CS, SN, org, ax, R,
+                        p, Jops, Jv, G, U, Fw, JT, Gv, H, Jf, A, kJH, B, rhs, prow, Jr, Sf, perm,
+                        G6, SG, Mz, Lz, cf)
 
 
 @_loop
 def _stiffness_postures(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, D,
-                        Kfs, X, W, K_out, internal_out, fail_out, s, CS, SN, org, ax, R, p, Jops,
-                        Jv, G, U, Fw, JT, Gv, H, Jf, A, kJH, B, rhs, prow, Jr, Sf, perm, G6, SG,
-                        Mz, Lz, cf):
+                        Kfs, X, W, K_out, internal_out, fail_out, internal, s, CS, SN, org, ax, R,
+                        p, Jops, Jv, G, U, Fw, JT, Gv, H, Jf, A, kJH, B, rhs, prow, Jr, Sf, perm,
+                        G6, SG, Mz, Lz, cf):
     """The posture loop of :func:`loaded_stiffness` (its arguments, then its scratch arrays)."""
     N = X.shape[0]
     nf = free.shape[0]
@@ -545,6 +596,15 @@ def _stiffness_postures(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, 
                 Jf[f, i] = Jv[free[f], i] * D[i] * cf[f]
         if not _eq21(Ksn, H, Jf, tpos, qpos, D, A, kJH, B, rhs, prow, K_out[n]):
             fail_out[n] = True
+            continue
+        if nf > 6 and not internal:
+            # the pivot test of the internal stability alone: a posture without 6 good pivots
+            # goes to the numpy path as with it (its K from there: the same results)
+            for f in range(nf):
+                for i in range(6):
+                    Jr[i, f] = Jf[f, i]
+            if not _pivot_columns(Jr, perm) > PIVOT_TOL:
+                fail_out[n] = True
             continue
         if nf <= 6:
             internal_out[n] = np.inf

@@ -16,13 +16,17 @@ import numpy as np
 
 from .. import _numerics as nx
 from ..model import RobotPack
+from . import _nb_eigen as nbe
 from . import _nb_kernels as nb
+from . import _nb_loaded as nbk
 from . import _nb_lockstep as nbl
+from . import _nb_lockstep_ik as nbi
 from . import _nb_robot as nbr
 from . import numpy as reference
 
 __all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
-           "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness", "op_trig"]
+           "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness", "eigh_3x3",
+           "op_trig"]
 
 
 def op_trig(chain, x, skip_zero=True):
@@ -161,21 +165,17 @@ def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
     space of J, the full bordered system where J has no 6 good pivots): as
     :func:`pkmstiff._backends.numpy.newton_equilibrium`. Postures whose Newton matrix is exactly
     singular are redone by the numpy backend (least squares)."""
-    free, fpos, _, _ = nx.free_layout(chain)
     x = np.array(x0, dtype=float, order="C")
     W = np.array(W0, dtype=float, order="C")
     N = len(x)
     it, res, conv = np.empty(N, dtype=np.int64), np.empty(N), np.empty(N, dtype=bool)
     singular = np.empty(N, dtype=bool)
-    KfT = np.ascontiguousarray(np.swapaxes(sc.K_free, 1, 2))
-    nb.newton_equilibrium(*chain.kernel_pack, free, fpos, nb.free_ops(chain), sc.col, sc.D,
-                          KfT, *nb.nonzero_rows(KfT), np.ascontiguousarray(sc.K_free_s),
-                          np.ascontiguousarray(sc.k_ref, dtype=float), x, W,
+    nb.newton_equilibrium(*_chain_args(chain, sc, "newton"), x, W,
                           np.ascontiguousarray(target_position, dtype=float),
                           np.ascontiguousarray(target_rotation, dtype=float),
                           float(tol), int(max_iter), int(min_iter), it, res, conv, singular)
-    out = (x, W, it.astype(int), res, conv)
-    redo = np.nonzero(singular)[0]
+    out = (x, W, it if it.dtype == int else it.astype(int), res, conv)
+    redo = singular.nonzero()[0]
     if len(redo):
         sub = reference.newton_equilibrium(
             chain, sc.subset(redo), np.array(x0, dtype=float)[redo],
@@ -190,35 +190,66 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
     """Loaded stiffness (eq. 21) and internal stability of one chain by the compiled kernel: as
     :func:`pkmstiff._backends.numpy.loaded_stiffness`, except that the internal stability is the
     Cholesky pivot ratio of Z^T (K - H) Z with Z from pivoted Gaussian elimination of J (not
-    orthonormal: the same sign, another value). The kernel computes it whatever ``internal`` says.
-    Postures where a matrix is exactly singular, or J has no 6 good pivots, are redone by the
-    numpy backend."""
-    free, fpos, tpos, qpos = nx.free_layout(chain)
+    orthonormal: the same sign, another value); without ``internal`` it is skipped (None, as
+    there; K is the same). Postures where a matrix is exactly singular, or J has no 6 good pivots
+    are redone by the numpy backend."""
     xc = np.ascontiguousarray(x, dtype=float)
     Wc = np.ascontiguousarray(W, dtype=float)
     N = len(xc)
+    internal = bool(internal)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
-    nb.loaded_stiffness(*chain.kernel_pack, free, fpos, nb.free_ops(chain), tpos, qpos, sc.col,
-                        sc.D, np.ascontiguousarray(sc.K_free_s), xc, Wc, K, stability, fail)
-    redo = np.nonzero(fail)[0]
+    kernel = nb.loaded_stiffness if internal else nbk.loaded_tangent
+    kernel(*_chain_args(chain, sc, "stiffness"), xc, Wc, K, stability, fail)
+    redo = fail.nonzero()[0]
     if len(redo):
-        K[redo], stability[redo] = reference.loaded_stiffness(
-            chain, sc.subset(redo), x[redo], W[redo], internal=True)
-    return K, stability
+        K_redo, stability_redo = reference.loaded_stiffness(
+            chain, sc.subset(redo), x[redo], W[redo], internal=internal)
+        K[redo] = K_redo
+        if internal:
+            stability[redo] = stability_redo
+    return K, (stability if internal else None)
+
+
+def _chain_args(chain, sc, kind):
+    """The leading arguments of the chain kernel ``kind`` ("newton": the Newton equilibrium's,
+    through the spring arrays; "stiffness": the loaded stiffness's, through Kfs) for the scalings
+    ``sc`` of ``chain``: the chain's kernel pack, :func:`_nb_loaded.chain_layout` and
+    :func:`_nb_loaded.spring_arrays`. Where the springs are one for the batch they are kept in the
+    chain's kernel cache with ``sc`` and the pack, and reused while those are the same objects
+    (the single-posture path saves ~1.5 us a call; nothing is copied: the kernels only read)."""
+    cache = chain.kernel_cache
+    hit = cache.get(("loaded_args", kind))
+    pack = chain.kernel_pack
+    if hit is not None and hit[0] is sc and hit[1] is pack:
+        return hit[2]
+    free, fpos, tpos, qpos, fop = nbk.chain_layout(chain)
+    springs = nbk.spring_arrays(chain, sc)
+    args = ((*pack, free, fpos, fop, sc.col, sc.D, *springs) if kind == "newton"
+            else (*pack, free, fpos, fop, tpos, qpos, sc.col, sc.D, springs[3]))
+    if len(sc.K_free) == 1:
+        cache[("loaded_args", kind)] = (sc, pack, args)
+    return args
 
 
 def inverse_kinematics(chain, x0, position, rotation_matrix, length_scale, tol, max_iter):
     """Levenberg-Marquardt inverse kinematics of one chain by the compiled kernel: as
-    :func:`pkmstiff._backends.numpy.inverse_kinematics` (the same iterations)."""
+    :func:`pkmstiff._backends.numpy.inverse_kinematics` (the same iterations). Batches of
+    :data:`_nb_lockstep_ik.MIN_BATCH` postures or more go through the lockstep kernel
+    (:func:`_nb_lockstep_ik.lockstep_inverse_kinematics`: tiles of postures vectorized across
+    postures, bit for bit the per-posture kernel's results), smaller ones through
+    :func:`_nb_kernels.inverse_kinematics`."""
     L = float(length_scale)
     x = np.array(x0, dtype=float, order="C")
     N = len(x)
     cost, it = np.empty(N), np.zeros(N, dtype=np.int64)
-    nb.inverse_kinematics(*chain.kernel_pack, chain.ik_unknowns.astype(np.int64),
-                          nx.variable_scale(chain, L), nx.twist_scale(L), x,
-                          np.ascontiguousarray(position, dtype=float),
-                          np.ascontiguousarray(rotation_matrix, dtype=float), float(tol),
-                          int(max_iter), cost, it)
+    kernel = nb.inverse_kinematics
+    # not with SVML: its vectorized cosine and sine (the lockstep kernel's loop of them) may
+    # differ from the scalar calls in the last bit, and by the lane of a posture
+    if N >= nbi.MIN_BATCH and not numba.config.USING_SVML:
+        kernel = nbi.lockstep_inverse_kinematics
+    kernel(*chain.kernel_pack, chain.ik_unknowns.astype(np.int64), nx.variable_scale(chain, L),
+           nx.twist_scale(L), x, np.ascontiguousarray(position, dtype=float),
+           np.ascontiguousarray(rotation_matrix, dtype=float), float(tol), int(max_iter), cost, it)
     return x, np.sqrt(cost), int(it.max(initial=0))
 
 
@@ -273,3 +304,23 @@ def robot_inverse_kinematics(robot, X, position, rotation_matrix, tol, max_iter)
                                            np.ascontiguousarray(rotation_matrix, dtype=float),
                                            float(tol), int(max_iter), res, it)
     return res, it, reached
+
+
+def eigh_3x3(A, vectors=False):
+    """As :func:`pkmstiff._backends.numpy.eigh_3x3`, by the cyclic Jacobi kernel
+    (:func:`_nb_eigen.eigh_3x3`, under 0.1 us a matrix against LAPACK's ~1 us): the same values
+    and vectors to round-off (a few ulps of the largest eigenvalue), not bit for bit. A matrix the
+    kernel does not converge on goes to LAPACK; one with an entry that is not finite gets NaN."""
+    A = np.ascontiguousarray(A, dtype=float)
+    N = len(A)
+    w, ok = np.empty((N, 3)), np.empty(N, dtype=bool)
+    V = np.empty((N, 3, 3)) if vectors else np.empty((0, 3, 3))
+    nbe.eigh_3x3(A, w, V, bool(vectors), ok)
+    redo = np.flatnonzero(~ok)
+    if len(redo):
+        redo = redo[np.isfinite(np.tril(A[redo])).all(axis=(1, 2))]
+    if len(redo):   # pragma: no cover - finite 3 x 3 matrices converge in a few sweeps
+        w[redo], V_redo = reference.eigh_3x3(A[redo], vectors)
+        if vectors:
+            V[redo] = V_redo
+    return w, (V if vectors else None)

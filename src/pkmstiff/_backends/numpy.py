@@ -23,7 +23,7 @@ from . import _soa
 __all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
            "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness",
            "chain_stiffness_fast", "fixed_point_equilibrium",
-           "loaded_terms", "eq21_stiffness", "internal_stability", "solve", "mv"]
+           "eigh_3x3", "loaded_terms", "eq21_stiffness", "internal_stability", "solve", "mv"]
 
 
 # -- unloaded stiffness (eq. 9) -------------------------------------------------------------------
@@ -475,3 +475,25 @@ def robot_inverse_kinematics(robot, X, position, rotation_matrix, tol, max_iter)
             x[:, revolute] = np.mod(x[:, revolute] + np.pi, 2 * np.pi) - np.pi
             X[:, s] = x
     return res, it, bool((res <= tol).all())
+
+
+# -- symmetric 3 x 3 eigenproblems (the maps' indices) --------------------------------------------
+
+def eigh_3x3(A, vectors=False):
+    """Eigenvalues (N, 3), ascending, of the symmetric matrices A (N, 3, 3) (their lower
+    triangles), and with ``vectors`` their unit eigenvectors as the columns of (N, 3, 3) (else
+    None). Here by LAPACK: the values from ``numpy.linalg.eigvalsh``, the vectors from
+    ``numpy.linalg.eigh`` (two calls, so that the values are eigvalsh's bits, as maps stored them
+    before the kernels had this function). A matrix with an entry that is not finite (in its lower
+    triangle) gets NaN."""
+    A = np.asarray(A, dtype=float)
+    finite = np.isfinite(np.tril(A)).all(axis=(1, 2))
+    if not finite.all():
+        w, V = np.full((len(A), 3), np.nan), np.full((len(A), 3, 3), np.nan)
+        if finite.any():
+            w[finite], V_ok = eigh_3x3(A[finite], vectors)
+            if vectors:
+                V[finite] = V_ok
+        return w, (V if vectors else None)
+    w = np.linalg.eigvalsh(A)
+    return w, (np.linalg.eigh(A)[1] if vectors else None)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _backends
 from ..errors import PkmstiffError
 
 __all__ = ["INDEX_INFO", "OPTIONAL_INDICES", "VECTOR_INFO", "MATRICES", "index_unit"]
@@ -118,18 +119,18 @@ def index_names(wrench, loaded, extra=()):
 
 
 # == index values ==================================================================================
-def _top_eigvector(A):
-    """Unit eigenvector (n, 3) of the largest eigenvalue of symmetric (n, 3, 3) matrices, its
-    largest component made positive."""
-    vec = np.linalg.eigh(A)[1][:, :, -1]
+def _top_eigvector(vec):
+    """The unit eigenvector (n, 3) of the largest eigenvalue from the eigenvectors (n, 3, 3)
+    (columns, ascending eigenvalues), its largest component made positive."""
+    vec = vec[:, :, -1]
     k = np.argmax(np.abs(vec), axis=1)
     sign = np.where(vec[np.arange(len(vec)), k] < 0, -1.0, 1.0)
     return vec * sign[:, None]
 
 
-def _eigvalsh_sym(A):
-    """Ascending eigenvalues (n, 3) of the symmetric part of (n, 3, 3) matrices."""
-    return np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, 1, 2)))
+def _symmetric(A):
+    """The symmetric part of (n, 3, 3) matrices."""
+    return 0.5 * (A + np.swapaxes(A, 1, 2))
 
 
 def _unloaded_indices(C, K, names):
@@ -137,18 +138,22 @@ def _unloaded_indices(C, K, names):
     group "unloaded" (the optional ones only if in ``names``), and the direction of ``c_tran_max``
     (n, 3).
 
-    Eigenvalues are those of ``numpy.linalg.eigvalsh`` (``eigh`` agrees to round-off, not bit for
-    bit): a design study's result files hold these bits."""
+    Eigenvalues and vectors by the backend's ``eigh_3x3`` (the one a map is pinned to): LAPACK on
+    numpy (``numpy.linalg.eigvalsh``'s values, ``eigh``'s vectors: the bits of earlier
+    versions), the Jacobi kernel on numba (several times faster: benchmarks/README.md); the two
+    agree to round-off (a few ulps of the largest eigenvalue), not bit for bit."""
+    eigh = _backends.current(len(C)).eigh_3x3
     out = {}
     for i, name in enumerate(("c_tx", "c_ty", "c_tz", "c_rx", "c_ry", "c_rz")):
         out[name] = C[:, i, i]
-    out["c_tran_max"] = np.linalg.eigvalsh(C[:, :3, :3])[:, -1]
-    direction = _top_eigvector(C[:, :3, :3])
-    out["c_rot_max"] = np.linalg.eigvalsh(C[:, 3:, 3:])[:, -1]
-    kw = _eigvalsh_sym(K[:, :3, :3])
+    ct, vec = eigh(C[:, :3, :3], vectors=True)
+    out["c_tran_max"] = ct[:, -1]
+    direction = _top_eigvector(vec)
+    out["c_rot_max"] = eigh(C[:, 3:, 3:])[0][:, -1]
+    kw = eigh(_symmetric(K[:, :3, :3]))[0]
     out["k_tran_min"] = kw[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         out["k_tran_cond"] = np.where(kw[:, 0] > 0, kw[:, -1] / kw[:, 0], np.inf)
     if "k_rot_min" in names:
-        out["k_rot_min"] = _eigvalsh_sym(K[:, 3:, 3:])[:, 0]
+        out["k_rot_min"] = eigh(_symmetric(K[:, 3:, 3:]))[0][:, 0]
     return out, direction

@@ -21,8 +21,10 @@ from .points import MAX_POINTS
 __all__ = ["DEFAULT_CHUNK", "storage_per_point", "work_per_point", "map_resources",
            "check_map_resources"]
 
-#: points evaluated at once by default (working memory about 7 kB per point for the 3-PUU)
-DEFAULT_CHUNK = 1024
+#: points evaluated at once by default (working memory about 7 kB per point for the 3-PUU: 28 MB;
+#: each chunk costs about 1 ms of Python around the kernels, 0.25 us per point at this size, and
+#: 4096 points measured 10-20 % faster than 1024 in maps of the 3-PUU: benchmarks/README.md)
+DEFAULT_CHUNK = 4096
 
 
 def storage_per_point(*, wrench: bool = False, loaded: bool = False,
