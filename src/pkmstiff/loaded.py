@@ -28,6 +28,8 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +42,8 @@ from ._util.checks import choice, finite_array, positive_float, positive_int
 from .errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian
+from .model import RobotModel
+from .posture import SMALL_BATCH, Posture, _plain_array
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
 __all__ = [
@@ -514,6 +518,10 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     -------
     LoadedResult
     """
+    lean = _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
+                        on_unstable)
+    if lean is not None:
+        return lean
     from .posture import require_posture
 
     require_posture(robot, posture)
@@ -552,6 +560,113 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
         return _package(robot, posture, solved, p, R, method, None, springs, displacement=d)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
                          on_unstable, states, p0, R0, springs)
+
+
+_EPS = float(np.finfo(float).eps)
+_OUTER = {}  # np.outer(D, D) of the twist scale D per length scale (only read)
+_EYE_1 = np.eye(3)[None]  # matrix_from_rotvec of a (+0) zero rotation vector (1, 3, 3), exactly
+
+
+def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
+                 on_unstable):
+    """The :class:`LoadedResult` of a prescribed displacement at up to :data:`SMALL_BATCH`
+    postures by :func:`solve_loaded`'s steps, cut to what plain arguments need (a Posture of this
+    robot, all reachable; a real displacement (6,), (N, 6), (1, 6) or (batch shape, 6); steps=1,
+    method "newton", a float tol, max_iter None or an int), or None: other arguments, a posture
+    the unloaded check leaves to the robust path, a solve that fails, a total not finite or an
+    unstable result go to the general path, which computes the same numbers by the same backend
+    functions (chosen in the same order) and raises its errors (tests/test_loaded_single.py)."""
+    if (wrench is not None or type(posture) is not Posture or posture.robot is not robot
+            or not isinstance(robot, RobotModel) or type(steps) is not int or steps != 1
+            or type(method) is not str or method != "newton" or type(tol) is not float
+            or not _EPS <= tol <= 0.1 or type(on_unstable) is not str
+            or on_unstable not in ("raise", "mark")
+            or not (max_iter is None or type(max_iter) is int and 1 <= max_iter <= MAX_ITER)):
+        return None
+    chains, variables, reachable = robot.chains, posture.variables, posture.reachable
+    n, N, shape, p0, r0 = (len(robot.chains), len(posture.position), posture.batch_shape,
+                           posture.position, posture.rotation)
+    d = _plain_array(displacement)      # None for anything but an array, list or tuple
+    if (not 0 < N <= SMALL_BATCH or type(variables) is not tuple or len(variables) != n
+            or type(reachable) is not np.ndarray or reachable.shape != (N,)
+            or not all(reachable.tolist()) or d is None or d.dtype.kind not in "iuf"
+            or d.shape not in ((6,), (N, 6), (1, 6), tuple(shape) + (6,))
+            or any(type(a) is not np.ndarray or a.shape != (N, 3) or a.dtype != np.float64
+                   for a in (p0, r0))):
+        return None
+    d = np.array(d, dtype=float, order="C").reshape(-1, 6)
+    if not math.isfinite(sum(d.ravel().tolist())):
+        return None
+    X = posture._packed
+    if X is None:
+        if any(type(x) is not np.ndarray or x.shape != (N, c.n_vars) or x.dtype != np.float64
+               for c, x in zip(chains, variables)):
+            return None
+        X = np.concatenate(variables, axis=1)
+    out = np.empty((n + 2, N, 6, 6))    # _check_unloaded: manipulator_stiffness's lean kernel call
+    if _backends.function("robot_stiffness", N * n)(robot, X, out[:n], out[n], out[n + 1]) \
+            is not None:
+        return None
+    d = d if len(d) == N else np.array(np.broadcast_to(d, (N, 6)))
+    p, r = p0 + d[:, :3], d[:, 3:]      # p0 + s * d[:, :3] with s = 1.0 (steps=1)
+    z = r.ravel().tolist() + r0.ravel().tolist()
+    if any(z) or any(math.copysign(1.0, v) < 0.0 for v in z):
+        R = matrix_from_rotvec(r) @ matrix_from_rotvec(r0)
+    else:                               # (+0) zero rotations: eye @ eye is eye, exactly
+        R = _EYE_1.copy() if N == 1 else np.array(np.broadcast_to(_EYE_1, (N, 3, 3)))
+    L, W0 = robot.length_scale, np.zeros((N, 6))     # the backends copy their starts
+    solved, result, internal, newton, stiffness = [], [], True, None, None
+    for c, x in zip(chains, variables):
+        Kt = c.spring_matrices(x)[0] if robot.kernel_pack.posture_dependent and \
+            c.posture_dependent else None
+        sc = _scaled(c, L, Kt)
+        # chosen per chain as the general path does (numpy counts towards the automatic choice)
+        if newton is None or newton is _np_backend.newton_equilibrium:
+            newton = _backends.function("newton_equilibrium", N)
+        x, W, it, res, ok = newton(c, sc, x, W0, p, R, tol, max_iter or 50, 0)
+        if not all(ok.tolist()):
+            return None
+        solved.append((c, sc, Kt, x, W, it, res))
+    for c, sc, Kt, x, W, it, res in solved:
+        if stiffness is None or stiffness is _np_backend.loaded_stiffness:
+            stiffness = _backends.function("loaded_stiffness", N)
+        K, lam_internal = stiffness(c, sc, x, W)
+        internal = internal & (lam_internal > 0.0)
+        result.append(_fast(ChainEquilibrium, chain=c, variables=x, wrench=W, stiffness=K,
+                            iterations=it, residual=res))
+    with np.errstate(over="ignore", invalid="ignore"):       # as _finite_totals
+        K = sum(c.stiffness for c in result)
+        W = sum(c.wrench for c in result)
+        if not math.isfinite(sum(K.ravel().tolist()) + sum(W.ravel().tolist())
+                             + sum([sum(c.variables.ravel().tolist()) for c in result])):
+            return None
+        D = sc.D                        # _twist_scale(L), as every chain's
+        DD = _OUTER[L] if L in _OUTER else _OUTER.setdefault(L, np.outer(D, D))
+        Ks = K / DD                                           # as _stability
+        eig, vec = np.linalg.eigh(0.5 * (Ks + Ks.transpose(0, 2, 1)))
+        if not math.isfinite(sum(eig.ravel().tolist())):      # (LAPACK did not converge)
+            return None
+    direction = vec[:, :, 0] / D
+    direction /= np.sqrt(np.add.reduce(direction * direction, axis=1, keepdims=True))  # norm
+    it, res = (functools.reduce(np.maximum, [getattr(c, a) for c in result] * (1 + (n == 1)))
+               for a in ("iterations", "residual"))       # np.max(..., axis=0): a new array
+    stable = (eig[:, 0] > 0.0) & internal
+    if not all(stable.tolist()):
+        return None                     # an unstable equilibrium: the general path reports it
+    serial = None if not _is_serial(robot) else chain_loaded_compliance(
+        chains[0], result[0].variables, result[0].wrench, L, solved[0][2]).reshape(shape + (6, 6))
+    return _fast(LoadedResult, displacement=d.reshape(shape + (6,)), wrench=W.reshape(
+        shape + (6,)), stiffness=K.reshape(shape + (6, 6)), stable=stable.reshape(shape),
+        min_eigenvalue=eig[:, 0].reshape(shape), weakest_direction=direction.reshape(
+            shape + (6,)), method=method, chains=tuple(result), iterations=it.reshape(shape),
+        residual=res.reshape(shape), curve=None, batch_shape=shape, length_scale=L,
+        serial_compliance=serial)
+
+
+def _fast(cls, **fields):  # cls(**fields) of a frozen dataclass without its __init__
+    out = object.__new__(cls)
+    out.__dict__.update(fields)
+    return out
 
 
 #: halvings of a load increment before the load stepping gives up (per posture)
