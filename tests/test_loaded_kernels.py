@@ -57,7 +57,7 @@ def test_free_op_hessian_and_sparse_springs_equal_the_general_forms(name):
                                    it, res, conv, sing)
             K, st, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
             nbl.loaded_stiffness(*chain.kernel_pack, free, fpos, ops, tpos, qpos, sc.col, sc.D,
-                                 np.ascontiguousarray(sc.K_free_s), x, W, K, st, fail)
+                                 np.ascontiguousarray(sc.K_free_s), x, W, True, K, st, fail)
             assert conv.all() and not sing.any() and not fail.any()
             out.append((x, W, it, res, K, st))
         for a, b in zip(*out):

@@ -2,9 +2,8 @@
 tolerance: each shortcut performs the same floating-point operations as the path it replaces, or
 skips work whose results are not used, so any difference is a change of the arithmetic):
 
-* the loaded-stiffness kernel without the internal stability (``loaded_tangent``, for
-  ``internal=False``: the platform Newton's tangent of the direct problem): the same K and the
-  same hand-over flags as with it;
+* the loaded-stiffness kernel without the internal stability (``internal=False``: the platform
+  Newton's tangent of the direct problem): the same K and the same hand-over flags as with it;
 * the kernels' per-chain arguments kept in the chain's kernel cache (``chain_layout``,
   ``spring_arrays``): equal to freshly built ones, rebuilt for other springs;
 * the finiteness check of the chain results in one test where all is finite: the same errors
@@ -54,11 +53,11 @@ def test_loaded_stiffness_without_internal_stability_is_the_same_stiffness(name)
         free, fpos, tpos, qpos, fop = nbl.chain_layout(chain)
         Ks = np.ascontiguousarray(sc.K_free_s)
         out = []
-        for kernel in (nbl.loaded_stiffness, nbl.loaded_tangent):
+        for internal in (True, False):
             N = len(x)
             K, st, fail = np.empty((N, 6, 6)), np.full(N, -7.0), np.empty(N, dtype=bool)
-            kernel(*chain.kernel_pack, free, fpos, fop, tpos, qpos, sc.col, sc.D, Ks, x, W, K,
-                   st, fail)
+            nbl.loaded_stiffness(*chain.kernel_pack, free, fpos, fop, tpos, qpos, sc.col, sc.D,
+                                 Ks, x, W, internal, K, st, fail)
             out.append((K, st, fail))
         (K1, st1, f1), (K0, st0, f0) = out
         assert np.array_equal(K1, K0) and np.array_equal(f1, f0)

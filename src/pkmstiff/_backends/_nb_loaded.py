@@ -514,25 +514,7 @@ def _internal_stability(Ksn, H, Jf, Sf, Jr, perm, G6, SG, Mz, Lz):
 
 @_jit
 def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
-                     Kfs, X, W, K_out, internal_out, fail_out):
-    """Loaded stiffness K_i^F of one chain by eq. (21) and its internal stability, per posture:
-    :func:`_loaded_stiffness` with the internal stability."""
-    _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
-                      Kfs, X, W, K_out, internal_out, fail_out, True)
-
-
-@_jit
-def loaded_tangent(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
-                   Kfs, X, W, K_out, internal_out, fail_out):
-    """:func:`loaded_stiffness` without the internal stability (the platform Newton's tangent of
-    the direct problem): the same K_out and fail_out, internal_out left as it is."""
-    _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
-                      Kfs, X, W, K_out, internal_out, fail_out, False)
-
-
-@_jit
-def _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpos, qpos, col, D,
-                      Kfs, X, W, K_out, internal_out, fail_out, internal):
+                     Kfs, X, W, internal, K_out, internal_out, fail_out):
     """Loaded stiffness K_i^F of one chain by eq. (21) and its internal stability, per posture:
     as :func:`pkmstiff.loaded.chain_loaded_stiffness` and
     :func:`pkmstiff.loaded.chain_internal_stability` (the latter with another basis of the
@@ -543,8 +525,10 @@ def _loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tp
     K_out (N, 6, 6) unscaled; internal_out (N,) Cholesky pivot ratio (+inf if nf <= 6);
     fail_out (N,): a matrix of eq. 21 was exactly singular, or J has no 6 well-conditioned pivot
     columns for the basis of the internal motions: the numpy path (least squares, an orthonormal
-    basis) must redo these postures. Without ``internal`` the internal stability is skipped but
-    for its pivot test (internal_out left as it is; K_out and fail_out the same).
+    basis) must redo these postures. Without ``internal`` (the platform Newton's tangent of the
+    direct problem) the internal stability is skipped but for its pivot test (internal_out left
+    as it is; K_out and fail_out the same). One kernel for both: a second one would cost ~10 s
+    of compilation for nothing.
     """
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     nth, nq = tpos.shape[0], qpos.shape[0]

@@ -198,8 +198,8 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
     N = len(xc)
     internal = bool(internal)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
-    kernel = nb.loaded_stiffness if internal else nbk.loaded_tangent
-    kernel(*_chain_args(chain, sc, "stiffness"), xc, Wc, K, stability, fail)
+    nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, internal, K, stability,
+                        fail)
     redo = fail.nonzero()[0]
     if len(redo):
         K_redo, stability_redo = reference.loaded_stiffness(
