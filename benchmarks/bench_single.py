@@ -3,7 +3,8 @@
 Measures on one core (run with OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1), medians of repeated
 runs, for the 3-PUU Orthoglide:
   * the peer loop (closed-form IK, Pinocchio Jacobians, numpy eq. 9) per posture;
-  * one posture, ``robot.stiffness(robot.posture(p))``, called once per point in a Python loop;
+  * one posture, ``robot.stiffness(robot.posture(p))``, called once per point in a Python loop
+    (and the loaded mode of one posture, ``robot.loaded(posture, displacement=...)``);
   * a batch: IK + stiffness and compliance of N postures in one call; the unloaded stiffness alone
     (postures given); the loaded Newton solve + eq. 21 of 1,000 postures (the prescribed
     displacement (0.5, 0.5, 0.5, 0, 0, 0) mm of bench_loaded.py); a map's unloaded indices
@@ -93,6 +94,10 @@ def main():
             rows.append(("one posture: stiffness alone", name,
                          median_per(lambda: [robot.stiffness(one) for _ in range(n_single)],
                                     n_single, args.repeat)))
+            n_loaded = max(n_single // 10, 20)
+            rows.append(("one posture: loaded Newton + eq. 21 (posture given)", name,
+                         median_per(lambda: [robot.loaded(one, displacement=dt)
+                                             for _ in range(n_loaded)], n_loaded, args.repeat)))
             rows.append((f"batch of {len(grid):,}: IK + stiffness", name,
                          median_per(lambda: robot.stiffness(robot.posture(grid)), len(grid),
                                     args.repeat)))

@@ -101,7 +101,7 @@ def _warm_up():
 def compile_kernels() -> dict:
     """Compile numba's kernels now (or load them from numba's disk cache, where they are), so that
     no later call waits for them: ``pkmstiff compile`` on the command line. Prints one line on
-    stderr before a compilation (~50 s on a 2-core machine; once per machine and numba version,
+    stderr before a compilation (~2 min on a 2-core machine; once per machine and numba version,
     cached on disk by numba).
 
     Returns ``{"seconds": wall time, "compiled": names of the kernels that were not in the cache,
