@@ -446,4 +446,4 @@ def test_interface_functions_agree_between_the_backends(puu):
     # the same LM iterations on both (asserted); the solutions differ by round-off amplified by
     # the IK's conditioning (module comment: 1e-10..1e-9 relative bounds, measured <= 1e-12)
     assert ia_[2] == ib_[2]
-    assert np.abs(ib_[0] - ia_[0]).max() <= 1e-9 * max(1.0, np.abs(ia_[0]).max())
+    assert np.abs(ib_[0] - ia_[0]).max() <= 1e-9 * max(1.0, np.abs(ia_[0]).max())  # cond x eps

@@ -220,5 +220,7 @@ def test_kernel_rotation_vector_near_a_half_turn_against_scipy():
     for a, t in zip(axes, angles):
         M = Rotation.from_rotvec(a * t).as_matrix()
         r = rotvec(np.ascontiguousarray(M))
-        assert abs(np.linalg.norm(r) - t) <= 1e-13
-        assert np.abs(Rotation.from_rotvec(r).as_matrix() - M).max() <= 1e-13
+        # the angle is atan2 of entries of M rounded to eps, the axis their ratios: a few eps
+        # (the bound: 450 eps, for the axis's normalisation and scipy's own round-off)
+        assert abs(np.linalg.norm(r) - t) <= 450 * np.finfo(float).eps
+        assert np.abs(Rotation.from_rotvec(r).as_matrix() - M).max() <= 450 * np.finfo(float).eps
