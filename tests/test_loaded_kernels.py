@@ -53,6 +53,7 @@ def test_free_op_hessian_and_sparse_springs_equal_the_general_forms(name):
             conv, sing = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
             nbl.newton_equilibrium(*chain.kernel_pack, free, fpos, ops, sc.col, sc.D, KfT,
                                    *pattern, np.ascontiguousarray(sc.K_free_s), sc.k_ref, x, W,
+                                   # the solver's own tol (its default), not a bound of the test
                                    np.ascontiguousarray(p), np.ascontiguousarray(R), 1e-10, 50, 0,
                                    it, res, conv, sing)
             K, st, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)

@@ -211,6 +211,7 @@ def test_other_options_take_the_general_path_with_its_result(puu, taken):
         assert taken == [False]
         assert isinstance(other, LoadedResult)
     del taken[:]
+    # the options at their default values (tol: the solver's own, not a bound of the test)
     same = puu.loaded(posture, displacement=dt, max_iter=50, on_unstable="mark", tol=1e-10)
     assert taken == [True]
     assert_same_result(lean, same)
