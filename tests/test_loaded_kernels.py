@@ -4,6 +4,7 @@ forms: the load Hessian read off the op-space matrix where each free variable dr
 floating-point operations in the same order as the general code, so the results must be equal
 bit for bit (no tolerance: any difference is a change of the arithmetic)."""
 
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,8 @@ from pkmstiff.transforms import matrix_from_rotvec
 pytestmark = pytest.mark.skipif(not _backends._numba_available(), reason="numba not installed")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+# the equilibrium's own tolerance (solve_loaded's default): an input of the kernels, not a bound
+TOL = inspect.signature(pkmstiff.loaded.solve_loaded).parameters["tol"].default
 
 
 def _kernels():
@@ -53,8 +56,7 @@ def test_free_op_hessian_and_sparse_springs_equal_the_general_forms(name):
             conv, sing = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
             nbl.newton_equilibrium(*chain.kernel_pack, free, fpos, ops, sc.col, sc.D, KfT,
                                    *pattern, np.ascontiguousarray(sc.K_free_s), sc.k_ref, x, W,
-                                   # the solver's own tol (its default), not a bound of the test
-                                   np.ascontiguousarray(p), np.ascontiguousarray(R), 1e-10, 50, 0,
+                                   np.ascontiguousarray(p), np.ascontiguousarray(R), TOL, 50, 0,
                                    it, res, conv, sing)
             K, st, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
             nbl.loaded_stiffness(*chain.kernel_pack, free, fpos, ops, tpos, qpos, sc.col, sc.D,

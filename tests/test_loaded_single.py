@@ -2,11 +2,12 @@
 prescribed displacement with steps=1 and the default method at up to SMALL_BATCH postures, the
 per-call Python work cut to what plain arguments need. Its contract: results, errors and reporting
 identical to the general batched path, bit for bit, on every backend. The general path is reached
-here by an argument the lean path leaves to it (``tol=np.float64(1e-10)``: the default value, not
+here by an argument the lean path leaves to it (``tol`` the default value as an ``np.float64``, not
 a plain float), which changes nothing else, so each comparison is between the two paths on the
 same inputs; a spy on ``_small_batch`` checks which path each call took."""
 
 import dataclasses
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,9 @@ from pkmstiff.transforms import elementary
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 ROBOTS = ["orthoglide_3puu.yaml", "orthoglide_3prpar.yaml", "gough_stewart_6ups.yaml",
           "serial_arm.yaml"]
-GENERAL = {"tol": np.float64(1e-10)}   # the default tolerance, declined by the lean path
+# solve_loaded's default tolerance as an np.float64: the same value, declined by the lean path
+DEFAULT_TOL = inspect.signature(loaded_module.solve_loaded).parameters["tol"].default
+GENERAL = {"tol": np.float64(DEFAULT_TOL)}
 
 
 @pytest.fixture(autouse=True)
@@ -211,8 +214,8 @@ def test_other_options_take_the_general_path_with_its_result(puu, taken):
         assert taken == [False]
         assert isinstance(other, LoadedResult)
     del taken[:]
-    # the options at their default values (tol: the solver's own, not a bound of the test)
-    same = puu.loaded(posture, displacement=dt, max_iter=50, on_unstable="mark", tol=1e-10)
+    # the options at their default values, given explicitly
+    same = puu.loaded(posture, displacement=dt, max_iter=50, on_unstable="mark", tol=DEFAULT_TOL)
     assert taken == [True]
     assert_same_result(lean, same)
 

@@ -127,8 +127,10 @@ def test_a_fixed_rotation_equals_the_general_path(robot):
     assert_same_posture(lean, general_posture(robot, position, rotation=rotation))
 
 
-def test_unreachable_pose_raises_the_same_error(puu):
-    far = np.array([1e4, 0.0, 0.0])
+# [1e308, 1e308, 0]: the lean path's finiteness test sums the numbers, and a sum that overflows
+# (finite inputs) only sends the pose to the general path, which then decides (unreachable)
+@pytest.mark.parametrize("far", [[1e4, 0.0, 0.0], [1e308, 1e308, 0.0]])
+def test_unreachable_pose_raises_the_same_error(puu, far):
     with pytest.raises(UnreachablePoseError) as lean:
         puu.posture(far)
     with pytest.raises(UnreachablePoseError) as general:
@@ -165,17 +167,6 @@ def test_a_singular_posture_takes_the_robust_path_with_the_same_result():
     assert_same_stiffness(lean, general)
     assert lean.rank.tolist() == [6, 3]
     assert np.array_equal(lean.unconstrained[1], general.unconstrained[1])
-
-
-def test_huge_finite_positions_take_the_general_path_with_its_result(puu):
-    """The lean path's finiteness test sums the numbers: a sum that overflows (finite inputs)
-    only sends the pose to the general path, which then decides (here: unreachable)."""
-    huge = [1e308, 1e308, 0.0]
-    with pytest.raises(UnreachablePoseError) as lean:
-        puu.posture(huge)
-    with pytest.raises(UnreachablePoseError) as general:
-        general_posture(puu, huge)
-    assert str(lean.value) == str(general.value)
 
 
 def test_stiffness_sees_variables_changed_in_place(puu):

@@ -42,7 +42,7 @@ from ._util.checks import choice, finite_array, positive_float, positive_int
 from .errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
 from .kinematics import forward, jacobian, jacobian_fast, load_hessian
-from .model import RobotModel
+from .model import RobotModel, frozen_record
 from .posture import SMALL_BATCH, Posture, _plain_array
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
@@ -632,7 +632,7 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
             stiffness = _backends.function("loaded_stiffness", N)
         K, lam_internal = stiffness(c, sc, x, W)
         internal = internal & (lam_internal > 0.0)
-        result.append(_fast(ChainEquilibrium, chain=c, variables=x, wrench=W, stiffness=K,
+        result.append(frozen_record(ChainEquilibrium, chain=c, variables=x, wrench=W, stiffness=K,
                             iterations=it, residual=res))
     with np.errstate(over="ignore", invalid="ignore"):       # as _finite_totals
         K = sum(c.stiffness for c in result)
@@ -655,18 +655,12 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
         return None                     # an unstable equilibrium: the general path reports it
     serial = None if not _is_serial(robot) else chain_loaded_compliance(
         chains[0], result[0].variables, result[0].wrench, L, solved[0][2]).reshape(shape + (6, 6))
-    return _fast(LoadedResult, displacement=d.reshape(shape + (6,)), wrench=W.reshape(
+    return frozen_record(LoadedResult, displacement=d.reshape(shape + (6,)), wrench=W.reshape(
         shape + (6,)), stiffness=K.reshape(shape + (6, 6)), stable=stable.reshape(shape),
         min_eigenvalue=eig[:, 0].reshape(shape), weakest_direction=direction.reshape(
             shape + (6,)), method=method, chains=tuple(result), iterations=it.reshape(shape),
         residual=res.reshape(shape), curve=None, batch_shape=shape, length_scale=L,
         serial_compliance=serial)
-
-
-def _fast(cls, **fields):  # cls(**fields) of a frozen dataclass without its __init__
-    out = object.__new__(cls)
-    out.__dict__.update(fields)
-    return out
 
 
 #: halvings of a load increment before the load stepping gives up (per posture)

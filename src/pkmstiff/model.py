@@ -212,6 +212,16 @@ class Chain:
         return float(np.linalg.norm(self.constants[:, :3, 3], axis=1).sum())
 
 
+def frozen_record(cls, **fields):
+    """``cls(**fields)`` of a frozen dataclass without its ``__init__`` (which sets each field by
+    ``object.__setattr__``: ~0.4 us for a few fields, a sizeable part of the single-posture
+    paths' results); ``fields`` must name every field (the callers build their results' exact
+    field sets; tests compare them with the dataclass's)."""
+    out = object.__new__(cls)
+    out.__dict__.update(fields)
+    return out
+
+
 def is_spd_scaled(M: np.ndarray) -> bool:
     """Whether M is symmetric positive definite, judged on D^-1/2 M D^-1/2 (D its diagonal), so
     that graded matrices (N/mm beside N mm/rad entries, 1e8 apart) are judged by their

@@ -28,6 +28,7 @@ from ._numerics import (ACCURACY_TOL, EPS, FAST_PIVOT_TOL, MOBILITY_TOL, RANK_TO
                         variable_scale)
 from .errors import ChainRigidityError, NumericalError, SingularStiffnessError, names_robot_file
 from .kinematics import jacobian
+from .model import frozen_record
 from .posture import SMALL_BATCH, Posture, require_posture
 from .transforms import AXES
 
@@ -625,21 +626,12 @@ def _small_batch(robot, posture, check, chunk):
         rank=rank,
         singular=np.zeros(shape, dtype=bool),
         unconstrained={},
-        chains=tuple([_fast_chain_stiffness(c.name, K_chain[i], passive_rank[i])
+        chains=tuple([frozen_record(ChainStiffness, name=c.name, stiffness=K_chain[i],
+                                    passive_rank=passive_rank[i], constraint=None, error=None)
                       for i, c in enumerate(chains)]),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
     )
-
-
-def _fast_chain_stiffness(name, stiffness, passive_rank):
-    """``ChainStiffness(name, stiffness, passive_rank, None)`` without the frozen dataclass's
-    ``__init__`` (one ``object.__setattr__`` per field: 0.4 us of the single-posture path's ~1 us
-    per chain); the same object, every field set."""
-    out = object.__new__(ChainStiffness)
-    out.__dict__.update(name=name, stiffness=stiffness, passive_rank=passive_rank,
-                        constraint=None, error=None)
-    return out
 
 
 def _robust(robot, posture, idx, check, K_chain, passive_rank, K, compliance, rank, unconstrained):
