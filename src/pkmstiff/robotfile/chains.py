@@ -1,0 +1,228 @@
+"""The ``chains`` section of a robot file: each element read into :class:`~pkmstiff.model.ChainBuilder`
+calls, a chain's size estimated before it is built, and its structure checked after."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._util.checks import short_repr
+from ..errors import ChainRigidityError, ModelError, RobotFileError
+from ..model import ChainBuilder
+from .values import (_Where, _axis, _got, _kind_of, _known_keys, _mapping, _name, _names, _number,
+                     _reason, _unknown_name, parse_transform)
+
+CHAIN_KEYS = {"name", "base", "elements", "tool"}
+ELEMENT_KINDS = {
+    # kind: (required modifiers, optional modifiers)
+    "actuator": ({"stiffness"}, {"initial", "name"}),
+    "fixed": (set(), set()),
+    "spring": (set(), set()),
+    "spring1": ({"stiffness"}, {"name"}),
+    "passive": (set(), {"initial", "name"}),
+    "parallelogram": (set(), {"initial", "name"}),
+}
+#: kind: (elementary ops, variables, spring variables) that an element adds to its chain
+_ELEMENT_SIZE = {"actuator": (1, 2, 1), "fixed": (0, 0, 0), "spring": (6, 6, 6),
+                 "spring1": (1, 1, 1), "parallelogram": (8, 7, 6)}
+PARALLELOGRAM_KEYS = {"axis", "length", "width", "bar", "free_stiffness"}
+
+
+def _element_key(data):
+    if isinstance(data, dict):
+        kinds = [k for k in data if k in ELEMENT_KINDS]
+        if len(kinds) == 1:
+            return kinds[0]
+    return None
+
+
+def _element(builder: ChainBuilder, data, springs, where: _Where):
+    if not isinstance(data, dict):
+        raise where.error(f"an element must be a mapping with one of the keys "
+                          f"{', '.join(ELEMENT_KINDS)}, got {_got(data)}")
+    kinds = [k for k in data if k in ELEMENT_KINDS]
+    if len(kinds) != 1:
+        unknown = [k for k in data if k not in ELEMENT_KINDS]
+        hint = f" (unknown keys: {_names(unknown, 6)})" if unknown else ""
+        raise where.error(f"an element needs exactly one of the keys {', '.join(ELEMENT_KINDS)}, "
+                          f"found {', '.join(kinds) or 'none'}{hint}")
+    kind = kinds[0]
+    required, optional = ELEMENT_KINDS[kind]
+    _known_keys(data, {kind} | required | optional, where, f"{kind} element")
+    for r in required:
+        if r not in data:
+            raise where.at(key=r).error(f"{kind} element needs {r!r}")
+    wk = where.at(key=kind)
+    value = data[kind]
+    name = data.get("name")
+    if name is not None and not isinstance(name, str):
+        raise where.at(key="name").error(f"name must be a string, got {_got(name)}")
+    if kind == "fixed":
+        builder.fixed(parse_transform(value, wk))
+    elif kind == "actuator":
+        axis = _axis(value, wk)
+        k = _number(data["stiffness"], where.at(key="stiffness"), positive=True)
+        q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=axis[0] == "r")
+        builder.actuator(axis, k, initial=q0, name=name)
+    elif kind == "spring1":
+        axis = _axis(value, wk)
+        builder.spring1(axis, _number(data["stiffness"], where.at(key="stiffness"), positive=True),
+                        name=name)
+    elif kind == "spring":
+        if not isinstance(value, str) or value not in springs:
+            raise wk.error(_unknown_name(value, springs, "spring"))
+        builder.spring(value, springs[value])
+    elif kind == "passive":
+        axes = value if isinstance(value, list) else [value]
+        if not axes:
+            raise wk.error("passive needs at least one axis")
+        axes = [_axis(a, wk) for a in axes]
+        init = data.get("initial", [0.0] * len(axes))
+        init = init if isinstance(init, list) else [init]
+        if len(init) != len(axes):
+            raise where.at(key="initial").error(
+                f"initial needs one value per passive axis ({len(axes)}), got {len(init)}")
+        q0 = [_number(v, where.at(key="initial"), angle=a[0] == "r") for v, a in zip(init, axes)]
+        builder.passive(axes, initial=q0, name=name)
+    elif kind == "parallelogram":
+        _parallelogram(builder, value, data, springs, name, where, wk)
+
+
+def _parallelogram(builder, value, data, springs, name, where, wk):
+    from ..links.parallelogram import PARALLELOGRAM_AXES, parallelogram
+
+    value = _mapping(value, wk, "parallelogram")
+    _known_keys(value, PARALLELOGRAM_KEYS, wk, "parallelogram")
+    for k in ("axis", "length", "width", "bar"):
+        if k not in value:
+            raise wk.error(f"parallelogram needs axis, length, width and bar; missing {k}")
+    axis = value["axis"]
+    if not isinstance(axis, str) or axis not in PARALLELOGRAM_AXES:
+        raise wk.at(key="parallelogram.axis").error(
+            f"parallelogram axis must be one of {', '.join(PARALLELOGRAM_AXES)}, got {_got(axis)}")
+    bar = value["bar"]
+    if not isinstance(bar, str) or bar not in springs:
+        raise wk.at(key="parallelogram.bar").error(_unknown_name(bar, springs, "spring"))
+    length = _number(value["length"], wk.at(key="parallelogram.length"), positive=True)
+    width = _number(value["width"], wk.at(key="parallelogram.width"), positive=True)
+    free = value.get("free_stiffness")
+    if free is not None:
+        free = _number(free, wk.at(key="parallelogram.free_stiffness"), positive=True)
+    q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=True)
+    try:
+        parallelogram(builder, axis, length, width, springs[bar], initial=q0, free_stiffness=free,
+                      name=name or "parallelogram")
+    except (ValueError, ArithmeticError) as exc:
+        reason = _reason(exc)
+        if "bar stiffness" in reason:  # the model's check of the bar's matrix
+            raise wk.at(key="parallelogram.bar").error(f"{reason} (spring {short_repr(bar, 60)})"
+                                                       ) from exc
+        raise wk.error(f"cannot compute the parallelogram's stiffness: {reason}") from exc
+
+
+def _chain_size(elements) -> tuple:
+    """(elementary ops, variables, spring variables) that a chain's ``elements`` will have,
+    estimated from the raw data before building (malformed elements count 0: building reports
+    them)."""
+    ops = n_vars = n_theta = 0
+    for e in elements:
+        if not isinstance(e, dict):
+            continue
+        for kind in e:
+            if kind == "passive":
+                k = len(e[kind]) if isinstance(e[kind], list) else 1
+                ops, n_vars = ops + k, n_vars + k
+            elif kind in _ELEMENT_SIZE:
+                o, v, t = _ELEMENT_SIZE[kind]
+                ops, n_vars, n_theta = ops + o, n_vars + v, n_theta + t
+    return ops, n_vars, n_theta
+
+
+def _model_bytes(ops: int, n_vars: int, n_theta: int) -> int:
+    """Memory of a chain's dense model arrays (Chain: constants, incidence, spring K and C), plus
+    about 500 bytes of Python objects per variable."""
+    return 8 * (16 * (ops + 1) + ops * n_vars + 2 * n_theta**2) + 500 * n_vars
+
+
+
+
+def _chain(data, springs, where: _Where):
+    data = _mapping(data, where, "a chain")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        got = "it has none" if name is None else f"got {_got(name)}"
+        raise where.at(key="name").error(f"every chain needs a name (a non-empty string); {got}")
+    w = where.at(chain=_name(name))
+    _known_keys(data, CHAIN_KEYS, w, "a chain")
+    elements = data.get("elements")
+    if not isinstance(elements, list) or not elements:
+        raise w.at(key="elements").error("a chain needs a non-empty list of elements, got "
+                                         f"{_kind_of(elements)}")
+    builder = ChainBuilder(name, parse_transform(data.get("base"), w.at(key="base")))
+    for i, element in enumerate(elements):
+        wi = w.at(element=i)
+        try:
+            _element(builder, element, springs, wi)
+        except RobotFileError:
+            raise
+        except (ValueError, ArithmeticError) as exc:
+            # ModelError/InputError of the model and link code, numpy's LinAlgError: give them
+            # the file, the chain, the element and the key
+            key = _element_key(element)
+            raise (wi.at(key=key) if key else wi).error(_reason(exc)) from exc
+    tool = parse_transform(data.get("tool"), w.at(key="tool"))
+    try:
+        chain = builder.build(tool=tool)
+    except (ValueError, ArithmeticError) as exc:
+        # the model inverts every spring (Cholesky); name the element whose spring fails
+        element = _failing_spring(builder)
+        wf = w if element is None else w.at(element=element, key=_element_key(elements[element]))
+        raise wf.error(f"cannot build the chain's model: {_reason(exc)}") from exc
+    if chain.n_vars == 0:
+        raise w.error("chain has no joints or springs: it would be rigid")
+    return chain
+
+
+def _failing_spring(builder):
+    """The element index of the first spring block of ``builder`` whose stiffness is not finite or
+    not Cholesky-factorable (what Chain's construction needs), or None."""
+    for block in getattr(builder, "_springs", ()):
+        K = np.asarray(block.stiffness, dtype=float)
+        try:
+            if np.isfinite(K).all():
+                np.linalg.cholesky(K)
+                continue
+        except np.linalg.LinAlgError:
+            pass
+        return block.element
+    return None
+
+
+def _check_structure(chain, length_scale, where: _Where):
+    """Reject a chain whose springs and passive joints miss a twist direction at a generic
+    configuration (so at every configuration); directions are reported at the initial values
+    where the rank there is the generic one."""
+    from ..stiffness import describe_twist, span_rank
+
+    rng = np.random.default_rng(12345)
+    x = np.tile(chain.initial, (2, 1))  # [initial values, a generic configuration near them]
+    x[1, chain.ik_unknowns] += rng.uniform(-0.7, 0.7, len(chain.ik_unknowns))
+    try:
+        rank, missing = span_rank(chain, x, length_scale)
+    except (ValueError, ArithmeticError) as exc:
+        if isinstance(exc, ModelError):
+            raise
+        raise where.error(f"cannot check the chain's structure: {_reason(exc)}") from exc
+    if rank[1] >= 6:
+        return
+    at = 0 if rank[0] == rank[1] else 1
+    dirs = missing(at)
+    place = "the elements' initial values" if at == 0 else "a configuration near them"
+    raise ChainRigidityError(
+        f"its virtual springs and passive joints span only {int(rank[1])} of 6 twist directions "
+        "at every configuration, so the chain would be rigid along: "
+        + "; ".join(describe_twist(d) for d in dirs)
+        + f" (twists at the tool point, world frame, at {place}). Add a virtual spring "
+        "(spring, spring1) or passive joint for the missing direction(s).",
+        missing=dirs, file=where.file, chain=chain.name)
+
+
