@@ -30,21 +30,24 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from . import _backends
-from ._backends import numpy as _np_backend
-from ._backends.numpy import loaded_terms as _terms, mv as _mv, solve as _solve
-from ._numerics import SINGULAR_TOL, STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scale
-from ._util.checks import choice, finite_array, positive_float, positive_int
-from .errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
+from .. import _backends
+from .._backends import numpy as _np_backend
+from .._backends.numpy import mv as _mv, solve as _solve
+from .._numerics import STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scale
+from .._util.checks import choice, finite_array, positive_int
+from ..errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
-from .kinematics import forward, jacobian, jacobian_fast, load_hessian
-from .model import RobotModel, frozen_record
-from .posture import SMALL_BATCH, Posture, _plain_array
-from .transforms import matrix_from_rotvec, rotvec_from_matrix
+from ..kinematics import forward, jacobian, load_hessian
+from ..model import RobotModel, frozen_record
+from ..posture import SMALL_BATCH, Posture, _plain_array
+from ..transforms import matrix_from_rotvec, rotvec_from_matrix
+from .chain import (MAX_ITER, MAX_STEPS, METHODS, _chain_solve, _k_theta, _relative_tolerance,
+                    _rows, _scaled, chain_equilibrium, chain_internal_stability,
+                    chain_loaded_compliance, chain_loaded_stiffness)
+from .results import ChainEquilibrium, LoadedResult, LoadStep, _fmt6
 
 __all__ = [
     "ChainEquilibrium",
@@ -59,239 +62,7 @@ __all__ = [
     "MAX_ITER",
 ]
 
-METHODS = ("newton", "fixed-point")
 
-
-@dataclass(frozen=True, eq=False)
-class ChainEquilibrium:
-    """One chain at its loaded equilibrium, batched (N postures).
-
-    variables : (N, n_vars) all chain variables (actuated locked, passive q, springs theta).
-    wrench : (N, 6) wrench applied to the chain at the tool point (world frame).
-    stiffness : (N, 6, 6) the chain's loaded stiffness K_i^F.
-    iterations : (N,) iterations of the last equilibrium solve.
-    residual : (N,) final scaled residual (max of pose error in length units and static residual
-        in force units).
-    """
-
-    chain: object
-    variables: np.ndarray
-    wrench: np.ndarray
-    stiffness: np.ndarray
-    iterations: np.ndarray
-    residual: np.ndarray
-
-    @property
-    def name(self) -> str:
-        return self.chain.name
-
-    @property
-    def passive(self) -> np.ndarray:
-        """(N, n_passive) passive joint coordinates at the equilibrium."""
-        return self.variables[:, self.chain.passive]
-
-    @property
-    def springs(self) -> np.ndarray:
-        """(N, m) virtual spring deflections theta (chain order: actuator springs and 6-dof springs)."""
-        return self.variables[:, self.chain.theta]
-
-
-@dataclass(frozen=True)
-class LoadStep:
-    """A point of the force-deflection curve: load factor, total wrench (..., 6), displacement (..., 6),
-    and whether the equilibrium there is stable."""
-
-    load_factor: float
-    wrench: np.ndarray
-    displacement: np.ndarray
-    stable: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class LoadedResult:
-    """Loaded equilibrium and loaded stiffness for a batch of postures.
-
-    Arrays have the posture's batch shape in front.
-
-    Attributes
-    ----------
-    displacement : (..., 6) platform displacement (dp, phi) from the unloaded pose, phi a rotation
-        vector applied in the world frame: R = exp([phi]x) R0.
-    wrench : (..., 6) total external wrench on the platform, the sum of the chain wrenches.
-    stiffness : (..., 6, 6) loaded stiffness K^F (not symmetric in general under moments).
-    stable : (...,) bool: K^F positive definite (its symmetric part, scaled) and every chain
-        internally stable (its energy Hessian with the tool frame held is positive definite);
-        together these make the equilibrium stable under the applied (dead) load.
-    min_eigenvalue : (...,) smallest eigenvalue of the symmetric part of the scaled K^F (force/length).
-    weakest_direction : (..., 6) its unit twist direction.
-    method : str
-    chains : tuple of ChainEquilibrium (flat batch axis)
-    iterations : (...,) largest number of iterations over the chains (last solve)
-    residual : (...,) largest final residual over the chains
-    curve : list of LoadStep (prescribed wrench) or None (prescribed displacement)
-    """
-
-    displacement: np.ndarray
-    wrench: np.ndarray
-    stiffness: np.ndarray
-    stable: np.ndarray
-    min_eigenvalue: np.ndarray
-    weakest_direction: np.ndarray
-    method: str
-    chains: tuple
-    iterations: np.ndarray
-    residual: np.ndarray
-    curve: list | None
-    batch_shape: tuple
-    length_scale: float
-    serial_compliance: np.ndarray | None = None
-
-    @property
-    def compliance(self) -> np.ndarray:
-        """(K^F)^-1 (..., 6, 6); SingularStiffnessError where K^F is singular.
-
-        For a serial robot (one chain without passive joints) it is computed directly as
-        J_theta (K_theta - H_theta_theta)^-1 J_theta^T, which keeps full accuracy even when some
-        springs are many orders of magnitude stiffer than others."""
-        if self.serial_compliance is not None:
-            return self.serial_compliance
-        D = _twist_scale(self.length_scale)
-        Ks = self.stiffness.reshape(-1, 6, 6) / np.outer(D, D)
-        sv = np.linalg.svd(Ks, compute_uv=False)
-        bad = sv[:, -1] <= SINGULAR_TOL * sv[:, 0]
-        if bad.any():
-            raise SingularStiffnessError(
-                f"the loaded stiffness matrix is singular at {int(bad.sum())} posture(s) (first: flat "
-                f"index {int(np.nonzero(bad)[0][0])}); the equilibrium is at a stability limit",
-                indices=np.nonzero(bad)[0])
-        Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
-        return (Cs / np.outer(D, D)).reshape(self.stiffness.shape)
-
-
-def _fmt6(w) -> str:
-    return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(w)) + ")"
-
-
-def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale, *,
-                      wrench0=None, method="newton", tol=1e-10, max_iter=None, spring_stiffness=None,
-                      min_iter=0):
-    """Equilibrium of one chain whose tool frame is held at target poses (the dual problem, eq. 11).
-
-    Parameters
-    ----------
-    chain : Chain
-    x0 : (N, n_vars) starting variables; the actuated ones stay locked at these values.
-    target_position : (N, 3), target_rotation : (N, 3, 3) tool poses, world frame.
-    length_scale : float
-    wrench0 : (N, 6) starting wrench (default zero).
-    method : "newton" or "fixed-point"
-    tol : relative tolerance: pose error <= tol * L (length units), static residual <= tol times the
-        wrench size (force units).
-    max_iter : iteration limit (default 50 for Newton, 500 for the fixed-point scheme).
-    spring_stiffness : (N, m, m) K_theta to use (default ``chain.spring_matrices(x0)``: a
-        posture-dependent spring is evaluated at the starting, normally unloaded, posture).
-    min_iter : iterations made even if the start already meets the tolerance (a warm start after
-        a tiny pose change still updates the wrench to the new pose).
-
-    Returns
-    -------
-    x : (N, n_vars), W : (N, 6), iterations : (N,), residual : (N,), converged : (N,) bool
-    """
-    choice(method, "method", METHODS)
-    tol = _relative_tolerance(tol)
-    max_iter = ((50 if method == "newton" else 500) if max_iter is None
-                else positive_int(max_iter, "max_iter", maximum=MAX_ITER))
-    min_iter = positive_int(min_iter, "min_iter", minimum=0, maximum=max_iter)
-    positive_float(length_scale, "length_scale")
-    return _chain_solve(chain, x0, target_position, target_rotation, length_scale, wrench0,
-                        method, tol, max_iter, spring_stiffness, min_iter)
-
-
-def _chain_solve(chain, x0, target_position, target_rotation, length_scale, wrench0, method, tol,
-                 max_iter, spring_stiffness, min_iter):
-    """:func:`chain_equilibrium` after its argument checks (``max_iter`` an int): the loaded
-    solves call it with arguments :func:`solve_loaded` has checked once."""
-    x = np.array(x0, dtype=float)
-    if spring_stiffness is None and chain.posture_dependent:
-        spring_stiffness = chain.spring_matrices(x)[0]
-    sc = _scaled(chain, length_scale, spring_stiffness)
-    W = np.zeros((len(x), 6)) if wrench0 is None else np.array(wrench0, dtype=float)
-    solve = (_backends.current(len(x)).newton_equilibrium if method == "newton"
-             else _np_backend.fixed_point_equilibrium)
-    return solve(chain, sc, x, W, target_position, target_rotation, tol, max_iter, min_iter)
-
-
-def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
-                           terms=None) -> np.ndarray:
-    """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21).
-
-    With W = 0 this is the unloaded stiffness of eq. (9). ``spring_stiffness`` (N, m, m): K_theta to
-    use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
-    """
-    sc = _scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    if terms is None:
-        return _backends.current(len(x)).loaded_stiffness(chain, sc, x, W, internal=False)[0]
-    return _np_backend.eq21_stiffness(chain, sc, *terms)
-
-
-def _rows(a, idx):
-    """Rows idx of a per-posture array (None and batches of one broadcast as they are)."""
-    if a is None:
-        return None
-    a = np.asarray(a)
-    return a if a.ndim < 3 or len(a) == 1 else a[idx]
-
-
-def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
-    """Loaded compliance (N, 6, 6) of a chain without passive joints:
-    J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F."""
-    if len(chain.passive):
-        raise InputError(f"chain {chain.name!r} has passive joints: its stiffness is singular, "
-                         "so it has no compliance of its own", argument="chain")
-    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    _, _, J, Jops = jacobian_fast(chain, x)
-    th, col, D = chain.theta, sc.col, sc.D
-    H = load_hessian(chain, Jops, W)[:, th][:, :, th] * np.outer(col[th], col[th])
-    Jt = J[:, :, th] * D[:, None] * col[th]
-    A = sc.K_theta_s - H
-    Cs = Jt @ _solve(A, np.swapaxes(Jt, 1, 2))
-    return Cs / np.outer(D, D)
-
-
-def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *,
-                             terms=None) -> np.ndarray:
-    """Internal stability of a chain at (x, W): positive where the chain's energy Hessian with its
-    tool frame held fixed is positive definite, (N,).
-
-    The symmetric part of ``Z^T (K - H) Z`` over the free variables (passive and springs, scaled),
-    Z an orthonormal basis of the motions that leave the tool frame in place (null space of J),
-    is factorized by Cholesky; the value returned is its smallest pivot relative to its largest
-    diagonal entry (positive exactly when the matrix is positive definite; about its inverse
-    condition number), +inf where the chain has no such motions.
-    """
-    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    J, H = terms or _terms(chain, x, W)
-    return _np_backend.internal_stability(chain, sc, J, H)
-
-
-def _scaled(chain, length_scale, K_theta):
-    """The loaded mode's scalings of a chain (:class:`pkmstiff._numerics.Scaled`); for constant
-    springs (``K_theta`` None) one object per length scale, kept in the chain's kernel cache and
-    only read (each solve and each loaded stiffness of a batch used to build its own)."""
-    if K_theta is not None:
-        return _Scaled(chain, length_scale, K_theta)
-    cache = chain.kernel_cache.setdefault("loaded_scaled", {})
-    L = float(length_scale)
-    sc = cache.get(L)
-    if sc is None:
-        sc = cache[L] = _Scaled(chain, L)
-    return sc
-
-
-def _k_theta(chain, x, spring_stiffness):
-    if spring_stiffness is not None:
-        return spring_stiffness
-    return chain.spring_matrices(x)[0] if chain.posture_dependent else None
 
 
 def _check_unloaded(robot, posture):
@@ -301,7 +72,7 @@ def _check_unloaded(robot, posture):
     such a model they return numbers without meaning (a prescribed displacement "solved", its
     result marked unstable) or fail with a misleading message. Costs one unloaded evaluation, a few
     per cent of a loaded one (benchmarks/README.md)."""
-    from .stiffness import manipulator_stiffness
+    from ..stiffness import manipulator_stiffness
 
     try:
         manipulator_stiffness(robot, posture, check=False)
@@ -315,7 +86,7 @@ def _finite_totals(robot, chains):
     checking that every chain's equilibrium (variables, wrench) and stiffness is finite: a value
     that overflowed (extreme springs or lengths) is a NumericalError naming the chain and the
     posture, never a NaN in the result (nor a LinAlgError of the eigensolver below)."""
-    from .stiffness import _not_finite, _numerical_error
+    from ..stiffness import _not_finite, _numerical_error
 
     with np.errstate(over="ignore", invalid="ignore"):
         K = sum(c.stiffness for c in chains)
@@ -421,28 +192,6 @@ def _package(robot, posture, solved, p, R, method, curve, springs, displacement=
                         it.reshape(shape), res.reshape(shape), curve, shape, L, serial)
 
 
-#: the most load (or displacement) steps: 10,000 steps already resolve the force-deflection curve
-#: to 1e-4 of the load (and each step may halve its increment 12 more times), while each step is a
-#: full equilibrium solve of the batch and adds a curve entry of ~13 numbers per posture, so more
-#: would only turn a mistyped value into hours of work and gigabytes of curve
-MAX_STEPS = 10_000
-#: the largest ``max_iter``: Newton converges in a few iterations, the fixed-point scheme in tens
-#: to hundreds (default 500); beyond 10,000 a solve is not converging, only running
-MAX_ITER = 10_000
-
-
-def _relative_tolerance(tol) -> float:
-    """The loaded solves' relative tolerance: finite, at least machine epsilon (a relative error
-    below the round-off of float64 cannot be met) and at most 0.1 (a looser "equilibrium" is not
-    one)."""
-    tol = positive_float(tol, "tol")
-    eps = float(np.finfo(float).eps)
-    if not eps <= tol <= 0.1:
-        raise InputError(f"tol is a relative tolerance and must be between {eps:.3g} (machine "
-                         f"epsilon) and 0.1, got {tol:.3g}", argument="tol")
-    return tol
-
-
 def _flat6(value, N, name, batch_shape=None):
     """A prescribed displacement or wrench as (N, 6): (6,), one row per flat posture (N, 6), or an
     array broadcasting against the batch shape; every entry finite (the first bad row named)."""
@@ -522,7 +271,7 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
                         on_unstable)
     if lean is not None:
         return lean
-    from .posture import require_posture
+    from ..posture import require_posture
 
     require_posture(robot, posture)
     if (displacement is None) == (wrench is None):
@@ -755,7 +504,7 @@ def _check_stable(result, idx, step, load, curve):
     j = int(np.nonzero(~stable)[0][0])
     eig = float(np.ravel(result.min_eigenvalue)[j])
     direction = result.weakest_direction.reshape(-1, 6)[j]
-    from .stiffness import describe_twist
+    from ..stiffness import describe_twist
 
     raise InstabilityError(
         f"the loaded equilibrium is unstable at load step {step} (load factor {load[j]:.6g}, "
