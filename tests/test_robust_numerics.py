@@ -335,6 +335,11 @@ def test_cli_refuses_with_exit_3(case, extra, tmp_path, capsys):
     path.write_text(yaml.safe_dump(edited(edit)))
     status, out, err = run_cli(path, extra, capsys)
     assert status == 3 and "Traceback" not in err and out == ""
+    if case == "leg length x 1e12":  # the beam no longer fits its 310 mm translation: warned,
+        lines = err.splitlines(keepends=True)  # once per chain (they share the elements)
+        assert all(w.startswith("pkmstiff: warning: ") and "spring 'leg' is a beam" in w
+                   for w in lines[:3])
+        err = "".join(lines[3:])
     assert err.startswith("pkmstiff: error: ") and err.count("\n") == 1
     assert "chain '" in err and "posture index 0" in err
 

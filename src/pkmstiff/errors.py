@@ -15,6 +15,8 @@ __all__ = [
     "NumericalError",
     "ModelError",
     "RobotFileError",
+    "PkmstiffWarning",
+    "RobotFileWarning",
     "ChainRigidityError",
     "ConvergenceError",
     "UnreachablePoseError",
@@ -138,6 +140,22 @@ class RobotFileError(ModelError):
     """A robot file that cannot be read or does not follow the ``pkmstiff/1`` format."""
 
 
+class PkmstiffWarning(UserWarning):
+    """A result is computed, but something in the input looks wrong and may make it so; the
+    command line prints it as ``pkmstiff: warning: ...``."""
+
+
+class RobotFileWarning(PkmstiffWarning):
+    """A robot file that is read but looks inconsistent (e.g. a beam spring that is not at the tip
+    of the translation it belongs to); the message names the file, chain, element and key."""
+
+    def __init__(self, message: str, *, file=None, chain=None, element=None, key=None):
+        self.reason, self.file, self.chain, self.element, self.key = (message, file, chain,
+                                                                      element, key)
+        where = _location(file, chain, element, key)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
 class ChainRigidityError(ModelError):
     """A chain whose virtual springs and passive joints do not span all six twist directions.
 
@@ -186,15 +204,19 @@ class SingularStiffnessError(PkmstiffError, ArithmeticError):
 class InstabilityError(ConvergenceError):
     """The loaded equilibrium lost stability (buckling, snap-through) during load stepping.
 
-    Attributes: ``step`` (1-based load step), ``load_factor``, ``eigenvalue`` (smallest eigenvalue of
-    the symmetric part of the scaled tangent stiffness), ``direction`` (its twist direction),
-    ``curve`` (the force-deflection curve up to and including the unstable step), ``indices``.
+    Attributes: ``step`` (1-based load step), ``load_factor``, ``eigenvalue`` (the eigenvalue that
+    failed: the smallest of the symmetric part of the scaled tangent stiffness, or, where
+    ``chain`` names a chain that buckles inside, the smallest of that chain's energy Hessian with
+    its tool point held), ``direction`` (the platform's weakest twist direction), ``curve`` (the
+    force-deflection curve up to and including the unstable step), ``indices``, ``chain`` (None
+    when the platform's tangent stiffness failed).
     """
 
-    def __init__(self, message, *, step, load_factor, eigenvalue, direction, curve, indices):
+    def __init__(self, message, *, step, load_factor, eigenvalue, direction, curve, indices,
+                 chain=None):
         self.step, self.load_factor = step, load_factor
         self.eigenvalue, self.direction, self.curve = eigenvalue, direction, curve
-        super().__init__(message, indices=indices)
+        super().__init__(message, indices=indices, chain=chain)
 
 
 # -- optional dependencies ----------------------------------------------------------------------------

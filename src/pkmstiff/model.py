@@ -31,7 +31,10 @@ from .errors import InputError, ModelError
 from .transforms import AXES, elementary, is_prismatic
 
 __all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "RobotModel",
-           "RobotPack", "is_spd_scaled"]
+           "RobotPack", "is_spd_scaled", "with_link_segments", "MAX_LINK_SEGMENTS"]
+
+#: the most segments of one ``link`` element (each adds a 6-dof spring, 6 chain variables)
+MAX_LINK_SEGMENTS = 64
 
 ROLES = ("actuated", "passive", "spring")
 
@@ -73,11 +76,16 @@ class SpringBlock:
 
 @dataclass(frozen=True)
 class ElementInfo:
-    """What an element of the description was, for reports: its kind, a label and its variables."""
+    """What an element of the description was, for reports: its kind, a label and its variables.
+
+    For a ``link`` element, ``segments`` is the number of segments it was built with and ``auto``
+    whether the user asked for ``segments="auto"`` (the loaded mode then chooses the number)."""
 
     kind: str
     label: str
     variables: tuple
+    segments: int = 1
+    auto: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +106,7 @@ class Chain:
         IK starting values (0 for springs).
     springs : tuple of SpringBlock
     elements : tuple of ElementInfo
+    recipe : how the chain was built (for :func:`with_link_segments`)
     """
 
     name: str
@@ -108,6 +117,9 @@ class Chain:
     initial: np.ndarray
     springs: tuple
     elements: tuple = ()
+    #: the builder calls that made the chain, ``(base, ((method, args, kwargs), ...), tool)``, so
+    #: that :func:`with_link_segments` can build it again with other numbers of link segments
+    recipe: tuple = field(default=(), repr=False)
     actuated: np.ndarray = field(init=False, repr=False)
     passive: np.ndarray = field(init=False, repr=False)
     theta: np.ndarray = field(init=False, repr=False)
@@ -250,6 +262,26 @@ def _spd_inverse(K: np.ndarray) -> np.ndarray:
     return 0.5 * (C + C.T)
 
 
+def _recorded(method):
+    """Record a builder call in the chain's recipe (outermost calls only)."""
+    @functools.wraps(method)
+    def call(self, *args, **kwargs):
+        outer = not self._building
+        if outer:
+            self._recipe.append((method.__name__, args, kwargs))
+        self._building = True
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException:
+            if outer:
+                self._recipe.pop()
+            raise
+        finally:
+            if outer:
+                self._building = False
+    return call
+
+
 class ChainBuilder:
     """Build a :class:`Chain` element by element, in the order from the base to the tool point.
 
@@ -266,6 +298,9 @@ class ChainBuilder:
                              argument="name")
         self.name = name
         self._elements = []
+        self._base = base
+        self._recipe = []
+        self._building = False
         self._constants = [np.eye(4) if base is None else self._transform(base, "base")]
         self._axes = []
         self._columns = []  # per op: {var: coefficient}
@@ -273,13 +308,18 @@ class ChainBuilder:
         self._initial = []
         self._springs = []
         self._elements = []
-        self._n_theta = 0
 
     # -- argument checks (InputError naming the chain, the element and the argument) -------------
     @property
     def elements(self) -> tuple:
         """The elements added so far (ElementInfo), in order."""
         return tuple(self._elements)
+
+    @property
+    def pending_transform(self) -> np.ndarray:
+        """The constant transform (4x4, a copy) accumulated since the last joint or spring: where
+        the next element will be placed relative to the frame that the last one left."""
+        return self._constants[-1].copy()
 
     def _where(self) -> str:
         return f"chain {self.name!r}, element {len(self._elements)}"
@@ -333,16 +373,18 @@ class ChainBuilder:
     def _theta_of(self, var):
         return sum(1 for v in self._variables[:var] if v.role == "spring")
 
-    def _element(self, kind, label, variables):
-        self._elements.append(ElementInfo(kind, label, tuple(variables)))
+    def _element(self, kind, label, variables, **info):
+        self._elements.append(ElementInfo(kind, label, tuple(variables), **info))
         return self
 
     # -- elements ---------------------------------------------------------------------------------
+    @_recorded
     def fixed(self, T) -> "ChainBuilder":
         """Append a constant transform (4x4)."""
         self._constants[-1] = self._constants[-1] @ self._transform(T, "T")
         return self._element("fixed", "fixed", ())
 
+    @_recorded
     def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None):
         """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad)."""
         a = self._axis(axis)
@@ -356,6 +398,7 @@ class ChainBuilder:
                                          np.array([[stiffness]]), len(self._elements)))
         return self._element("actuator", label, (q, th))
 
+    @_recorded
     def passive(self, axes, initial=None, name: str | None = None):
         """Passive joint(s): one elementary axis or a list (U = two rotations, S = three)."""
         axes = [axes] if isinstance(axes, str) else list(axes) if isinstance(axes, (list, tuple)) \
@@ -375,6 +418,7 @@ class ChainBuilder:
             made.append(v)
         return self._element("passive", name or "passive " + "".join(axes), made)
 
+    @_recorded
     def spring(self, name: str, stiffness) -> "ChainBuilder":
         """6-dof virtual spring V_s = Tx Ty Tz Rx Ry Rz with a 6x6 SPD stiffness in its local frame."""
         if not isinstance(name, str) or not name:
@@ -389,16 +433,60 @@ class ChainBuilder:
             raise self._error(f"spring {name!r}: stiffness must be a 6x6 matrix of finite numbers, "
                               f"got {'shape ' + str(K.shape) if K.shape != (6, 6) else 'NaN/inf'}",
                               "stiffness")
+        made = self._spring6(name, "spring", K)
+        return self._element("spring", name, made)
+
+    def _spring6(self, name, kind, K) -> list:
+        """The six ops and variables of a 6-dof spring ``name`` with stiffness ``K`` (6, 6)."""
         made = []
         for a, ax in enumerate(AXES):
             v = self._new_var("spring", f"{name}.{ax}", is_prismatic(a))
             self._op(a, {v: 1.0})
             made.append(v)
         theta = tuple(self._theta_of(v) for v in made)
-        self._springs.append(SpringBlock(name, "spring", theta, np.array(stiffness, dtype=float),
+        self._springs.append(SpringBlock(name, kind, theta, np.array(K, dtype=float),
                                          len(self._elements)))
-        return self._element("spring", name, made)
+        return made
 
+    @_recorded
+    def link(self, name: str, link, segments=1) -> "ChainBuilder":
+        """A straight link along local x: the translation by its length followed by its tip
+        spring (the pair ``fixed(Tx(L))`` + ``spring(name, K)``), or ``segments`` equal segments,
+        each the translation by its length and that segment's own tip spring.
+
+        ``link`` is a :class:`pkmstiff.links.straight.StraightLink` (or any object with a
+        ``length`` and a ``stiffness(start, end)`` of its parts: the part from ``start`` to
+        ``end`` along x, clamped at ``start``, 6x6 in the link's axes at the part's tip). The unloaded stiffness does not depend on ``segments`` (the parts compose
+        exactly); the loaded mode converges with it to a continuous beam. ``segments="auto"``
+        builds one segment and lets :func:`pkmstiff.loaded.solve_loaded` choose the number.
+        With one segment the springs are named ``name``, else ``name[1]`` .. ``name[n]``.
+        """
+        if not isinstance(name, str) or not name:
+            raise self._error(f"a link name must be a non-empty string, got {short_repr(name)}",
+                              "name")
+        auto = isinstance(segments, str) and segments == "auto"
+        n = 1 if auto else segments
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_LINK_SEGMENTS:
+            raise self._error(f"segments must be an integer from 1 to {MAX_LINK_SEGMENTS} or "
+                              f"'auto', got {short_repr(segments)}", "segments")
+        length = getattr(link, "length", None)
+        if not callable(getattr(link, "stiffness", None)) or length is None:
+            raise self._error(f"link {name!r}: expected a straight link (pkmstiff.links.straight."
+                              f"StraightLink: a length and the compliance of its parts), got "
+                              f"{short_repr(link)}", "link")
+        length = self._number(length, "link.length", positive=True)
+        made, n = [], int(n)
+        cuts = [length * i / n for i in range(n)] + [length]
+        for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+            K = np.asarray(link.stiffness(a, b), dtype=float)
+            if K.shape != (6, 6) or not np.isfinite(K).all():
+                raise self._error(f"link {name!r}: the stiffness of segment {i + 1} is not a "
+                                  "finite 6x6 matrix", "link")
+            self._constants[-1] = self._constants[-1] @ elementary(0, b - a)
+            made += self._spring6(name if n == 1 else f"{name}[{i + 1}]", "link", K)
+        return self._element("link", name, made, segments=n, auto=auto)
+
+    @_recorded
     def spring1(self, axis: str, stiffness: float, name: str | None = None) -> "ChainBuilder":
         """1-dof virtual spring along/about one local axis."""
         a = self._axis(axis)
@@ -410,6 +498,7 @@ class ChainBuilder:
                                          np.array([[stiffness]]), len(self._elements)))
         return self._element("spring1", label, (v,))
 
+    @_recorded
     def coupled(self, ops, initial: float = 0.0, name: str = "passive", role: str = "passive"):
         """One passive variable driving several ops: ``ops`` is a list of (axis, coefficient) or
         constant 4x4 transforms, in order (used by the parallelogram, q3 = -q1)."""
@@ -437,6 +526,7 @@ class ChainBuilder:
                 self._op(AXES.index(o[0]), {v: float(o[1])})
         return self._element("coupled", name, (v,))
 
+    @_recorded
     def parallelogram_joint(self, axis: str, length: float, stiffness, *, initial: float = 0.0,
                             name: str = "parallelogram") -> "ChainBuilder":
         """A parallelogram element (paper eq. 22): passive q with R_axis(q) Tx(length) R_axis(-q),
@@ -480,7 +570,34 @@ class ChainBuilder:
             initial=np.array(self._initial, dtype=float),
             springs=tuple(self._springs),
             elements=tuple(self._elements),
+            recipe=(self._base, tuple(self._recipe), tool),
         )
+
+
+def with_link_segments(chain: Chain, segments) -> Chain:
+    """``chain`` built again with its ``segments="auto"`` links in ``segments`` segments (an int
+    for all of them, or a dict {element index: n}); the chain itself if it has none. Built once
+    per choice and kept in the chain's cache. The actuated and passive variables keep their order
+    and labels (only link springs are added), so a posture's joint values carry over."""
+    auto = [i for i, e in enumerate(chain.elements) if e.auto]
+    if not auto:
+        return chain
+    wanted = ({i: int(segments) for i in auto} if not isinstance(segments, dict)
+              else {i: int(segments.get(i, chain.elements[i].segments)) for i in auto})
+    if all(wanted[i] == chain.elements[i].segments for i in auto):
+        return chain
+    key = ("link segments", tuple(sorted(wanted.items())))
+    cached = chain.kernel_cache.get(key)
+    if cached is None:
+        base, calls, tool = chain.recipe
+        b = ChainBuilder(chain.name, base)
+        for i, (method, args, kwargs) in enumerate(calls):
+            if i in wanted:
+                kwargs = {**kwargs, "segments": wanted[i]}
+            getattr(b, method)(*args, **kwargs)
+        cached = b.build(tool=tool)  # its links have their number of segments (not "auto")
+        chain.kernel_cache[key] = cached
+    return cached
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from .. import __version__
-from ..errors import ConvergenceError, NumericalError, PkmstiffError
+from ..errors import ConvergenceError, NumericalError, PkmstiffError, PkmstiffWarning
 from . import analyze, fea, identify, paper, report, sweep
 from . import compile as compile_command
 from . import map as map_command
@@ -29,6 +30,15 @@ __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INPUT", "EXIT_NUMERICAL", "E
 
 #: the commands' modules, in the order of ``pkmstiff --help``
 _COMMANDS = (analyze, fea, identify, map_command, sweep, report, paper, compile_command)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Our warnings as ``pkmstiff: warning: MESSAGE`` on stderr (no source line); others as
+    Python prints them."""
+    if issubclass(category, PkmstiffWarning):
+        print(f"pkmstiff: warning: {message}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +59,9 @@ def main(argv=None, out=None) -> int:
     out = out or sys.stdout
     args = build_parser().parse_args(argv)
     try:
-        return args.run(args, out)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return args.run(args, out)
     except BrokenPipeError:  # e.g. piped into `head`
         return EXIT_OK
     except (ConvergenceError, NumericalError) as exc:

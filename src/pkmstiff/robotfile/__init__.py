@@ -89,7 +89,7 @@ def robot_from_dict(data, source=None) -> Robot:
         raise where.at(key="units").error("units are names like {length: mm, force: N}")
     units = {"length": units.get("length", "mm"), "force": units.get("force", "N")}
     materials = _materials(data.get("materials", {}) or {}, where)
-    springs = _springs(data.get("springs", {}) or {}, materials, where)
+    springs, links = _springs(data.get("springs", {}) or {}, materials, where)
     chains_data = data.get("chains")
     if not isinstance(chains_data, list) or not chains_data:
         raise where.at(key="chains").error("the robot file needs a non-empty list of chains")
@@ -98,7 +98,7 @@ def robot_from_dict(data, source=None) -> Robot:
     # numpy only warns on overflow; extreme values are reported as errors, the warnings are noise
     with np.errstate(all="ignore"):
         for i, c in enumerate(chains_data):
-            chain = _chain(c, springs, _Where(source, chain=f"chains[{i}]"))
+            chain = _chain(c, springs, _Where(source, chain=f"chains[{i}]"), links)
             j = first.setdefault(chain.name, i)
             if j != i:
                 raise _Where(source, chain=_name(chain.name), key="name").error(

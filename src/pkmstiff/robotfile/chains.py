@@ -3,11 +3,13 @@ calls, a chain's size estimated before it is built, and its structure checked af
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .._util.checks import short_repr
-from ..errors import ChainRigidityError, ModelError, RobotFileError
-from ..model import ChainBuilder
+from ..errors import ChainRigidityError, ModelError, RobotFileError, RobotFileWarning
+from ..model import MAX_LINK_SEGMENTS, ChainBuilder
 from .values import (_Where, _axis, _got, _kind_of, _known_keys, _mapping, _name, _names, _number,
                      _reason, _unknown_name, parse_transform)
 
@@ -20,11 +22,16 @@ ELEMENT_KINDS = {
     "spring1": ({"stiffness"}, {"name"}),
     "passive": (set(), {"initial", "name"}),
     "parallelogram": (set(), {"initial", "name"}),
+    "link": (set(), set()),
 }
 #: kind: (elementary ops, variables, spring variables) that an element adds to its chain
 _ELEMENT_SIZE = {"actuator": (1, 2, 1), "fixed": (0, 0, 0), "spring": (6, 6, 6),
                  "spring1": (1, 1, 1), "parallelogram": (8, 7, 6)}
 PARALLELOGRAM_KEYS = {"axis", "length", "width", "bar", "free_stiffness"}
+LINK_KEYS = {"spring", "segments"}
+#: a beam spring's tip is where its beam's length puts it when the translation before the spring
+#: matches that length to this relative tolerance (file values carry about 6 significant digits)
+BEAM_PLACEMENT_RTOL = 1e-6
 
 
 def _element_key(data):
@@ -35,7 +42,7 @@ def _element_key(data):
     return None
 
 
-def _element(builder: ChainBuilder, data, springs, where: _Where):
+def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
     if not isinstance(data, dict):
         raise where.error(f"an element must be a mapping with one of the keys "
                           f"{', '.join(ELEMENT_KINDS)}, got {_got(data)}")
@@ -70,7 +77,10 @@ def _element(builder: ChainBuilder, data, springs, where: _Where):
     elif kind == "spring":
         if not isinstance(value, str) or value not in springs:
             raise wk.error(_unknown_name(value, springs, "spring"))
+        _check_beam_placement(builder, value, (links or {}).get(value), wk)
         builder.spring(value, springs[value])
+    elif kind == "link":
+        _link(builder, value, springs, links or {}, wk)
     elif kind == "passive":
         axes = value if isinstance(value, list) else [value]
         if not axes:
@@ -85,6 +95,50 @@ def _element(builder: ChainBuilder, data, springs, where: _Where):
         builder.passive(axes, initial=q0, name=name)
     elif kind == "parallelogram":
         _parallelogram(builder, value, data, springs, name, where, wk)
+
+
+def _link(builder, value, springs, links, wk):
+    """``link: NAME`` or ``link: {spring: NAME, segments: N | auto}``."""
+    segments = 1
+    if isinstance(value, dict):
+        _known_keys(value, LINK_KEYS, wk, "link")
+        if "spring" not in value:
+            raise wk.error("a link needs spring: NAME (a beam or multibeam spring), e.g. "
+                           "{spring: leg, segments: 8}")
+        segments = value.get("segments", 1)
+        if not (segments == "auto" or (isinstance(segments, int) and not isinstance(segments, bool)
+                                       and 1 <= segments <= MAX_LINK_SEGMENTS)):
+            raise wk.at(key="link.segments").error(
+                f"segments must be an integer from 1 to {MAX_LINK_SEGMENTS} or auto, got "
+                f"{_got(segments)}")
+        value = value["spring"]
+        wk = wk.at(key="link.spring")
+    if not isinstance(value, str) or value not in springs:
+        raise wk.error(_unknown_name(value, springs, "spring"))
+    link = links.get(value)
+    if isinstance(link, str):
+        raise wk.error(f"spring {short_repr(value, 60)} cannot be a link: {link}")
+    builder.link(value, link, segments=segments)
+
+
+def _check_beam_placement(builder, name, link, wk):
+    """Warn when a beam spring is not at the tip of the translation before it: its stiffness is
+    that of a cantilever clamped a beam length behind the spring, along local -x."""
+    if link is None or isinstance(link, str):
+        return
+    T = builder.pending_transform  # the constant transform since the last joint or spring
+    root = -T[:3, :3].T @ T[:3, 3]  # the previous frame's origin, in the spring's frame
+    L = link.length
+    if np.linalg.norm(root + np.array([L, 0.0, 0.0])) <= BEAM_PLACEMENT_RTOL * L:
+        return
+    warnings.warn(RobotFileWarning(
+        f"spring {short_repr(name, 60)} is a beam of length {L:.6g} along local x, so its "
+        f"stiffness is that of a cantilever whose root is {L:.6g} behind it along -x; but the "
+        "frame before it (the last joint or spring, through the fixed transforms since) is at "
+        f"({root[0]:.6g}, {root[1]:.6g}, {root[2]:.6g}) in the spring's frame. Place a beam "
+        f"spring at the tip of its beam (fixed: {{tx: {L:.6g}}} right before it) or write the "
+        f"pair as link: {short_repr(name, 60)}; elsewhere its unloaded stiffness is not the "
+        "beam's", file=wk.file, chain=wk.chain, element=wk.element, key=wk.key), stacklevel=2)
 
 
 def _parallelogram(builder, value, data, springs, name, where, wk):
@@ -131,6 +185,10 @@ def _chain_size(elements) -> tuple:
             if kind == "passive":
                 k = len(e[kind]) if isinstance(e[kind], list) else 1
                 ops, n_vars = ops + k, n_vars + k
+            elif kind == "link":  # a 6-dof spring per segment ("auto" builds one)
+                n = e[kind].get("segments", 1) if isinstance(e[kind], dict) else 1
+                k = 6 * (n if isinstance(n, int) and 1 <= n <= MAX_LINK_SEGMENTS else 1)
+                ops, n_vars, n_theta = ops + k, n_vars + k, n_theta + k
             elif kind in _ELEMENT_SIZE:
                 o, v, t = _ELEMENT_SIZE[kind]
                 ops, n_vars, n_theta = ops + o, n_vars + v, n_theta + t
@@ -145,7 +203,7 @@ def _model_bytes(ops: int, n_vars: int, n_theta: int) -> int:
 
 
 
-def _chain(data, springs, where: _Where):
+def _chain(data, springs, where: _Where, links=None):
     data = _mapping(data, where, "a chain")
     name = data.get("name")
     if not isinstance(name, str) or not name:
@@ -161,7 +219,7 @@ def _chain(data, springs, where: _Where):
     for i, element in enumerate(elements):
         wi = w.at(element=i)
         try:
-            _element(builder, element, springs, wi)
+            _element(builder, element, springs, wi, links)
         except RobotFileError:
             raise
         except (ValueError, ArithmeticError) as exc:

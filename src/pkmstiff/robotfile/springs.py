@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..links import sections as sec
-from ..links.beams import BEAM_MODELS, beam_compliance, shear_modulus
+from ..links.beams import BEAM_MODELS, shear_modulus
 from ..links.multibeam import BeamSegment, multibeam_compliance
+from ..links.straight import BeamPiece, StraightLink
 from .._util.checks import short_repr
 from .._util.yamlio import MAX_DEPTH, OutOfRange, literal, read_text
 from .values import (_Where, _got, _kind_of, _known_keys, _label, _mapping, _matrix, _name, _names,
@@ -78,6 +79,22 @@ def _section(data, where: _Where) -> sec.Section:
 
 def _beam(data, materials, where: _Where) -> np.ndarray:
     """Tip compliance (6x6) of a ``beam`` spring."""
+    piece = _beam_piece(data, materials, where)
+    try:
+        C = piece.compliance(piece.length)
+    except (ValueError, ArithmeticError) as exc:
+        raise where.error(_reason(exc)) from None
+    if not np.isfinite(C).all():
+        section = piece.section
+        raise where.error(f"the beam's compliance is not finite (L = {piece.length:.6g}, E = "
+                          f"{piece.E:.6g}, G = {piece.G:.6g}, A = {section.A:.6g}, Iy = "
+                          f"{section.Iy:.6g}, Iz = {section.Iz:.6g}, J = {section.J:.6g} overflow "
+                          "or underflow the float range): check these for extreme magnitudes")
+    return C
+
+
+def _beam_piece(data, materials, where: _Where) -> BeamPiece:
+    """The parameters of a ``beam`` spring, checked."""
     data = _mapping(data, where, "beam")
     _known_keys(data, BEAM_KEYS, where, "beam")
     for k in ("length", "material", "section"):
@@ -99,16 +116,7 @@ def _beam(data, materials, where: _Where) -> np.ndarray:
         raise where.at(key=f"{where.key}.model").error(
             f"unknown beam model {_got(model)}; expected one of {', '.join(BEAM_MODELS)}")
     rotation = _number(data.get("rotation", 0.0), where.at(key=f"{where.key}.rotation"), angle=True)
-    try:
-        C = beam_compliance(length, E, G, section, model=model, rotation=rotation)
-    except (ValueError, ArithmeticError) as exc:
-        raise where.error(_reason(exc)) from None
-    if not np.isfinite(C).all():
-        raise where.error(f"the beam's compliance is not finite (L = {length:.6g}, E = {E:.6g}, "
-                          f"G = {G:.6g}, A = {section.A:.6g}, Iy = {section.Iy:.6g}, Iz = "
-                          f"{section.Iz:.6g}, J = {section.J:.6g} overflow or underflow the float "
-                          "range): check these for extreme magnitudes")
-    return C
+    return BeamPiece(length, E, G, section, model, rotation)
 
 
 def _multibeam(data, materials, where: _Where) -> np.ndarray:
@@ -246,10 +254,41 @@ def _spring(name, s, materials, where: _Where) -> np.ndarray:
     return _usable_stiffness(K, where, f"the stiffness of {label}", compliance_known=from_compliance)
 
 
-def _springs(data, materials, where: _Where) -> dict:
+def _springs(data, materials, where: _Where) -> tuple:
+    """({name: 6x6 stiffness}, {name: StraightLink, or why the spring cannot be a link (str)})."""
     # numpy only warns on overflow; every result is checked, so its warnings would only be noise
+    stiffness, links = {}, {}
     with np.errstate(all="ignore"):
-        return {name: _spring(name, s, materials, where.at(key=f"springs.{_name(name)}"))
-                for name, s in _mapping(data, where, "springs").items()}
+        for name, s in _mapping(data, where, "springs").items():
+            w = where.at(key=f"springs.{_name(name)}")
+            stiffness[name] = _spring(name, s, materials, w)
+            links[name] = _straight_link(s, materials, w)
+    return stiffness, links
+
+
+def _straight_link(s: dict, materials, where: _Where):
+    """The :class:`StraightLink` of a (checked) ``beam`` or collinear ``multibeam`` spring for the
+    ``link`` element, or a sentence saying why the spring cannot be one."""
+    scale = float(s.get("scale", 1.0))
+    if "beam" in s:
+        return StraightLink([_beam_piece(s["beam"], materials, where.at(key=f"{where.key}.beam"))],
+                            scale=scale)
+    if "multibeam" in s:
+        pieces = []
+        for i, item in enumerate(s["multibeam"]):
+            (kind, value), = item.items()
+            wi = where.at(key=f"{where.key}.multibeam[{i}].{kind}")
+            if kind == "fixed":
+                if not np.array_equal(parse_transform(value, wi), np.eye(4)):
+                    return (f"its multibeam item {i} is a fixed transform, so its beams are not "
+                            "collinear; a link is a straight row of beams along local x (write "
+                            "the fixed transforms and the spring by hand for a bent link)")
+                continue
+            pieces.append(_beam_piece(value, materials, wi))
+        return StraightLink(pieces, scale=scale)
+    kind = next(k for k in s if k in SPRING_KINDS)
+    return (f"it is given by {kind!r}, which has no length or section to divide into segments; a "
+            "link needs a beam or a multibeam of collinear beams (write fixed: {tx: L} and "
+            "spring: NAME for a spring given as a matrix)")
 
 
