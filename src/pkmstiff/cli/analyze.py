@@ -8,6 +8,7 @@ import numpy as np
 
 from .._util.jsonconv import jsonable
 from ..errors import SingularStiffnessError
+from ..loaded.segments import LINK_TOL
 from ._common import dump_json, finite, matrix_lines, positive_int
 
 __all__ = ["register", "run"]
@@ -37,6 +38,9 @@ def register(subparsers) -> None:
     a.add_argument("--steps", type=positive_int, default=None, metavar="N",
                    help="load steps of the loaded mode, a positive integer (default 1 for a "
                         "displacement, 5 for a wrench)")
+    a.add_argument("--link-tol", type=finite, default=LINK_TOL, metavar="TOL",
+                   help="relative tolerance of the loaded mode's segments: auto links on the "
+                        f"wrench and the loaded compliance (default {LINK_TOL:g}, 1e-8 to 0.1)")
     a.add_argument("--json", action="store_true", help="print the result as JSON")
     a.set_defaults(run=run)
 
@@ -71,7 +75,7 @@ def _loaded(robot, posture, result, args):
                                      f"the stiffness has rank {int(result.rank)}")
     steps = args.steps if args.steps is not None else (1 if args.displacement is not None else 5)
     return robot.loaded(posture, displacement=args.displacement, wrench=args.wrench,
-                        steps=steps, method=args.method)
+                        steps=steps, method=args.method, link_tol=args.link_tol)
 
 
 # -- JSON ------------------------------------------------------------------------------------------
@@ -126,6 +130,12 @@ def _loaded_json(loaded) -> dict:
         doc["curve"] = [{"load_factor": s.load_factor, "wrench": s.wrench,
                          "displacement": s.displacement, "stable": s.stable}
                         for s in loaded.curve]
+    disc = loaded.discretisation
+    if disc is not None:
+        doc["link_segments"] = {"segments": disc.segments,
+                                "estimated_error": disc.estimated_error,
+                                "tolerance": disc.tolerance,
+                                "history": [list(h) for h in disc.history]}
     return jsonable(doc)
 
 
@@ -219,6 +229,10 @@ def _print_loaded(robot, result, loaded, out):
         print(f"    chain {c.name}: F = ({', '.join(f'{v:.5g}' for v in w[:3])}), "
               f"M = ({', '.join(f'{v:.5g}' for v in w[3:])}), {int(c.iterations[0])} iterations",
               file=out)
+    disc = loaded.discretisation
+    if disc is not None:
+        print(f"  links         segments: auto -> {disc.segments} segments per link (estimated "
+              f"error {float(disc.estimated_error):.2g}, tolerance {disc.tolerance:g})", file=out)
     if not bool(loaded.stable):
         from ..stiffness import describe_twist
 

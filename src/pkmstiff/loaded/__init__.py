@@ -28,6 +28,7 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -37,7 +38,7 @@ from .. import _backends
 from .._backends import numpy as _np_backend
 from .._backends.numpy import mv as _mv, solve as _solve
 from .._numerics import STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scale
-from .._util.checks import choice, finite_array, positive_int
+from .._util.checks import choice, finite_array, positive_float, positive_int
 from ..errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
 from ..kinematics import forward, jacobian, load_hessian
@@ -45,9 +46,12 @@ from ..model import RobotModel, frozen_record
 from ..posture import SMALL_BATCH, Posture, _plain_array
 from ..transforms import matrix_from_rotvec, rotvec_from_matrix
 from .chain import (MAX_ITER, MAX_STEPS, METHODS, _chain_solve, _k_theta, _relative_tolerance,
-                    _rows, _scaled, chain_equilibrium, chain_internal_stability,
+                    _rows, _scaled, chain_equilibrium, chain_internal_eigenvalue,
+                    chain_internal_stability,
                     chain_loaded_compliance, chain_loaded_stiffness)
 from .results import ChainEquilibrium, LoadedResult, LoadStep, _fmt6
+from .segments import (LINK_TOL, MAX_AUTO_SEGMENTS, LinkDiscretisation, carry_posture,
+                       has_auto_links, refined, result_change)
 
 __all__ = [
     "ChainEquilibrium",
@@ -235,7 +239,7 @@ def _empty_result(robot, posture, method, steps) -> "LoadedResult":
 
 @names_robot_file
 def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, method="newton",
-                 tol=1e-10, max_iter=None, on_unstable="raise"):
+                 tol=1e-10, max_iter=None, on_unstable="raise", link_tol=LINK_TOL):
     """Loaded equilibrium and loaded stiffness K^F at every posture of a batch.
 
     Exactly one of ``displacement`` (the dual problem, eq. 11) or ``wrench`` (the direct problem).
@@ -262,11 +266,25 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
         (K^F not positive definite): raise :class:`InstabilityError` at the first unstable step, or
         carry on and mark ``stable`` False. With a prescribed displacement the equilibrium is
         always returned and ``stable`` tells.
+    link_tol : relative tolerance, in [1e-8, 0.1], of the discretisation of ``segments: auto``
+        links (:mod:`pkmstiff.loaded.segments`): default 1e-3 on the wrench and the loaded
+        compliance; ignored for robots without such links.
 
     Returns
     -------
     LoadedResult
     """
+    if _auto_links(robot):
+        return _solve_auto_links(robot, posture, link_tol, displacement=displacement,
+                                 wrench=wrench, steps=steps, method=method, tol=tol,
+                                 max_iter=max_iter, on_unstable=on_unstable)
+    return _solve_model(robot, posture, displacement=displacement, wrench=wrench, steps=steps,
+                        method=method, tol=tol, max_iter=max_iter, on_unstable=on_unstable)
+
+
+def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, max_iter,
+                 on_unstable):
+    """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built)."""
     lean = _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
                         on_unstable)
     if lean is not None:
@@ -309,6 +327,63 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
         return _package(robot, posture, solved, p, R, method, None, springs, displacement=d)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
                          on_unstable, states, p0, R0, springs)
+
+
+def _auto_links(robot) -> bool:
+    """Whether ``robot`` has ``segments: auto`` links (False for anything but a robot model)."""
+    if not isinstance(robot, RobotModel):
+        return False
+    cache = robot.kernel_cache
+    auto = cache.get("auto links")
+    if auto is None:
+        auto = cache["auto links"] = has_auto_links(robot)
+    return auto
+
+
+def _solve_auto_links(robot, posture, link_tol, *, on_unstable, **options):
+    """:func:`solve_loaded` for a robot with ``segments: auto`` links: the robot solved with
+    them in 1, 2, 4, ... segments until the results change by at most 3 ``link_tol``
+    (:mod:`pkmstiff.loaded.segments`)."""
+    from ..posture import require_posture
+
+    require_posture(robot, posture)
+    link_tol = positive_float(link_tol, "link_tol")
+    if not 1e-8 <= link_tol <= 0.1:
+        raise InputError(f"link_tol is a relative tolerance between 1e-8 and 0.1, got "
+                         f"{link_tol:.3g}", argument="link_tol")
+    choice(on_unstable, "on_unstable", ("raise", "mark"))
+    coarse, n, history, failed = None, 1, [], None
+    while True:
+        fine_robot = refined(robot, n)
+        try:  # a coarse model may fail where the beams do not (false buckling): refine on
+            fine = _solve_model(fine_robot, carry_posture(posture, fine_robot),
+                                on_unstable="mark", **options)
+        except ConvergenceError as exc:
+            fine, failed = None, exc
+        if fine is not None and coarse is not None:
+            error = result_change(coarse, fine, "wrench" if options["wrench"] is not None
+                                  else "displacement") / 3.0
+            history.append((n, float(error.max()) if error.size else 0.0))
+            if np.all(error <= link_tol):
+                break
+        if n >= MAX_AUTO_SEGMENTS:
+            reached = (f"the estimated error at {n} segments is {history[-1][1]:.3g}" if history
+                       and history[-1][0] == n else f"the solve at {n} segments failed: {failed}")
+            raise ConvergenceError(
+                f"segments: auto did not converge to link_tol = {link_tol:.3g} within "
+                f"{MAX_AUTO_SEGMENTS} segments per link; {reached} (estimated relative errors "
+                f"by segments: {', '.join(f'{k}: {e:.3g}' for k, e in history) or 'none'}). "
+                "Give the links a fixed number of segments, or a larger link_tol",
+                iterations=n, residual=history[-1][1] if history else float("inf"))
+        coarse, n = fine, 2 * n
+    if on_unstable == "raise" and options["wrench"] is not None and not np.all(
+            [np.all(step.stable) for step in fine.curve]):
+        _solve_model(fine_robot, carry_posture(posture, fine_robot), on_unstable="raise",
+                     **options)  # raises the InstabilityError of the discretised structure
+    shape = fine.batch_shape
+    return dataclasses.replace(fine, discretisation=LinkDiscretisation(
+        segments=n, estimated_error=error.reshape(shape), tolerance=link_tol,
+        history=tuple(history)))
 
 
 _EPS = float(np.finfo(float).eps)
@@ -409,7 +484,7 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
         min_eigenvalue=eig[:, 0].reshape(shape), weakest_direction=direction.reshape(
             shape + (6,)), method=method, chains=tuple(result), iterations=it.reshape(shape),
         residual=res.reshape(shape), curve=None, batch_shape=shape, length_scale=L,
-        serial_compliance=serial)
+        serial_compliance=serial, discretisation=None)
 
 
 #: halvings of a load increment before the load stepping gives up (per posture)
@@ -473,12 +548,13 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
             if between.size and on_unstable == "raise":
                 sub = _package(robot, posture.select(between), _rows_of(solved, between),
                                p[between], R[between], method, None, _springs_of(springs, between))
-                _check_stable(sub, between, k, done[between] / total, curve)
+                _check_stable(sub, between, k, done[between] / total, curve,
+                              _springs_of(springs, between))
         result = _package(robot, posture, solved, p, R, method, None, springs)
         curve.append(LoadStep(k / steps, result.wrench.copy(), result.displacement.copy(),
                               result.stable))
         if on_unstable == "raise":
-            _check_stable(result, np.arange(N), k, np.full(N, k / steps), curve)
+            _check_stable(result, np.arange(N), k, np.full(N, k / steps), curve, springs)
     return LoadedResult(result.displacement, result.wrench, result.stiffness, result.stable,
                         result.min_eigenvalue, result.weakest_direction, method, result.chains,
                         result.iterations, result.residual, curve, result.batch_shape, L,
@@ -495,9 +571,10 @@ def _springs_of(springs, idx):
     return [_rows(Kt, idx) for Kt in springs]
 
 
-def _check_stable(result, idx, step, load, curve):
+def _check_stable(result, idx, step, load, curve, springs):
     """Raise InstabilityError at the first unstable posture of ``result`` (flat indices idx of the
-    batch, load factors ``load``)."""
+    batch, load factors ``load``; ``springs`` each chain's per-posture spring stiffness or None),
+    naming what failed: the platform's tangent stiffness, or a chain's internal stability."""
     stable = np.ravel(result.stable)
     if stable.all():
         return
@@ -506,13 +583,28 @@ def _check_stable(result, idx, step, load, curve):
     direction = result.weakest_direction.reshape(-1, 6)[j]
     from ..stiffness import describe_twist
 
+    where = (f"at load step {step} (load factor {load[j]:.6g}, posture index {int(idx[j])})")
+    if eig > 0.0:  # K^F is positive definite: some chain is internally unstable
+        weakest = [(float(chain_internal_eigenvalue(c.chain, c.variables[j:j + 1],
+                                                    c.wrench[j:j + 1], result.length_scale,
+                                                    _rows(Kt, [j]))[0]), c.name)
+                   for c, Kt in zip(result.chains, springs)]
+        lam, name = min(weakest)
+        raise InstabilityError(
+            f"the loaded equilibrium is unstable {where}: chain {name!r} is internally unstable "
+            f"(its energy Hessian with the tool point held fixed has the eigenvalue {lam:.4g}, "
+            "scaled, force/length): it buckles inside while the platform's tangent stiffness is "
+            f"still positive definite (smallest eigenvalue {eig:.4g}). A chain with one lumped "
+            "spring per link can buckle falsely under axial load: give its links segments "
+            "(link: {spring: NAME, segments: auto}, docs/loaded-mode.md)",
+            step=step, load_factor=float(load[j]), eigenvalue=lam, direction=direction,
+            curve=curve, indices=np.asarray(idx)[~stable], chain=name)
     raise InstabilityError(
-        f"the loaded equilibrium is unstable at load step {step} (load factor {load[j]:.6g}, "
-        f"posture index {int(idx[j])}): the tangent stiffness is not positive definite, smallest "
-        f"eigenvalue {eig:.4g} (scaled, force/length) along {describe_twist(direction)}; "
-        "the structure buckles or snaps through before the full load",
-        step=step, load_factor=float(load[j]), eigenvalue=eig, direction=direction, curve=curve,
-        indices=np.asarray(idx)[~stable])
+        f"the loaded equilibrium is unstable {where}: the platform's tangent stiffness is not "
+        f"positive definite, smallest eigenvalue {eig:.4g} (scaled, force/length) along "
+        f"{describe_twist(direction)}; the structure buckles or snaps through before the full "
+        "load", step=step, load_factor=float(load[j]), eigenvalue=eig, direction=direction,
+        curve=curve, indices=np.asarray(idx)[~stable])
 
 
 def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):

@@ -138,6 +138,22 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
     return _np_backend.internal_stability(chain, sc, J, H)
 
 
+def chain_internal_eigenvalue(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
+    """The smallest eigenvalue (N,) of the symmetric part of a chain's energy Hessian with its
+    tool frame held fixed, ``Z^T (K - H) Z`` (scaled: force/length; +inf where the chain has no
+    such motions): what :func:`chain_internal_stability` tests the sign of, for messages."""
+    sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
+    J, H = _terms(chain, x, W)
+    cf = sc.col[sc.free]
+    if sc.nf <= 6:
+        return np.full(len(J), np.inf)
+    Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
+    Q, _ = np.linalg.qr(np.swapaxes(Jfs, 1, 2), mode="complete")
+    Z = Q[:, :, 6:]
+    M = np.swapaxes(Z, 1, 2) @ (sc.K_free_s - H * np.outer(cf, cf)) @ Z
+    return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+
+
 def _scaled(chain, length_scale, K_theta):
     """The loaded mode's scalings of a chain (:class:`pkmstiff._numerics.Scaled`); for constant
     springs (``K_theta`` None) one object per length scale, kept in the chain's kernel cache and

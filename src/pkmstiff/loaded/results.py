@@ -78,6 +78,7 @@ class LoadedResult:
     iterations : (...,) largest number of iterations over the chains (last solve)
     residual : (...,) largest final residual over the chains
     curve : list of LoadStep (prescribed wrench) or None (prescribed displacement)
+    discretisation : LinkDiscretisation or None: the segments chosen for ``segments: auto`` links
     """
 
     displacement: np.ndarray
@@ -94,6 +95,9 @@ class LoadedResult:
     batch_shape: tuple
     length_scale: float
     serial_compliance: np.ndarray | None = None
+    #: for a robot with ``segments: auto`` links, how they were discretised
+    #: (:class:`pkmstiff.loaded.segments.LinkDiscretisation`); None otherwise
+    discretisation: object = None
 
     @property
     def compliance(self) -> np.ndarray:
