@@ -94,7 +94,7 @@ def main():
                 if n == 1:
                     lumped = res
                 if n == "auto":
-                    chosen = res.discretisation.segments
+                    chosen = int(res.discretisation.segments)
             f_err, c_err = errs[1]
             rows.append(f"| {d} | {name} | {fmt_wrench(fem.wrench)} | {fmt_wrench(lumped.wrench)} "
                         f"| {100 * f_err:.2f} | {100 * c_err:.2f} | {bool(lumped.stable)} |")

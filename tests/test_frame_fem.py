@@ -227,4 +227,4 @@ def test_auto_links_are_within_half_a_percent_of_the_fem(puu_dict, d):
         # the 0.5 %; measured at most 0.16 % (force) and 0.32 % (compliance), at 5 mm Q2
         # with 16 segments; the FEM's own error at 32 elements is ~1e-4 (test above)
         assert f_err < 5e-3 and c_err < 5e-3, (d, Q, f_err, c_err)
-        assert res.stable and res.discretisation.segments >= 2
+        assert res.stable and int(res.discretisation.segments) >= 2

@@ -351,21 +351,41 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
     res = auto.loaded(posture, displacement=[2, 2, 2, 0, 0, 0])
     disc = res.discretisation
     assert np.all(disc.estimated_error <= disc.tolerance) and disc.tolerance == 1e-3
-    assert disc.history[-1][0] == disc.segments and disc.segments >= 4
-    # the file written with that number of segments, from the same unloaded posture (its own
-    # IK would differ in the last bits: more, zero, spring ops in the products)
-    fixed = linked(disc.segments)
-    again = fixed.loaded(carry_posture(posture, fixed), displacement=[2, 2, 2, 0, 0, 0])
-    assert np.array_equal(res.wrench, again.wrench)
-    assert np.array_equal(res.stiffness, again.stiffness)
-    # the estimate is the change from half the segments over 3 (second-order convergence)
-    half = linked(disc.segments // 2)
-    coarse = half.loaded(carry_posture(posture, half), displacement=[2, 2, 2, 0, 0, 0])
-    D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
-    w1, w0 = res.wrench / D, coarse.wrench / D
-    dw = np.linalg.norm(w1 - w0, axis=1) / np.linalg.norm(w1, axis=1)
-    # the wrench change is part of the estimate (1e-9: the same numbers, divided in another order)
-    assert np.all(disc.estimated_error >= dw / 3 * (1 - 1e-9))
+    assert disc.segments.shape == (2,) and disc.history[-1][0] == disc.segments.max()
+    assert disc.segments[0] < disc.segments[1]  # Q2 needs more than Q1, each posture its own
+    for i in range(2):
+        n = int(disc.segments[i])
+        # the file written with that number of segments, from the same unloaded posture (its own
+        # IK would differ in the last bits: more, zero, spring ops in the products)
+        one = carry_posture(posture, linked(None)).select([i])
+        fixed = linked(n)
+        again = fixed.loaded(carry_posture(one, fixed), displacement=[2, 2, 2, 0, 0, 0])
+        assert np.array_equal(res.wrench[i], again.wrench[0])
+        assert np.array_equal(res.stiffness[i], again.stiffness[0])
+        # the estimate is the change from half the segments over 3 (second-order convergence)
+        half = linked(n // 2)
+        coarse = half.loaded(carry_posture(one, half), displacement=[2, 2, 2, 0, 0, 0])
+        D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
+        w1, w0 = res.wrench[i] / D, coarse.wrench[0] / D
+        dw = np.linalg.norm(w1 - w0) / np.linalg.norm(w1)
+        # the wrench change is part of the estimate (1e-9: the same numbers, divided in another
+        # order)
+        assert disc.estimated_error[i] >= dw / 3 * (1 - 1e-9)
+        # a posture's result does not depend on the batch: alone, the same bits
+        alone = auto.loaded(auto.posture([POINTS["Q1"], POINTS["Q2"]][i]),
+                            displacement=[2, 2, 2, 0, 0, 0])
+        assert np.array_equal(alone.wrench, res.wrench[i])
+        assert int(alone.discretisation.segments) == n
+        # the chain's variables are those of the user's chain: its forward kinematics at them
+        # is the segmented chain's deformed tool pose
+        from pkmstiff.kinematics import forward
+
+        for c, fc in zip(res.chains, again.chains):
+            assert c.chain is auto.chains[res.chains.index(c)]
+            T = forward(c.chain, c.variables[i:i + 1]).matrix[0]
+            Tf = forward(fc.chain, fc.variables[:1]).matrix[0]
+            # compositions of ~2n small rotations: round-off of 4x4 products at 600 mm
+            assert np.allclose(T, Tf, rtol=0, atol=1e3 * EPS * 700)
     # unloaded results are those of the lumped file
     lumped = linked(None)  # the same file with one segment per link
     assert np.array_equal(lumped.stiffness(lumped.posture(POINTS["Q1"])).stiffness,
@@ -377,6 +397,7 @@ def test_auto_reports_when_it_cannot_converge():
     with pytest.raises(ConvergenceError, match="did not converge to link_tol = 1e-08") as info:
         auto.loaded(auto.posture(POINTS["Q2"]), displacement=[2, 2, 2, 0, 0, 0], link_tol=1e-8)
     assert "estimated relative errors by segments" in str(info.value)
+    assert list(info.value.indices) == [0]
     with pytest.raises(InputError, match="link_tol"):
         auto.loaded(auto.posture(POINTS["Q2"]), displacement=[2, 2, 2, 0, 0, 0], link_tol=0.5)
 
@@ -394,7 +415,7 @@ def test_false_buckling_of_the_lumped_model_names_the_chain_and_auto_removes_it(
     assert "load factor" in str(err) and "posture index 0" in str(err)
     auto = linked("auto")
     res = auto.loaded(auto.posture(POINTS["Q0"]), wrench=dual.wrench, steps=4)
-    assert res.stable and res.discretisation.segments >= 2
+    assert res.stable and int(res.discretisation.segments) >= 2
 
 
 def test_cli_reports_the_chosen_segments(capsys):
@@ -434,3 +455,20 @@ def test_prpar_feet_as_auto_links():
     assert np.abs(C - C0).max() <= 1e-9 * np.abs(C0).max()  # as for the 3-PUU above
     res = auto.loaded(auto.posture(POINTS["Q2"]), displacement=[0.5, 0.5, 0.5, 0, 0, 0])
     assert res.stable and np.all(res.discretisation.estimated_error <= 1e-3)
+
+
+def test_auto_with_a_prescribed_wrench_per_posture_and_its_curve():
+    auto = linked("auto")
+    W = np.array([[6000.0, 6000.0, 6000.0, 0, 0, 0], [2000.0, 2000.0, 2000.0, 0, 0, 0]])
+    posture = auto.posture([POINTS["Q0"], POINTS["Q2"]])
+    res = auto.loaded(posture, wrench=W, steps=3)
+    assert res.displacement.shape == (2, 6) and len(res.curve) == 3
+    assert all(s.wrench.shape == (2, 6) and s.stable.shape == (2,) for s in res.curve)
+    # the displacement reproduces the wrench: the solver's tolerance is 1e-10 of the wrench (its
+    # moments are 0: absolute to the force's size)
+    assert np.allclose(res.wrench, W, rtol=0, atol=1e-8 * np.abs(W).max())
+    for i in range(2):
+        alone = auto.loaded(posture.select([i]), wrench=W[i], steps=3)
+        assert np.array_equal(alone.displacement[0], res.displacement[i])
+        assert np.array_equal(alone.curve[1].displacement[0], res.curve[1].displacement[i])
+        assert int(alone.discretisation.segments[0]) == int(res.discretisation.segments[i])

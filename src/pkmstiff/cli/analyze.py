@@ -135,7 +135,7 @@ def _loaded_json(loaded) -> dict:
         doc["link_segments"] = {"segments": disc.segments,
                                 "estimated_error": disc.estimated_error,
                                 "tolerance": disc.tolerance,
-                                "history": [list(h) for h in disc.history]}
+                                "history": [[n, e] for n, _, e in disc.history]}
     return jsonable(doc)
 
 
@@ -231,7 +231,7 @@ def _print_loaded(robot, result, loaded, out):
               file=out)
     disc = loaded.discretisation
     if disc is not None:
-        print(f"  links         segments: auto -> {disc.segments} segments per link (estimated "
+        print(f"  links         segments: auto -> {int(disc.segments)} segments per link (estimated "
               f"error {float(disc.estimated_error):.2g}, tolerance {disc.tolerance:g})", file=out)
     if not bool(loaded.stable):
         from ..stiffness import describe_twist

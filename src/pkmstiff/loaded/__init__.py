@@ -28,7 +28,6 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 
@@ -50,8 +49,7 @@ from .chain import (MAX_ITER, MAX_STEPS, METHODS, _chain_solve, _k_theta, _relat
                     chain_internal_stability,
                     chain_loaded_compliance, chain_loaded_stiffness)
 from .results import ChainEquilibrium, LoadedResult, LoadStep, _fmt6
-from .segments import (LINK_TOL, MAX_AUTO_SEGMENTS, LinkDiscretisation, carry_posture,
-                       has_auto_links, refined, result_change)
+from .segments import LINK_TOL, has_auto_links, solve_auto
 
 __all__ = [
     "ChainEquilibrium",
@@ -340,10 +338,11 @@ def _auto_links(robot) -> bool:
     return auto
 
 
-def _solve_auto_links(robot, posture, link_tol, *, on_unstable, **options):
-    """:func:`solve_loaded` for a robot with ``segments: auto`` links: the robot solved with
-    them in 1, 2, 4, ... segments until the results change by at most 3 ``link_tol``
-    (:mod:`pkmstiff.loaded.segments`)."""
+def _solve_auto_links(robot, posture, link_tol, *, displacement, wrench, on_unstable,
+                      **options):
+    """:func:`solve_loaded` for a robot with ``segments: auto`` links: each posture solved with
+    them in 1, 2, 4, ... segments until its results change by at most 3 ``link_tol``
+    (:func:`pkmstiff.loaded.segments.solve_auto`)."""
     from ..posture import require_posture
 
     require_posture(robot, posture)
@@ -352,38 +351,16 @@ def _solve_auto_links(robot, posture, link_tol, *, on_unstable, **options):
         raise InputError(f"link_tol is a relative tolerance between 1e-8 and 0.1, got "
                          f"{link_tol:.3g}", argument="link_tol")
     choice(on_unstable, "on_unstable", ("raise", "mark"))
-    coarse, n, history, failed = None, 1, [], None
-    while True:
-        fine_robot = refined(robot, n)
-        try:  # a coarse model may fail where the beams do not (false buckling): refine on
-            fine = _solve_model(fine_robot, carry_posture(posture, fine_robot),
-                                on_unstable="mark", **options)
-        except ConvergenceError as exc:
-            fine, failed = None, exc
-        if fine is not None and coarse is not None:
-            error = result_change(coarse, fine, "wrench" if options["wrench"] is not None
-                                  else "displacement") / 3.0
-            history.append((n, float(error.max()) if error.size else 0.0))
-            if np.all(error <= link_tol):
-                break
-        if n >= MAX_AUTO_SEGMENTS:
-            reached = (f"the estimated error at {n} segments is {history[-1][1]:.3g}" if history
-                       and history[-1][0] == n else f"the solve at {n} segments failed: {failed}")
-            raise ConvergenceError(
-                f"segments: auto did not converge to link_tol = {link_tol:.3g} within "
-                f"{MAX_AUTO_SEGMENTS} segments per link; {reached} (estimated relative errors "
-                f"by segments: {', '.join(f'{k}: {e:.3g}' for k, e in history) or 'none'}). "
-                "Give the links a fixed number of segments, or a larger link_tol",
-                iterations=n, residual=history[-1][1] if history else float("inf"))
-        coarse, n = fine, 2 * n
-    if on_unstable == "raise" and options["wrench"] is not None and not np.all(
-            [np.all(step.stable) for step in fine.curve]):
-        _solve_model(fine_robot, carry_posture(posture, fine_robot), on_unstable="raise",
-                     **options)  # raises the InstabilityError of the discretised structure
-    shape = fine.batch_shape
-    return dataclasses.replace(fine, discretisation=LinkDiscretisation(
-        segments=n, estimated_error=error.reshape(shape), tolerance=link_tol,
-        history=tuple(history)))
+    if (displacement is None) == (wrench is None):
+        raise InputError("give exactly one of displacement or wrench", argument="displacement")
+    given = "displacement" if displacement is not None else "wrench"
+    load = _flat6(displacement if displacement is not None else wrench, len(posture), given,
+                  posture.batch_shape)
+    if len(posture) == 0:
+        return _solve_model(robot, posture, displacement=displacement, wrench=wrench,
+                            on_unstable=on_unstable, **options)
+    return solve_auto(robot, posture, link_tol, _solve_model, given=given, load=load,
+                      on_unstable=on_unstable, options=options)
 
 
 _EPS = float(np.finfo(float).eps)

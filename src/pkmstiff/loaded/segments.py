@@ -2,12 +2,19 @@
 
 A ``link`` element built with ``segments="auto"`` has one segment in the robot (the unloaded
 results do not depend on the number). The loaded mode solves the robot with every auto link in
-``n = 1, 2, 4, ...`` segments, the same ``n`` for all of them and for the whole batch, and stops at
-the first ``n`` whose results changed, from ``n / 2``, by at most ``3 tol`` relative (wrench and
-loaded compliance, each posture). The lumped model's error falls as ``1/n^2`` with the number of
-segments (measured: 4x per doubling, docs/validation.md), so the change from ``n / 2`` to ``n``
-is about three times the error left at ``n``: :attr:`LinkDiscretisation.estimated_error` (the
-change over 3) is below ``tol``.
+``n = 1, 2, 4, ...`` segments (the same ``n`` for all auto links of a posture) and accepts, for
+each posture on its own, the first ``n`` whose results changed, from ``n / 2``, by at most
+``3 tol`` relative (the response and the loaded compliance): a posture's result does not depend on
+the batch it is in. The lumped model's error falls as ``1/n^2`` with the number of segments
+(measured: 4x per doubling, docs/validation.md), so the change from ``n / 2`` to ``n`` is about
+three times the error left at ``n``: :attr:`LinkDiscretisation.estimated_error` (the change over
+3) is below ``tol``.
+
+The results are given for the robot as the user built it: each chain's equilibrium
+(:class:`~pkmstiff.loaded.ChainEquilibrium`) is that of the user's chain, whose auto link springs
+hold the deflection of the link's tip relative to its root, composed from the segments (the
+6 coordinates of the lumped spring, ``Tx Ty Tz Rx Ry Rz``), so the chain's forward kinematics at
+those variables is the segmented chain's deformed pose.
 """
 
 from __future__ import annotations
@@ -17,8 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._numerics import twist_scale
+from ..errors import ConvergenceError
 from ..model import MAX_LINK_SEGMENTS, with_link_segments
 from ..posture import Posture
+from ..transforms import elementary
+from .results import ChainEquilibrium, LoadedResult, LoadStep
 
 __all__ = ["LinkDiscretisation", "has_auto_links", "refined", "carry_posture", "result_change",
            "LINK_TOL", "MAX_AUTO_SEGMENTS"]
@@ -35,11 +45,13 @@ MAX_AUTO_SEGMENTS = min(32, MAX_LINK_SEGMENTS)
 class LinkDiscretisation:
     """How the ``segments: auto`` links of a loaded solve were discretised.
 
-    segments : the number of segments of every auto link in the returned results.
+    segments : (...,) int per posture, the number of segments of its auto links.
     estimated_error : (...,) per posture, the estimated relative error of the results against the
-        continuous beams: the change of wrench and loaded compliance from ``segments / 2`` over 3.
+        continuous beams: the change of the response and the loaded compliance from
+        ``segments / 2`` over 3.
     tolerance : the tolerance it was chosen for.
-    history : ((n, largest estimated error over the batch), ...) for each n solved after the first.
+    history : ((n, postures solved with n, largest estimated error among them), ...) for each n
+        solved after the first.
     """
 
     segments: int
@@ -108,3 +120,161 @@ def result_change(coarse, fine, prescribed: str = "displacement") -> np.ndarray:
     change = np.maximum(dr, dc)
     change[np.ravel(coarse.stable) != np.ravel(fine.stable)] = np.inf
     return np.where(np.isfinite(change), change, np.inf)
+
+
+def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, options):
+    """The loaded solve of a robot with auto links, per posture by doubling (module docstring).
+
+    ``solve(robot, posture, **{given: load (n, 6)}, on_unstable=..., **options)`` is the solve of
+    a robot as built; ``given`` "displacement" or "wrench"; ``load`` (N, 6) flat."""
+    N = len(posture)
+    taken = [None] * N  # per posture: (result, row) accepted
+    nseg = np.zeros(N, dtype=np.int64)
+    error = np.full(N, np.inf)
+    active = np.arange(N)
+    coarse, n, history = None, 1, []
+    compare = "wrench" if given == "wrench" else "displacement"
+
+    def loads(rows):
+        return {"displacement": None, "wrench": None, given: load[rows]}
+
+    while active.size:
+        fine_robot = refined(robot, n)
+        sub = carry_posture(posture, fine_robot).select(active)
+        try:  # a coarse model may fail where the beams do not (false buckling): refine on
+            fine = solve(fine_robot, sub, on_unstable="mark", **loads(active), **options)
+        except ConvergenceError:
+            fine = None
+        if fine is not None and coarse is not None:
+            e = result_change(coarse, fine, compare) / 3.0
+            history.append((n, int(active.size), float(e.max())))
+            done = e <= link_tol
+            for j in np.nonzero(done)[0]:
+                i = active[j]
+                taken[i], nseg[i], error[i] = (fine, j), n, e[j]
+            keep = ~done
+            active, fine = active[keep], _rows(fine, np.nonzero(keep)[0])
+        if active.size and n >= MAX_AUTO_SEGMENTS:
+            worst = (f"the estimated error at {n} segments is {history[-1][2]:.3g}" if history
+                     and history[-1][0] == n else f"the solve at {n} segments failed")
+            raise ConvergenceError(
+                f"segments: auto did not converge to link_tol = {link_tol:.3g} within "
+                f"{MAX_AUTO_SEGMENTS} segments per link at {active.size} posture(s) (first: flat "
+                f"index {int(active[0])}); {worst} (largest estimated relative errors by "
+                f"segments: {', '.join(f'{k}: {x:.3g}' for k, _, x in history) or 'none'}). Give "
+                "the links a fixed number of segments, or a larger link_tol",
+                iterations=n, residual=history[-1][2] if history else float("inf"),
+                indices=active)
+        coarse, n = fine, 2 * n
+    result = _assemble(robot, posture, taken)
+    if on_unstable == "raise" and given == "wrench" and not all(
+            np.all(step.stable) for step in result.curve):
+        first = int(np.nonzero(~np.all([np.ravel(s.stable) for s in result.curve], axis=0))[0][0])
+        fine_robot = refined(robot, int(nseg[first]))
+        solve(fine_robot, carry_posture(posture, fine_robot).select([first]), on_unstable="raise",
+              **loads([first]), **options)  # raises the InstabilityError of the structure
+    shape = posture.batch_shape
+    return _replace(result, discretisation=LinkDiscretisation(
+        segments=nseg.reshape(shape), estimated_error=error.reshape(shape), tolerance=link_tol,
+        history=tuple(history)))
+
+
+def _replace(result, **fields):
+    import dataclasses
+
+    return dataclasses.replace(result, **fields)
+
+
+def _rows(result, rows):
+    """The postures ``rows`` (flat indices) of a LoadedResult, as a flat batch."""
+    rows = np.asarray(rows, dtype=np.int64)
+    pick = (lambda a: None if a is None else np.asarray(a).reshape((-1,) + np.shape(a)[
+        len(result.batch_shape):])[rows])
+    chains = tuple(ChainEquilibrium(c.chain, c.variables[rows], c.wrench[rows], c.stiffness[rows],
+                                    c.iterations[rows], c.residual[rows]) for c in result.chains)
+    curve = None if result.curve is None else [
+        LoadStep(s.load_factor, pick(s.wrench), pick(s.displacement), pick(s.stable))
+        for s in result.curve]
+    return LoadedResult(pick(result.displacement), pick(result.wrench), pick(result.stiffness),
+                        pick(result.stable), pick(result.min_eigenvalue),
+                        pick(result.weakest_direction), result.method, chains,
+                        pick(result.iterations), pick(result.residual), curve, (len(rows),),
+                        result.length_scale, pick(result.serial_compliance))
+
+
+def _assemble(robot, posture, taken) -> LoadedResult:
+    """One LoadedResult for the user's ``robot`` from each posture's accepted (result, row)."""
+    N, shape = len(posture), posture.batch_shape
+    first = taken[0][0] if N else None
+
+    def gather(get):
+        rows = [np.asarray(get(res))[j] for res, j in taken]
+        return np.array(rows).reshape(shape + np.shape(rows[0]))
+
+    chains = []
+    for c, chain in enumerate(robot.chains):
+        x = np.array([project_variables(chain, res.chains[c].chain, res.chains[c].variables[j])
+                      for res, j in taken])
+        chains.append(ChainEquilibrium(
+            chain, x, *(np.array([getattr(res.chains[c], a)[j] for res, j in taken])
+                        for a in ("wrench", "stiffness", "iterations", "residual"))))
+    curve = None if first.curve is None else [
+        LoadStep(step.load_factor, gather(lambda r, k=k: r.curve[k].wrench.reshape(-1, 6)),
+                 gather(lambda r, k=k: r.curve[k].displacement.reshape(-1, 6)),
+                 gather(lambda r, k=k: np.ravel(r.curve[k].stable)))
+        for k, step in enumerate(first.curve)]
+    flat = {name: (lambda r, name=name: np.asarray(getattr(r, name)).reshape(
+        (-1,) + np.shape(getattr(r, name))[len(r.batch_shape):]))
+        for name in ("displacement", "wrench", "stiffness", "stable", "min_eigenvalue",
+                     "weakest_direction", "iterations", "residual")}
+    serial = None if first.serial_compliance is None else gather(
+        lambda r: np.asarray(r.serial_compliance).reshape(-1, 6, 6))
+    return LoadedResult(gather(flat["displacement"]), gather(flat["wrench"]),
+                        gather(flat["stiffness"]), gather(flat["stable"]),
+                        gather(flat["min_eigenvalue"]), gather(flat["weakest_direction"]),
+                        first.method, tuple(chains), gather(flat["iterations"]),
+                        gather(flat["residual"]), curve, shape, first.length_scale, serial)
+
+
+def project_variables(chain, refined_chain, x) -> np.ndarray:
+    """The variables (n_vars,) of the user's ``chain`` for the variables ``x`` of its
+    ``refined_chain`` (auto links in segments): actuated, passive and other springs carried by
+    label; an auto link's 6 spring coordinates the deflection of its tip relative to its root,
+    composed from its segments (translation, then the rotation as Rx Ry Rz angles). Variables
+    that no element owns (none, for chains of the builder) stay 0."""
+    if refined_chain is chain:
+        return np.array(x, dtype=float)
+    out = np.zeros(chain.n_vars)
+    for element, fine in zip(chain.elements, refined_chain.elements):
+        mine = list(element.variables)
+        if element.auto and fine.segments > 1:
+            out[mine] = _tip_deflection(refined_chain, fine, x)
+        else:  # the same element: its variables in the same order
+            out[mine] = np.asarray(x)[list(fine.variables)]
+    return out
+
+
+def _tip_deflection(chain, element, x) -> np.ndarray:
+    """(6,) the deflection of a segmented link's tip relative to its undeformed position."""
+    n = element.segments
+    values = np.asarray(x)[list(element.variables)].reshape(n, 6)
+    length = _link_length(chain, element)
+    cuts = [length * i / n for i in range(n)] + [length]
+    T = np.eye(4)
+    for (a, b), theta in zip(zip(cuts[:-1], cuts[1:]), values):
+        T = T @ elementary(0, b - a)
+        for axis in range(6):
+            T = T @ elementary(axis, theta[axis])
+    T = elementary(0, -length) @ T
+    R = T[:3, :3]  # = Rx(a) Ry(b) Rz(c)
+    b = np.arctan2(R[0, 2], np.hypot(R[0, 0], R[0, 1]))
+    a = np.arctan2(-R[1, 2], R[2, 2])
+    c = np.arctan2(-R[0, 1], R[0, 0])
+    return np.array([T[0, 3], T[1, 3], T[2, 3], a, b, c])
+
+
+def _link_length(chain, element) -> float:
+    """The length of the link ``element`` of ``chain`` (from the builder call that made it)."""
+    i = list(chain.elements).index(element)
+    _, calls, _ = chain.recipe
+    return float(calls[i][1][1].length if len(calls[i][1]) > 1 else calls[i][2]["link"].length)
