@@ -77,6 +77,15 @@ _WARM_UP_PARALLELOGRAM = {
 }
 
 
+# ... and the 3-PUU with its legs in 4 segments: chains long enough for the sweep kernels of the
+# loaded mode (_backends/_nb_sweep.py)
+_WARM_UP_LINKS = {
+    **_WARM_UP_ROBOT, "name": "warm-up 3-PUU, legs in segments",
+    "chains": [{**c, "elements": _WARM_UP_CHAIN[:5] + [{"link": {"spring": "leg", "segments": 4}}]
+                + _WARM_UP_CHAIN[7:]} for c in _WARM_UP_ROBOT["chains"]],
+}
+
+
 def _warm_up():
     """Every public hot path on the numba backend, for one posture and for a batch, unloaded and
     loaded (prescribed displacement and wrench), for a robot with constant springs and one with
@@ -87,6 +96,7 @@ def _warm_up():
 
     robot = robot_from_dict(_WARM_UP_ROBOT, source="<pkmstiff warm-up>")
     twin = robot_from_dict(_WARM_UP_PARALLELOGRAM, source="<pkmstiff warm-up>")
+    links = robot_from_dict(_WARM_UP_LINKS, source="<pkmstiff warm-up>")
     grid = np.linspace(-20.0, 20.0, 7)
     batch = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
     with backend("numba"):
@@ -96,6 +106,9 @@ def _warm_up():
             robot.loaded(posture, displacement=[0.05, 0.05, 0.05, 0.0, 0.0, 0.0])
             robot.loaded(posture, wrench=[10.0, 10.0, 10.0, 0.0, 0.0, 0.0])
             twin.stiffness(twin.posture(points))
+            long_posture = links.posture(points)
+            links.loaded(long_posture, displacement=[0.05, 0.05, 0.05, 0.0, 0.0, 0.0])
+            links.loaded(long_posture, wrench=[10.0, 10.0, 10.0, 0.0, 0.0, 0.0])
         robot.posture(np.zeros((8, 3)), rotation_form="rotvec")   # a small batch, per posture
         _backends.current(1).eigh_3x3(np.eye(3)[None], vectors=True)   # the maps' indices
 

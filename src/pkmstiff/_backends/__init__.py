@@ -106,7 +106,8 @@ _COMPILE_S = {"inverse_kinematics": 10.0, "chain_stiffness": 8.5, "sum_and_inver
               "lockstep_stiffness": 45.0, "lockstep_op_values": 2.0,
               "newton_equilibrium": 17.0, "loaded_stiffness": 11.0,
               "robot_inverse_kinematics": 10.0, "robot_stiffness": 12.0, "robot_op_values": 1.0,
-              "eigh_3x3": 4.0, "lockstep_inverse_kinematics": 20.0}
+              "eigh_3x3": 4.0, "lockstep_inverse_kinematics": 20.0,
+              "sweep_newton_equilibrium": 15.0, "sweep_loaded_stiffness": 12.0}
 _DEFAULT_COMPILE_S = 10.0
 _LOAD_S = 0.5       # the first kernels of a process, from the disk cache
 _LOAD_NEXT_S = 0.05  # a further kernel

@@ -19,6 +19,7 @@ from ..model import RobotPack
 from . import _nb_eigen as nbe
 from . import _nb_kernels as nb
 from . import _nb_loaded as nbk
+from . import _nb_sweep as nbs
 from . import _nb_lockstep as nbl
 from . import _nb_lockstep_ik as nbi
 from . import _nb_robot as nbr
@@ -170,10 +171,16 @@ def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
     N = len(x)
     it, res, conv = np.empty(N, dtype=np.int64), np.empty(N), np.empty(N, dtype=bool)
     singular = np.empty(N, dtype=bool)
-    nb.newton_equilibrium(*_chain_args(chain, sc, "newton"), x, W,
-                          np.ascontiguousarray(target_position, dtype=float),
-                          np.ascontiguousarray(target_rotation, dtype=float),
-                          float(tol), int(max_iter), int(min_iter), it, res, conv, singular)
+    targets = (np.ascontiguousarray(target_position, dtype=float),
+               np.ascontiguousarray(target_rotation, dtype=float))
+    units = _sweep_units(chain)
+    if units is not None:  # long chains (links in segments): the sweep, linear in the springs
+        nbs.sweep_newton_equilibrium(*_chain_args(chain, sc, "newton"), *units, x, W, *targets,
+                                     float(tol), int(max_iter), int(min_iter), it, res, conv,
+                                     singular)
+    else:
+        nb.newton_equilibrium(*_chain_args(chain, sc, "newton"), x, W, *targets, float(tol),
+                              int(max_iter), int(min_iter), it, res, conv, singular)
     out = (x, W, it if it.dtype == int else it.astype(int), res, conv)
     redo = singular.nonzero()[0]
     if len(redo):
@@ -198,8 +205,20 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
     N = len(xc)
     internal = bool(internal)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
-    nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, internal, K, stability,
-                        fail)
+    units = _sweep_units(chain)
+    if units is not None:  # long chains: K by the sweep; the internal stability stays dense
+        pack = chain.kernel_pack
+        free, _, _, _, fop = nbk.chain_layout(chain)
+        nbs.sweep_loaded_stiffness(*pack, free, fop, sc.col, sc.D,
+                                   nbk.spring_arrays(chain, sc)[3], *units, xc, Wc, K, fail)
+        if internal:  # the internal stability alone (2), its failures added to the sweep's
+            dense_fail = np.empty(N, dtype=bool)
+            nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, 2, K, stability,
+                                dense_fail)
+            fail |= dense_fail
+    else:
+        nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, int(internal), K,
+                            stability, fail)
     redo = fail.nonzero()[0]
     if len(redo):
         K_redo, stability_redo = reference.loaded_stiffness(
@@ -208,6 +227,13 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
         if internal:
             stability[redo] = stability_redo
     return K, (stability if internal else None)
+
+
+def _sweep_units(chain):
+    """The sweep's units of ``chain`` (:func:`_nb_sweep.sweep_units`) where the sweep replaces
+    the dense solves (more than :data:`_nb_sweep.SWEEP_MIN_FREE` free variables), else None."""
+    free = nbk.chain_layout(chain)[0]
+    return nbs.sweep_units(chain) if len(free) > nbs.SWEEP_MIN_FREE else None
 
 
 def _chain_args(chain, sc, kind):

@@ -27,7 +27,6 @@ from .._numerics import twist_scale
 from ..errors import ConvergenceError
 from ..model import MAX_LINK_SEGMENTS, with_link_segments
 from ..posture import Posture
-from ..transforms import elementary
 from .results import ChainEquilibrium, LoadedResult, LoadStep
 
 __all__ = ["LinkDiscretisation", "has_auto_links", "refined", "carry_posture", "result_change",
@@ -257,20 +256,34 @@ def project_variables(chain, refined_chain, x) -> np.ndarray:
 def _tip_deflection(chain, element, x) -> np.ndarray:
     """(6,) the deflection of a segmented link's tip relative to its undeformed position."""
     n = element.segments
-    values = np.asarray(x)[list(element.variables)].reshape(n, 6)
+    theta = np.asarray(x)[list(element.variables)].reshape(n, 6)
     length = _link_length(chain, element)
     cuts = [length * i / n for i in range(n)] + [length]
     T = np.eye(4)
-    for (a, b), theta in zip(zip(cuts[:-1], cuts[1:]), values):
-        T = T @ elementary(0, b - a)
-        for axis in range(6):
-            T = T @ elementary(axis, theta[axis])
-    T = elementary(0, -length) @ T
+    for (a, b), V in zip(zip(cuts[:-1], cuts[1:]), _spring_transforms(theta)):
+        T[:3, 3] += (b - a) * T[:3, 0]   # T Tx(b - a)
+        T = T @ V
+    T[0, 3] -= length  # Tx(-L) T: the tip relative to where the rigid link puts it
     R = T[:3, :3]  # = Rx(a) Ry(b) Rz(c)
     b = np.arctan2(R[0, 2], np.hypot(R[0, 0], R[0, 1]))
     a = np.arctan2(-R[1, 2], R[2, 2])
     c = np.arctan2(-R[0, 1], R[0, 0])
     return np.array([T[0, 3], T[1, 3], T[2, 3], a, b, c])
+
+
+def _spring_transforms(theta) -> np.ndarray:
+    """(n, 4, 4) the transforms Tx Ty Tz Rx Ry Rz of 6-dof spring deflections theta (n, 6)."""
+    n = len(theta)
+    c, s = np.cos(theta[:, 3:]), np.sin(theta[:, 3:])
+    one, zero = np.ones(n), np.zeros(n)
+    Rx = np.stack([one, zero, zero, zero, c[:, 0], -s[:, 0], zero, s[:, 0], c[:, 0]], 1)
+    Ry = np.stack([c[:, 1], zero, s[:, 1], zero, one, zero, -s[:, 1], zero, c[:, 1]], 1)
+    Rz = np.stack([c[:, 2], -s[:, 2], zero, s[:, 2], c[:, 2], zero, zero, zero, one], 1)
+    V = np.zeros((n, 4, 4))
+    V[:, :3, :3] = Rx.reshape(n, 3, 3) @ Ry.reshape(n, 3, 3) @ Rz.reshape(n, 3, 3)
+    V[:, :3, 3] = theta[:, :3]
+    V[:, 3, 3] = 1.0
+    return V
 
 
 def _link_length(chain, element) -> float:

@@ -1,0 +1,383 @@
+"""The loaded mode's linear systems of one chain by a sweep along the chain (numba), in time
+linear in the number of springs: the Newton step of the dual problem and eq. (21).
+
+Both solve, in the scaled coordinates of :mod:`pkmstiff._backends._nb_loaded`,
+
+    J dx = e,    (H - K) dx + J^T dW = -r
+
+over the free variables (passive joints and springs) for a chain whose every free variable
+drives one op with coefficient 1 (``fop``), in op order. The load Hessian is never formed: with
+the op twists ``xi_k = (l_k, w_k)`` at the tool point, ``U_k = l_k x f + w_k x m`` and
+``F_k = f x w_k`` (:func:`_nb_loaded._op_terms`), row k of ``H y`` (``y`` the unscaled variable
+increments) is ``U_k . Om_k + F_k . La_k`` with the prefix and suffix sums
+``Om_k = sum_{j<k} w_j y_j`` and ``La_k = sum_{j>=k} l_j y_j = e_lin - Pi_k``,
+``Pi_k = sum_{j<k} l_j y_j`` (the pose equation gives the total). Sweeping from the base, every
+quantity is kept as an affine function of the global unknowns ``g = (dW, dq)`` (the wrench and
+the passive joints: a passive joint's equation has no stiffness of its own, so it cannot be
+solved where it sits) and of the right-hand side; each spring block's 1 or 6 equations are solved
+for its deflections on the spot (a 6x6 matrix, ``-K_b`` plus the load terms among its own ops).
+At the tool, the pose equations and the passive joints' equations (6 + n_passive) give ``g``.
+For 16 segments of two links this is ~50 kflop a step instead of ~5 Mflop for the dense system.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._nb_core import _jacobian, _kinematics_scratch, _trig
+from ._nb_loaded import _newton_residuals, _op_terms
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_loop = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+#: the sweep replaces the dense solves of a chain with more free variables than this (a chain
+#: with one 6-dof spring per link has ~17: those keep the dense solves, and their bits)
+SWEEP_MIN_FREE = 24
+
+#: a spring block's pivot below this fraction of its largest entry: the sweep declines (the
+#: dense solve handles the step); a spring's own stiffness dominates these blocks by far
+SWEEP_PIVOT_TOL = 1e-12
+
+
+@_loop
+def _block_solve(Mb, Rb, s, m, prow):
+    """Solve Mb[:s, :s] X = Rb[:s, :m] in place (Gaussian elimination, partial pivoting);
+    False where a pivot is below SWEEP_PIVOT_TOL of the block's largest entry."""
+    big = 0.0
+    for i in range(s):
+        for j in range(s):
+            big = max(big, abs(Mb[i, j]))
+    for c in range(s):
+        piv, best = c, abs(Mb[c, c])
+        for i in range(c + 1, s):
+            if abs(Mb[i, c]) > best:
+                piv, best = i, abs(Mb[i, c])
+        if not best > SWEEP_PIVOT_TOL * big:
+            return False
+        if piv != c:
+            for j in range(s):
+                Mb[c, j], Mb[piv, j] = Mb[piv, j], Mb[c, j]
+            for j in range(m):
+                Rb[c, j], Rb[piv, j] = Rb[piv, j], Rb[c, j]
+        inv = 1.0 / Mb[c, c]
+        for i in range(c + 1, s):
+            f = Mb[i, c] * inv
+            if f != 0.0:
+                for j in range(c + 1, s):
+                    Mb[i, j] -= f * Mb[c, j]
+                for j in range(m):
+                    Rb[i, j] -= f * Rb[c, j]
+    for i in range(s - 1, -1, -1):
+        inv = 1.0 / Mb[i, i]
+        for j in range(m):
+            Rb[i, j] *= inv
+        for k in range(i):
+            f = Mb[k, i]
+            if f != 0.0:
+                for j in range(m):
+                    Rb[k, j] -= f * Rb[i, j]
+    return True
+
+
+@_loop
+def sweep(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, e, r, newton, Om, Pi, El, Ea, F, Xs, Mb,
+          Rb, Fm, Fr, prow):
+    """The sweep (module docstring) at one posture. ``newton``: the Newton step, right-hand side
+    (e, r), one constant column; else eq. (21): r = 0 and e the 6 unit twists (6 columns).
+
+    Jops (n_ops, 6) unscaled op twists at the tool; U, Fw (n_ops, 3) their load terms; fop (nf,)
+    each free variable's op (increasing); ustart (nu + 1,) the units (spring blocks of 1 or 6
+    free variables, passive joints of 1) as ranges of free variables, upass (nu,) 1 for a passive
+    unit; cf (nf,) column scales; D (6,) row scales; Ksn (nf, nf) scaled spring stiffness. On
+    success Fr[:ng, :c] holds g = (dW, dq) (scaled) per column and Xs[:nf, :ng + c] the free
+    variables' increments (scaled) as affine functions of (g, column); returns False where a
+    block pivot fails. Scratch: Om, Pi, El, Ea (3, ng + 6), F (ng, ng + 6), Xs (nf, ng + 6),
+    Mb (6, 6), Rb (6, ng + 6), Fm (ng, ng), Fr (ng, 6), prow (ng,)."""
+    nu = upass.shape[0]
+    n_p = 0
+    for u in range(nu):
+        n_p += upass[u]
+    ng = 6 + n_p
+    c = 1 if newton else 6
+    m = ng + c
+    for i in range(3):
+        for j in range(m):
+            Om[i, j] = 0.0
+            Pi[i, j] = 0.0
+            El[i, j] = 0.0
+            Ea[i, j] = 0.0
+        if newton:
+            El[i, ng] = e[i] / D[i]
+            Ea[i, ng] = e[3 + i] / D[3 + i]
+        else:
+            El[i, ng + i] = 1.0 / D[i]
+            Ea[i, ng + 3 + i] = 1.0 / D[3 + i]
+    p = 0
+    for u in range(nu):
+        a0, a1 = ustart[u], ustart[u + 1]
+        s = a1 - a0
+        # the rows' right-hand sides (affine): -r - Jr^T dW - c_a (U . Om + F . (El - Pi))
+        for i in range(s):
+            a = a0 + i
+            k = fop[a]
+            ca = cf[a]
+            for j in range(m):
+                acc = 0.0
+                for q in range(3):
+                    acc += U[k, q] * Om[q, j] + Fw[k, q] * (El[q, j] - Pi[q, j])
+                Rb[i, j] = -ca * acc
+            for q in range(6):
+                Rb[i, q] -= Jops[k, q] * D[q] * ca
+            if newton:
+                Rb[i, ng] -= r[a]
+        if upass[u] == 1:
+            # a passive joint: its increment is the global 6 + p; its equation a final row
+            a = a0
+            for j in range(m):
+                F[6 + p, j] = -Rb[0, j]
+                Xs[a, j] = 0.0
+            Xs[a, 6 + p] = 1.0
+            p += 1
+        else:
+            for i in range(s):
+                ai = a0 + i
+                ki = fop[ai]
+                for mm in range(s):
+                    am = a0 + mm
+                    v = -Ksn[ai, am]
+                    if mm < i:
+                        km = fop[am]
+                        h = 0.0
+                        for q in range(3):
+                            h += U[ki, q] * Jops[km, 3 + q] - Fw[ki, q] * Jops[km, q]
+                        v += cf[ai] * cf[am] * h
+                    Mb[i, mm] = v
+            if not _block_solve(Mb, Rb, s, m, prow):
+                return False
+            for i in range(s):
+                for j in range(m):
+                    Xs[a0 + i, j] = Rb[i, j]
+        # the sums move past this unit: Om += w y, Pi += l y (y = c_a x_a, affine)
+        for i in range(s):
+            a = a0 + i
+            k = fop[a]
+            ca = cf[a]
+            for q in range(3):
+                wq, lq = Jops[k, 3 + q] * ca, Jops[k, q] * ca
+                for j in range(m):
+                    Om[q, j] += wq * Xs[a, j]
+                    Pi[q, j] += lq * Xs[a, j]
+    # the tool: Pi = El, Om = Ea (the pose), and the passive rows: F g + F_const = 0
+    for q in range(3):
+        for j in range(m):
+            F[q, j] = Pi[q, j] - El[q, j]
+            F[3 + q, j] = Om[q, j] - Ea[q, j]
+    for i in range(ng):
+        for j in range(ng):
+            Fm[i, j] = F[i, j]
+        for j in range(c):
+            Fr[i, j] = -F[i, ng + j]
+    return _block_solve_n(Fm, Fr, ng, c, prow)
+
+
+@_loop
+def _block_solve_n(M, B, k, c, prow):
+    """Solve M[:k, :k] X = B[:k, :c] in place by partial pivoting; False on an exactly zero
+    pivot (the final system: singular only where the dense system is)."""
+    for col in range(k):
+        piv, best = col, abs(M[col, col])
+        for i in range(col + 1, k):
+            if abs(M[i, col]) > best:
+                piv, best = i, abs(M[i, col])
+        if best == 0.0 or best != best:
+            return False
+        if piv != col:
+            for j in range(k):
+                M[col, j], M[piv, j] = M[piv, j], M[col, j]
+            for j in range(c):
+                B[col, j], B[piv, j] = B[piv, j], B[col, j]
+        inv = 1.0 / M[col, col]
+        for i in range(col + 1, k):
+            f = M[i, col] * inv
+            if f != 0.0:
+                for j in range(col + 1, k):
+                    M[i, j] -= f * M[col, j]
+                for j in range(c):
+                    B[i, j] -= f * B[col, j]
+    for i in range(k - 1, -1, -1):
+        inv = 1.0 / M[i, i]
+        for j in range(c):
+            B[i, j] *= inv
+        for q in range(i):
+            f = M[q, i]
+            if f != 0.0:
+                for j in range(c):
+                    B[q, j] -= f * B[i, j]
+    return True
+
+
+@_loop
+def sweep_increments(Xs, Fr, nf, ng, column, dx):
+    """The free variables' increments (scaled) of one column of the sweep's solution:
+    dx[a] = Xs[a, :ng] . g + Xs[a, ng + column], g = Fr[:ng, column]."""
+    for a in range(nf):
+        acc = Xs[a, ng + column]
+        for j in range(ng):
+            acc += Xs[a, j] * Fr[j, column]
+        dx[a] = acc
+
+
+def sweep_units(chain):
+    """(ustart, upass) of :func:`sweep` for ``chain``, or None where the sweep does not apply
+    (a free variable driving several ops or not in op order: the dense solves then). Kept in the
+    chain's kernel cache."""
+    cache = chain.kernel_cache
+    if "sweep_units" in cache:
+        return cache["sweep_units"]
+    from ._nb_loaded import chain_layout
+
+    free, fpos, tpos, qpos, fop = chain_layout(chain)
+    units = None
+    if len(fop) == len(free) and np.all(np.diff(fop) > 0):
+        owner = np.full(len(free), -1, dtype=np.int64)
+        for b, block in enumerate(chain.springs):
+            owner[fpos[chain.theta[list(block.theta)]]] = b
+        starts, passive = [0], []
+        for a in range(len(free)):
+            if a > 0 and (owner[a] < 0 or owner[a] != owner[a - 1]):
+                starts.append(a)
+            if a == starts[-1]:
+                passive.append(1 if owner[a] < 0 else 0)
+        starts.append(len(free))
+        sizes = np.diff(starts)
+        if np.all((sizes == 1) | ((sizes <= 6) & (np.array(passive) == 0))):
+            units = (np.array(starts, dtype=np.int64), np.array(passive, dtype=np.int64))
+    cache["sweep_units"] = units
+    return units
+
+
+@_jit
+def _sweep_scratch(nf, ng):
+    """The sweep's scratch arrays (:func:`sweep`) for nf free variables and ng globals."""
+    m = ng + 6
+    return (np.empty((3, m)), np.empty((3, m)), np.empty((3, m)), np.empty((3, m)),
+            np.empty((ng, m)), np.empty((nf, m)), np.empty((6, 6)), np.empty((6, m)),
+            np.empty((ng, ng)), np.empty((ng, 6)), np.empty(max(ng, 6)))
+
+
+@_jit
+def sweep_newton_equilibrium(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, col, D, KfT,
+                             kptr, kcol, Kfs, kref, ustart, upass, X, W, TP, TR, tol, max_iter,
+                             min_iter, it_out, res_out, conv_out, singular_out):
+    """:func:`pkmstiff._backends._nb_loaded.newton_equilibrium` with each Newton step by the
+    sweep (:func:`sweep`): the same residuals, tolerances and outputs; a posture whose sweep
+    declines is marked in singular_out (the caller redoes it by the dense numpy path)."""
+    n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
+    s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
+    U = np.empty((n_ops, 3))
+    Fw = np.empty((n_ops, 3))
+    E = np.empty((3, 3))
+    e = np.empty(6)
+    r = np.empty(nf)
+    dx = np.empty(nf)
+    ng = 6
+    for u in range(upass.shape[0]):
+        ng += upass[u]
+    Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow = _sweep_scratch(nf, ng)
+    cf = np.empty(nf)
+    for f in range(nf):
+        cf[f] = col[free[f]]
+    _sweep_newton_postures(axes, consts, moves, top, tvar, tcoef, free, fop, D, KfT, kptr, kcol,
+                           Kfs, kref, ustart, upass, X, W, TP, TR, tol, max_iter, min_iter,
+                           it_out, res_out, conv_out, singular_out, s, CS, SN, org, ax, R, p,
+                           Jops, Jv, U, Fw, E, e, r, dx, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr,
+                           prow, cf, ng)
+
+
+@_loop
+def _sweep_newton_postures(axes, consts, moves, top, tvar, tcoef, free, fop, D, KfT, kptr, kcol,
+                           Kfs, kref, ustart, upass, X, W, TP, TR, tol, max_iter, min_iter,
+                           it_out, res_out, conv_out, singular_out, s, CS, SN, org, ax, R, p,
+                           Jops, Jv, U, Fw, E, e, r, dx, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr,
+                           prow, cf, ng):
+    """The posture loop of :func:`sweep_newton_equilibrium` (the loop of
+    :func:`_nb_loaded._newton_postures` with the sweep's step)."""
+    N = X.shape[0]
+    nf = free.shape[0]
+    tol_len = tol * D[3]
+    for n in range(N):
+        x = X[n]
+        w = W[n]
+        Kn = KfT[0] if KfT.shape[0] == 1 else KfT[n]
+        Ksn = Kfs[0] if Kfs.shape[0] == 1 else Kfs[n]
+        kr = kref[0] if kref.shape[0] == 1 else kref[n]
+        conv_out[n] = False
+        singular_out[n] = False
+        for it in range(max_iter + 1):
+            pose, stat, wmax = _newton_residuals(axes, consts, moves, top, tvar, tcoef, free, D,
+                                                 cf, Kn, kptr, kcol, x, w, TP, TR, n, s, CS, SN,
+                                                 org, ax, R, p, Jops, Jv, E, e, r)
+            tol_force = tol * max(wmax, kr * tol_len)
+            finite = np.isfinite(pose) and np.isfinite(stat)
+            res_out[n] = max(pose, stat) if finite else np.inf
+            it_out[n] = it
+            if finite and pose <= tol_len and stat <= tol_force and it >= min_iter:
+                conv_out[n] = True
+                break
+            if not finite or it == max_iter:
+                break
+            _op_terms(Jops, w, U, Fw)
+            if not sweep(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, e, r, True, Om, Pi, El, Ea,
+                         F, Xs, Mb, Rb, Fm, Fr, prow):
+                singular_out[n] = True
+                break
+            sweep_increments(Xs, Fr, nf, ng, 0, dx)
+            for f in range(nf):
+                x[free[f]] += dx[f] * cf[f]
+            for i in range(6):
+                w[i] += Fr[i, 0] * D[i]
+
+
+@_jit
+def sweep_loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fop, col, D, Kfs,
+                           ustart, upass, X, W, K_out, fail_out):
+    """The loaded stiffness K_i^F (eq. 21) of one chain by the sweep (:func:`sweep`, right-hand
+    sides the 6 unit twists), per posture, unscaled into K_out (N, 6, 6); fail_out (N,) where the
+    sweep declines (the caller computes these by the dense path)."""
+    n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
+    s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
+    U = np.empty((n_ops, 3))
+    Fw = np.empty((n_ops, 3))
+    e = np.zeros(6)
+    r = np.zeros(nf)
+    ng = 6
+    for u in range(upass.shape[0]):
+        ng += upass[u]
+    Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow = _sweep_scratch(nf, ng)
+    cf = np.empty(nf)
+    for f in range(nf):
+        cf[f] = col[free[f]]
+    _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs, ustart, upass,
+                              X, W, K_out, fail_out, s, CS, SN, org, ax, R, p, Jops, Jv, U, Fw,
+                              e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow, cf)
+
+
+@_loop
+def _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs, ustart, upass,
+                              X, W, K_out, fail_out, s, CS, SN, org, ax, R, p, Jops, Jv, U, Fw,
+                              e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow, cf):
+    """The posture loop of :func:`sweep_loaded_stiffness`."""
+    N = X.shape[0]
+    for n in range(N):
+        x = X[n]
+        Ksn = Kfs[0] if Kfs.shape[0] == 1 else Kfs[n]
+        _trig(axes, top, tvar, tcoef, x, s, CS, SN)
+        _jacobian(axes, consts, moves, top, tvar, tcoef, x, s, CS, SN, 0, org, ax, R, p, Jops, Jv)
+        _op_terms(Jops, W[n], U, Fw)
+        ok = sweep(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, e, r, False, Om, Pi, El, Ea, F,
+                   Xs, Mb, Rb, Fm, Fr, prow)
+        fail_out[n] = not ok
+        if ok:
+            for i in range(6):
+                for j in range(6):
+                    K_out[n, i, j] = Fr[i, j] * D[i] * D[j]

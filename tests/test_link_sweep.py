@@ -1,0 +1,108 @@
+"""The sweep kernels of the loaded mode (pkmstiff/_backends/_nb_sweep.py): for chains with links
+in segments, the compiled backend solves each Newton step and eq. (21) by a sweep along the chain
+(linear in the springs) instead of the dense systems. The numpy backend keeps the dense solves: it
+is the independent reference here (the same equations, another algorithm)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import pkmstiff
+from helpers import EXAMPLES
+from pkmstiff import _backends
+from pkmstiff._backends import _nb_sweep
+from pkmstiff.loaded import _scaled
+from pkmstiff.robotfile import read_robot_dict, robot_from_dict
+from pkmstiff.transforms import matrix_from_rotvec
+
+POINTS = [[0.0, 0.0, 0.0], [-73.65] * 3, [126.35] * 3, [40.0, -30.0, 60.0]]
+
+
+def segmented(n, example="orthoglide_3puu_links.yaml"):
+    data = copy.deepcopy(read_robot_dict(EXAMPLES / example))
+    for element in data["chains"][0]["elements"]:
+        if "link" in element:
+            element["link"]["segments"] = n
+    return robot_from_dict(data)
+
+
+def test_long_chains_take_the_sweep_and_short_ones_do_not():
+    lumped, long = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml"), segmented(4)
+    assert _backends.numba._sweep_units(lumped.chains[0]) is None  # 17 free variables: dense
+    units = _backends.numba._sweep_units(long.chains[0])
+    assert units is not None
+    ustart, upass = units
+    # actuator spring, 4 foot segments, U joint (2), 4 leg segments, U joint (2)
+    assert list(np.diff(ustart)) == [1] + [6] * 4 + [1, 1] + [6] * 4 + [1, 1]
+    assert list(upass) == [0] * 5 + [1, 1] + [0] * 4 + [1, 1]
+    prpar = robot_from_dict({**read_robot_dict(EXAMPLES / "orthoglide_3prpar.yaml")})
+    assert _nb_sweep.sweep_units(prpar.chains[0]) is None  # a parallelogram's q drives 2 ops
+
+
+@pytest.mark.parametrize("n", [4, 8])
+@pytest.mark.parametrize("load", ["displacement", "rotation", "wrench with moment"])
+def test_sweep_results_equal_the_dense_reference(n, load):
+    robot = segmented(n)
+    posture = robot.posture(POINTS)
+    kwargs = {"displacement": dict(displacement=[1.0, 1.0, 1.0, 0, 0, 0]),
+              "rotation": dict(displacement=[0.5, -0.3, 0.2, 0.003, -0.002, 0.004]),
+              "wrench with moment": dict(wrench=[3000.0, -1000.0, 2000.0, 2e4, -3e4, 1e4],
+                                         steps=2)}[load]
+    with pkmstiff.backend("numpy"):
+        ref = robot.loaded(posture, **kwargs)
+    with pkmstiff.backend("numba"):
+        res = robot.loaded(posture, **kwargs)
+    # both solve the same equations to the relative tolerance 1e-10 (wrench, pose): their
+    # equilibria differ by at most ~1e-10 times the condition of the problem (~1e2 scaled):
+    # 1e-8 is 100x that; K^F at two such equilibria differs by as much (its sensitivity ~1)
+    scale = np.abs(ref.wrench).max()
+    assert np.allclose(res.wrench, ref.wrench, rtol=0, atol=1e-8 * scale)
+    assert np.allclose(res.displacement, ref.displacement, rtol=0,
+                       atol=1e-8 * np.abs(ref.displacement).max())
+    assert np.allclose(res.stiffness, ref.stiffness, rtol=0,
+                       atol=1e-8 * np.abs(ref.stiffness).max())
+    assert np.array_equal(res.stable, ref.stable)
+
+
+def test_one_sweep_step_is_the_dense_newton_step():
+    # from the same iterate (the unloaded posture, no wrench: the first, linear, step) and from a
+    # loaded one (after that step), one step of each backend's kernel gives the same increments
+    robot = segmented(8)
+    chain = robot.chains[1]
+    posture = robot.posture(POINTS)
+    x0, L = posture.variables[1], robot.length_scale
+    sc = _scaled(chain, L, None)
+    d = np.array([1.0, 1.0, 1.0, 0.002, 0.0, -0.001])
+    p = posture.position + d[:3]
+    R = matrix_from_rotvec(d[3:]) @ matrix_from_rotvec(posture.rotation)
+    W0 = np.zeros((len(x0), 6))
+    nb, npy = _backends.numba, _backends.numpy
+    for _ in range(2):
+        a = nb.newton_equilibrium(chain, sc, x0, W0, p, R, 1e-10, 1, 1)
+        b = npy.newton_equilibrium(chain, sc, x0, W0, p, R, 1e-10, 1, 1)
+        step_x, step_w = b[0] - x0, b[1] - W0
+        # the increments of one linear solve, the scaled Newton matrix's condition ~1e6 times
+        # eps 2.2e-16: ~2e-10 of the step; 1e-8 leaves 50x
+        assert np.abs(a[0] - b[0]).max() <= 1e-8 * np.abs(step_x).max()
+        assert np.abs(a[1] - b[1]).max() <= 1e-8 * np.abs(step_w).max()
+        x0, W0 = b[0], b[1]
+
+
+def test_sweep_kernel_gives_the_loaded_stiffness_of_eq21():
+    robot = segmented(8)
+    posture = robot.posture(POINTS)
+    with pkmstiff.backend("numpy"):
+        res = robot.loaded(posture, displacement=[2.0, 2.0, 2.0, 0, 0, 0])
+    L = robot.length_scale
+    for c in res.chains:
+        sc = _scaled(c.chain, L, None)
+        K_sweep, stab_sweep = _backends.numba.loaded_stiffness(c.chain, sc, c.variables, c.wrench)
+        K_dense, stab_dense = _backends.numpy.loaded_stiffness(c.chain, sc, c.variables,
+                                                               c.wrench)
+        # two factorizations of the same equilibrium: round-off times the condition of the
+        # scaled bordered system (~1e4): 1e-10 of the largest entry leaves 50x
+        assert np.abs(K_sweep - K_dense).max() <= 1e-10 * np.abs(K_dense).max()
+        assert np.array_equal(stab_sweep > 0, stab_dense > 0)
