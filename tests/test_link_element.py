@@ -362,15 +362,18 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
         again = fixed.loaded(carry_posture(one, fixed), displacement=[2, 2, 2, 0, 0, 0])
         assert np.array_equal(res.wrench[i], again.wrench[0])
         assert np.array_equal(res.stiffness[i], again.stiffness[0])
-        # the estimate is the change from half the segments over 3 (second-order convergence)
-        half = linked(n // 2)
+        # the estimate is the change from the level it was compared with, m, over (n/m)^2 - 1
+        # (second-order convergence)
+        m = int(disc.compared_with[i])
+        assert m in (n // 2, n // 4, n // 8)
+        half = linked(m)
         coarse = half.loaded(carry_posture(one, half), displacement=[2, 2, 2, 0, 0, 0])
         D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
         w1, w0 = res.wrench[i] / D, coarse.wrench[0] / D
         dw = np.linalg.norm(w1 - w0) / np.linalg.norm(w1)
         # the wrench change is part of the estimate (1e-9: the same numbers, divided in another
         # order)
-        assert disc.estimated_error[i] >= dw / 3 * (1 - 1e-9)
+        assert disc.estimated_error[i] >= dw / ((n / m) ** 2 - 1) * (1 - 1e-9)
         # a posture's result does not depend on the batch: alone, the same bits
         alone = auto.loaded(auto.posture([POINTS["Q1"], POINTS["Q2"]][i]),
                             displacement=[2, 2, 2, 0, 0, 0])

@@ -106,3 +106,36 @@ def test_sweep_kernel_gives_the_loaded_stiffness_of_eq21():
         # scaled bordered system (~1e4): 1e-10 of the largest entry leaves 50x
         assert np.abs(K_sweep - K_dense).max() <= 1e-10 * np.abs(K_dense).max()
         assert np.array_equal(stab_sweep > 0, stab_dense > 0)
+
+
+def test_linear_time_internal_stability_has_the_dense_sign_and_the_euler_load():
+    # a column pinned about y at both ends (passive ry), compressed by a prescribed displacement
+    # of its tool: internally unstable beyond the pinned-pinned Euler load pi^2 EI / L^2 (8
+    # segments overestimate it by O(1/n^2), a few %); the sign must be the dense test's
+    from pkmstiff.links import sections
+    from pkmstiff.links.straight import BeamPiece, StraightLink
+    from pkmstiff.model import ChainBuilder
+    from pkmstiff.robot import Robot
+
+    L, E, G = 500.0, 70000.0, 26000.0
+    section = sections.circle(10.0)
+    EI, EA, k_a = E * section.Iz, E * section.A, 1e6
+    beam = StraightLink([BeamPiece(L, E, G, section)])
+    chain = (ChainBuilder("column").actuator("tx", k_a).passive("ry")
+             .link("beam", beam, segments=8).passive("ry").build())
+    robot = Robot(name="column", chains=(chain,))
+    assert _backends.numba._sweep_units(chain) is not None
+    posture = robot.posture([L, 0.0, 0.0])
+    sc = _scaled(chain, robot.length_scale, None)
+    P_cr = np.pi**2 * EI / L**2
+    signs = {}
+    for factor in (0.5, 0.9, 1.5, 2.0):
+        delta = factor * P_cr * (L / EA + 1 / k_a)   # the axial compliance: beam and actuator
+        with pkmstiff.backend("numpy"):
+            res = robot.loaded(posture, displacement=[-delta, 0, 0, 0, 0, 0])
+        c = res.chains[0]
+        _, fast = _backends.numba.loaded_stiffness(chain, sc, c.variables, c.wrench)
+        _, dense = _backends.numpy.loaded_stiffness(chain, sc, c.variables, c.wrench)
+        assert (fast[0] > 0) == (dense[0] > 0), factor
+        signs[factor] = bool(fast[0] > 0)
+    assert signs == {0.5: True, 0.9: True, 1.5: False, 2.0: False}

@@ -340,10 +340,11 @@ def _sweep_newton_postures(axes, consts, moves, top, tvar, tcoef, free, fop, D, 
 
 @_jit
 def sweep_loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fop, col, D, Kfs,
-                           ustart, upass, X, W, K_out, fail_out):
+                           ustart, upass, X, W, internal, K_out, internal_out, fail_out):
     """The loaded stiffness K_i^F (eq. 21) of one chain by the sweep (:func:`sweep`, right-hand
-    sides the 6 unit twists), per posture, unscaled into K_out (N, 6, 6); fail_out (N,) where the
-    sweep declines (the caller computes these by the dense path)."""
+    sides the 6 unit twists), per posture, unscaled into K_out (N, 6, 6), and with ``internal``
+    its internal stability (:func:`sweep_internal_stability`) into internal_out (N,); fail_out
+    (N,) where either declines (the caller computes these by the dense path)."""
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     s, CS, SN, org, ax, R, p, Jops, Jv = _kinematics_scratch(n_ops, nv)
     U = np.empty((n_ops, 3))
@@ -354,18 +355,25 @@ def sweep_loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fop, col
     for u in range(upass.shape[0]):
         ng += upass[u]
     Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow = _sweep_scratch(nf, ng)
+    nq, nr = ng - 6, ng
+    stab = (np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)),
+            np.empty((6, 6)), np.empty(6), np.empty((6, 6 + nr)), np.empty((6, nr)),
+            np.empty((6, nr)), np.empty((nr, nr)), np.empty((nr, nr)), np.empty((6, max(nq, 1))),
+            np.empty((6, max(nq, 1))))
     cf = np.empty(nf)
     for f in range(nf):
         cf[f] = col[free[f]]
     _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs, ustart, upass,
-                              X, W, K_out, fail_out, s, CS, SN, org, ax, R, p, Jops, Jv, U, Fw,
-                              e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow, cf)
+                              X, W, internal, K_out, internal_out, fail_out, s, CS, SN, org, ax,
+                              R, p, Jops, Jv, U, Fw, e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr,
+                              prow, cf, *stab)
 
 
 @_loop
 def _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs, ustart, upass,
-                              X, W, K_out, fail_out, s, CS, SN, org, ax, R, p, Jops, Jv, U, Fw,
-                              e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow, cf):
+                              X, W, internal, K_out, internal_out, fail_out, s, CS, SN, org, ax,
+                              R, p, Jops, Jv, U, Fw, e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr,
+                              prow, cf, M, Pb, Qb, Qt, Dm, dv, Wb, Zb, V, RSR, T, Pq, qq):
     """The posture loop of :func:`sweep_loaded_stiffness`."""
     N = X.shape[0]
     for n in range(N):
@@ -381,3 +389,267 @@ def _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs
             for i in range(6):
                 for j in range(6):
                     K_out[n, i, j] = Fr[i, j] * D[i] * D[j]
+        if ok and internal:
+            ok, internal_out[n] = sweep_internal_stability(
+                Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb, Qb, Qt, Dm, dv, Wb, Zb, V,
+                RSR, T, Pq, qq)
+            fail_out[n] = not ok
+
+
+# -- internal stability in linear time ---------------------------------------------------------
+# The chain is internally stable where Z^T S Z is positive definite, S = sym(K - H) over the free
+# variables and Z the motions that keep the tool frame (null space of J). With the springs theta
+# and the passive joints q, the bordered matrix B = [[S, J^T], [J, 0]] has the inertia of
+# Z^T S Z plus (6 positive, 6 negative), and (Haynsworth) the inertia of S_thth plus that of
+# T = [[S_qq, J_q^T], [J_q, 0]] - R^T S_thth^-1 R,  R = [S_thq, J_th^T]:
+#     negatives(Z^T S Z) = negatives(S_thth) + negatives(T) - 6.
+# sym(H) is block semiseparable in op order: for an op b before an op a,
+# sym(H)_ab = -P_a . q_b with P_a = -c_a (U_a, l_a), q_b = c_b (w_b, F_b) / 2 (the generators of
+# the sweep), so S_thth has a block LDL^T in linear time: eliminating the spring blocks in order
+# leaves the generators q~ = q - M P with M = sum q~ D^-1 q~^T (6 x 6), each block's pivot
+# D = S_bb - P_b^T M P_b (Sylvester: the pivots' inertia is S_thth's); R^T S_thth^-1 R follows by
+# the same recursion (forward substitution with an accumulated 6 x (n_q + 6) V).
+
+
+@_loop
+def _generators(Jops, U, Fw, k, ca, P, q, col):
+    """The generators P (6,) and q (6,) of op k with column scale ca into column ``col``."""
+    for i in range(3):
+        P[i, col] = -ca * U[k, i]
+        P[3 + i, col] = -ca * Jops[k, i]
+        q[i, col] = 0.5 * ca * Jops[k, 3 + i]
+        q[3 + i, col] = 0.5 * ca * Fw[k, i]
+
+
+@_loop
+def _ldl(Dm, s, d):
+    """In place LDL^T (no pivoting) of the symmetric Dm[:s, :s]: unit lower L below the diagonal,
+    the pivots in d (s,). False where a pivot is below SWEEP_PIVOT_TOL of the largest entry."""
+    big = 0.0
+    for i in range(s):
+        for j in range(s):
+            big = max(big, abs(Dm[i, j]))
+    for j in range(s):
+        acc = Dm[j, j]
+        for k in range(j):
+            acc -= Dm[j, k] * Dm[j, k] * d[k]
+        d[j] = acc
+        if not abs(acc) > SWEEP_PIVOT_TOL * big:
+            return False
+        for i in range(j + 1, s):
+            acc = Dm[i, j]
+            for k in range(j):
+                acc -= Dm[i, k] * Dm[j, k] * d[k]
+            Dm[i, j] = acc / d[j]
+    return True
+
+
+@_loop
+def _ldl_solve(Dm, d, s, B, ncol):
+    """B[:s, :ncol] <- D^-1 B with D = L diag(d) L^T from :func:`_ldl`."""
+    for j in range(ncol):
+        for i in range(s):
+            acc = B[i, j]
+            for k in range(i):
+                acc -= Dm[i, k] * B[k, j]
+            B[i, j] = acc
+        for i in range(s):
+            B[i, j] /= d[i]
+        for i in range(s - 1, -1, -1):
+            acc = B[i, j]
+            for k in range(i + 1, s):
+                acc -= Dm[k, i] * B[k, j]
+            B[i, j] = acc
+
+
+@_loop
+def _jacobi_negatives(T, n):
+    """The number of negative eigenvalues of the symmetric T[:n, :n] (destroyed; cyclic Jacobi)
+    and the smallest |eigenvalue| over the largest; (-1, 0) where it does not converge."""
+    for sweep_ in range(60):
+        off, scale = 0.0, 0.0
+        for i in range(n):
+            scale += T[i, i] * T[i, i]
+            for j in range(i + 1, n):
+                off += T[i, j] * T[i, j]
+        if off <= 1e-30 * (scale + off):
+            neg, lo, hi = 0, np.inf, 0.0
+            for i in range(n):
+                if T[i, i] < 0.0:
+                    neg += 1
+                lo, hi = min(lo, abs(T[i, i])), max(hi, abs(T[i, i]))
+            return neg, (lo / hi if hi > 0.0 else 0.0)
+        for p in range(n):
+            for r in range(p + 1, n):
+                if T[p, r] == 0.0:
+                    continue
+                theta = (T[r, r] - T[p, p]) / (2.0 * T[p, r])
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    a, b = T[k, p], T[k, r]
+                    T[k, p], T[k, r] = c * a - s * b, s * a + c * b
+                for k in range(n):
+                    a, b = T[p, k], T[r, k]
+                    T[p, k], T[r, k] = c * a - s * b, s * a + c * b
+    return -1, 0.0
+
+
+@_loop
+def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb, Qb, Qt, Dm, dv,
+                             Wb, Zb, V, RSR, T, Pq, qq):
+    """Internal stability of one chain at one posture in linear time (the comment above): returns
+    (ok, value), value > 0 exactly where Z^T sym(K - H) Z is positive definite (the smallest
+    |pivot| or |eigenvalue| ratio met, or minus the number of unstable directions); ok False
+    where a block pivot is too small to decide (the dense test then). Scratch: M (6, 6),
+    Pb, Qb, Qt, Dm (6, 6), dv (6,), Wb (6, 6 + nr), Zb (6, nr), V (6, nr), RSR (nr, nr), T (nr, nr),
+    Pq, qq (6, n_passive); nr = n_passive + 6."""
+    nu = upass.shape[0]
+    nq = 0
+    for u in range(nu):
+        nq += upass[u]
+    nr = nq + 6
+    for i in range(6):
+        for j in range(6):
+            M[i, j] = 0.0
+        for j in range(nr):
+            V[i, j] = 0.0
+    for i in range(nr):
+        for j in range(nr):
+            RSR[i, j] = 0.0
+    c = 0   # the passive joints' generators, in op order
+    for u in range(nu):
+        if upass[u] == 1:
+            a = ustart[u]
+            _generators(Jops, U, Fw, fop[a], cf[a], Pq, qq, c)
+            c += 1
+    negatives, value = 0, np.inf
+    for u in range(nu):
+        if upass[u] == 1:
+            continue
+        a0, a1 = ustart[u], ustart[u + 1]
+        s = a1 - a0
+        for i in range(s):
+            _generators(Jops, U, Fw, fop[a0 + i], cf[a0 + i], Pb, Qb, i)
+        # the block: S_bb - P^T M P, and q~ = q - M P
+        for i in range(s):
+            ki = fop[a0 + i]
+            for m in range(i + 1):
+                if m == i:
+                    h = 0.0
+                    for t in range(3):
+                        h += Jops[ki, t] * Fw[ki, t]
+                    v = Ksn[a0 + i, a0 + i] - cf[a0 + i] * cf[a0 + i] * h
+                else:
+                    v = Ksn[a0 + i, a0 + m]
+                    for t in range(6):
+                        v += Pb[t, i] * Qb[t, m]
+                for t in range(6):
+                    mp = 0.0
+                    for r in range(6):
+                        mp += M[t, r] * Pb[r, m]
+                    v -= Pb[t, i] * mp
+                Dm[i, m] = v
+                Dm[m, i] = v
+        for i in range(s):
+            for t in range(6):
+                mp = 0.0
+                for r in range(6):
+                    mp += M[t, r] * Pb[r, i]
+                Qt[t, i] = Qb[t, i] - mp
+        # the block's rows of R: S(theta, q) (the later op's P with the earlier op's q) and J^T
+        c = 0
+        for uu in range(nu):
+            if upass[uu] == 1:
+                kc = fop[ustart[uu]]
+                for i in range(s):
+                    v = 0.0
+                    if kc < fop[a0 + i]:
+                        for t in range(6):
+                            v += Pb[t, i] * qq[t, c]
+                    else:
+                        for t in range(6):
+                            v += Pq[t, c] * Qb[t, i]
+                    Zb[i, c] = v
+                c += 1
+        for i in range(s):
+            k = fop[a0 + i]
+            for j in range(6):
+                Zb[i, nq + j] = Jops[k, j] * D[j] * cf[a0 + i]
+            for j in range(nr):   # z = R - P^T V
+                acc = 0.0
+                for t in range(6):
+                    acc += Pb[t, i] * V[t, j]
+                Zb[i, j] -= acc
+        if not _ldl(Dm, s, dv):
+            return False, np.nan
+        big = 0.0
+        for i in range(s):
+            big = max(big, abs(dv[i]))
+        for i in range(s):
+            if dv[i] < 0.0:
+                negatives += 1
+            value = min(value, abs(dv[i]) / big)
+        # Wb = D^-1 [q~^T | z]: then M += q~ D^-1 q~^T, V += q~ D^-1 z, RSR += z^T D^-1 z
+        for i in range(s):
+            for t in range(6):
+                Wb[i, t] = Qt[t, i]
+            for j in range(nr):
+                Wb[i, 6 + j] = Zb[i, j]
+        _ldl_solve(Dm, dv, s, Wb, 6 + nr)
+        for t in range(6):
+            for r in range(6):
+                acc = 0.0
+                for i in range(s):
+                    acc += Qt[t, i] * Wb[i, r]
+                M[t, r] += acc
+            for j in range(nr):
+                acc = 0.0
+                for i in range(s):
+                    acc += Qt[t, i] * Wb[i, 6 + j]
+                V[t, j] += acc
+        for i2 in range(nr):
+            for j in range(nr):
+                acc = 0.0
+                for i in range(s):
+                    acc += Zb[i, i2] * Wb[i, 6 + j]
+                RSR[i2, j] += acc
+    # T = [[S_qq, J_q^T], [J_q, 0]] - R^T S_thth^-1 R
+    for i in range(nr):
+        for j in range(nr):
+            T[i, j] = -RSR[i, j]
+    c = 0
+    for u in range(nu):
+        if upass[u] == 1:
+            a = ustart[u]
+            k = fop[a]
+            h = 0.0
+            for t in range(3):
+                h += Jops[k, t] * Fw[k, t]
+            T[c, c] -= cf[a] * cf[a] * h
+            for d2 in range(c):   # an earlier passive joint d2: P_c . q_d2
+                v = 0.0
+                for t in range(6):
+                    v += Pq[t, c] * qq[t, d2]
+                T[c, d2] += v
+                T[d2, c] += v
+            for j in range(6):
+                v = Jops[k, j] * D[j] * cf[a]
+                T[c, nq + j] += v
+                T[nq + j, c] += v
+            c += 1
+    for i in range(nr):
+        for j in range(i):
+            v = 0.5 * (T[i, j] + T[j, i])
+            T[i, j] = v
+            T[j, i] = v
+    neg_T, ratio = _jacobi_negatives(T, nr)
+    if neg_T < 0:
+        return False, np.nan
+    unstable = negatives + neg_T - 6
+    if unstable < 0:
+        return False, np.nan
+    if unstable > 0:
+        return True, -float(unstable)
+    return True, min(value, ratio)

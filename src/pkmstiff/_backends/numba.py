@@ -206,16 +206,12 @@ def loaded_stiffness(chain, sc, x, W, internal=True):
     internal = bool(internal)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
     units = _sweep_units(chain)
-    if units is not None:  # long chains: K by the sweep; the internal stability stays dense
+    if units is not None:  # long chains: K and the internal stability in linear time
         pack = chain.kernel_pack
         free, _, _, _, fop = nbk.chain_layout(chain)
         nbs.sweep_loaded_stiffness(*pack, free, fop, sc.col, sc.D,
-                                   nbk.spring_arrays(chain, sc)[3], *units, xc, Wc, K, fail)
-        if internal:  # the internal stability alone (2), its failures added to the sweep's
-            dense_fail = np.empty(N, dtype=bool)
-            nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, 2, K, stability,
-                                dense_fail)
-            fail |= dense_fail
+                                   nbk.spring_arrays(chain, sc)[3], *units, xc, Wc, internal, K,
+                                   stability, fail)
     else:
         nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, int(internal), K,
                             stability, fail)

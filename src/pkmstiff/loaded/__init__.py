@@ -341,7 +341,7 @@ def _auto_links(robot) -> bool:
 def _solve_auto_links(robot, posture, link_tol, *, displacement, wrench, on_unstable,
                       **options):
     """:func:`solve_loaded` for a robot with ``segments: auto`` links: each posture solved with
-    them in 1, 2, 4, ... segments until its results change by at most 3 ``link_tol``
+    them in 2, 4, ... segments until its estimated discretisation error is at most ``link_tol``
     (:func:`pkmstiff.loaded.segments.solve_auto`)."""
     from ..posture import require_posture
 

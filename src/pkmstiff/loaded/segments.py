@@ -1,14 +1,15 @@
 """``segments: auto`` links in the loaded mode: the discretisation chosen by successive doubling.
 
 A ``link`` element built with ``segments="auto"`` has one segment in the robot (the unloaded
-results do not depend on the number). The loaded mode solves the robot with every auto link in
-``n = 1, 2, 4, ...`` segments (the same ``n`` for all auto links of a posture) and accepts, for
-each posture on its own, the first ``n`` whose results changed, from ``n / 2``, by at most
-``3 tol`` relative (the response and the loaded compliance): a posture's result does not depend on
-the batch it is in. The lumped model's error falls as ``1/n^2`` with the number of segments
-(measured: 4x per doubling, docs/validation.md), so the change from ``n / 2`` to ``n`` is about
-three times the error left at ``n``: :attr:`LinkDiscretisation.estimated_error` (the change over
-3) is below ``tol``.
+results do not depend on the number). The loaded mode solves each posture with every auto link in
+2 and 4 segments (the same number for all auto links of a posture), then at the level its
+estimate predicts, and accepts the first level n whose results (the response and the loaded
+compliance) changed from the previous level m by at most ``((n/m)^2 - 1) tol`` relative: a
+posture's result does not depend on the batch it is in. The discretisation error falls as
+``1/n^2`` (measured: about 4x per doubling, docs/validation.md), so the change from m to n is
+about ``(n/m)^2 - 1`` times the error left at n: :attr:`LinkDiscretisation.estimated_error` (the
+change over that factor) is below ``tol``. The next level after an estimate e at n is
+``n 2^k`` with the smallest k >= 1 that brings ``e / 4^k`` below ``tol``.
 
 The results are given for the robot as the user built it: each chain's equilibrium
 (:class:`~pkmstiff.loaded.ChainEquilibrium`) is that of the user's chain, whose auto link springs
@@ -34,9 +35,11 @@ __all__ = ["LinkDiscretisation", "has_auto_links", "refined", "carry_posture", "
 
 #: the default relative tolerance of ``segments: auto`` on the loaded wrench and compliance
 LINK_TOL = 1e-3
-#: the most segments that doubling reaches: each segment adds a 6-dof spring (6 chain variables)
-#: and the loaded Newton system of a chain is solved dense, so 32 segments of two links make it
-#: ~390 unknowns
+#: the first level of the doubling: one segment per link is the lumped model, whose geometric
+#: artefacts (false buckling of a leg in tension) make it a poor start
+FIRST_LEVEL = 2
+#: the most segments auto reaches: each segment adds a 6-dof spring (6 chain variables); 32
+#: segments of two links make ~390 (linear time on numba, the sweep; cubic on numpy)
 MAX_AUTO_SEGMENTS = min(32, MAX_LINK_SEGMENTS)
 
 
@@ -46,17 +49,20 @@ class LinkDiscretisation:
 
     segments : (...,) int per posture, the number of segments of its auto links.
     estimated_error : (...,) per posture, the estimated relative error of the results against the
-        continuous beams: the change of the response and the loaded compliance from
-        ``segments / 2`` over 3.
+        continuous beams: the change of the response and the loaded compliance from the level it
+        was compared with, m, over (segments / m)^2 - 1.
     tolerance : the tolerance it was chosen for.
     history : ((n, postures solved with n, largest estimated error among them), ...) for each n
         solved after the first.
+    compared_with : (...,) int per posture, that level m (segments / 2, or segments / 4 and less
+        where the estimate at m predicted a jump).
     """
 
     segments: int
     estimated_error: np.ndarray
     tolerance: float
     history: tuple
+    compared_with: np.ndarray = None
 
 
 def has_auto_links(robot) -> bool:
@@ -122,49 +128,62 @@ def result_change(coarse, fine, prescribed: str = "displacement") -> np.ndarray:
 
 
 def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, options):
-    """The loaded solve of a robot with auto links, per posture by doubling (module docstring).
+    """The loaded solve of a robot with auto links, per posture (module docstring).
 
     ``solve(robot, posture, **{given: load (n, 6)}, on_unstable=..., **options)`` is the solve of
     a robot as built; ``given`` "displacement" or "wrench"; ``load`` (N, 6) flat."""
     N = len(posture)
     taken = [None] * N  # per posture: (result, row) accepted
     nseg = np.zeros(N, dtype=np.int64)
+    coarser = np.zeros(N, dtype=np.int64)
     error = np.full(N, np.inf)
-    active = np.arange(N)
-    coarse, n, history = None, 1, []
     compare = "wrench" if given == "wrench" else "displacement"
+    history = []
 
     def loads(rows):
         return {"displacement": None, "wrench": None, given: load[rows]}
 
-    while active.size:
+    def level(n, rows):
+        """The postures ``rows`` solved with n segments (None where the solve fails: a coarse
+        model may fail where the beams do not, false buckling)."""
         fine_robot = refined(robot, n)
-        sub = carry_posture(posture, fine_robot).select(active)
-        try:  # a coarse model may fail where the beams do not (false buckling): refine on
-            fine = solve(fine_robot, sub, on_unstable="mark", **loads(active), **options)
+        try:
+            return solve(fine_robot, carry_posture(posture, fine_robot).select(rows),
+                         on_unstable="mark", **loads(rows), **options)
         except ConvergenceError:
-            fine = None
-        if fine is not None and coarse is not None:
-            e = result_change(coarse, fine, compare) / 3.0
-            history.append((n, int(active.size), float(e.max())))
-            done = e <= link_tol
-            for j in np.nonzero(done)[0]:
-                i = active[j]
-                taken[i], nseg[i], error[i] = (fine, j), n, e[j]
-            keep = ~done
-            active, fine = active[keep], _rows(fine, np.nonzero(keep)[0])
-        if active.size and n >= MAX_AUTO_SEGMENTS:
-            worst = (f"the estimated error at {n} segments is {history[-1][2]:.3g}" if history
-                     and history[-1][0] == n else f"the solve at {n} segments failed")
-            raise ConvergenceError(
-                f"segments: auto did not converge to link_tol = {link_tol:.3g} within "
-                f"{MAX_AUTO_SEGMENTS} segments per link at {active.size} posture(s) (first: flat "
-                f"index {int(active[0])}); {worst} (largest estimated relative errors by "
-                f"segments: {', '.join(f'{k}: {x:.3g}' for k, _, x in history) or 'none'}). Give "
-                "the links a fixed number of segments, or a larger link_tol",
-                iterations=n, residual=history[-1][2] if history else float("inf"),
-                indices=active)
-        coarse, n = fine, 2 * n
+            return None
+
+    # the first pair, FIRST_LEVEL and twice it, for every posture; then each posture's next
+    # level predicted from its estimate (second order: 4x per doubling)
+    base = {i: (FIRST_LEVEL, None) for i in range(N)}  # posture -> (n, its row result) solved
+    first = level(FIRST_LEVEL, np.arange(N))
+    if first is not None:
+        base = {i: (FIRST_LEVEL, _rows(first, [i])) for i in range(N)}
+    target = {i: 2 * FIRST_LEVEL for i in range(N)}
+    while target:
+        groups = {}
+        for i, n in target.items():
+            groups.setdefault(n, []).append(i)
+        target = {}
+        for n, rows in sorted(groups.items()):
+            rows = np.array(rows)
+            fine = level(n, rows)
+            estimates = np.full(len(rows), np.inf)
+            for j, i in enumerate(rows):
+                m, coarse = base[i]
+                if fine is not None and coarse is not None:
+                    change = result_change(coarse, _rows(fine, [j]), compare)[0]
+                    estimates[j] = change / ((n / m) ** 2 - 1.0)
+            history.append((n, int(len(rows)), float(estimates.max())))
+            for j, i in enumerate(rows):
+                if estimates[j] <= link_tol:
+                    taken[i], nseg[i], error[i] = (fine, j), n, estimates[j]
+                    coarser[i] = base[i][0]
+                    continue
+                if n >= MAX_AUTO_SEGMENTS:
+                    _not_converged(link_tol, n, rows[estimates > link_tol], history)
+                base[i] = (n, None if fine is None else _rows(fine, [j]))
+                target[i] = min(MAX_AUTO_SEGMENTS, n * _jump(estimates[j], link_tol))
     result = _assemble(robot, posture, taken)
     if on_unstable == "raise" and given == "wrench" and not all(
             np.all(step.stable) for step in result.curve):
@@ -175,7 +194,27 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
     shape = posture.batch_shape
     return _replace(result, discretisation=LinkDiscretisation(
         segments=nseg.reshape(shape), estimated_error=error.reshape(shape), tolerance=link_tol,
-        history=tuple(history)))
+        history=tuple(history), compared_with=coarser.reshape(shape)))
+
+
+def _jump(estimate, tol) -> int:
+    """The factor (a power of 2, at least 2) by which the segments must grow for an error
+    ``estimate`` to fall below ``tol`` at second order (the error over 4 per doubling)."""
+    if not np.isfinite(estimate):
+        return 2
+    k = int(np.ceil(np.log(estimate / tol) / np.log(4.0)))
+    return 2 ** min(max(k, 1), 5)
+
+
+def _not_converged(link_tol, n, rows, history):
+    worst = history[-1][2]
+    raise ConvergenceError(
+        f"segments: auto did not converge to link_tol = {link_tol:.3g} within "
+        f"{MAX_AUTO_SEGMENTS} segments per link at {len(rows)} posture(s) (first: flat index "
+        f"{int(rows[0])}); the largest estimated error at {n} segments is {worst:.3g} (largest "
+        f"estimated relative errors by segments: "
+        f"{', '.join(f'{k}: {x:.3g}' for k, _, x in history)}). Give the links a fixed number "
+        "of segments, or a larger link_tol", iterations=n, residual=worst, indices=np.asarray(rows))
 
 
 def _replace(result, **fields):
