@@ -9,10 +9,15 @@ import copy
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import pkmstiff
-from helpers import EXAMPLES
-from pkmstiff import _backends
+from helpers import (AXES, EPS, EXAMPLES, HYPOTHESIS, random_rigid,
+                     random_spring_stiffness)
+from pkmstiff.model import ChainBuilder
+from pkmstiff._backends import numba as _numba_backend
+from pkmstiff._backends import numpy as _numpy_backend
 from pkmstiff._backends import _nb_sweep
 from pkmstiff.loaded import _scaled
 from pkmstiff.robotfile import read_robot_dict, robot_from_dict
@@ -31,8 +36,8 @@ def segmented(n, example="orthoglide_3puu_links.yaml"):
 
 def test_long_chains_take_the_sweep_and_short_ones_do_not():
     lumped, long = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml"), segmented(4)
-    assert _backends.numba._sweep_units(lumped.chains[0]) is None  # 17 free variables: dense
-    units = _backends.numba._sweep_units(long.chains[0])
+    assert _numba_backend._sweep_units(lumped.chains[0]) is None  # 17 free variables: dense
+    units = _numba_backend._sweep_units(long.chains[0])
     assert units is not None
     ustart, upass = units
     # actuator spring, 4 foot segments, U joint (2), 4 leg segments, U joint (2)
@@ -79,7 +84,7 @@ def test_one_sweep_step_is_the_dense_newton_step():
     p = posture.position + d[:3]
     R = matrix_from_rotvec(d[3:]) @ matrix_from_rotvec(posture.rotation)
     W0 = np.zeros((len(x0), 6))
-    nb, npy = _backends.numba, _backends.numpy
+    nb, npy = _numba_backend, _numpy_backend
     for _ in range(2):
         a = nb.newton_equilibrium(chain, sc, x0, W0, p, R, 1e-10, 1, 1)
         b = npy.newton_equilibrium(chain, sc, x0, W0, p, R, 1e-10, 1, 1)
@@ -99,8 +104,8 @@ def test_sweep_kernel_gives_the_loaded_stiffness_of_eq21():
     L = robot.length_scale
     for c in res.chains:
         sc = _scaled(c.chain, L, None)
-        K_sweep, stab_sweep = _backends.numba.loaded_stiffness(c.chain, sc, c.variables, c.wrench)
-        K_dense, stab_dense = _backends.numpy.loaded_stiffness(c.chain, sc, c.variables,
+        K_sweep, stab_sweep = _numba_backend.loaded_stiffness(c.chain, sc, c.variables, c.wrench)
+        K_dense, stab_dense = _numpy_backend.loaded_stiffness(c.chain, sc, c.variables,
                                                                c.wrench)
         # two factorizations of the same equilibrium: round-off times the condition of the
         # scaled bordered system (~1e4): 1e-10 of the largest entry leaves 50x
@@ -124,7 +129,7 @@ def test_linear_time_internal_stability_has_the_dense_sign_and_the_euler_load():
     chain = (ChainBuilder("column").actuator("tx", k_a).passive("ry")
              .link("beam", beam, segments=8).passive("ry").build())
     robot = Robot(name="column", chains=(chain,))
-    assert _backends.numba._sweep_units(chain) is not None
+    assert _numba_backend._sweep_units(chain) is not None
     posture = robot.posture([L, 0.0, 0.0])
     sc = _scaled(chain, robot.length_scale, None)
     P_cr = np.pi**2 * EI / L**2
@@ -134,8 +139,55 @@ def test_linear_time_internal_stability_has_the_dense_sign_and_the_euler_load():
         with pkmstiff.backend("numpy"):
             res = robot.loaded(posture, displacement=[-delta, 0, 0, 0, 0, 0])
         c = res.chains[0]
-        _, fast = _backends.numba.loaded_stiffness(chain, sc, c.variables, c.wrench)
-        _, dense = _backends.numpy.loaded_stiffness(chain, sc, c.variables, c.wrench)
+        _, fast = _numba_backend.loaded_stiffness(chain, sc, c.variables, c.wrench)
+        _, dense = _numpy_backend.loaded_stiffness(chain, sc, c.variables, c.wrench)
         assert (fast[0] > 0) == (dense[0] > 0), factor
         signs[factor] = bool(fast[0] > 0)
     assert signs == {0.5: True, 0.9: True, 1.5: False, 2.0: False}
+
+
+@st.composite
+def long_chains(draw):
+    """A random chain long enough for the sweep: five 6-dof springs, up to four single-axis
+    passive joints and some 1-dof springs and actuators in a random order, random rigid
+    transforms between them; its free variables at random values and a random wrench (with a
+    moment: a non-symmetric load Hessian)."""
+    order = draw(st.permutations(["spring"] * 5 + ["passive"] * draw(st.integers(0, 4))
+                                 + draw(st.lists(st.sampled_from(["actuator", "spring1"]),
+                                                 max_size=3))))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    b = ChainBuilder("c", base=random_rigid(rng))
+    for k in order:
+        if k == "passive":
+            b.passive(str(rng.choice(AXES)), initial=float(rng.uniform(-1, 1)))
+        elif k == "spring":
+            b.spring(f"s{len(b.elements)}", random_spring_stiffness(rng))
+        elif k == "spring1":
+            b.spring1(str(rng.choice(AXES)), stiffness=float(rng.uniform(1.0, 10.0)))
+        else:
+            b.actuator(str(rng.choice(AXES)), stiffness=float(rng.uniform(1.0, 10.0)))
+        b.fixed(random_rigid(rng))
+    chain = b.build()
+    x = rng.uniform(-0.3, 0.3, (1, chain.n_vars))
+    W = rng.normal(size=(1, 6)) * 0.3
+    return chain, x, W
+
+
+@HYPOTHESIS
+@given(long_chains())
+def test_sweep_equals_the_dense_solves_on_random_long_chains(case):
+    chain, x, W = case
+    if _numba_backend._sweep_units(chain) is None:  # fewer than 25 free variables
+        return
+    L = max(1.0, chain.length_scale())
+    sc = _scaled(chain, L, None)
+    K_fast, stab_fast = _numba_backend.loaded_stiffness(chain, sc, x, W)
+    K_dense, stab_dense = _numpy_backend.loaded_stiffness(chain, sc, x, W)
+    D = np.array([1, 1, 1, L, L, L])
+    Ks, Kd = K_fast / np.outer(D, D), K_dense / np.outer(D, D)
+    cond = np.linalg.cond(Kd[0])
+    # two factorizations of the same (nf + 6) system: round-off ~ cond * eps per stage; the
+    # scaled K's condition bounds its sensitivity: 1e3 * cond * eps of its largest entry
+    assert np.abs(Ks - Kd).max() <= 1e3 * cond * EPS * np.abs(Kd).max()
+    if abs(stab_dense[0]) > 1e-9:  # away from the stability limit the sign is decided
+        assert (stab_fast[0] > 0) == (stab_dense[0] > 0)
