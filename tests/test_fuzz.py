@@ -38,6 +38,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CASES = {
     "orthoglide_3puu.yaml": ([0.0, 0.0, 0.0], [10.0, -20.0, 15.0]),
     "orthoglide_3prpar.yaml": ([0.0, 0.0, 0.0], [-15.0, 10.0, 20.0]),
+    "orthoglide_3puu_links.yaml": ([0.0, 0.0, 0.0], [10.0, -20.0, 15.0]),
     "serial_arm.yaml": ([700.0, 100.0, 350.0], [650.0, 50.0, 400.0]),
     "gough_stewart_6ups.yaml": ([0.0, 0.0, 700.0], [10.0, -5.0, 720.0]),
 }

@@ -475,3 +475,21 @@ def test_auto_with_a_prescribed_wrench_per_posture_and_its_curve():
         assert np.array_equal(alone.displacement[0], res.displacement[i])
         assert np.array_equal(alone.curve[1].displacement[0], res.curve[1].displacement[i])
         assert int(alone.discretisation.segments[0]) == int(res.discretisation.segments[i])
+
+
+@pytest.mark.slow
+def test_auto_stops_when_the_model_itself_fails():
+    # a model the loaded solve cannot handle (an aluminium of E = 7e-26 N/mm^2 and a rigid offset
+    # of 1e-10 mm: the equilibrium cannot be found for any discretisation): auto gives the
+    # solve's own error after two failed levels, not after refining to 32 segments
+    data = copy.deepcopy(read_robot_dict(EXAMPLES / "orthoglide_3puu_links.yaml"))
+    data["materials"]["aluminium"]["E"] = 7e-26
+    for c in data["chains"][:2]:
+        for e in c["elements"]:
+            if e.get("fixed") == [{"rz": "180deg"}, {"tz": -80.0}]:
+                e["fixed"] = [{"rz": "180deg"}, {"tz": -8e-11}]
+    robot = robot_from_dict(data)
+    with pytest.raises(ConvergenceError, match="fails with 2 and 4 segments per link: load "
+                                               "stepping stalled") as info:
+        robot.loaded(robot.posture([10.0, -20.0, 15.0]), wrench=[20.0, -10.0, 5.0, 0, 0, 0])
+    assert list(info.value.indices) == [0]

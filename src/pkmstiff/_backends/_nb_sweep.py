@@ -41,8 +41,30 @@ SWEEP_PIVOT_TOL = 1e-12
 
 @_loop
 def _block_solve(Mb, Rb, s, m, prow):
-    """Solve Mb[:s, :s] X = Rb[:s, :m] in place (Gaussian elimination, partial pivoting);
-    False where a pivot is below SWEEP_PIVOT_TOL of the block's largest entry."""
+    """Solve Mb[:s, :s] X = Rb[:s, :m] in place (Gaussian elimination, partial pivoting, on the
+    block equilibrated by its diagonal, so that a spring 1e30 times stiffer in one direction than
+    in another is no obstacle); False where a pivot is below SWEEP_PIVOT_TOL of the equilibrated
+    block's largest entry. prow (>= s,) holds the scales."""
+    for i in range(s):
+        a = abs(Mb[i, i])
+        prow[i] = 1.0 / np.sqrt(a) if a > 0.0 and np.isfinite(a) else 1.0
+    for i in range(s):
+        for j in range(s):
+            Mb[i, j] *= prow[i] * prow[j]
+        for j in range(m):
+            Rb[i, j] *= prow[i]
+    if not _gauss(Mb, Rb, s, m):
+        return False
+    for i in range(s):
+        for j in range(m):
+            Rb[i, j] *= prow[i]
+    return True
+
+
+@_loop
+def _gauss(Mb, Rb, s, m):
+    """Gaussian elimination with partial pivoting of Mb[:s, :s] X = Rb[:s, :m] in place; False
+    where a pivot is below SWEEP_PIVOT_TOL of the largest entry."""
     big = 0.0
     for i in range(s):
         for j in range(s):
@@ -357,7 +379,7 @@ def sweep_loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fop, col
     Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr, prow = _sweep_scratch(nf, ng)
     nq, nr = ng - 6, ng
     stab = (np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)),
-            np.empty((6, 6)), np.empty(6), np.empty((6, 6 + nr)), np.empty((6, nr)),
+            np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((6, 6 + nr)), np.empty((6, nr)),
             np.empty((6, nr)), np.empty((nr, nr)), np.empty((nr, nr)), np.empty((6, max(nq, 1))),
             np.empty((6, max(nq, 1))))
     cf = np.empty(nf)
@@ -373,7 +395,7 @@ def sweep_loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fop, col
 def _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs, ustart, upass,
                               X, W, internal, K_out, internal_out, fail_out, s, CS, SN, org, ax,
                               R, p, Jops, Jv, U, Fw, e, r, Om, Pi, El, Ea, F, Xs, Mb, Rb, Fm, Fr,
-                              prow, cf, M, Pb, Qb, Qt, Dm, dv, Wb, Zb, V, RSR, T, Pq, qq):
+                              prow, cf, M, Pb, Qb, Qt, Dm, dv, sv, Wb, Zb, V, RSR, T, Pq, qq):
     """The posture loop of :func:`sweep_loaded_stiffness`."""
     N = X.shape[0]
     for n in range(N):
@@ -391,7 +413,7 @@ def _sweep_stiffness_postures(axes, consts, moves, top, tvar, tcoef, fop, D, Kfs
                     K_out[n, i, j] = Fr[i, j] * D[i] * D[j]
         if ok and internal:
             ok, internal_out[n] = sweep_internal_stability(
-                Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb, Qb, Qt, Dm, dv, Wb, Zb, V,
+                Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb, Qb, Qt, Dm, dv, sv, Wb, Zb, V,
                 RSR, T, Pq, qq)
             fail_out[n] = not ok
 
@@ -422,9 +444,17 @@ def _generators(Jops, U, Fw, k, ca, P, q, col):
 
 
 @_loop
-def _ldl(Dm, s, d):
-    """In place LDL^T (no pivoting) of the symmetric Dm[:s, :s]: unit lower L below the diagonal,
-    the pivots in d (s,). False where a pivot is below SWEEP_PIVOT_TOL of the largest entry."""
+def _ldl(Dm, s, d, sv):
+    """In place LDL^T (no pivoting) of the symmetric Dm[:s, :s] equilibrated by its diagonal
+    (scales in sv (s,); a congruence: the pivots' signs are Dm's): unit lower L below the
+    diagonal, the pivots in d (s,). False where a pivot is below SWEEP_PIVOT_TOL of the
+    largest entry."""
+    for i in range(s):
+        a = abs(Dm[i, i])
+        sv[i] = 1.0 / np.sqrt(a) if a > 0.0 and np.isfinite(a) else 1.0
+    for i in range(s):
+        for j in range(s):
+            Dm[i, j] *= sv[i] * sv[j]
     big = 0.0
     for i in range(s):
         for j in range(s):
@@ -445,9 +475,11 @@ def _ldl(Dm, s, d):
 
 
 @_loop
-def _ldl_solve(Dm, d, s, B, ncol):
-    """B[:s, :ncol] <- D^-1 B with D = L diag(d) L^T from :func:`_ldl`."""
+def _ldl_solve(Dm, d, sv, s, B, ncol):
+    """B[:s, :ncol] <- D^-1 B with D = S^-1 L diag(d) L^T S^-1 from :func:`_ldl` (S = diag(sv))."""
     for j in range(ncol):
+        for i in range(s):
+            B[i, j] *= sv[i]
         for i in range(s):
             acc = B[i, j]
             for k in range(i):
@@ -460,6 +492,8 @@ def _ldl_solve(Dm, d, s, B, ncol):
             for k in range(i + 1, s):
                 acc -= Dm[k, i] * B[k, j]
             B[i, j] = acc
+        for i in range(s):
+            B[i, j] *= sv[i]
 
 
 @_loop
@@ -498,12 +532,12 @@ def _jacobi_negatives(T, n):
 
 @_loop
 def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb, Qb, Qt, Dm, dv,
-                             Wb, Zb, V, RSR, T, Pq, qq):
+                             sv, Wb, Zb, V, RSR, T, Pq, qq):
     """Internal stability of one chain at one posture in linear time (the comment above): returns
     (ok, value), value > 0 exactly where Z^T sym(K - H) Z is positive definite (the smallest
     |pivot| or |eigenvalue| ratio met, or minus the number of unstable directions); ok False
     where a block pivot is too small to decide (the dense test then). Scratch: M (6, 6),
-    Pb, Qb, Qt, Dm (6, 6), dv (6,), Wb (6, 6 + nr), Zb (6, nr), V (6, nr), RSR (nr, nr), T (nr, nr),
+    Pb, Qb, Qt, Dm (6, 6), dv, sv (6,), Wb (6, 6 + nr), Zb (6, nr), V (6, nr), RSR (nr, nr), T (nr, nr),
     Pq, qq (6, n_passive); nr = n_passive + 6."""
     nu = upass.shape[0]
     nq = 0
@@ -582,7 +616,7 @@ def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb,
                 for t in range(6):
                     acc += Pb[t, i] * V[t, j]
                 Zb[i, j] -= acc
-        if not _ldl(Dm, s, dv):
+        if not _ldl(Dm, s, dv, sv):
             return False, np.nan
         big = 0.0
         for i in range(s):
@@ -597,7 +631,7 @@ def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb,
                 Wb[i, t] = Qt[t, i]
             for j in range(nr):
                 Wb[i, 6 + j] = Zb[i, j]
-        _ldl_solve(Dm, dv, s, Wb, 6 + nr)
+        _ldl_solve(Dm, dv, sv, s, Wb, 6 + nr)
         for t in range(6):
             for r in range(6):
                 acc = 0.0

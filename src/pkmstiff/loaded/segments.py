@@ -143,15 +143,28 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
     def loads(rows):
         return {"displacement": None, "wrench": None, given: load[rows]}
 
+    failures = {}  # posture -> its last level, while its levels fail in a row
+
     def level(n, rows):
         """The postures ``rows`` solved with n segments (None where the solve fails: a coarse
-        model may fail where the beams do not, false buckling)."""
+        model may fail where the beams do not, false buckling; two failed levels in a row are
+        the model's, not the discretisation's: that error is raised)."""
         fine_robot = refined(robot, n)
         try:
-            return solve(fine_robot, carry_posture(posture, fine_robot).select(rows),
-                         on_unstable="mark", **loads(rows), **options)
-        except ConvergenceError:
+            out = solve(fine_robot, carry_posture(posture, fine_robot).select(rows),
+                        on_unstable="mark", **loads(rows), **options)
+        except ConvergenceError as exc:
+            before = [failures[int(i)] for i in rows if int(i) in failures]
+            if before:
+                raise ConvergenceError(
+                    f"segments: auto: the loaded solve fails with {before[0]} and {n} segments "
+                    f"per link: {exc}", iterations=exc.iterations, residual=exc.residual,
+                    indices=np.asarray(rows), chain=exc.chain) from exc
+            failures.update((int(i), n) for i in rows)
             return None
+        for i in rows:
+            failures.pop(int(i), None)
+        return out
 
     # the first pair, FIRST_LEVEL and twice it, for every posture; then each posture's next
     # level predicted from its estimate (second order: 4x per doubling)
