@@ -81,7 +81,7 @@ ARM = 0.1
 # NEWTON_TOL times the robot's length scale (largest beam length): 1e-12 x 300 mm = 3e-10 mm, near
 # the round-off floor of the stiff elements' forces (1e-5 N / 1e4 N/mm = 1e-9 mm), so the wrench
 # is converged to ~1e-5 N (quadratic convergence: the error after the last step is far smaller).
-NEWTON_TOL = 1e-12
+NEWTON_TOL = 1e-12  # relative to the length scale: derived in the comment above
 MAX_NEWTON = 25
 # The central-difference step of the loaded stiffness, as a fraction of the longest link (see
 # ``solve``): 0.046 mm for the Orthoglide.
@@ -195,7 +195,7 @@ def _chain_items(robot_dict, chain):
             nxt = elements[i + 1] if i + 1 < len(elements) else {}
             if L is not None and "spring" in nxt:
                 beam = _beam_of(robot_dict, nxt["spring"])
-                if not np.isclose(float(beam["length"]), L, rtol=1e-9, atol=0):
+                if not np.isclose(float(beam["length"]), L, rtol=1e-9, atol=0):  # file digits
                     raise ValueError(f"beam {nxt['spring']!r} length {beam['length']} != tx {L}")
                 items.append(("beam", parse_transform(before), _beam_props(robot_dict, beam), L))
                 i += 2
@@ -336,7 +336,7 @@ def _build_chain(model, items, base, tool, q_act, q_pas, platform, n_el, arm):
             T = T @ _trans(axis_local, q_act.pop(0))
             axis = T[:3, _AXES[axis_local[1]]]
             j = int(np.argmax(np.abs(axis)))
-            if not np.isclose(abs(axis[j]), 1.0, atol=1e-12):
+            if not np.isclose(abs(axis[j]), 1.0, atol=1e-12):  # eps x a few rotation products
                 raise ValueError("the FEM needs actuator axes along world axes")
             ground, anchor = model.node(T[:3, 3]), model.node(T[:3, 3])
             ops.fix(ground, 1, 1, 1, 1, 1, 1)
@@ -387,7 +387,7 @@ def _require(anchor):
 def _node_at(model, anchor, p) -> int:
     """The body's node when it is at p, else a new node at p rigidly attached to it."""
     anchor = _require(anchor)
-    if np.linalg.norm(model.xyz[anchor] - p) <= 1e-12 * max(1.0, np.linalg.norm(p)):
+    if np.linalg.norm(model.xyz[anchor] - p) <= 1e-12 * max(1.0, np.linalg.norm(p)):  # eps x products
         return anchor
     return model.attach(anchor, p)
 
@@ -474,7 +474,7 @@ def _step(max_halvings=10) -> int:
     unit is then done in increments of the reduced size."""
     target = round(ops.getTime()) + 1
     dt, halvings = 1.0, 0
-    while ops.getTime() < target - 1e-9:
+    while ops.getTime() < target - 1e-9:  # OpenSees' time sums the increments: eps x steps
         dt = min(dt, target - ops.getTime())
         ops.integrator("LoadControl", dt)
         if ops.analyze(1) == 0:
@@ -631,7 +631,7 @@ def _split_elements(elements, springs, n):
         L, before = _link_length(e["fixed"]) if "fixed" in e else (None, None)
         spring = springs.get(nxt.get("spring")) if "spring" in nxt else None
         if L is not None and isinstance(spring, dict) and "beam" in spring \
-                and np.isclose(float(spring["beam"]["length"]), L, rtol=1e-9, atol=0):
+                and np.isclose(float(spring["beam"]["length"]), L, rtol=1e-9, atol=0):  # digits
             name = f"{nxt['spring']}_{n}"
             piece = copy.deepcopy(spring)
             piece["beam"]["length"] = L / n

@@ -53,7 +53,7 @@ def _block_solve(Mb, Rb, s, m, prow):
             Mb[i, j] *= prow[i] * prow[j]
         for j in range(m):
             Rb[i, j] *= prow[i]
-    if not _gauss(Mb, Rb, s, m):
+    if not _gauss(Mb, Rb, s, m, SWEEP_PIVOT_TOL):
         return False
     for i in range(s):
         for j in range(m):
@@ -62,9 +62,9 @@ def _block_solve(Mb, Rb, s, m, prow):
 
 
 @_loop
-def _gauss(Mb, Rb, s, m):
+def _gauss(Mb, Rb, s, m, tol):
     """Gaussian elimination with partial pivoting of Mb[:s, :s] X = Rb[:s, :m] in place; False
-    where a pivot is below SWEEP_PIVOT_TOL of the largest entry."""
+    where a pivot is not above ``tol`` times the largest entry (``tol`` 0: exactly zero or NaN)."""
     big = 0.0
     for i in range(s):
         for j in range(s):
@@ -74,7 +74,7 @@ def _gauss(Mb, Rb, s, m):
         for i in range(c + 1, s):
             if abs(Mb[i, c]) > best:
                 piv, best = i, abs(Mb[i, c])
-        if not best > SWEEP_PIVOT_TOL * big:
+        if not best > tol * big:
             return False
         if piv != c:
             for j in range(s):
@@ -199,43 +199,7 @@ def sweep(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, e, r, newton, Om, Pi, El,
             Fm[i, j] = F[i, j]
         for j in range(c):
             Fr[i, j] = -F[i, ng + j]
-    return _block_solve_n(Fm, Fr, ng, c, prow)
-
-
-@_loop
-def _block_solve_n(M, B, k, c, prow):
-    """Solve M[:k, :k] X = B[:k, :c] in place by partial pivoting; False on an exactly zero
-    pivot (the final system: singular only where the dense system is)."""
-    for col in range(k):
-        piv, best = col, abs(M[col, col])
-        for i in range(col + 1, k):
-            if abs(M[i, col]) > best:
-                piv, best = i, abs(M[i, col])
-        if best == 0.0 or best != best:
-            return False
-        if piv != col:
-            for j in range(k):
-                M[col, j], M[piv, j] = M[piv, j], M[col, j]
-            for j in range(c):
-                B[col, j], B[piv, j] = B[piv, j], B[col, j]
-        inv = 1.0 / M[col, col]
-        for i in range(col + 1, k):
-            f = M[i, col] * inv
-            if f != 0.0:
-                for j in range(col + 1, k):
-                    M[i, j] -= f * M[col, j]
-                for j in range(c):
-                    B[i, j] -= f * B[col, j]
-    for i in range(k - 1, -1, -1):
-        inv = 1.0 / M[i, i]
-        for j in range(c):
-            B[i, j] *= inv
-        for q in range(i):
-            f = M[q, i]
-            if f != 0.0:
-                for j in range(c):
-                    B[q, j] -= f * B[i, j]
-    return True
+    return _gauss(Fm, Fr, ng, c, 0.0)  # singular only where the dense system is
 
 
 @_loop
