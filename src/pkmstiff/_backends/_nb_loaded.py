@@ -525,11 +525,10 @@ def loaded_stiffness(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, tpo
     K_out (N, 6, 6) unscaled; internal_out (N,) Cholesky pivot ratio (+inf if nf <= 6);
     fail_out (N,): a matrix of eq. 21 was exactly singular, or J has no 6 well-conditioned pivot
     columns for the basis of the internal motions: the numpy path (least squares, an orthonormal
-    basis) must redo these postures. ``internal`` 1: both; 0 (the platform Newton's tangent of
-    the direct problem): the internal stability is skipped but for its pivot test (internal_out
-    left as it is; K_out and fail_out the same); 2: the internal stability alone (K_out left as
-    it is: the sweep of :mod:`_nb_sweep` computed it). One kernel for all: a second one would
-    cost ~10 s of compilation for nothing.
+    basis) must redo these postures. ``internal`` (an int) 1: both; 0 (the platform Newton's
+    tangent of the direct problem): the internal stability is skipped but for its pivot test
+    (internal_out left as it is; K_out and fail_out the same). One kernel for both: a second one
+    would cost ~10 s of compilation for nothing.
     """
     n_ops, nv, nf = axes.shape[0], X.shape[1], free.shape[0]
     nth, nq = tpos.shape[0], qpos.shape[0]
@@ -579,8 +578,7 @@ def _stiffness_postures(axes, consts, moves, top, tvar, tcoef, free, fpos, fop, 
                 H[f, g] *= cf[f] * cf[g]
             for i in range(6):
                 Jf[f, i] = Jv[free[f], i] * D[i] * cf[f]
-        if internal != 2 and not _eq21(Ksn, H, Jf, tpos, qpos, D, A, kJH, B, rhs, prow,
-                                       K_out[n]):
+        if not _eq21(Ksn, H, Jf, tpos, qpos, D, A, kJH, B, rhs, prow, K_out[n]):
             fail_out[n] = True
             continue
         if nf > 6 and internal == 0:
