@@ -110,7 +110,7 @@ def test_load_steps_do_not_change_the_equilibrium(puu_dict):
     b = F.solve(puu_dict, Q1, d, elements_per_link=4, steps=4, stiffness=False)
     # the Newton tolerance (3e-10 mm x 1e4 N/mm) and the stiff elements' round-off (1e-5 N):
     # 1e-8 of a 2000 N wrench is 2e-5 N
-    assert np.abs(a.wrench - b.wrench).max() < 1e-8 * np.abs(b.wrench).max()
+    assert np.abs(a.wrench - b.wrench).max() < 1e-8 * np.abs(b.wrench).max()  # derived above
 
 
 @pytest.mark.slow
@@ -154,7 +154,7 @@ def test_split_links_keeps_the_unloaded_stiffness(puu_dict, puu_robot):
     """Collinear beam segments in series are the whole beam (linear theory): split_links does not
     change pkmstiff's unloaded compliance; the segments add up to the links."""
     split = F.split_links(puu_dict, 3)
-    assert split["springs"]["leg_3"]["beam"]["length"] == pytest.approx(310.25 / 3, rel=1e-15)
+    assert split["springs"]["leg_3"]["beam"]["length"] == pytest.approx(310.25 / 3, rel=1e-15)  # one division: eps
     assert len(split["chains"][0]["elements"]) == len(puu_dict["chains"][0]["elements"]) + 2 * 4
     robot = pkmstiff.robot_from_dict(split)
     for Q in (Q0, Q2):
