@@ -8,8 +8,10 @@ d = 0.5, 2, 5 mm at Q0 = (0, 0, 0), Q1 = (-73.65,)*3, Q2 = (126.35,)*3 mm it pri
 1. the FEM's and pkmstiff's (lumped model: one 6-dof spring per link) wrenches, the force error
    |F - F_fem| / |F_fem| (force part of the wrench), the translational loaded compliance error
    (largest entry error of inv(K^F[:3, :3]) over its largest entry) and pkmstiff's ``stable``;
-2. the same errors with pkmstiff's links split by hand into n = 2, 4, 8, 16 lumped segments
-   (``frame_fem.split_links``);
+2. the same errors with the links as ``link`` elements of n = 2, 4, 8, 16 segments (springs at
+   the segments' middles, alternating rotation orders: pkmstiff.transforms.segment_spring), and split
+   by hand into n = 4, 16 pairs ``fixed: {tx: L/n}`` + spring at the segment tip
+   (``frame_fem.split_links``, "tip n");
 3. the same with ``segments: auto`` links (examples/orthoglide_3puu_links.yaml, the same robot),
    with the number of segments chosen;
 4. the time of pkmstiff's loaded solve (equilibrium + loaded stiffness) per posture for each n
@@ -20,6 +22,7 @@ Run: python benchmarks/fem_validation.py [--elements 32] [--splits 2 4 8 16]
 """
 
 import argparse
+import copy
 import sys
 import time
 from pathlib import Path
@@ -45,6 +48,15 @@ def errors(wrench, K, fem):
     return float(f_err), float(np.abs(C - C_fem).max() / np.abs(C_fem).max())
 
 
+def with_segments(links, n):
+    """The robot dict of orthoglide_3puu_links.yaml with its link elements in ``n`` segments."""
+    data = copy.deepcopy(links)
+    for element in data["chains"][0]["elements"]:
+        if "link" in element:
+            element["link"]["segments"] = n
+    return data
+
+
 def timed_loaded(robot, position, displacement, repeat=3):
     """pkmstiff's loaded solve and its time (s): the median of ``repeat`` calls after a warm-up
     call (kernels compiled)."""
@@ -68,15 +80,22 @@ def fmt_wrench(w):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--elements", type=int, default=32, help="FEM elements per link")
-    parser.add_argument("--splits", type=int, nargs="*", default=[2, 4, 8, 16])
+    parser.add_argument("--splits", type=int, nargs="*", default=[2, 4, 8, 16],
+                        help="segments of the link elements (midpoint springs)")
+    parser.add_argument("--tip-splits", type=int, nargs="*", default=[4, 16],
+                        help="links split by hand into fixed + spring pairs (springs at the tips)")
     args = parser.parse_args()
     if frame_fem.ops is None:
         sys.exit(f"openseespy cannot be imported: {frame_fem.IMPORT_ERROR}")
+    pkmstiff.set_backend("numba")
     data = read_robot_dict(ROOT / "examples" / "orthoglide_3puu.yaml")
+    links = read_robot_dict(ROOT / "examples" / "orthoglide_3puu_links.yaml")
     robots = {1: pkmstiff.robot_from_dict(data)}
+    for n in args.tip_splits:
+        robots[f"tip {n}"] = pkmstiff.robot_from_dict(frame_fem.split_links(data, n))
     for n in args.splits:
-        robots[n] = pkmstiff.robot_from_dict(frame_fem.split_links(data, n))
-    robots["auto"] = pkmstiff.load(ROOT / "examples" / "orthoglide_3puu_links.yaml")
+        robots[n] = pkmstiff.robot_from_dict(with_segments(links, n))
+    robots["auto"] = pkmstiff.robot_from_dict(links)
 
     rows, split_rows, times, fem_times = [], [], {n: [] for n in robots}, []
     for d in DISPLACEMENTS:
@@ -94,7 +113,8 @@ def main():
                 if n == 1:
                     lumped = res
                 if n == "auto":
-                    chosen = int(res.discretisation.segments)
+                    chosen = (f"{int(res.discretisation.segments)}, est. "
+                              f"{100 * float(res.discretisation.estimated_error):.2g}")
             f_err, c_err = errs[1]
             rows.append(f"| {d} | {name} | {fmt_wrench(fem.wrench)} | {fmt_wrench(lumped.wrench)} "
                         f"| {100 * f_err:.2f} | {100 * c_err:.2f} | {bool(lumped.stable)} |")
@@ -112,15 +132,18 @@ def main():
           "compliance error % | stable |")
     print("|---|---|---|---|---|---|---|")
     print("\n".join(rows))
-    print("\nForce / compliance error (%) with links split into n lumped segments (n = 1: the "
-          "lumped model; auto: segments: auto, the number chosen in parentheses; '(unstable)': "
+    print("\nForce / compliance error (%) with links in n segments (n = 1: the lumped model; "
+          "n: link elements; tip n: split by hand, springs at the segment tips; auto: segments: "
+          "auto, the number chosen and its estimated error (%) in parentheses; '(unstable)': "
           "pkmstiff's stable is False):\n")
-    print("| d (mm) | posture | " + " | ".join(f"n = {n}" for n in robots) + " |")
+    print("| d (mm) | posture | "
+          + " | ".join((f"n = {n}" if isinstance(n, int) else n) for n in robots) + " |")
     print("|---|---|" + "---|" * len(robots))
     print("\n".join(split_rows))
     print("\nTime per posture (ms), median over the 9 cases of the median of 3 calls "
           "(equilibrium + loaded stiffness; FEM: one call, with its 6 extra solves for K^F):\n")
-    print("| model | " + " | ".join(f"pkmstiff n = {n}" for n in robots) + " | FEM |")
+    print("| model | " + " | ".join((f"n = {n}" if isinstance(n, int) else n) for n in robots)
+          + " | FEM |")
     print("|---|" + "---|" * (len(robots) + 1))
     print("| ms | " + " | ".join(f"{1e3 * np.median(times[n]):.3g}" for n in robots)
           + f" | {1e3 * np.median(fem_times):.3g} |")

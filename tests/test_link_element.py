@@ -32,6 +32,7 @@ from pkmstiff.links.straight import BeamPiece, StraightLink, carry_along_x
 from pkmstiff.loaded.segments import carry_posture
 from pkmstiff.model import ChainBuilder, with_link_segments
 from pkmstiff.robot import Robot
+from pkmstiff.transforms import SEGMENT_ORDERS, segment_spring
 from pkmstiff.robotfile import read_robot_dict, robot_from_dict
 
 PUU = EXAMPLES / "orthoglide_3puu.yaml"
@@ -149,6 +150,37 @@ def test_link_name_is_the_pair_bit_for_bit():
     assert np.abs(K1 - K0).max() <= 1e6 * EPS * np.abs(K0).max()
 
 
+def test_segment_spring_composes_to_the_tip_stiffness():
+    # the spring at a segment's middle, carried rigidly forward over the other half, is the
+    # segment's tip compliance (the unloaded exactness of link elements); for a uniform beam the
+    # middle is the elastic centre: the carried matrix is diagonal
+    piece = BeamPiece(80.0, *ALU, sec.rectangle(14.0, 47.0))
+    C_tip = piece.compliance(80.0)
+    K_mid, order = segment_spring(np.linalg.inv(C_tip), 80.0, 0)
+    C = carry_along_x(np.linalg.inv(K_mid), 40.0)
+    # two 6x6 inversions and products of a compliance with entries over ~1e6 of range
+    assert np.abs(C - C_tip).max() <= 1e-10 * np.abs(C_tip).max()
+    off = K_mid - np.diag(np.diag(K_mid))
+    assert np.abs(off).max() <= 1e-9 * np.abs(K_mid).max()  # the same round-off, relative
+    assert order == SEGMENT_ORDERS[0] and segment_spring(K_mid, 80.0, 1)[1] == (0, 1, 2, 5, 4, 3)
+
+
+def test_segment_rotations_are_the_elementary_products_in_each_order():
+    from scipy.spatial.transform import Rotation
+
+    from pkmstiff.loaded.segments import _segment_rotations
+
+    angles = np.random.default_rng(3).uniform(-2.0, 2.0, size=(3, 5, 3))
+    R = _segment_rotations(angles)
+    for m in range(3):
+        for i in range(5):
+            a = angles[m, i]
+            # intrinsic XYZ = Rx(a) Ry(b) Rz(c); intrinsic ZYX of (c, b, a) = Rz(c) Ry(b) Rx(a)
+            ref = (Rotation.from_euler("XYZ", a) if i % 2 == 0
+                   else Rotation.from_euler("ZYX", a[::-1])).as_matrix()
+            assert np.abs(R[m, i] - ref).max() <= 16 * EPS  # products of three rotations
+
+
 @pytest.mark.parametrize("n", [2, 5, 16])
 def test_unloaded_results_do_not_depend_on_the_segments(n):
     lumped, split = pkmstiff.load(PUU), linked(n)
@@ -161,12 +193,19 @@ def test_unloaded_results_do_not_depend_on_the_segments(n):
         assert np.abs(C - C0).max() <= 1e-9 * np.abs(C0).max()
 
 
-def test_loaded_results_converge_at_second_order_in_the_segments():
-    # the discretisation error of n segments falls as 1/n^2: successive differences shrink ~4x
+@pytest.mark.parametrize("point, d, levels", [("Q2", 2.0, (2, 4, 8, 16)),
+                                               ("Q1", 5.0, (4, 8, 16, 32))])
+def test_loaded_results_converge_at_second_order_in_the_segments(point, d, levels):
+    # the discretisation error of n segments falls as 1/n^2: successive differences shrink ~4x.
+    # At Q1 under 5 mm the legs bend in two planes and twist: springs at the segment tips with
+    # one fixed rotation order converged there at first order (ratios 2.6, 2.3 towards 2); the
+    # midpoint springs with alternating orders (pkmstiff.transforms.segment_spring) must not
     wrenches = []
-    for n in (2, 4, 8, 16):
+    for n in levels:
         r = linked(n)
-        wrenches.append(r.loaded(r.posture(POINTS["Q2"]), displacement=[2, 2, 2, 0, 0, 0]).wrench)
+        with pkmstiff.backend("numba"):  # the sweep: linear in n (numpy's dense solves: cubic)
+            wrenches.append(r.loaded(r.posture(POINTS[point]),
+                                     displacement=[d] * 3 + [0] * 3).wrench)
     diffs = [np.linalg.norm(b - a) for a, b in zip(wrenches, wrenches[1:])]
     ratios = [a / b for a, b in zip(diffs, diffs[1:])]
     assert all(3.0 < q < 5.5 for q in ratios), ratios  # second order: 4, up to higher terms
@@ -347,27 +386,31 @@ def test_segmented_link_buckles_at_the_euler_load_not_before():
 def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
     auto = linked("auto")
     assert auto.chains[0].n_vars == pkmstiff.load(PUU).chains[0].n_vars  # built with one
-    posture = auto.posture([POINTS["Q1"], POINTS["Q2"]])
-    res = auto.loaded(posture, displacement=[2, 2, 2, 0, 0, 0])
+    posture = auto.posture([POINTS["Q0"], POINTS["Q2"]])
+    loads = np.array([[0.5, 0.5, 0.5, 0, 0, 0], [5, 5, 5, 0, 0, 0]])  # one per posture
+    res = auto.loaded(posture, displacement=loads)
     disc = res.discretisation
     assert np.all(disc.estimated_error <= disc.tolerance) and disc.tolerance == 1e-3
     assert disc.segments.shape == (2,) and disc.history[-1][0] == disc.segments.max()
-    assert disc.segments[0] < disc.segments[1]  # Q2 needs more than Q1, each posture its own
+    assert disc.segments[0] < disc.segments[1]  # Q2 at 5 mm needs more than Q0 at 0.5 mm
     for i in range(2):
         n = int(disc.segments[i])
         # the file written with that number of segments, from the same unloaded posture (its own
         # IK would differ in the last bits: more, zero, spring ops in the products)
         one = carry_posture(posture, linked(None)).select([i])
         fixed = linked(n)
-        again = fixed.loaded(carry_posture(one, fixed), displacement=[2, 2, 2, 0, 0, 0])
+        again = fixed.loaded(carry_posture(one, fixed), displacement=loads[i])
         assert np.array_equal(res.wrench[i], again.wrench[0])
         assert np.array_equal(res.stiffness[i], again.stiffness[0])
+        # and its stability: the accepted level's own (internal stability included)
+        assert res.stable[i] == again.stable[0]
+        assert res.min_eigenvalue[i] == again.min_eigenvalue[0]
         # the estimate is the change from the level it was compared with, m, over (n/m)^2 - 1
         # (second-order convergence)
         m = int(disc.compared_with[i])
         assert m in (n // 2, n // 4, n // 8)
         half = linked(m)
-        coarse = half.loaded(carry_posture(one, half), displacement=[2, 2, 2, 0, 0, 0])
+        coarse = half.loaded(carry_posture(one, half), displacement=loads[i])
         D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
         w1, w0 = res.wrench[i] / D, coarse.wrench[0] / D
         dw = np.linalg.norm(w1 - w0) / np.linalg.norm(w1)
@@ -375,8 +418,8 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
         # order)
         assert disc.estimated_error[i] >= dw / ((n / m) ** 2 - 1) * (1 - 1e-9)
         # a posture's result does not depend on the batch: alone, the same bits
-        alone = auto.loaded(auto.posture([POINTS["Q1"], POINTS["Q2"]][i]),
-                            displacement=[2, 2, 2, 0, 0, 0])
+        alone = auto.loaded(auto.posture([POINTS["Q0"], POINTS["Q2"]][i]),
+                            displacement=loads[i])
         assert np.array_equal(alone.wrench, res.wrench[i])
         assert int(alone.discretisation.segments) == n
         # the chain's variables are those of the user's chain: its forward kinematics at them

@@ -28,7 +28,7 @@ import numpy as np
 
 from ._util.checks import finite_float, positive_float, short_repr
 from .errors import InputError, ModelError
-from .transforms import AXES, elementary, is_prismatic
+from .transforms import AXES, elementary, is_prismatic, segment_spring
 
 __all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "RobotModel",
            "RobotPack", "is_spd_scaled", "with_link_segments", "MAX_LINK_SEGMENTS"]
@@ -79,13 +79,17 @@ class ElementInfo:
     """What an element of the description was, for reports: its kind, a label and its variables.
 
     For a ``link`` element, ``segments`` is the number of segments it was built with and ``auto``
-    whether the user asked for ``segments="auto"`` (the loaded mode then chooses the number)."""
+    whether the user asked for ``segments="auto"`` (the loaded mode then chooses the number).
+    For ``actuator`` and ``passive`` elements, ``limits`` is one ``(lower, upper)`` pair per joint
+    coordinate of the element (the actuated one; each passive axis in order), in the length unit
+    or rad; ``(-inf, inf)`` where none was given; empty for other elements."""
 
     kind: str
     label: str
     variables: tuple
     segments: int = 1
     auto: bool = False
+    limits: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,6 +223,29 @@ class Chain:
         """Indices of the variables found by inverse kinematics: actuated then passive, in chain order."""
         return np.sort(np.concatenate([self.actuated, self.passive]))
 
+    @functools.cached_property
+    def joint_limits(self) -> tuple:
+        """The joint ranges over the chain variables: ``(lower, upper)``, two read-only arrays
+        (n_vars,) in the length unit or rad, from the elements' ``limits``
+        (:attr:`ElementInfo.limits`); ``-inf`` / ``inf`` for springs, parallelograms and joints
+        without limits. Built once, on first use (the chain never changes)."""
+        lower, upper = np.full(self.n_vars, -np.inf), np.full(self.n_vars, np.inf)
+        for element in self.elements:
+            for v, (lo, hi) in zip(element.variables, element.limits):
+                lower[v], upper[v] = lo, hi
+        lower.setflags(write=False)
+        upper.setflags(write=False)
+        return lower, upper
+
+    @functools.cached_property
+    def limited(self) -> np.ndarray:
+        """Indices (k,) of the variables with a finite lower or upper limit (empty for a chain
+        without limits: the posture's limits check is then skipped)."""
+        lower, upper = self.joint_limits
+        out = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper))
+        out.setflags(write=False)
+        return out
+
     def length_scale(self) -> float:
         """Sum of the constant translations' lengths: a size of the chain, for scaling (length unit)."""
         return float(np.linalg.norm(self.constants[:, :3, 3], axis=1).sum())
@@ -339,6 +366,30 @@ class ChainBuilder:
         except InputError as exc:
             raise self._error(str(exc), argument) from None
 
+    def _limits(self, limits, n) -> tuple:
+        """``limits`` of a joint element with ``n`` coordinates as n (lower, upper) float pairs:
+        None for none ((-inf, inf) each); one pair, or (n = 1 or not) a list of n pairs; each
+        pair lower <= upper, not NaN (an infinite bound is no bound on that side)."""
+        if limits is None:
+            return ((-np.inf, np.inf),) * n
+        try:
+            a = np.array(limits, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise self._error(f"limits must be [lower, upper] or a list of one such pair per "
+                              f"axis, got {short_repr(limits)}", "limits") from None
+        if a.shape == (2,) and n == 1:
+            a = a[None]
+        if a.shape != (n, 2):
+            raise self._error(f"limits need one [lower, upper] pair per joint axis ({n}), got "
+                              f"{short_repr(limits)}", "limits")
+        if np.isnan(a).any():
+            raise self._error(f"limits must be numbers, got {short_repr(limits)}", "limits")
+        for i, (lo, hi) in enumerate(a):
+            if not lo <= hi:
+                raise self._error(f"limits of axis {i + 1}: the lower bound {lo:g} is above the "
+                                  f"upper bound {hi:g}", "limits")
+        return tuple((float(lo), float(hi)) for lo, hi in a)
+
     def _label(self, name, argument="name"):
         if name is not None and not isinstance(name, str):
             raise self._error(f"{argument} must be a string or None, got {short_repr(name)}",
@@ -385,9 +436,12 @@ class ChainBuilder:
         return self._element("fixed", "fixed", ())
 
     @_recorded
-    def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None):
-        """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad)."""
+    def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None,
+                 limits=None):
+        """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad);
+        ``limits`` its joint range ``(lower, upper)`` (length unit or rad), None for none."""
         a = self._axis(axis)
+        limits = self._limits(limits, 1)
         stiffness = self._number(stiffness, "stiffness", positive=True)
         initial = self._number(initial, "initial")
         label = self._label(name) or f"actuator {axis}"
@@ -396,16 +450,19 @@ class ChainBuilder:
         self._op(a, {q: 1.0, th: 1.0})
         self._springs.append(SpringBlock(label, "actuator", (self._theta_of(th),),
                                          np.array([[stiffness]]), len(self._elements)))
-        return self._element("actuator", label, (q, th))
+        return self._element("actuator", label, (q, th), limits=limits)
 
     @_recorded
-    def passive(self, axes, initial=None, name: str | None = None):
-        """Passive joint(s): one elementary axis or a list (U = two rotations, S = three)."""
+    def passive(self, axes, initial=None, name: str | None = None, limits=None):
+        """Passive joint(s): one elementary axis or a list (U = two rotations, S = three);
+        ``limits`` the joint range: one ``(lower, upper)`` pair per axis (a single pair for a
+        single axis), None for none."""
         axes = [axes] if isinstance(axes, str) else list(axes) if isinstance(axes, (list, tuple)) \
             else [axes]
         for ax in axes:
             self._axis(ax, "axes")
         self._label(name)
+        limits = self._limits(limits, len(axes))
         initial = [0.0] * len(axes) if initial is None else list(np.atleast_1d(initial))
         if len(initial) != len(axes):
             raise self._error(f"initial needs one value per passive axis ({len(axes)}), got "
@@ -416,7 +473,7 @@ class ChainBuilder:
             v = self._new_var("passive", f"{name or 'passive'} {ax}", is_prismatic(a), q0)
             self._op(a, {v: 1.0})
             made.append(v)
-        return self._element("passive", name or "passive " + "".join(axes), made)
+        return self._element("passive", name or "passive " + "".join(axes), made, limits=limits)
 
     @_recorded
     def spring(self, name: str, stiffness) -> "ChainBuilder":
@@ -436,13 +493,16 @@ class ChainBuilder:
         made = self._spring6(name, "spring", K)
         return self._element("spring", name, made)
 
-    def _spring6(self, name, kind, K) -> list:
-        """The six ops and variables of a 6-dof spring ``name`` with stiffness ``K`` (6, 6)."""
-        made = []
-        for a, ax in enumerate(AXES):
-            v = self._new_var("spring", f"{name}.{ax}", is_prismatic(a))
+    def _spring6(self, name, kind, K, order=(0, 1, 2, 3, 4, 5)) -> list:
+        """The six ops and variables of a 6-dof spring ``name`` with stiffness ``K`` (6, 6),
+        ``Tx Ty Tz Rx Ry Rz``; ``order`` the axes of its ops and variables in the chain (a
+        permutation of 0..5; the spring's theta and ``K`` keep the ``Tx .. Rz`` order)."""
+        made = {}
+        for a in order:
+            v = self._new_var("spring", f"{name}.{AXES[a]}", is_prismatic(a))
             self._op(a, {v: 1.0})
-            made.append(v)
+            made[a] = v
+        made = [made[a] for a in range(6)]
         theta = tuple(self._theta_of(v) for v in made)
         self._springs.append(SpringBlock(name, kind, theta, np.array(K, dtype=float),
                                          len(self._elements)))
@@ -452,12 +512,14 @@ class ChainBuilder:
     def link(self, name: str, link, segments=1) -> "ChainBuilder":
         """A straight link along local x: the translation by its length followed by its tip
         spring (the pair ``fixed(Tx(L))`` + ``spring(name, K)``), or ``segments`` equal segments,
-        each the translation by its length and that segment's own tip spring.
+        each half its length, its spring at its middle, the other half
+        (:func:`pkmstiff.transforms.segment_spring`).
 
         ``link`` is a :class:`pkmstiff.links.straight.StraightLink` (or any object with a
         ``length`` and a ``stiffness(start, end)`` of its parts: the part from ``start`` to
-        ``end`` along x, clamped at ``start``, 6x6 in the link's axes at the part's tip). The unloaded stiffness does not depend on ``segments`` (the parts compose
-        exactly); the loaded mode converges with it to a continuous beam. ``segments="auto"``
+        ``end`` along x, clamped at ``start``, 6x6 in the link's axes at the part's tip). The
+        unloaded stiffness does not depend on ``segments`` (the parts compose exactly); the
+        loaded mode converges with it to a continuous beam (as 1/n^2). ``segments="auto"``
         builds one segment and lets :func:`pkmstiff.loaded.solve_loaded` choose the number.
         With one segment the springs are named ``name``, else ``name[1]`` .. ``name[n]``.
         """
@@ -482,8 +544,14 @@ class ChainBuilder:
             if K.shape != (6, 6) or not np.isfinite(K).all():
                 raise self._error(f"link {name!r}: the stiffness of segment {i + 1} is not a "
                                   "finite 6x6 matrix", "link")
-            self._constants[-1] = self._constants[-1] @ elementary(0, b - a)
-            made += self._spring6(name if n == 1 else f"{name}[{i + 1}]", "link", K)
+            if n == 1:  # the pair fixed(Tx(L)) + spring(name, K), bit for bit
+                self._constants[-1] = self._constants[-1] @ elementary(0, b - a)
+                made += self._spring6(name, "link", K)
+                continue
+            K, order = segment_spring(K, b - a, i)
+            self._constants[-1] = self._constants[-1] @ elementary(0, 0.5 * (b - a))
+            made += self._spring6(f"{name}[{i + 1}]", "link", K, order)
+            self._constants[-1] = self._constants[-1] @ elementary(0, 0.5 * (b - a))
         return self._element("link", name, made, segments=n, auto=auto)
 
     @_recorded
@@ -654,6 +722,12 @@ class RobotModel:
         """Values the backends derive from :attr:`kernel_pack` (the robot's spring factors), filled
         on first use, like :attr:`Chain.kernel_cache`; the robot itself never changes."""
         return {}
+
+    @functools.cached_property
+    def has_joint_limits(self) -> bool:
+        """True if some joint of some chain has limits (:attr:`Chain.joint_limits`); computed
+        once, so that the postures of a robot without limits skip the limits check."""
+        return any(len(c.limited) for c in self.chains)
 
     @functools.cached_property
     def length_scale(self) -> float:

@@ -185,3 +185,30 @@ def wrench_transform(T) -> np.ndarray:
     W[..., 3:, 3:] = R
     W[..., 3:, :3] = skew(T[..., :3, 3]) @ R
     return W
+
+
+#: the op order of a segment spring's rotations: odd segments (1st, 3rd, ...) Rx Ry Rz, even ones
+#: Rz Ry Rx (translations first in both), so that the second-order term by which the rotation
+#: angles of one order differ from those of a rotation vector cancels between neighbours
+SEGMENT_ORDERS = ((0, 1, 2, 3, 4, 5), (0, 1, 2, 5, 4, 3))
+
+
+def segment_spring(K: np.ndarray, length: float, i: int):
+    """The spring of segment ``i`` (0-based) of a discretised link, at the segment's middle:
+    its stiffness (6, 6), the segment's tip stiffness ``K`` carried rigidly back ``length / 2``
+    along local x (so that the translation ``length / 2``, this spring and the other half compose
+    to exactly ``K`` at the tip in the unloaded analysis; for a uniform beam the middle is the
+    elastic centre and the matrix is diagonal), and the order of its ops (:data:`SEGMENT_ORDERS`).
+
+    Why the middle and alternating orders (docs/loaded-mode.md, "Discretised links"): with the
+    spring at the tip, a segment's chord keeps the slope of its root, and rotation angles of one
+    fixed order accumulate a spurious twist under bending in two planes; both errors are of
+    first order in 1 / n. Midpoint springs and alternating orders make the discretisation error
+    fall as 1 / n^2 (measured against 64 segments and the corotational FEM, docs/validation.md).
+    """
+    d = 0.5 * length
+    A = np.eye(6)
+    A[1, 5], A[2, 4] = d, -d  # the twist at the tip of a rigid body turning at the middle
+    # K at the tip to the middle: C_mid = A^-1 C_tip A^-T, so K_mid = A^T K_tip A
+    K = A.T @ np.asarray(K, dtype=float) @ A
+    return 0.5 * (K + K.T), SEGMENT_ORDERS[i % 2]

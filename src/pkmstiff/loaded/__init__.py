@@ -160,19 +160,23 @@ def _raise_unconverged(robot, solved, method, what):
                 iterations=int(it[i]), residual=res[~ok], indices=np.nonzero(~ok)[0], chain=chain.name)
 
 
-def _package(robot, posture, solved, p, R, method, curve, springs, displacement=None):
+def _package(robot, posture, solved, p, R, method, curve, springs, displacement=None,
+             internal=True):
     """The LoadedResult of the equilibria ``solved`` at platform poses (p, R); ``displacement``
-    (N, 6): the prescribed one (else it is computed from the poses)."""
+    (N, 6): the prescribed one (else it is computed from the poses). Without ``internal`` the
+    chains' internal stability is not computed and ``stable`` is the platform's alone (the
+    coarse levels of ``segments: auto``, never a user's result)."""
     L = robot.length_scale
-    chains, internal = [], []
+    chains, internal, check_internal = [], [], internal
     for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
         sc = _scaled(chain, L, _k_theta(chain, x, Kt))
-        K, lam_internal = _backends.current(len(x)).loaded_stiffness(chain, sc, x, W)
+        K, lam_internal = _backends.current(len(x)).loaded_stiffness(chain, sc, x, W,
+                                                                      internal=check_internal)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K, W = _finite_totals(robot, chains)
     stable, lam, direction = _stability(K, L)
-    for lam_internal in internal:
+    for lam_internal in internal if check_internal else ():
         stable &= lam_internal > 0.0
     if displacement is None:
         R0 = matrix_from_rotvec(posture.rotation)
@@ -281,10 +285,13 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
 
 
 def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable):
-    """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built)."""
+                 on_unstable, internal=True):
+    """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built); for a
+    prescribed displacement without ``internal``, ``stable`` is the platform's alone (the chains'
+    internal stability is not computed: the coarse levels of ``segments: auto``)."""
+    internal = internal or wrench is not None
     lean = _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
-                        on_unstable)
+                        on_unstable, internal)
     if lean is not None:
         return lean
     from ..posture import require_posture
@@ -322,7 +329,8 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
             states = [(x, W) for x, W, *_ in solved]
         # the prescribed displacement as given: (p - p0, log(R R0^T)) would round the translation
         # and wrap a rotation vector longer than pi (10 rad -> -2.566 rad about the same axis)
-        return _package(robot, posture, solved, p, R, method, None, springs, displacement=d)
+        return _package(robot, posture, solved, p, R, method, None, springs, displacement=d,
+                        internal=internal)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
                          on_unstable, states, p0, R0, springs)
 
@@ -369,7 +377,7 @@ _EYE_1 = np.eye(3)[None]  # matrix_from_rotvec of a (+0) zero rotation vector (1
 
 
 def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable):
+                 on_unstable, check_internal=True):
     """The :class:`LoadedResult` of a prescribed displacement at up to :data:`SMALL_BATCH`
     postures by :func:`solve_loaded`'s steps, cut to what plain arguments need (a Posture of this
     robot, all reachable; a real displacement (6,), (N, 6), (1, 6) or (batch shape, 6); steps=1,
@@ -431,8 +439,9 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
     for c, sc, Kt, x, W, it, res in solved:
         if stiffness is None or stiffness is _np_backend.loaded_stiffness:
             stiffness = _backends.function("loaded_stiffness", N)
-        K, lam_internal = stiffness(c, sc, x, W)
-        internal = internal & (lam_internal > 0.0)
+        K, lam_internal = stiffness(c, sc, x, W, check_internal)
+        if check_internal:
+            internal = internal & (lam_internal > 0.0)
         result.append(frozen_record(ChainEquilibrium, chain=c, variables=x, wrench=W, stiffness=K,
                             iterations=it, residual=res))
     with np.errstate(over="ignore", invalid="ignore"):       # as _finite_totals

@@ -27,6 +27,7 @@ import numpy as np
 from .._numerics import twist_scale
 from ..errors import ConvergenceError
 from ..model import MAX_LINK_SEGMENTS, with_link_segments
+from ..transforms import SEGMENT_ORDERS
 from ..posture import Posture
 from .results import ChainEquilibrium, LoadedResult, LoadStep
 
@@ -89,8 +90,12 @@ def carry_posture(posture: Posture, robot) -> Posture:
         return posture
     variables = []
     for x, old, new in zip(posture.variables, posture.robot.chains, robot.chains):
+        key = ("carried from", id(old))
+        hit = new.kernel_cache.get(key)
+        if hit is None or hit[0] is not old:
+            hit = new.kernel_cache[key] = (old, old.ik_unknowns, new.ik_unknowns)
         y = np.zeros((len(x), new.n_vars))
-        y[:, new.ik_unknowns] = x[:, old.ik_unknowns]
+        y[:, hit[2]] = x[:, hit[1]]
         variables.append(y)
     return Posture(robot=robot, position=posture.position, rotation=posture.rotation,
                    variables=tuple(variables), residual=posture.residual,
@@ -98,40 +103,51 @@ def carry_posture(posture: Posture, robot) -> Posture:
                    batch_shape=posture.batch_shape)
 
 
-def result_change(coarse, fine, prescribed: str = "displacement") -> np.ndarray:
-    """(N,) per posture, the relative change from the ``coarse`` to the ``fine`` loaded result:
+def result_change(coarse, fine, prescribed: str = "displacement", coarse_rows=None,
+                  fine_rows=None) -> np.ndarray:
+    """(N,) per posture, the relative change from the ``coarse`` to the ``fine`` loaded result
+    (at their flat postures ``coarse_rows`` and ``fine_rows``, default all, in pairs):
     the larger of the response's (the wrench for a prescribed displacement, the displacement for
     a prescribed wrench: relative change of its scaled norm) and the loaded compliance's (largest
     entry of the change of the scaled compliance over its largest entry; the scaled stiffness's
     where a stiffness is singular); inf where the two differ in stability. Moments and rotations
     are scaled by the robot's length scale."""
+    def pick(a, rows, tail):
+        a = np.asarray(a).reshape((-1,) + tail)
+        return a if rows is None else a[rows]
+
     D = twist_scale(fine.length_scale)
-    if prescribed == "displacement":
-        r0, r1 = coarse.wrench.reshape(-1, 6) / D, fine.wrench.reshape(-1, 6) / D
-    else:
-        r0, r1 = coarse.displacement.reshape(-1, 6) * D, fine.displacement.reshape(-1, 6) * D
+    response = "wrench" if prescribed == "displacement" else "displacement"
+    r0 = pick(getattr(coarse, response), coarse_rows, (6,))
+    r1 = pick(getattr(fine, response), fine_rows, (6,))
+    r0, r1 = (r0 / D, r1 / D) if response == "wrench" else (r0 * D, r1 * D)
     dr = np.linalg.norm(r1 - r0, axis=1) / np.maximum(np.linalg.norm(r1, axis=1),
                                                        np.finfo(float).tiny)
     S = np.outer(D, D)
-    K0, K1 = coarse.stiffness.reshape(-1, 6, 6) / S, fine.stiffness.reshape(-1, 6, 6) / S
-    dc = np.empty(len(K1))
-    for i in range(len(K1)):
-        A, B = K0[i], K1[i]
-        try:
-            A, B = np.linalg.inv(A), np.linalg.inv(B)
-        except np.linalg.LinAlgError:
-            pass  # compare the stiffnesses
-        dc[i] = np.abs(B - A).max() / max(np.abs(B).max(), np.finfo(float).tiny)
+    K0 = pick(coarse.stiffness, coarse_rows, (6, 6)) / S
+    K1 = pick(fine.stiffness, fine_rows, (6, 6)) / S
+    try:  # the compliances, all at once
+        A, B = np.linalg.inv(K0), np.linalg.inv(K1)
+    except np.linalg.LinAlgError:  # some stiffness is singular: posture by posture
+        A, B = np.array(K0), np.array(K1)
+        for i in range(len(K1)):
+            try:
+                A[i], B[i] = np.linalg.inv(K0[i]), np.linalg.inv(K1[i])
+            except np.linalg.LinAlgError:
+                pass  # compare the stiffnesses
+    dc = np.abs(B - A).max(axis=(1, 2)) / np.maximum(np.abs(B).max(axis=(1, 2)),
+                                                      np.finfo(float).tiny)
     change = np.maximum(dr, dc)
-    change[np.ravel(coarse.stable) != np.ravel(fine.stable)] = np.inf
+    change[pick(coarse.stable, coarse_rows, ()) != pick(fine.stable, fine_rows, ())] = np.inf
     return np.where(np.isfinite(change), change, np.inf)
 
 
 def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, options):
     """The loaded solve of a robot with auto links, per posture (module docstring).
 
-    ``solve(robot, posture, **{given: load (n, 6)}, on_unstable=..., **options)`` is the solve of
-    a robot as built; ``given`` "displacement" or "wrench"; ``load`` (N, 6) flat."""
+    ``solve(robot, posture, **{given: load (n, 6)}, on_unstable=..., internal=..., **options)``
+    is the solve of a robot as built (``internal`` False: without the chains' internal stability,
+    for a prescribed displacement); ``given`` "displacement" or "wrench"; ``load`` (N, 6) flat."""
     N = len(posture)
     taken = [None] * N  # per posture: (result, row) accepted
     nseg = np.zeros(N, dtype=np.int64)
@@ -151,8 +167,14 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
         the model's, not the discretisation's: that error is raised)."""
         fine_robot = refined(robot, n)
         try:
-            out = solve(fine_robot, carry_posture(posture, fine_robot).select(rows),
-                        on_unstable="mark", **loads(rows), **options)
+            # the first level is only ever compared with: its chains' internal stability, the
+            # costliest part of a level (~3/4 of eq. 21's kernel), is left out (its ``stable``
+            # is the platform's; a finer level that is unstable then counts as a change, inf)
+            carried = carry_posture(posture, fine_robot)
+            if len(rows) != N or not np.array_equal(rows, np.arange(N)):
+                carried = carried.select(rows)
+            out = solve(fine_robot, carried,
+                        on_unstable="mark", internal=n > FIRST_LEVEL, **loads(rows), **options)
         except ConvergenceError as exc:
             before = [failures[int(i)] for i in rows if int(i) in failures]
             if before:
@@ -167,11 +189,10 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
         return out
 
     # the first pair, FIRST_LEVEL and twice it, for every posture; then each posture's next
-    # level predicted from its estimate (second order: 4x per doubling)
-    base = {i: (FIRST_LEVEL, None) for i in range(N)}  # posture -> (n, its row result) solved
+    # level predicted from its estimate (second order: 4x per doubling). base: posture -> (n,
+    # the level's result or None where it failed, the posture's row in it)
     first = level(FIRST_LEVEL, np.arange(N))
-    if first is not None:
-        base = {i: (FIRST_LEVEL, _rows(first, [i])) for i in range(N)}
+    base = {i: (FIRST_LEVEL, first, i) for i in range(N)}
     target = {i: 2 * FIRST_LEVEL for i in range(N)}
     while target:
         groups = {}
@@ -181,12 +202,7 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
         for n, rows in sorted(groups.items()):
             rows = np.array(rows)
             fine = level(n, rows)
-            estimates = np.full(len(rows), np.inf)
-            for j, i in enumerate(rows):
-                m, coarse = base[i]
-                if fine is not None and coarse is not None:
-                    change = result_change(coarse, _rows(fine, [j]), compare)[0]
-                    estimates[j] = change / ((n / m) ** 2 - 1.0)
+            estimates = _estimates(base, rows, fine, n, compare)
             history.append((n, int(len(rows)), float(estimates.max())))
             for j, i in enumerate(rows):
                 if estimates[j] <= link_tol:
@@ -195,7 +211,7 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
                     continue
                 if n >= MAX_AUTO_SEGMENTS:
                     _not_converged(link_tol, n, rows[estimates > link_tol], history)
-                base[i] = (n, None if fine is None else _rows(fine, [j]))
+                base[i] = (n, fine, j)
                 target[i] = min(MAX_AUTO_SEGMENTS, n * _jump(estimates[j], link_tol))
     result = _assemble(robot, posture, taken)
     if on_unstable == "raise" and given == "wrench" and not all(
@@ -208,6 +224,27 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
     return _replace(result, discretisation=LinkDiscretisation(
         segments=nseg.reshape(shape), estimated_error=error.reshape(shape), tolerance=link_tol,
         history=tuple(history), compared_with=coarser.reshape(shape)))
+
+
+def _estimates(base, rows, fine, n, compare) -> np.ndarray:
+    """(len(rows),) the estimated errors of the postures ``rows`` solved with n segments in
+    ``fine`` (None: failed): their change from their previous level m (``base``) over
+    (n/m)^2 - 1; inf where a level failed. The postures of one previous result at once."""
+    estimates = np.full(len(rows), np.inf)
+    if fine is None:
+        return estimates
+    by_coarse = {}
+    for j, i in enumerate(rows):
+        m, coarse, k = base[int(i)]
+        if coarse is not None:
+            _, _, js, ks = by_coarse.setdefault(id(coarse), (m, coarse, [], []))
+            js.append(j)
+            ks.append(k)
+    for m, coarse, js, ks in by_coarse.values():
+        change = result_change(coarse, fine, compare, coarse_rows=np.array(ks),
+                               fine_rows=np.array(js))
+        estimates[js] = change / ((n / m) ** 2 - 1.0)
+    return estimates
 
 
 def _jump(estimate, tol) -> int:
@@ -236,39 +273,33 @@ def _replace(result, **fields):
     return dataclasses.replace(result, **fields)
 
 
-def _rows(result, rows):
-    """The postures ``rows`` (flat indices) of a LoadedResult, as a flat batch."""
-    rows = np.asarray(rows, dtype=np.int64)
-    pick = (lambda a: None if a is None else np.asarray(a).reshape((-1,) + np.shape(a)[
-        len(result.batch_shape):])[rows])
-    chains = tuple(ChainEquilibrium(c.chain, c.variables[rows], c.wrench[rows], c.stiffness[rows],
-                                    c.iterations[rows], c.residual[rows]) for c in result.chains)
-    curve = None if result.curve is None else [
-        LoadStep(s.load_factor, pick(s.wrench), pick(s.displacement), pick(s.stable))
-        for s in result.curve]
-    return LoadedResult(pick(result.displacement), pick(result.wrench), pick(result.stiffness),
-                        pick(result.stable), pick(result.min_eigenvalue),
-                        pick(result.weakest_direction), result.method, chains,
-                        pick(result.iterations), pick(result.residual), curve, (len(rows),),
-                        result.length_scale, pick(result.serial_compliance))
-
-
 def _assemble(robot, posture, taken) -> LoadedResult:
     """One LoadedResult for the user's ``robot`` from each posture's accepted (result, row)."""
     N, shape = len(posture), posture.batch_shape
     first = taken[0][0] if N else None
 
+    whole = (all(res is first for res, _ in taken)
+             and [j for _, j in taken] == list(range(len(first.chains[0].variables))))
+
     def gather(get):
+        if whole:  # one level solved every posture, in order: its arrays as they are
+            a = np.asarray(get(first))
+            return np.array(a).reshape(shape + a.shape[1:])
         rows = [np.asarray(get(res))[j] for res, j in taken]
         return np.array(rows).reshape(shape + np.shape(rows[0]))
 
-    chains = []
-    for c, chain in enumerate(robot.chains):
-        x = np.array([project_variables(chain, res.chains[c].chain, res.chains[c].variables[j])
-                      for res, j in taken])
-        chains.append(ChainEquilibrium(
-            chain, x, *(np.array([getattr(res.chains[c], a)[j] for res, j in taken])
-                        for a in ("wrench", "stiffness", "iterations", "residual"))))
+    xs = [np.empty((N, chain.n_vars)) for chain in robot.chains]
+    for res in {id(res): res for res, _ in taken}.values():  # each level's postures at once
+        mine = [i for i, (r, _) in enumerate(taken) if r is res]
+        rows = [taken[i][1] for i in mine]
+        for x, y in zip(xs, project_variables(robot.chains, [c.chain for c in res.chains],
+                                              [c.variables[rows] for c in res.chains])):
+            x[mine] = y
+    fields = ("wrench", "stiffness", "iterations", "residual")
+    chains = [ChainEquilibrium(chain, x, *(
+        np.array(getattr(first.chains[c], a)) if whole
+        else np.array([getattr(res.chains[c], a)[j] for res, j in taken]) for a in fields))
+        for c, (chain, x) in enumerate(zip(robot.chains, xs))]
     curve = None if first.curve is None else [
         LoadStep(step.load_factor, gather(lambda r, k=k: r.curve[k].wrench.reshape(-1, 6)),
                  gather(lambda r, k=k: r.curve[k].displacement.reshape(-1, 6)),
@@ -287,55 +318,109 @@ def _assemble(robot, posture, taken) -> LoadedResult:
                         gather(flat["residual"]), curve, shape, first.length_scale, serial)
 
 
-def project_variables(chain, refined_chain, x) -> np.ndarray:
-    """The variables (n_vars,) of the user's ``chain`` for the variables ``x`` of its
-    ``refined_chain`` (auto links in segments): actuated, passive and other springs carried by
-    label; an auto link's 6 spring coordinates the deflection of its tip relative to its root,
-    composed from its segments (translation, then the rotation as Rx Ry Rz angles). Variables
-    that no element owns (none, for chains of the builder) stay 0."""
-    if refined_chain is chain:
-        return np.array(x, dtype=float)
-    out = np.zeros(chain.n_vars)
-    for element, fine in zip(chain.elements, refined_chain.elements):
-        mine = list(element.variables)
+def project_variables(chains, refined_chains, xs) -> list:
+    """The variables (N, n_vars) of each of the user's ``chains`` for the variables ``xs`` (one
+    (N, n_vars) per chain) of its ``refined_chains`` (auto links in segments): actuated, passive
+    and other springs carried by label; an auto link's 6 spring coordinates the deflection of its
+    tip relative to its root, composed from its segments (translation, then the rotation as
+    Rx Ry Rz angles; every auto link of all chains in one vectorized composition). Variables that
+    no element owns (none, for chains of the builder) stay 0."""
+    outs, links = [], {}  # links: n -> [(out, its 6 columns, segment columns, length)]
+    for chain, fine_chain, x in zip(chains, refined_chains, xs):
+        x = np.asarray(x, dtype=float)
+        if fine_chain is chain:
+            outs.append(np.array(x))
+            continue
+        dst, src, auto = _projection_map(chain, fine_chain)
+        out = np.zeros((len(x), chain.n_vars))
+        out[:, dst] = x[:, src]
+        for mine, cols, n, length in auto:
+            links.setdefault(n, []).append((out, mine, x[:, cols], length))
+        outs.append(out)
+    for n, group in links.items():
+        theta = np.concatenate([t for _, _, t, _ in group])
+        length = np.concatenate([np.full(len(t), L) for _, _, t, L in group])
+        tips = _tip_deflections(theta.reshape(len(theta), n, 6), length)
+        start = 0
+        for out, mine, t, _ in group:
+            out[:, mine] = tips[start:start + len(t)]
+            start += len(t)
+    return outs
+
+
+def _projection_map(chain, fine_chain):
+    """(dst, src, auto) for :func:`project_variables`, kept in the refined chain's cache: the
+    user chain's columns ``dst`` taken from the refined chain's ``src``; per segmented auto link
+    (its 6 columns, its segments' 6 n columns in Tx .. Rz order per segment, n, its length)."""
+    key = ("projection", id(chain))
+    hit = fine_chain.kernel_cache.get(key)
+    if hit is not None and hit[0] is chain:
+        return hit[1]
+    dst, src, auto = [], [], []
+    for element, fine in zip(chain.elements, fine_chain.elements):
         if element.auto and fine.segments > 1:
-            out[mine] = _tip_deflection(refined_chain, fine, x)
+            auto.append((np.array(element.variables), np.array(fine.variables), fine.segments,
+                         _link_length(fine_chain, fine)))
         else:  # the same element: its variables in the same order
-            out[mine] = np.asarray(x)[list(fine.variables)]
-    return out
+            dst += list(element.variables)
+            src += list(fine.variables)
+    made = (np.array(dst, dtype=np.int64), np.array(src, dtype=np.int64), tuple(auto))
+    fine_chain.kernel_cache[key] = (chain, made)
+    return made
 
 
-def _tip_deflection(chain, element, x) -> np.ndarray:
-    """(6,) the deflection of a segmented link's tip relative to its undeformed position."""
-    n = element.segments
-    theta = np.asarray(x)[list(element.variables)].reshape(n, 6)
-    length = _link_length(chain, element)
-    cuts = [length * i / n for i in range(n)] + [length]
-    T = np.eye(4)
-    for (a, b), V in zip(zip(cuts[:-1], cuts[1:]), _spring_transforms(theta)):
-        T[:3, 3] += (b - a) * T[:3, 0]   # T Tx(b - a)
-        T = T @ V
-    T[0, 3] -= length  # Tx(-L) T: the tip relative to where the rigid link puts it
-    R = T[:3, :3]  # = Rx(a) Ry(b) Rz(c)
-    b = np.arctan2(R[0, 2], np.hypot(R[0, 0], R[0, 1]))
-    a = np.arctan2(-R[1, 2], R[2, 2])
-    c = np.arctan2(-R[0, 1], R[0, 0])
-    return np.array([T[0, 3], T[1, 3], T[2, 3], a, b, c])
+def _tip_deflections(theta, length) -> np.ndarray:
+    """(M, 6) the deflections of the tips of M segmented links relative to their undeformed
+    positions, for their segments' spring coordinates ``theta`` (M, n, 6, ``Tx .. Rz``) and
+    lengths ``length`` (M,): the segments composed as the builder made them (half the segment's
+    length h, its spring V = (R, t) in its op order, the other half;
+    :func:`pkmstiff.transforms.segment_spring`): with R_i the rotation up to segment i's spring
+    included, the tip is at sum_i R_{i-1} (h e_x + t_i) + R_i h e_x, turned by R_n."""
+    M, n = theta.shape[:2]
+    half = 0.5 * length / n  # equal segments (the builder's cuts L i / n, to rounding)
+    Ri = _segment_rotations(theta[..., 3:])
+    R = np.empty((M, n + 1, 3, 3))
+    R[:, 0] = np.eye(3)
+    for i in range(n):
+        np.matmul(R[:, i], Ri[:, i], out=R[:, i + 1])
+    arm = theta[..., :3].copy()
+    arm[..., 0] += half[:, None]
+    p = (R[:, :-1] @ arm[..., None]).sum(axis=1)[..., 0] + half[:, None] * R[:, 1:, :, 0].sum(
+        axis=1)
+    Rn = R[:, -1]  # = Rx(a) Ry(b) Rz(c)
+    b = np.arctan2(Rn[:, 0, 2], np.hypot(Rn[:, 0, 0], Rn[:, 0, 1]))
+    a = np.arctan2(-Rn[:, 1, 2], Rn[:, 2, 2])
+    c = np.arctan2(-Rn[:, 0, 1], Rn[:, 0, 0])
+    # Tx(-L) T: the tip relative to where the rigid link puts it
+    return np.stack([p[:, 0] - length, p[:, 1], p[:, 2], a, b, c], axis=1)
 
 
-def _spring_transforms(theta) -> np.ndarray:
-    """(n, 4, 4) the transforms Tx Ty Tz Rx Ry Rz of 6-dof spring deflections theta (n, 6)."""
-    n = len(theta)
-    c, s = np.cos(theta[:, 3:]), np.sin(theta[:, 3:])
-    one, zero = np.ones(n), np.zeros(n)
-    Rx = np.stack([one, zero, zero, zero, c[:, 0], -s[:, 0], zero, s[:, 0], c[:, 0]], 1)
-    Ry = np.stack([c[:, 1], zero, s[:, 1], zero, one, zero, -s[:, 1], zero, c[:, 1]], 1)
-    Rz = np.stack([c[:, 2], -s[:, 2], zero, s[:, 2], c[:, 2], zero, zero, zero, one], 1)
-    V = np.zeros((n, 4, 4))
-    V[:, :3, :3] = Rx.reshape(n, 3, 3) @ Ry.reshape(n, 3, 3) @ Rz.reshape(n, 3, 3)
-    V[:, :3, 3] = theta[:, :3]
-    V[:, 3, 3] = 1.0
-    return V
+def _segment_rotations(angles) -> np.ndarray:
+    """(M, n, 3, 3) the rotations of the n segment springs of M links for their rotation
+    coordinates ``angles`` (M, n, 3: about x, y, z), in each segment's op order
+    (:data:`pkmstiff.transforms.SEGMENT_ORDERS`: Rx Ry Rz on the 1st, 3rd, ..., Rz Ry Rx on the
+    others). Few numpy calls (one posture is a few small arrays): the elementary rotations filled
+    by one indexed assignment, then each order's product on its segments."""
+    c, s = np.cos(angles), np.sin(angles)
+    E = np.zeros(angles.shape[:-1] + (27,))  # Rx, Ry, Rz, each row-major 3x3
+    E[..., _ROT_ONE] = 1.0
+    E[..., _ROT_COS] = c[..., :, None]
+    E[..., _ROT_SIN] = s[..., :, None]
+    E[..., _ROT_NSIN] = -s[..., :, None]
+    E = E.reshape(angles.shape[:-1] + (3, 3, 3))
+    R = np.empty(angles.shape[:-1] + (3, 3))
+    for parity, order in enumerate(SEGMENT_ORDERS):
+        a, b, c = (E[:, parity::2, k - 3] for k in order[3:])
+        R[:, parity::2] = a @ b @ c
+    return R
+
+
+# flat (axis, 3x3) positions of the elementary rotations' entries: about axis k the entry (k, k)
+# is 1, (i, i) and (j, j) cos, (j, i) sin and (i, j) -sin, (i, j) the axes after k in cyclic order
+_ROT_ONE = np.array([k * 9 + 4 * k for k in range(3)])
+_ROT_COS = np.array([[k * 9 + 4 * ((k + 1) % 3), k * 9 + 4 * ((k + 2) % 3)] for k in range(3)])
+_ROT_SIN = np.array([[k * 9 + 3 * ((k + 2) % 3) + (k + 1) % 3] for k in range(3)])
+_ROT_NSIN = np.array([[k * 9 + 3 * ((k + 1) % 3) + (k + 2) % 3] for k in range(3)])
 
 
 def _link_length(chain, element) -> float:
