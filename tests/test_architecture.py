@@ -27,7 +27,7 @@ LAYERS = (
     ("model",),
     ("kinematics",),
     ("_backends",),
-    ("posture",),
+    ("posture", "direct"),  # direct: postures from joint values, beside the IK
     ("stiffness",),
     ("loaded",),
     ("robot",),

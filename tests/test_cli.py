@@ -327,7 +327,7 @@ def test_error_unreachable_pose(capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["analyze", "x.yaml"], "the following arguments are required: --at"),
+    (["analyze", "x.yaml"], "one of the arguments --at --joints is required"),  # issue 14
     (["analyze", "x.yaml", "--at", "0", "0"], "argument --at: expected 3 arguments"),
     (["analyze", "x.yaml", "--at", "nan", "0", "0"], "argument --at: must be a finite number"),
     (["analyze", "x.yaml", "--at", "0", "0", "0", "--rotation", "0", "inf", "0"],

@@ -730,7 +730,7 @@ def test_unknown_index_names(box_map):
     with pytest.raises(PkmstiffError, match="no index named 'zz'"):
         box_map.index("zz")
     assert set(box_map.indices) <= set(INDEX_INFO)
-    assert set(STATUS) == set(range(6))
+    assert set(STATUS) == set(range(7))  # 6: out of limits (issue 14)
 
 
 # == the command ===================================================================================

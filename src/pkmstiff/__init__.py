@@ -35,6 +35,7 @@ from ._backends import backend, get_backend, set_backend
 from .model import Chain, ChainBuilder
 from .robot import Robot
 from .robotfile import load, robot_from_dict
+from .robotfile.urdf_robot import from_urdf
 
 __version__ = "0.1.0"
 
@@ -129,6 +130,7 @@ def compile_kernels() -> dict:
 __all__ = [
     "load",
     "robot_from_dict",
+    "from_urdf",
     "Robot",
     "Chain",
     "ChainBuilder",

@@ -20,7 +20,7 @@ from .transforms import rotvec_from_matrix
 if TYPE_CHECKING:  # annotations only
     from .model import Chain
 
-__all__ = ["ChainFrames", "forward", "op_jacobian", "jacobian", "pose_error"]
+__all__ = ["ChainFrames", "forward", "op_frames", "op_jacobian", "jacobian", "pose_error"]
 
 # For rotation about local axis a (3, 4, 5): the two other columns (i, j) with
 # R E = [.., c R_i + s R_j, .., -s R_i + c R_j, ..].
@@ -101,6 +101,44 @@ def forward(chain: Chain, x) -> ChainFrames:
             p = p + R @ Ck[:3, 3]
             R = R @ Ck[:3, :3]
     return ChainFrames(R, p, origins, axes)
+
+
+def op_frames(chain: Chain, x) -> tuple[np.ndarray, np.ndarray]:
+    """The frame each elementary op leaves: A_k = C_0 E_0(s_0) C_1 ... C_k E_k(s_k), s = P x.
+
+    The joint frames of a drawing: op k acts in the frame A_{k-1} C_k (A_{-1} = I), whose origin
+    and k-th axis :func:`forward` gives as ``op_origin`` and ``op_axis``; the tool frame is
+    A_{n-1} C_n.
+
+    Parameters
+    ----------
+    chain : Chain
+    x : array_like (N, n_vars) or (n_vars,)
+
+    Returns
+    -------
+    rotation : ndarray (N, n_ops, 3, 3)
+        Orientation of A_k in the world frame (columns: its x, y, z axes).
+    position : ndarray (N, n_ops, 3)
+        Origin of A_k in the world frame (length unit).
+    """
+    x = _as_batch(chain, x)
+    N = x.shape[0]
+    s = x @ chain.incidence.T
+    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+    out = np.empty((N, chain.n_ops, 4, 4))
+    for k, a in enumerate(chain.op_axes):
+        T = T @ chain.constants[k]
+        E = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+        if a < 3:
+            E[:, a, 3] = s[:, k]
+        else:
+            i, j = _ROT_COLUMNS[a]
+            c, sn = np.cos(s[:, k]), np.sin(s[:, k])
+            E[:, i, i], E[:, i, j], E[:, j, i], E[:, j, j] = c, -sn, sn, c
+        T = T @ E
+        out[:, k] = T
+    return out[..., :3, :3], out[..., :3, 3]
 
 
 def op_jacobian(chain: Chain, frames: ChainFrames) -> np.ndarray:

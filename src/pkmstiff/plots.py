@@ -13,11 +13,14 @@ suffix: ``.png``, ``.svg``, ``.pdf``).
   the reachable region), unreachable points grey and singular points marked;
 * :func:`plot_scatter3d` -- 3D scatter of an index over a box or a point cloud;
 * :func:`plot_ellipsoids` -- translational compliance ellipsoids at chosen points;
-* :func:`plot_compare` -- two maps side by side on one colour scale, with their ratio.
+* :func:`plot_compare` -- two maps side by side on one colour scale, with their ratio;
+* :func:`draw_robot` -- a robot's chains in 3D at a posture: links, joints by kind, springs, their
+  frames, the tool point and the world axes (:func:`robot_geometry`: what it draws, as data).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +30,7 @@ from ._util.optional import require
 from .errors import InputError, PkmstiffError
 
 __all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "ellipsoid_surface",
-           "require_matplotlib"]
+           "draw_robot", "robot_geometry", "ChainDrawing", "JointMark", "require_matplotlib"]
 
 
 def require_matplotlib():
@@ -402,3 +405,303 @@ def plot_compare(map_a, map_b, index: str = "c_rx", *, plane=None, log=None, cma
     fig.suptitle(title if title is not None else
                  f"A: {labels[0]}   B: {labels[1]}   on {plane_txt}\n{text}", fontsize="medium")
     return _finish(fig, path, dpi)
+
+
+# -- the drawing of a robot at a posture ---------------------------------------------------------
+#: how each kind of joint is drawn: (marker, face colour, edge colour, legend label)
+JOINT_STYLE = {
+    "passive": ("o", "white", "k", "passive joint"),
+    "actuated": ("s", "#d62728", "k", "actuated joint (and its spring)"),
+    "spring": ("D", "#ff7f0e", "k", "spring (6-dof, 1-dof, link)"),
+}
+#: marker sizes (points), drawn in JOINT_STYLE's order: where joints share a place (a U joint
+#: at the end of a prismatic leg, a beam's spring at a joint) each shows around the next
+_MARKER_SIZE = {"passive": 14, "actuated": 9, "spring": 6}
+#: the chains' link colours, in the file's order (cycled; no red, green or blue: the frames')
+_CHAIN_COLOURS = ("#9467bd", "#8c564b", "#17becf", "#bcbd22", "#e377c2", "#7f7f7f", "#1a1a1a",
+                  "#c49c94")
+#: the frames' axes x, y, z
+_AXIS_COLOURS = ("#e41a1c", "#4daf4a", "#377eb8")
+
+
+@dataclass(frozen=True)
+class JointMark:
+    """One joint of a drawing: an element of a chain at one place (a U joint's two axes are one
+    mark; a link in several segments has one mark per segment's spring).
+
+    kind : ``"actuated"``, ``"passive"`` or ``"spring"`` (the element's variables: an actuated
+        one, else a passive one, else springs only).
+    label : the element's label (``"J2"``, ``"passive rzry"``, ``"foot"``).
+    position : (3,) origin of the frame its last op leaves (world frame, length unit): a
+        prismatic joint's mark is at the end of its stroke.
+    rotation : (3, 3) that frame's axes as columns (world frame).
+    """
+
+    kind: str
+    label: str
+    position: np.ndarray
+    rotation: np.ndarray
+
+
+@dataclass(frozen=True)
+class ChainDrawing:
+    """One chain at a posture, as drawn.
+
+    name : the chain's name.
+    path : (m, 3) the polyline base -> tool point through every op frame (world frame, length
+        unit): links (constant transforms) and prismatic strokes.
+    base : (3,) the chain's base point (where its first op acts).
+    joints : tuple of JointMark, in chain order.
+    strokes : (s, 2, 3) the travel of its prismatic actuated and passive joints: from where the
+        op acts to where it leaves (zero strokes left out).
+    """
+
+    name: str
+    path: np.ndarray
+    base: np.ndarray
+    joints: tuple
+    strokes: np.ndarray
+
+
+def robot_geometry(robot, posture, index: int = 0) -> tuple:
+    """Every chain of ``robot`` at posture ``index`` of ``posture``, as :func:`draw_robot` draws it.
+
+    Parameters
+    ----------
+    robot : Robot
+    posture : Posture of ``robot`` (:meth:`Robot.posture`), a single pose or a batch.
+    index : flat index of the pose in a batch (0 <= index < N).
+
+    Returns
+    -------
+    tuple of ChainDrawing, in the file's order (positions in the world frame, length unit).
+    """
+    from .kinematics import op_frames
+    from .posture import require_posture
+
+    require_posture(robot, posture)
+    N = len(posture.position)
+    if not isinstance(index, (int, np.integer)) or isinstance(index, (bool, np.bool_)) \
+            or not 0 <= index < N:
+        raise InputError(f"index must be a flat posture index from 0 to {N - 1}, got {index!r}",
+                         argument="index")
+    if not bool(np.asarray(posture.reachable)[index]):
+        raise PkmstiffError(f"posture {index} is unreachable (posture.reachable is False): "
+                            "nothing to draw")
+    out = []
+    for chain, x in zip(robot.chains, posture.variables):
+        R, P = op_frames(chain, x[index])
+        out.append(_chain_drawing(chain, R[0], P[0], robot.length_scale))
+    return tuple(out)
+
+
+def _chain_drawing(chain, R, P, length_scale) -> ChainDrawing:
+    """The drawing of one chain from its op frames R (n_ops, 3, 3), P (n_ops, 3)."""
+    C = chain.constants
+    base = C[0, :3, 3].copy()
+    before = [base] + [P[k - 1] + R[k - 1] @ C[k, :3, 3] for k in range(1, chain.n_ops)]
+    tool = (P[-1] + R[-1] @ C[-1, :3, 3]) if chain.n_ops else base   # no op: C_0 is all
+    points = [base]
+    for k in range(chain.n_ops):
+        points += [before[k], P[k]]
+    points.append(tool)
+    path = np.array(points)
+    tiny = 1e-12 * length_scale
+    keep = np.r_[True, np.linalg.norm(np.diff(path, axis=0), axis=1) > tiny]
+    moving = {i for i, v in enumerate(chain.variables) if v.role in ("actuated", "passive")}
+    strokes = [(before[k], P[k]) for k in range(chain.n_ops)
+               if chain.op_axes[k] < 3 and np.linalg.norm(P[k] - before[k]) > tiny
+               and moving & set(np.nonzero(chain.incidence[k])[0].tolist())]
+    return ChainDrawing(chain.name, path[keep], base, _joint_marks(chain, R, P, length_scale),
+                        np.array(strokes, dtype=float).reshape(-1, 2, 3))
+
+
+def _joint_marks(chain, R, P, length_scale) -> tuple:
+    """One :class:`JointMark` per element with variables and per place its ops leave."""
+    roles = [v.role for v in chain.variables]
+    marks = []
+    for element in chain.elements:
+        if not element.variables:
+            continue
+        own = sorted(set(element.variables))
+        ops = np.nonzero(np.any(chain.incidence[:, own] != 0, axis=1))[0]
+        kinds = {roles[v] for v in own}
+        kind = "actuated" if "actuated" in kinds else "passive" if "passive" in kinds else "spring"
+        groups = []
+        for k in ops:                     # consecutive ops at one place make one mark
+            if groups and np.linalg.norm(P[k] - P[groups[-1][-1]]) <= 1e-9 * length_scale:
+                groups[-1].append(k)
+            else:
+                groups.append([k])
+        for g in groups:
+            marks.append(JointMark(kind, element.label, P[g[-1]].copy(), R[g[-1]].copy()))
+    return tuple(marks)
+
+
+def draw_robot(robot, posture, ax=None, *, index: int = 0, frames: bool = True,
+               frame_size: float | None = None, labels: bool = False, legend: bool = True,
+               title: str | None = None, path=None, dpi: int = 120):
+    """A 3D drawing of every chain at a posture, to check a model at a glance.
+
+    Each chain is drawn in its colour as the polyline of its links from its base (a triangle)
+    to the tool point, through the frame of every elementary op (the chain's forward
+    kinematics, :func:`pkmstiff.kinematics.op_frames`), the travel of its prismatic joints as a
+    wide pale band; its joints are marked by kind (:data:`JOINT_STYLE`: passive, actuated,
+    springs), each with its frame (x, y, z axes in red, green, blue); the tool point at the
+    posture is a star and the world axes are drawn at the origin. The axes have equal scales.
+
+    Parameters
+    ----------
+    robot : Robot
+    posture : Posture of ``robot`` (:meth:`Robot.posture`).
+    ax : a 3D matplotlib Axes to draw on, or None for a new figure.
+    index : flat index of the pose in a batch posture.
+    frames : draw the joint frames.
+    frame_size : length of a joint frame's axes (length unit); default 8 % of the drawing's
+        extent; the world axes are twice as long.
+    labels : write each joint's label (its element's ``name``) beside it.
+    legend : add the legend (one entry per chain and per kind of joint drawn).
+    title : default: the robot's name and the pose (position in the length unit, rotation
+        vector in rad).
+    path : save the figure there (``.png``, ``.svg``, ``.pdf``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Artists carry ``gid`` s: ``"<chain>/links"``, ``"<chain>/<kind>"`` (one marker line per
+        kind), ``"<chain>/strokes"``, ``"<chain>/base"``, ``"<chain>/frames"``, ``"tool"``,
+        ``"world"``.
+    """
+    chains = robot_geometry(robot, posture, index)
+    frame_size = None if frame_size is None else positive_float(frame_size, "frame_size")
+    if ax is not None and getattr(ax, "name", None) != "3d":
+        raise InputError("draw_robot draws on a 3D Axes (projection='3d')", argument="ax")
+    new = ax is None
+    fig, ax = _figure(ax, (8.6, 6.4), projection="3d")
+    if new:
+        ax.computed_zorder = False     # markers over links, springs over joints: in zorder
+    tool = np.asarray(posture.position[index], dtype=float)
+    pts = np.concatenate([np.zeros((1, 3)), tool[None]] + [c.path for c in chains])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    extent = float(max((hi - lo).max(), robot.length_scale * 1e-3))
+    size = frame_size if frame_size is not None else 0.08 * extent
+    for i, c in enumerate(chains):
+        _draw_chain(ax, c, _CHAIN_COLOURS[i % len(_CHAIN_COLOURS)], size if frames else None)
+        if labels:
+            for at, text in _joint_labels(c.joints, 1e-9 * robot.length_scale):
+                ax.text(*at, f"     {text}", fontsize="x-small", zorder=8)
+    ax.plot(*tool[:, None], ls="none", marker="*", ms=16, mfc="gold", mec="k", zorder=7,
+            gid="tool")
+    world = _draw_triad(ax, np.zeros(3), np.eye(3), 2 * size, lw=2.0, gid="world")
+    for k, name in enumerate("xyz"):
+        ax.text(*(2.25 * size * np.eye(3)[k]), name, color=_AXIS_COLOURS[k], fontsize="small")
+    L = robot.units.get("length", "")
+    for k, name in enumerate("xyz"):
+        getattr(ax, f"set_{name}label")(f"{name} [{L}]")
+    _cube_3d(ax, np.concatenate([pts, world]))
+    if legend:
+        _robot_legend(fig, ax, _legend_handles(chains), outside=new)
+    rot = np.asarray(posture.rotation[index], dtype=float)
+    ax.set_title(title if title is not None else
+                 f"{robot.name}\nposition ({', '.join(f'{v:g}' for v in tool)}) {L}, "
+                 f"rotation ({', '.join(f'{v:g}' for v in rot)}) rad", fontsize="medium")
+    return _finish(fig, path, dpi)
+
+
+def _draw_chain(ax, c: ChainDrawing, colour, frame_size) -> None:
+    """One chain: its links, the travel of its prismatic joints (a wide pale band), its base, its
+    joints by kind and (frame_size not None) their frames."""
+    if len(c.strokes):
+        _line_collection(ax, list(c.strokes), [colour] * len(c.strokes), 7.0, f"{c.name}/strokes",
+                         alpha=0.3, zorder=1)
+    ax.plot(*c.path.T, color=colour, lw=2.2, solid_capstyle="round", zorder=2,
+            gid=f"{c.name}/links")
+    ax.plot(*c.base[:, None], ls="none", marker="^", ms=14, mfc=colour, mec="k", zorder=3,
+            gid=f"{c.name}/base")
+    if frame_size is not None and c.joints:
+        segments = [s for j in c.joints for s in _triad_segments(j.position, j.rotation, frame_size)]
+        _line_collection(ax, segments, _AXIS_COLOURS * len(c.joints), 1.3, f"{c.name}/frames",
+                         zorder=3)
+    for z, (kind, (marker, face, edge, _)) in enumerate(JOINT_STYLE.items()):
+        at = np.array([j.position for j in c.joints if j.kind == kind])
+        if len(at):
+            ax.plot(*at.T, ls="none", marker=marker, ms=_MARKER_SIZE[kind], mfc=face, mec=edge,
+                    zorder=4 + z, gid=f"{c.name}/{kind}")
+
+
+def _joint_labels(joints, tol) -> list:
+    """``[(position (3,), "label, label")]``: the labels of the joints at each place, in chain
+    order (a wrist's three joints and a beam's spring at one point make one text)."""
+    places = []
+    for j in joints:
+        for place in places:
+            if np.linalg.norm(place[0] - j.position) <= tol:
+                if j.label not in place[1]:
+                    place[1].append(j.label)
+                break
+        else:
+            places.append((j.position, [j.label]))
+    return [(at, ", ".join(names)) for at, names in places]
+
+
+def _triad_segments(origin, rotation, size) -> list:
+    """The three segments origin -> origin + size * (x, y, z axis of ``rotation``)."""
+    return [np.array([origin, origin + size * rotation[:, k]]) for k in range(3)]
+
+
+def _draw_triad(ax, origin, rotation, size, lw, gid) -> np.ndarray:
+    """Axes x, y, z of a frame as three coloured segments; returns their end points (3, 3)."""
+    segments = _triad_segments(origin, rotation, size)
+    _line_collection(ax, segments, _AXIS_COLOURS, lw, gid)
+    return np.array([s[1] for s in segments])
+
+
+def _line_collection(ax, segments, colours, lw, gid, alpha=None, zorder=3) -> None:
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    lines = Line3DCollection(segments, colors=list(colours), linewidths=lw, alpha=alpha,
+                             zorder=zorder)
+    lines.set_gid(gid)
+    ax.add_collection3d(lines)
+
+
+def _legend_handles(chains) -> list:
+    """One legend entry per chain (its links), per kind of joint drawn, the tool point and the
+    frames' axes."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=_CHAIN_COLOURS[i % len(_CHAIN_COLOURS)], lw=2.2,
+                      marker="^", mec="k", label=f"chain {c.name} (base)")
+               for i, c in enumerate(chains)]
+    kinds = {j.kind for c in chains for j in c.joints}
+    handles += [Line2D([], [], ls="none", marker=m, ms=7, mfc=f, mec=e, label=label)
+                for kind, (m, f, e, label) in JOINT_STYLE.items() if kind in kinds]
+    if any(len(c.strokes) for c in chains):
+        handles.append(Line2D([], [], color="0.5", lw=7.0, alpha=0.3,
+                              label="prismatic joint travel"))
+    handles.append(Line2D([], [], ls="none", marker="*", ms=12, mfc="gold", mec="k",
+                          label="tool point"))
+    handles += [Line2D([], [], color=col, lw=1.5, label=f"{n} axis (frames)")
+                for n, col in zip("xyz", _AXIS_COLOURS)]
+    return handles
+
+
+def _robot_legend(fig, ax, handles, outside: bool) -> None:
+    """The legend: right of the axes on a figure of its own (the layout keeps the left 74 % for
+    the axes), else in the axes' upper left corner."""
+    if not outside:
+        ax.legend(handles=handles, loc="upper left", fontsize="x-small", framealpha=0.85)
+        return
+    fig.get_layout_engine().set(rect=(0.0, 0.0, 0.74, 1.0))
+    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.745, 0.93),
+               fontsize="x-small", frameon=False)
+
+
+def _cube_3d(ax, pts) -> None:
+    """Equal scales on the three axes: a cube around ``pts`` (k, 3), 5 % margin."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = (lo + hi) / 2, 0.55 * float(max((hi - lo).max(), 1e-12))
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))

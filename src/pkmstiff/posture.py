@@ -20,7 +20,8 @@ from .model import RobotModel
 from .kinematics import forward, pose_error
 from .transforms import is_rotation, matrix_from_rotvec, rotvec_from_matrix
 
-__all__ = ["Posture", "solve_posture", "chain_ik", "MAX_ITER", "ROTATION_FORMS"]
+__all__ = ["Posture", "LimitViolation", "solve_posture", "chain_ik", "limits_check", "MAX_ITER",
+           "ROTATION_FORMS"]
 
 #: the largest ``max_iter`` accepted: the solver converges in tens of iterations where it converges
 #: at all (the default is 100; a hopeless pose stops once its damping passes 1e12), so a larger
@@ -49,10 +50,14 @@ class Posture:
     iterations : ndarray (n_chains,) of int
         Iterations the solver used per chain (the maximum over the batch).
     reachable : ndarray (N,) of bool
-        False where some chain found no exact solution or the pose was not finite (only with
+        False where some chain found no exact solution, where the solution puts a joint outside
+        its limits (:attr:`out_of_limits`), or where the pose was not finite (only with
         ``on_unreachable="mark"``).
     batch_shape : tuple
         Shape of the batch as given by the caller; () for a single pose.
+    limit_violation : LimitViolation or None
+        The first joint outside its limits at each posture (chain order), None where no chain
+        has limits; see :attr:`out_of_limits`.
     """
 
     robot: object
@@ -63,6 +68,7 @@ class Posture:
     iterations: np.ndarray
     reachable: np.ndarray
     batch_shape: tuple = ()
+    limit_violation: "LimitViolation | None" = None
     # the single-posture path's robot-level variables (1, n_vars total), of which ``variables``
     # are views (column blocks), so that the stiffness need not pack them again; None otherwise
     # (not an argument: a Posture built or replaced by hand never has it)
@@ -70,6 +76,14 @@ class Posture:
 
     def __len__(self) -> int:
         return len(self.position)
+
+    @property
+    def out_of_limits(self) -> np.ndarray:
+        """(N,) bool: True where every chain reached the pose but some joint lies outside its
+        limits (such a posture is not :attr:`reachable`); all False for a robot without limits.
+        :attr:`limit_violation` names the joint and its value."""
+        v = self.limit_violation
+        return np.zeros(len(self.position), dtype=bool) if v is None else v.chain >= 0
 
     def __repr__(self) -> str:
         # a summary: the dataclass's default would print the whole robot and every array
@@ -94,9 +108,10 @@ class Posture:
         """The postures picked by ``which`` (a boolean mask or indices over the flat batch), as a
         flat batch, e.g. ``posture.select(posture.reachable)`` before computing stiffness."""
         idx = _selection(which, len(self))
+        v = self.limit_violation
         return Posture(self.robot, self.position[idx], self.rotation[idx],
                        tuple(v[idx] for v in self.variables), self.residual[idx], self.iterations,
-                       self.reachable[idx], (len(idx),))
+                       self.reachable[idx], (len(idx),), None if v is None else v.select(idx))
 
     def actuated(self, chain) -> np.ndarray:
         """Actuated coordinates of one chain (by name or index), shape batch_shape + (n_actuated,)."""
@@ -109,6 +124,132 @@ class Posture:
         i = self._chain_index(chain)
         values = self.variables[i][:, self.robot.chains[i].passive]
         return values.reshape(self.batch_shape + values.shape[1:])
+
+
+@dataclass(frozen=True, eq=False)
+class LimitViolation:
+    """The first joint outside its limits at each posture of a batch (chains in order, then
+    their variables in order), for a robot with joint limits.
+
+    Attributes
+    ----------
+    robot : Robot
+    chain : ndarray (N,) of int
+        Index of the chain, -1 where every joint is within its limits (or the pose was not
+        reached, so that its joint values mean nothing).
+    variable : ndarray (N,) of int
+        Index of the joint among that chain's variables (``chain.variables[i].label`` names
+        it), -1 where none.
+    value : ndarray (N,)
+        Its value (length unit, or rad as the posture reports it: revolute values in
+        (-pi, pi]), NaN where none.
+    count : ndarray (N,) of int
+        How many joints of all chains lie outside their limits at the posture.
+    """
+
+    robot: object
+    chain: np.ndarray
+    variable: np.ndarray
+    value: np.ndarray
+    count: np.ndarray
+
+    def select(self, idx) -> "LimitViolation":
+        """The rows ``idx`` (flat indices or a mask)."""
+        return LimitViolation(self.robot, self.chain[idx], self.variable[idx], self.value[idx],
+                              self.count[idx])
+
+    def describe(self, i: int) -> str:
+        """Posture ``i``'s first violation in words: the chain, the joint, its value and limits;
+        "" where it has none."""
+        c = int(self.chain[i])
+        if c < 0:
+            return ""
+        chain, v = self.robot.chains[c], int(self.variable[i])
+        lo, hi = (float(b[v]) for b in chain.joint_limits)
+        angle = not chain.variables[v].prismatic
+        more = f" ({int(self.count[i])} joints out of limits)" if self.count[i] > 1 else ""
+        return (f"chain {chain.name!r} needs joint {chain.variables[v].label!r} at "
+                f"{_joint_value(self.value[i], angle)}, outside its limits "
+                f"[{_joint_value(lo, angle)}, {_joint_value(hi, angle)}]{more}")
+
+
+def _joint_value(value, angle) -> str:
+    """A joint value for a message: a length, or an angle in rad with its degrees."""
+    value = float(value)
+    return f"{value:.6g}" if not angle or not np.isfinite(value) else \
+        f"{value:.6g} rad ({np.rad2deg(value):.4g} deg)"
+
+
+def _outside(chain, x, tol, L) -> np.ndarray:
+    """(N, k) bool: which of the chain's limited joints (:attr:`Chain.limited`) lie outside their
+    limits at its variables x (N, n_vars).
+
+    A value within the IK's resolution of a bound (``tol`` for lengths, ``tol / L`` rad) is
+    within. A revolute joint with both bounds finite is compared modulo 2 pi (the IK reports it
+    in (-pi, pi]: limits [0, 270deg] hold -100deg, i.e. 260deg)."""
+    k = chain.limited
+    lower, upper = chain.joint_limits
+    lo, hi, xk = lower[k], upper[k], x[:, k]
+    prismatic = chain.var_prismatic[k]
+    slack = np.where(prismatic, tol, tol / L)
+    out = (xk < lo - slack) | (xk > hi + slack)
+    periodic = ~prismatic & np.isfinite(lo) & np.isfinite(hi)
+    if periodic.any():
+        lo_p, span, s = lo[periodic], (hi - lo)[periodic], slack[periodic]
+        d = np.mod(xk[:, periodic] - lo_p + s, 2 * np.pi) - s   # in [-s, 2 pi - s)
+        out[:, periodic] = (span < 2 * np.pi - 2 * s) & (d > span + s)
+    return out
+
+
+def limits_check(robot, variables, reached, tol) -> LimitViolation | None:
+    """The joints outside their limits at N postures: a :class:`LimitViolation`, or None for a
+    robot without joint limits.
+
+    Parameters
+    ----------
+    robot : RobotModel
+    variables : tuple of ndarray, one (N, n_vars) per chain
+    reached : ndarray (N,) of bool
+        The postures whose joint values mean something (every chain reached the pose); the
+        others are never reported out of limits.
+    tol : float
+        The IK tolerance (length units), the slack at the bounds.
+    """
+    if not robot.has_joint_limits:
+        return None
+    N, L = len(reached), robot.length_scale
+    chain_of, variable = np.full(N, -1), np.full(N, -1)
+    value, count = np.full(N, np.nan), np.zeros(N, dtype=int)
+    for c, (chain, x) in enumerate(zip(robot.chains, variables)):
+        if not len(chain.limited):
+            continue
+        with np.errstate(invalid="ignore"):  # a marked pose's NaN values: not reached
+            out = _outside(chain, np.asarray(x), tol, L) & reached[:, None]
+        count += out.sum(axis=1)
+        first = out.any(axis=1) & (chain_of < 0)
+        if first.any():
+            v = chain.limited[np.argmax(out[first], axis=1)]
+            chain_of[first], variable[first] = c, v
+            value[first] = np.asarray(x)[first, v]
+    return LimitViolation(robot, chain_of, variable, value, count)
+
+
+def _raise_out_of_limits(violation, p, r, residual):
+    """An UnreachablePoseError for the first posture of ``violation`` outside the limits (poses
+    p, r (N, 3)), naming the chain, the joint, its value and its limits."""
+    bad = np.flatnonzero(violation.chain >= 0)
+    i = int(bad[0])
+    where = f" (posture index {i} of {len(p)})" if len(p) > 1 else ""
+    chain = violation.robot.chains[int(violation.chain[i])]
+    v = int(violation.variable[i])
+    err = UnreachablePoseError(
+        f"the pose position {_fmt(p[i])}, rotation {_fmt(r[i])}{where} is out of the joint "
+        f"limits: {violation.describe(i)}; {bad.size} of {len(p)} poses out of limits "
+        "(on_unreachable='mark' marks them in posture.out_of_limits and solves the others)",
+        residual=residual[bad], indices=bad, chain=chain.name)
+    err.joint, err.value = chain.variables[v].label, float(violation.value[i])
+    err.limits = tuple(float(b[v]) for b in chain.joint_limits)
+    raise err
 
 
 def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, tol=None,
@@ -520,8 +661,15 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
         reachable[:] = True
     else:
         reachable = np.all(residual <= tol_, axis=1)
+    violation = None
+    if robot.has_joint_limits:
+        violation = limits_check(robot, variables, reachable, tol_)
+        out = violation.chain >= 0
+        if on_unreachable == "raise" and out.any():
+            return None  # the general path raises the UnreachablePoseError, with the same numbers
+        reachable &= ~out
     posture = Posture(robot, p, r, variables, residual, iterations, reachable,
-                      tuple(position.shape[:-1]))
+                      tuple(position.shape[:-1]), violation)
     if N == 1:
         object.__setattr__(posture, "_packed", X)
     return posture
@@ -566,6 +714,10 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
         ``"mark"``: return the posture with ``reachable`` False there (variables are the last
         iterate, finite but meaningless). A pose with NaN or inf is marked too (variables the
         chains' starting values, residual inf); the other poses are solved as if alone.
+        A pose whose solution puts a joint outside its limits (``limits`` of the robot file's
+        ``actuator`` and ``passive`` elements) is unreachable too: raised with the chain, the
+        joint, its value and its limits, or marked in ``reachable`` and ``out_of_limits``
+        (variables the solution found; ``limit_violation`` names the joint).
     rotation_form : ``"auto"`` (default), ``"rotvec"`` or ``"matrix"``
         How an array ``rotation`` is read. ``"auto"``: an array ending in (3, 3) is rotation
         matrices when its leading shape is the positions' batch shape (one 3x3 matrix for a single
@@ -618,8 +770,14 @@ def solve_posture(robot, position, rotation=None, *, initial=None, tol=None, max
         residuals.append(res)
         iterations.append(it)
     residual = np.stack(residuals, axis=1)
-    return Posture(robot, p, r, tuple(variables), residual, np.array(iterations),
-                   np.all(residual <= tol_, axis=1), tuple(batch_shape))
+    reachable = np.all(residual <= tol_, axis=1)
+    violation = limits_check(robot, variables, reachable, tol_)
+    if violation is not None:
+        if on_unreachable == "raise" and (violation.chain >= 0).any():
+            _raise_out_of_limits(violation, p, r, residual)
+        reachable &= violation.chain < 0
+    return Posture(robot, p, r, tuple(variables), residual, np.array(iterations), reachable,
+                   tuple(batch_shape), violation)
 def _fmt(v) -> str:
     return "(" + ", ".join(f"{float(t):.6g}" for t in v) + ")"
 

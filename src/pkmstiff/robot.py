@@ -11,6 +11,7 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass
 
+from .direct import solve_direct
 from .errors import InputError
 from .loaded import solve_loaded
 from .model import RobotModel
@@ -37,9 +38,20 @@ class Robot(RobotModel):
     """
 
     # -- pipeline conveniences --------------------------------------------------------------------
-    def posture(self, position, rotation=None, **options):
-        """Inverse kinematics: see :func:`pkmstiff.posture.solve_posture`."""
-        return solve_posture(self, position, rotation, **_options(solve_posture, options))
+    def posture(self, position=None, rotation=None, *, actuated=None, **options):
+        """The posture at a platform pose (inverse kinematics: see
+        :func:`pkmstiff.posture.solve_posture`) or, with ``actuated=q`` (..., n_actuated), at
+        actuated joint values (forward kinematics of a serial robot, direct kinematics of a
+        parallel one: see :func:`pkmstiff.direct.solve_direct`)."""
+        if actuated is None:
+            if position is None:
+                raise InputError("posture() needs a platform pose (position, rotation) or the "
+                                 "actuated joint values (actuated=q)", argument="position")
+            return solve_posture(self, position, rotation, **_options(solve_posture, options))
+        if position is not None or rotation is not None:
+            raise InputError("give either a platform pose (position, rotation) or the actuated "
+                             "joint values (actuated=q), not both", argument="actuated")
+        return solve_direct(self, actuated, **_options(solve_direct, options))
 
     def stiffness(self, posture, **options):
         """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""

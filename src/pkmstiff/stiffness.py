@@ -17,7 +17,7 @@ instead of making the bordered matrix singular.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -83,6 +83,9 @@ class StiffnessResult:
         Unit twist directions (translation, rotation) along which K has no stiffness, for singular
         postures only.
     chains : tuple of ChainStiffness (flat batch axis N)
+    posture : Posture or None
+        The posture the result is of (None for a result built by hand): it names the pose and
+        the joints in :meth:`to_dict`.
     """
 
     stiffness: np.ndarray
@@ -92,6 +95,45 @@ class StiffnessResult:
     chains: tuple
     batch_shape: tuple
     _compliance: np.ndarray
+    posture: object = field(default=None, repr=False)
+
+    def to_dict(self, loaded=None) -> dict:
+        """The result as the JSON-ready document of ``pkmstiff analyze --json``
+        (docs/json-output.md): the same keys and numbers, lists and Python numbers only.
+
+        Parameters
+        ----------
+        loaded : LoadedResult, optional
+            The loaded mode at the same postures (:meth:`Robot.loaded`): added as the key
+            ``"loaded"``, as with ``analyze --displacement`` / ``--wrench``.
+
+        Returns
+        -------
+        dict
+            For a single posture the document; for a batch ``{"batch_shape": [...],
+            "postures": [document, ...]}``, one document per posture in flat (C) order.
+
+        Raises
+        ------
+        InputError
+            A result without its posture, or ``loaded`` of another batch shape.
+        """
+        from ._util.resultjson import stiffness_to_dict
+
+        return stiffness_to_dict(self, loaded)
+
+    def save(self, path, loaded=None):
+        """Write :meth:`to_dict` to ``path`` as JSON (UTF-8, strict: no NaN), the text
+        ``analyze --json`` prints; returns the path (:class:`pathlib.Path`).
+
+        Raises
+        ------
+        PkmstiffError
+            The file cannot be written.
+        """
+        from ._util.resultjson import save_document
+
+        return save_document(self.to_dict(loaded), path)
 
     @property
     def compliance(self) -> np.ndarray:
@@ -583,6 +625,7 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         chains=chains,
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
+        posture=posture,
     )
 
 
@@ -631,6 +674,7 @@ def _small_batch(robot, posture, check, chunk):
                       for i, c in enumerate(chains)]),
         batch_shape=shape,
         _compliance=compliance.reshape(shape + (6, 6)),
+        posture=posture,
     )
 
 

@@ -1,6 +1,6 @@
 """The ``pkmstiff`` command: argument parsing and printing only; every result comes from the library.
 
-One module per command (:mod:`.analyze`, :mod:`.map`, :mod:`.fea` for ``link-fea``,
+One module per command (:mod:`.analyze`, :mod:`.draw`, :mod:`.map`, :mod:`.fea` for ``link-fea``,
 :mod:`.identify` for ``identify`` and ``fit-actuator``, :mod:`.sweep`, :mod:`.report`,
 :mod:`.paper`, :mod:`.compile`), each with a ``register(subparsers)`` that adds its subcommand and a function that
 runs it; what they share is in :mod:`._common`. A command imports its heavy modules only when it
@@ -20,7 +20,7 @@ import warnings
 
 from .. import __version__
 from ..errors import ConvergenceError, NumericalError, PkmstiffError, PkmstiffWarning
-from . import analyze, fea, identify, paper, report, sweep
+from . import analyze, draw, fea, identify, paper, report, sweep
 from . import compile as compile_command
 from . import map as map_command
 from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
@@ -29,7 +29,7 @@ from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
 #: the commands' modules, in the order of ``pkmstiff --help``
-_COMMANDS = (analyze, fea, identify, map_command, sweep, report, paper, compile_command)
+_COMMANDS = (analyze, draw, fea, identify, map_command, sweep, report, paper, compile_command)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

@@ -8,7 +8,6 @@ imports it when the parser is built, and ``pkmstiff --help`` must stay fast.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys
@@ -16,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .._util import checks
+from .._util import checks, resultjson
 from ..errors import InputError, PkmstiffError
 
 __all__ = ["EXIT_OK", "EXIT_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED",
-           "finite", "integer", "positive_int", "positive_number", "accept_negative_numbers",
+           "finite", "angle", "joint_value", "integer", "positive_int", "positive_number",
+           "accept_negative_numbers",
            "matrix_lines", "dump_json", "check_output", "write_output", "error", "note"]
 
 #: exit statuses of ``pkmstiff`` (see :func:`pkmstiff.cli.main`): success; bad input (a usage
@@ -48,6 +48,31 @@ def finite(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     return _usage(checks.finite_float, value, message=f"must be a finite number, got {text!r}")
+
+
+def angle(text: str) -> float:
+    """argparse type: a finite angle in rad, written as a number (rad) or with its unit as in
+    robot files (``10deg``, ``-45 deg``, ``1.5rad``)."""
+    value, _ = joint_value(text)
+    return value
+
+
+def joint_value(text: str) -> tuple:
+    """argparse type: a joint value, ``(value, is_angle)``: a finite number (``is_angle`` False:
+    a length, or an angle in rad), or an angle with its unit (``10deg``, ``1.5rad``; the value in
+    rad, ``is_angle`` True), so that the command can refuse a unit on a prismatic joint."""
+    from .._util.numbers import ANGLE, MAX_NUMBER_TEXT
+
+    m = ANGLE.match(text) if len(text) <= MAX_NUMBER_TEXT else None
+    if m is None:
+        try:
+            float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number or an angle: {text[:40]!r} (write "
+                                             "e.g. 1.5, 1.5rad or 90deg)") from None
+        return finite(text), False      # nan and inf: finite's message
+    value = finite(m.group(1))
+    return (float(np.deg2rad(value)) if m.group(2) == "deg" else value), True
 
 
 def integer(minimum: int = 1, maximum: int | None = None):
@@ -82,7 +107,8 @@ def positive_number(unit: str):
 
 # -- argv ------------------------------------------------------------------------------------------
 #: what argparse takes for a negative number rather than an option: with exponents (-1e3, -2.5E-4)
-_NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$")
+#: and angle units (-90deg, -1.5rad)
+_NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?:\s*(?:deg|rad))?$")
 
 
 def accept_negative_numbers(parser) -> None:
@@ -105,9 +131,9 @@ def matrix_lines(M, scale=1.0, width=10, digits=4):
 
 def dump_json(doc, out) -> None:
     """``doc`` (JSON-ready, see :func:`pkmstiff._util.jsonconv.jsonable`) as indented JSON and a
-    newline on the text stream ``out``."""
-    json.dump(doc, out, indent=2, allow_nan=False)
-    print(file=out)
+    newline on the text stream ``out``: :func:`pkmstiff._util.resultjson.dumps`, the text the
+    results' ``save`` writes."""
+    out.write(resultjson.dumps(doc))
 
 
 def check_output(path, what) -> None:

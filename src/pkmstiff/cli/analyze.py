@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._util.jsonconv import jsonable
 from ..errors import SingularStiffnessError
 from ..loaded.segments import LINK_TOL
-from ._common import dump_json, finite, matrix_lines, positive_int
+from ._common import angle, dump_json, finite, joint_value, matrix_lines, positive_int
 
 __all__ = ["register", "run"]
 
@@ -21,11 +20,17 @@ def register(subparsers) -> None:
         description="Inverse kinematics, then the unloaded Cartesian stiffness "
                     "(bordered system, eq. 9) at one platform pose.")
     a.add_argument("robot", help="robot file (format pkmstiff/1)")
-    a.add_argument("--at", nargs=3, type=finite, required=True, metavar=("X", "Y", "Z"),
-                   help="tool point position in the world frame (robot file length unit)")
-    a.add_argument("--rotation", nargs=3, type=finite, default=(0.0, 0.0, 0.0),
+    where = a.add_mutually_exclusive_group(required=True)
+    where.add_argument("--at", nargs=3, type=finite, metavar=("X", "Y", "Z"),
+                       help="tool point position in the world frame (robot file length unit)")
+    where.add_argument("--joints", nargs="+", type=joint_value, metavar="Q",
+                       help="instead of --at: the actuated joint values, chain after chain "
+                            "(lengths, or angles in rad or e.g. 10deg); the posture by forward "
+                            "(serial robot) or direct kinematics (parallel robot)")
+    a.add_argument("--rotation", nargs=3, type=angle, default=None,
                    metavar=("RX", "RY", "RZ"),
-                   help="platform orientation as a rotation vector in rad (default 0 0 0)")
+                   help="with --at: platform orientation as a rotation vector in rad, or e.g. "
+                        "90deg (default 0 0 0)")
     load = a.add_mutually_exclusive_group()
     load.add_argument("--displacement", nargs=6, type=finite, metavar=("DX", "DY", "DZ", "RX", "RY", "RZ"),
                       help="loaded mode, prescribed platform displacement (length unit; rotation "
@@ -50,21 +55,41 @@ def run(args, out) -> int:
     from ..robotfile import load
 
     robot = load(args.robot)
-    posture = robot.posture(np.array(args.at), np.array(args.rotation))
+    posture = _posture(robot, args)
     result = robot.stiffness(posture)
     loaded = None
     if args.displacement is not None or args.wrench is not None:
         loaded = _loaded(robot, posture, result, args)
     if args.json:
-        doc = _analysis_json(robot, posture, result)
-        if loaded is not None:
-            doc["loaded"] = _loaded_json(loaded)
-        dump_json(doc, out)
+        dump_json(result.to_dict(loaded=loaded), out)
     else:
         _print_analysis(robot, posture, result, out)
         if loaded is not None:
             _print_loaded(robot, result, loaded, out)
     return 0
+
+
+def _posture(robot, args):
+    """The posture the arguments ask for: inverse kinematics at ``--at`` (and ``--rotation``),
+    or forward / direct kinematics at ``--joints``."""
+    from ..errors import InputError
+
+    if args.joints is None:
+        return robot.posture(np.array(args.at), np.array(args.rotation or (0.0, 0.0, 0.0)))
+    if args.rotation is not None:
+        raise InputError("--rotation goes with --at; with --joints the platform pose follows "
+                         "from the joint values", argument="rotation")
+    joints = [(c, v) for c in robot.chains for v in c.actuated]
+    if len(args.joints) != len(joints):
+        per = ", ".join(f"{c.name}: {len(c.actuated)}" for c in robot.chains[:12])
+        raise InputError(f"--joints needs {len(joints)} values, one per actuated joint, chain "
+                         f"after chain ({per}), got {len(args.joints)}", argument="joints")
+    for (chain, v), (_, unit) in zip(joints, args.joints):
+        if unit and chain.variables[v].prismatic:
+            raise InputError(f"--joints: joint {chain.variables[v].label!r} of chain "
+                             f"{chain.name!r} is prismatic; give its value as a length, without "
+                             "an angle unit", argument="joints")
+    return robot.posture(actuated=np.array([value for value, _ in args.joints]))
 
 
 def _loaded(robot, posture, result, args):
@@ -76,67 +101,6 @@ def _loaded(robot, posture, result, args):
     steps = args.steps if args.steps is not None else (1 if args.displacement is not None else 5)
     return robot.loaded(posture, displacement=args.displacement, wrench=args.wrench,
                         steps=steps, method=args.method, link_tol=args.link_tol)
-
-
-# -- JSON ------------------------------------------------------------------------------------------
-def _analysis_json(robot, posture, result) -> dict:
-    """The unloaded analysis as a JSON-ready dict (the ``--json`` document)."""
-    singular = bool(result.singular)
-    return jsonable({
-        "robot": robot.name,
-        "units": dict(robot.units),
-        "pose": {"position": posture.position[0], "rotation": posture.rotation[0]},
-        "stiffness": result.stiffness,
-        "compliance": None if singular else result.compliance,
-        "rank": result.rank,
-        "unconstrained": result.unconstrained[0] if singular else [],
-        "chains": [
-            {"name": chain.name,
-             "actuated": posture.actuated(chain.name),
-             "passive": posture.passive(chain.name),
-             "stiffness": cs.stiffness[0]}
-            for chain, cs in zip(robot.chains, result.chains)
-        ],
-    })
-
-
-def _loaded_json(loaded) -> dict:
-    """The loaded mode as a JSON-ready dict (the ``--json`` document's ``loaded``)."""
-    try:
-        compliance = loaded.compliance
-    except SingularStiffnessError:
-        compliance = None
-    doc = {
-        "displacement": loaded.displacement,
-        "wrench": loaded.wrench,
-        "stiffness": loaded.stiffness,
-        "compliance": compliance,
-        "stable": loaded.stable,
-        "method": loaded.method,
-        "iterations": loaded.iterations,
-        "residual": loaded.residual,
-        "min_eigenvalue": loaded.min_eigenvalue,
-        "weakest_direction": loaded.weakest_direction,
-        "chains": [
-            {"name": c.name,
-             "wrench": c.wrench[0],
-             "passive": c.passive[0],
-             "springs": c.springs[0],
-             "iterations": c.iterations[0]}
-            for c in loaded.chains
-        ],
-    }
-    if loaded.curve is not None:
-        doc["curve"] = [{"load_factor": s.load_factor, "wrench": s.wrench,
-                         "displacement": s.displacement, "stable": s.stable}
-                        for s in loaded.curve]
-    disc = loaded.discretisation
-    if disc is not None:
-        doc["link_segments"] = {"segments": disc.segments,
-                                "estimated_error": disc.estimated_error,
-                                "tolerance": disc.tolerance,
-                                "history": [[n, e] for n, _, e in disc.history]}
-    return jsonable(doc)
 
 
 # -- text ------------------------------------------------------------------------------------------

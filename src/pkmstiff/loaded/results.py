@@ -120,6 +120,35 @@ class LoadedResult:
         Cs = np.linalg.solve(Ks, np.broadcast_to(np.eye(6), Ks.shape))
         return (Cs / np.outer(D, D)).reshape(self.stiffness.shape)
 
+    def to_dict(self) -> dict:
+        """The result as the JSON-ready ``"loaded"`` object of ``pkmstiff analyze --json``
+        (docs/json-output.md): the same keys and numbers, lists and Python numbers only; the
+        compliance is None where K^F is singular. The whole document of the loaded mode (the
+        unloaded keys and ``"loaded"``) is ``robot.stiffness(posture).to_dict(loaded=self)``.
+
+        Returns
+        -------
+        dict
+            For a single posture the object; for a batch ``{"batch_shape": [...], "postures":
+            [object, ...]}``, one per posture in flat (C) order.
+        """
+        from .._util.resultjson import loaded_to_dict
+
+        return loaded_to_dict(self)
+
+    def save(self, path):
+        """Write :meth:`to_dict` to ``path`` as JSON (UTF-8, strict: no NaN, indented as
+        ``analyze --json``); returns the path (:class:`pathlib.Path`).
+
+        Raises
+        ------
+        PkmstiffError
+            The file cannot be written.
+        """
+        from .._util.resultjson import save_document
+
+        return save_document(self.to_dict(), path)
+
 
 def _fmt6(w) -> str:
     return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(w)) + ")"

@@ -57,8 +57,9 @@ from .points import (MAX_POINTS, PointSet, check_point_count, _counts,  # noqa: 
                      as_point_set, box_grid, load_points, parse_plane, plane_grid)
 from .resources import (DEFAULT_CHUNK, check_map_resources, map_resources,  # noqa: F401
                         storage_per_point, work_per_point)
-from .result import (FORMAT, LOADED_FAILED, NOT_EVALUATED, OK, SINGULAR,  # noqa: F401
-                     STATUS, UNREACHABLE, UNSTABLE, IndexStatistics, StiffnessMap, index_ratio)
+from .result import (FORMAT, LOADED_FAILED, NOT_EVALUATED, OK, OUT_OF_LIMITS,  # noqa: F401
+                     SINGULAR, STATUS, UNREACHABLE, UNSTABLE, IndexStatistics, StiffnessMap,
+                     index_ratio)
 from .run import stiffness_map
 
 __all__ = [

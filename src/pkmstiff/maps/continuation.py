@@ -347,7 +347,7 @@ def solve_chunk(robot, layout: Layout, points, rot, sl: slice, n_line: int, ik_o
 def _assemble(robot, n, parts):
     """The :class:`~pkmstiff.posture.Posture` of n points from ``parts`` [(local indices, posture,
     its rows)]."""
-    from ..posture import Posture
+    from ..posture import LimitViolation, Posture
 
     if len(parts) == 1 and len(parts[0][0]) == n and np.array_equal(parts[0][0], parts[0][2]) \
             and len(parts[0][1]) == n:
@@ -357,11 +357,19 @@ def _assemble(robot, n, parts):
     variables = [np.empty((n, c.n_vars)) for c in robot.chains]
     residual, reachable = np.empty((n, nc)), np.empty(n, dtype=bool)
     iterations = np.zeros(nc, dtype=int)
+    violation = None   # a robot with joint limits: the parts' first violations, point by point
+    if robot.has_joint_limits:
+        violation = LimitViolation(robot, np.full(n, -1), np.full(n, -1), np.full(n, np.nan),
+                                   np.zeros(n, dtype=int))
     for local, post, rows in parts:
         position[local], rotation[local] = post.position[rows], post.rotation[rows]
         for c in range(nc):
             variables[c][local] = post.variables[c][rows]
         residual[local], reachable[local] = post.residual[rows], post.reachable[rows]
         iterations = np.maximum(iterations, post.iterations)
+        if violation is not None:
+            v = post.limit_violation
+            for name in ("chain", "variable", "value", "count"):
+                getattr(violation, name)[local] = getattr(v, name)[rows]
     return Posture(robot, position, rotation, tuple(variables), residual, iterations, reachable,
-                   (n,))
+                   (n,), violation)

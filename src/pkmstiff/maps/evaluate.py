@@ -63,7 +63,8 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
     ``pts`` (n, 3) tool points and ``rot`` (n, 3) rotation vectors (world frame, robot units);
     ``posture`` their solved :class:`~pkmstiff.posture.Posture` (n postures, unreachable ones
     marked: :func:`~.continuation.solve_chunk`), else solved here independently.
-    Returns ``{"reachable", "singular": (n,) bool, "rank": (n,) int8, "indices": {name: (n,)},
+    Returns ``{"reachable", "out_of_limits", "singular": (n,) bool, "rank": (n,) int8,
+    "indices": {name: (n,)},
     "vectors": {name: (n, k)}, "matrices": {name: (n, 6, 6)}}`` and, in loaded mode,
     ``"loaded_converged"`` and ``"stable"`` (n,) bool."""
     from ..posture import solve_posture
@@ -77,6 +78,7 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
     reachable = np.array(posture.reachable[:n], dtype=bool)
     names, vectors = index_names(wrench, loaded, extra)
     r = _blank_chunk(reachable, keep, names, vectors)
+    r["out_of_limits"] = np.array(posture.out_of_limits[:n], dtype=bool)
     ok = np.nonzero(reachable)[0]
     if len(ok) == 0:
         if loaded:

@@ -60,7 +60,8 @@ def _from_meta(meta, points, rotation, masks, rank, indices, vectors, matrices) 
         wrench=None if meta["wrench"] is None else np.array(meta["wrench"], dtype=float),
         loaded=loaded, loaded_converged=masks.get("loaded_converged"), stable=masks.get("stable"),
         robot_name=meta["robot"], robot_source=meta["source"], units=meta["units"],
-        elapsed=meta["elapsed"], interrupted=meta["interrupted"], options=meta["options"])
+        elapsed=meta["elapsed"], interrupted=meta["interrupted"], options=meta["options"],
+        out_of_limits=masks.get("out_of_limits"))
 
 
 def _load_npz(path, mmap: bool = False) -> StiffnessMap:
@@ -75,7 +76,7 @@ def _from_npz_arrays(z) -> StiffnessMap:
     """The map from the members of a ``.npz`` (an open NpzFile or a dict of arrays)."""
     meta = json.loads(str(z["meta"]))
     masks = {k: z[k] for k in ("evaluated", "reachable", "singular", "loaded_converged",
-                               "stable") if k in z}
+                               "stable", "out_of_limits") if k in z}
     return _from_meta(meta, z["points"], z["rotation"], masks, z["rank"],
                       {k: z[f"index/{k}"] for k in meta["indices"]},
                       {k: z[f"vector/{k}"] for k in meta["vectors"]},
@@ -98,7 +99,8 @@ def _load_csv(path) -> StiffnessMap:
     rotation = (np.column_stack([col[a] for a in ("rx", "ry", "rz")]) if meta["rotation"] is None
                 else np.array(meta["rotation"], dtype=float))
     masks = {m: col[m].astype(bool) for m in ("evaluated", "reachable", "singular",
-                                              "loaded_converged", "stable") if m in col}
+                                              "loaded_converged", "stable", "out_of_limits")
+             if m in col}
     indices = {k: col[k].astype(dtype) for k in meta["indices"]}
     vectors = {k: np.column_stack([col[f"{k}_{c}"] for c in VECTOR_INFO[k][1]]).astype(dtype)
                for k in meta["vectors"]}

@@ -192,7 +192,8 @@ class _NpzWriter:
             pass
 
 
-_SMALL_MEMBERS = ("evaluated", "reachable", "singular", "rank", "loaded_converged", "stable", "meta")
+_SMALL_MEMBERS = ("evaluated", "reachable", "singular", "rank", "loaded_converged", "stable",
+                  "out_of_limits", "meta")
 
 
 def _map_npz(path, skip=()) -> dict:

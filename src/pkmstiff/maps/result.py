@@ -26,7 +26,7 @@ from .points import _AXES, parse_plane
 __all__ = ["StiffnessMap", "IndexStatistics", "index_ratio", "STATUS", "FORMAT"]
 
 #: status codes of :attr:`StiffnessMap.status`, in order of precedence
-OK, NOT_EVALUATED, UNREACHABLE, SINGULAR, UNSTABLE, LOADED_FAILED = range(6)
+OK, NOT_EVALUATED, UNREACHABLE, SINGULAR, UNSTABLE, LOADED_FAILED, OUT_OF_LIMITS = range(7)
 STATUS = {
     OK: "ok",
     NOT_EVALUATED: "not evaluated",
@@ -34,6 +34,7 @@ STATUS = {
     SINGULAR: "singular",
     UNSTABLE: "loaded unstable",
     LOADED_FAILED: "loaded failed",
+    OUT_OF_LIMITS: "out of limits",
 }
 
 #: the first word of a map file's metadata (``meta`` of the ``.npz``, first line of the CSV)
@@ -81,6 +82,10 @@ class StiffnessMap:
     loaded_converged, stable : (N,) bool or None
         Loaded mode only: the loaded equilibrium was found / is stable (K^F positive definite and
         every chain internally stable).
+    out_of_limits : (N,) bool or None
+        Robots with joint limits only: the IK reached the point but a joint lies outside its
+        limits (:attr:`pkmstiff.posture.Posture.out_of_limits`); such a point is not
+        ``reachable`` and has its own status. None for a robot without limits.
     indices : dict {name: (N,) float}
         Scalar indices (:data:`INDEX_INFO`); NaN where the index is not defined (see
         :meth:`valid_mask`).
@@ -130,6 +135,7 @@ class StiffnessMap:
     elapsed: float = 0.0
     interrupted: bool = False
     options: dict = field(default_factory=dict)
+    out_of_limits: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -150,20 +156,25 @@ class StiffnessMap:
     @property
     def status(self) -> np.ndarray:
         """(N,) uint8 status code per point (:data:`STATUS`): 0 ok, 1 not evaluated, 2 unreachable,
-        3 singular, 4 loaded equilibrium unstable, 5 loaded equilibrium not found."""
+        3 singular, 4 loaded equilibrium unstable, 5 loaded equilibrium not found, 6 out of the
+        joint limits (reached by the IK, but some joint outside its limits)."""
         s = np.zeros(len(self), dtype=np.uint8)
         if self.loaded:
             s[~self.stable] = UNSTABLE
             s[~self.loaded_converged] = LOADED_FAILED
         s[self.singular] = SINGULAR
         s[~self.reachable] = UNREACHABLE
+        if self.out_of_limits is not None:
+            s[self.out_of_limits & ~self.reachable] = OUT_OF_LIMITS
         s[~self.evaluated] = NOT_EVALUATED
         return s
 
     def counts(self) -> dict:
-        """Number of points per status name (:data:`STATUS`)."""
+        """Number of points per status name (:data:`STATUS`); ``"out of limits"`` only for a map
+        of a robot with joint limits (:attr:`out_of_limits` not None)."""
         s = self.status
-        return {name: int(np.sum(s == code)) for code, name in STATUS.items()}
+        return {name: int(np.sum(s == code)) for code, name in STATUS.items()
+                if code != OUT_OF_LIMITS or self.out_of_limits is not None}
 
     def _group_mask(self, group: str) -> np.ndarray:
         if group in ("unloaded", "wrench"):
@@ -272,6 +283,7 @@ class StiffnessMap:
             evaluated=take(self.evaluated), reachable=take(self.reachable),
             singular=take(self.singular), rank=take(self.rank),
             loaded_converged=take(self.loaded_converged), stable=take(self.stable),
+            out_of_limits=take(self.out_of_limits),
             indices={k: v[idx] for k, v in self.indices.items()},
             vectors={k: v[idx] for k, v in self.vectors.items()},
             matrices={k: v[idx] for k, v in self.matrices.items()})
@@ -322,6 +334,8 @@ class StiffnessMap:
         c = self.counts()
         parts = [f"{len(self)} points", f"{c['ok']} valid", f"{c['unreachable']} unreachable",
                  f"{c['singular']} singular"]
+        if "out of limits" in c:
+            parts.insert(3, f"{c['out of limits']} out of limits")
         if self.loaded:
             parts += [f"{c['loaded unstable']} loaded unstable",
                       f"{c['loaded failed']} loaded failed"]
@@ -370,6 +384,8 @@ class StiffnessMap:
         if self.loaded:
             arrays["loaded_converged"] = self.loaded_converged
             arrays["stable"] = self.stable
+        if self.out_of_limits is not None:
+            arrays["out_of_limits"] = self.out_of_limits
         arrays.update({f"index/{k}": v for k, v in self.indices.items()})
         arrays.update({f"vector/{k}": v for k, v in self.vectors.items()})
         arrays.update({f"matrix/{k}": v for k, v in self.matrices.items()})
@@ -419,7 +435,8 @@ class StiffnessMap:
 
         cols.append(("status", "", get_status, "i"))
         masks = ["evaluated", "reachable", "singular"] + (["loaded_converged", "stable"]
-                                                          if self.loaded else [])
+                                                          if self.loaded else []) + (
+            ["out_of_limits"] if self.out_of_limits is not None else [])
         cols += [(m, "", (lambda s, rows, m=m: getattr(self, m)[s]), "i") for m in masks]
         cols.append(("rank", "", lambda s, rows: self.rank[s], "i"))
         cols += [(k, self.unit(k), (lambda s, rows, k=k: rows(self.indices[k])), "f")

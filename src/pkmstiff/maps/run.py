@@ -138,7 +138,7 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
                         dtype=opts.dtype, per_point_rotation=rot.ndim == 2,
                         extra_indices=opts.extra, points_allocated=True,
                         workers=_threads(opts, N))
-    masks, results = _allocate(N, opts, rot)
+    masks, results = _allocate(N, opts, rot, robot.has_joint_limits)
     t0 = time.perf_counter()
     # one backend for the whole map, chosen for its total work (_backends.workload)
     with _backends.workload(N * len(robot.chains), ("inverse_kinematics", "stiffness_chunk")
@@ -265,15 +265,16 @@ def _threads(opts: _Options, N: int) -> int:
 class _Masks:
     """The per-point masks of a run, (N,) each: ``evaluated``, ``reachable``, ``singular``,
     ``rank`` (int8, -1 where unknown) and, in loaded mode, ``loaded_converged`` and ``stable``
-    (None otherwise)."""
+    (None otherwise); ``out_of_limits`` for a robot with joint limits (None otherwise)."""
 
-    def __init__(self, n: int, loaded: bool):
+    def __init__(self, n: int, loaded: bool, limits: bool = False):
         self.evaluated = np.zeros(n, dtype=bool)
         self.reachable = np.zeros(n, dtype=bool)
         self.singular = np.zeros(n, dtype=bool)
         self.rank = np.full(n, -1, dtype=np.int8)
         self.loaded_converged = np.zeros(n, dtype=bool) if loaded else None
         self.stable = np.zeros(n, dtype=bool) if loaded else None
+        self.out_of_limits = np.zeros(n, dtype=bool) if limits else None
 
     def put(self, s: slice, r: dict) -> None:
         """The masks of the chunk ``s`` from its results ``r`` (:func:`_evaluate_chunk`)."""
@@ -283,6 +284,8 @@ class _Masks:
         if self.loaded_converged is not None:
             self.loaded_converged[s] = r["loaded_converged"]
             self.stable[s] = r["stable"]
+        if self.out_of_limits is not None:
+            self.out_of_limits[s] = r["out_of_limits"]
         self.evaluated[s] = True
 
     def discard(self, s: slice) -> None:
@@ -291,9 +294,11 @@ class _Masks:
         self.rank[s] = -1
         if self.loaded_converged is not None:
             self.loaded_converged[s] = self.stable[s] = False
+        if self.out_of_limits is not None:
+            self.out_of_limits[s] = False
 
 
-def _allocate(N: int, opts: _Options, rot):
+def _allocate(N: int, opts: _Options, rot, limits: bool = False):
     """(masks, results) of a run: :class:`_Masks` and where the results go, a :class:`_Streamed`
     file (created here, so that an unwritable ``out`` fails before computing) or
     :class:`_InMemory` arrays; running out of memory is a :class:`ResourceLimitError`."""
@@ -306,9 +311,11 @@ def _allocate(N: int, opts: _Options, rot):
                  "rank": (np.int8, (N,))}
         if opts.loaded:
             fixed.update(loaded_converged=(bool, (N,)), stable=(bool, (N,)))
+        if limits:
+            fixed.update(out_of_limits=(bool, (N,)))
         results = _Streamed(opts.out, fixed, layout, dt)        # fails here, before computing
     try:
-        masks = _Masks(N, opts.loaded)
+        masks = _Masks(N, opts.loaded, limits)
         if opts.out is None:
             results = _InMemory(N, layout, dt)
     except MemoryError:
@@ -414,6 +421,7 @@ def _assemble(robot, ps, rot, opts: _Options, masks: _Masks, results, elapsed: f
         rank=masks.rank, indices=arrays["indices"], vectors=arrays["vectors"],
         matrices=arrays["matrices"], wrench=opts.wrench, loaded=opts.loaded,
         loaded_converged=masks.loaded_converged, stable=masks.stable,
+        out_of_limits=masks.out_of_limits,
         robot_name=robot.name, robot_source=robot.source, units=dict(robot.units),
         elapsed=elapsed, interrupted=interrupted, options=opts.record())
     if opts.out is not None:

@@ -76,7 +76,9 @@ def _unloaded_at(robot, pa: PointAnalysis):
         return None
     pa.reachable = bool(np.all(posture.reachable))
     if not pa.reachable:
-        pa.error = "unreachable"
+        out = posture.out_of_limits
+        pa.error = (f"out of the joint limits: {posture.limit_violation.describe(0)}"
+                    if out.any() else "unreachable")
         return None
     try:
         res = robot.stiffness(posture)

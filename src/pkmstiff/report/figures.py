@@ -118,8 +118,9 @@ def _map_stats_html(maps, names) -> str:
     counts = []
     for i, m in enumerate(maps):
         c = m.counts()
+        limits = (f", {c['out of limits']} out of joint limits" if "out of limits" in c else "")
         counts.append(f"{'AB'[i] + ': ' if two else ''}{len(m)} points, {c['ok']} valid, "
-                      f"{c['unreachable']} unreachable, {c['singular']} singular")
+                      f"{c['unreachable']} unreachable{limits}, {c['singular']} singular")
     return "\n".join(rows) + f'<p class="muted">{_e("; ".join(counts))}.</p>'
 
 

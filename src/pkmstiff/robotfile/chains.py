@@ -3,6 +3,7 @@ calls, a chain's size estimated before it is built, and its structure checked af
 
 from __future__ import annotations
 
+import bisect
 import warnings
 
 import numpy as np
@@ -10,19 +11,25 @@ import numpy as np
 from .._util.checks import short_repr
 from ..errors import ChainRigidityError, ModelError, RobotFileError, RobotFileWarning
 from ..model import MAX_LINK_SEGMENTS, ChainBuilder
+from .dh import dh_element
+from .dh import element_size as _dh_size
+from .urdf import element_size as _urdf_size
+from .urdf import urdf_element
 from .values import (_Where, _axis, _got, _kind_of, _known_keys, _mapping, _name, _names, _number,
                      _reason, _unknown_name, parse_transform)
 
 CHAIN_KEYS = {"name", "base", "elements", "tool"}
 ELEMENT_KINDS = {
     # kind: (required modifiers, optional modifiers)
-    "actuator": ({"stiffness"}, {"initial", "name"}),
+    "actuator": ({"stiffness"}, {"initial", "name", "limits"}),
     "fixed": (set(), set()),
     "spring": (set(), set()),
     "spring1": ({"stiffness"}, {"name"}),
-    "passive": (set(), {"initial", "name"}),
+    "passive": (set(), {"initial", "name", "limits"}),
     "parallelogram": (set(), {"initial", "name"}),
     "link": (set(), set()),
+    "urdf": (set(), set()),
+    "dh": (set(), set()),
 }
 #: kind: (elementary ops, variables, spring variables) that an element adds to its chain
 _ELEMENT_SIZE = {"actuator": (1, 2, 1), "fixed": (0, 0, 0), "spring": (6, 6, 6),
@@ -69,7 +76,9 @@ def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
         axis = _axis(value, wk)
         k = _number(data["stiffness"], where.at(key="stiffness"), positive=True)
         q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=axis[0] == "r")
-        builder.actuator(axis, k, initial=q0, name=name)
+        limits = _limits(data, [axis], where)
+        builder.actuator(axis, k, initial=q0, name=name,
+                         limits=None if limits is None else limits[0])
     elif kind == "spring1":
         axis = _axis(value, wk)
         builder.spring1(axis, _number(data["stiffness"], where.at(key="stiffness"), positive=True),
@@ -92,9 +101,50 @@ def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
             raise where.at(key="initial").error(
                 f"initial needs one value per passive axis ({len(axes)}), got {len(init)}")
         q0 = [_number(v, where.at(key="initial"), angle=a[0] == "r") for v, a in zip(init, axes)]
-        builder.passive(axes, initial=q0, name=name)
+        builder.passive(axes, initial=q0, name=name, limits=_limits(data, axes, where))
     elif kind == "parallelogram":
         _parallelogram(builder, value, data, springs, name, where, wk)
+    elif kind == "urdf":
+        urdf_element(builder, value, wk)
+    elif kind == "dh":
+        dh_element(builder, value, wk)
+
+
+def _limits(data, axes, where: _Where):
+    """The ``limits`` key of a joint element with joint ``axes`` as one (lower, upper) pair per
+    axis (length unit, or rad for ``rx ry rz``: angle strings such as ``'-90deg'`` allowed;
+    ``null`` for no bound on that side), or None where the key is absent.
+
+    ``[lo, hi]`` is the pair of a single axis; ``[[lo, hi], ...]`` one pair per axis, in the
+    order of ``axes`` (a single axis may be written either way)."""
+    if "limits" not in data:
+        return None
+    value, w = data["limits"], where.at(key="limits")
+    pairs = value if isinstance(value, list) and value and all(
+        isinstance(v, list) for v in value) else [value]
+    if len(pairs) != len(axes):
+        what = "[lower, upper]" if len(axes) == 1 else f"one [lower, upper] pair per axis " \
+            f"({len(axes)}: {', '.join(axes)})"
+        raise w.error(f"limits needs {what}, got {_got(value)}")
+    out = []
+    for i, (pair, axis) in enumerate(zip(pairs, axes)):
+        wi = w if len(axes) == 1 else w.at(key=f"limits[{i}]")
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise wi.error(f"limits of axis {axis} must be a pair [lower, upper], got "
+                           f"{_got(pair)}")
+        lo, hi = (bound if pair[j] is None else
+                  _number(pair[j], wi, angle=axis[0] == "r")
+                  for j, bound in enumerate((-np.inf, np.inf)))
+        if not lo <= hi:
+            raise wi.error(f"limits of axis {axis}: the lower bound {_bound(lo, axis)} is above "
+                           f"the upper bound {_bound(hi, axis)}")
+        out.append((lo, hi))
+    return out
+
+
+def _bound(value, axis) -> str:
+    """A limit as a message shows it: a length, or an angle in rad and degrees."""
+    return f"{value:g}" if axis[0] == "t" else f"{value:g} rad ({np.rad2deg(value):g} deg)"
 
 
 def _link(builder, value, springs, links, wk):
@@ -189,6 +239,9 @@ def _chain_size(elements) -> tuple:
                 n = e[kind].get("segments", 1) if isinstance(e[kind], dict) else 1
                 k = 6 * (n if isinstance(n, int) and 1 <= n <= MAX_LINK_SEGMENTS else 1)
                 ops, n_vars, n_theta = ops + k, n_vars + k, n_theta + k
+            elif kind in ("urdf", "dh"):  # estimated from the raw data (the joints named)
+                o, v, t = (_urdf_size if kind == "urdf" else _dh_size)(e[kind])
+                ops, n_vars, n_theta = ops + o, n_vars + v, n_theta + t
             elif kind in _ELEMENT_SIZE:
                 o, v, t = _ELEMENT_SIZE[kind]
                 ops, n_vars, n_theta = ops + o, n_vars + v, n_theta + t
@@ -216,8 +269,10 @@ def _chain(data, springs, where: _Where, links=None):
         raise w.at(key="elements").error("a chain needs a non-empty list of elements, got "
                                          f"{_kind_of(elements)}")
     builder = ChainBuilder(name, parse_transform(data.get("base"), w.at(key="base")))
+    starts = []  # the builder's first element of each file element (urdf and dh add several)
     for i, element in enumerate(elements):
         wi = w.at(element=i)
+        starts.append(len(builder.elements))
         try:
             _element(builder, element, springs, wi, links)
         except RobotFileError:
@@ -233,6 +288,8 @@ def _chain(data, springs, where: _Where, links=None):
     except (ValueError, ArithmeticError) as exc:
         # the model inverts every spring (Cholesky); name the element whose spring fails
         element = _failing_spring(builder)
+        if element is not None:
+            element = bisect.bisect_right(starts, element) - 1
         wf = w if element is None else w.at(element=element, key=_element_key(elements[element]))
         raise wf.error(f"cannot build the chain's model: {_reason(exc)}") from exc
     if chain.n_vars == 0:

@@ -1,0 +1,356 @@
+"""The ``urdf`` element of a robot file: a URDF file's kinematic tree read with the standard
+library's XML parser, and the chain between two of its links expanded into
+:class:`~pkmstiff.model.ChainBuilder` calls.
+
+Only the kinematics is read (``<link name>``, ``<joint>`` with its ``<parent>``, ``<child>``,
+``<origin>``, ``<axis>``, ``<limit>`` and ``<mimic>``); meshes, inertias and everything else are
+never looked at or loaded. The URDF conventions (https://wiki.ros.org/urdf/XML/joint):
+
+- a joint's ``<origin xyz rpy>`` is the child link's frame in the parent link's frame at joint
+  value 0, ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes); missing values are 0;
+- ``<axis xyz>`` is the joint axis in the child (joint) frame, default ``1 0 0``, normalised;
+- ``revolute`` and ``prismatic`` joints have ``<limit lower upper>`` (rad or metres), ``continuous``
+  joints none; ``fixed`` joints are constant transforms; ``floating`` and ``planar`` joints are not
+  supported (an error).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._util.checks import short_repr
+from .._util.yamlio import read_bytes
+from ..errors import RobotFileError
+from .values import _Where, _got, _known_keys, _label, _mapping, _names, _number, _unknown_name
+
+URDF_KEYS = {"file", "base", "tip", "stiffness", "passive", "initial", "scale"}
+MOVABLE = ("revolute", "continuous", "prismatic")
+JOINT_TYPES = MOVABLE + ("fixed",)
+#: a joint axis within this distance of +x, +y or +z (after normalisation) is placed directly
+#: about/along that axis; any other axis through a constant rotation (round-off of URDF axes
+#: written to 6+ digits is far above this, so a written "0 0 1" is always exact)
+AXIS_EXACT = 1e-12
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    """One ``<joint>`` of a URDF file.
+
+    origin : (4, 4) the child frame in the parent frame at joint value 0 (URDF lengths, metres).
+    axis : (3,) the unit joint axis in the child frame.
+    limits : ``(lower, upper)`` (rad or metres) or None (continuous, fixed, or no ``<limit>``).
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    limits: tuple | None
+    mimic: str | None
+
+
+@dataclass(frozen=True)
+class UrdfTree:
+    """The kinematic tree of a URDF file: its links and joints, each link's parent joint."""
+
+    path: str
+    name: str
+    links: tuple
+    joints: dict  # name -> UrdfJoint
+    parent_joint: dict  # child link name -> UrdfJoint
+
+    def path_joints(self, base: str, tip: str) -> list:
+        """The joints from link ``base`` down to link ``tip`` (base side first); ValueError with
+        the reason where there is no such path."""
+        joints, link = [], tip
+        while link != base:
+            joint = self.parent_joint.get(link)
+            if joint is None:
+                above = [tip] + [j.parent for j in reversed(joints)]
+                raise ValueError(
+                    f"no path from base {_label(base)} to tip {_label(tip)}: {_label(base)} is not "
+                    f"an ancestor of {_label(tip)} (a chain runs from a parent link down to a "
+                    f"child; the links above the tip are {_names(above[1:] or ['(none)'])}, up to "
+                    f"the root {_label(link)})")
+            joints.append(joint)
+            link = joint.parent
+        return joints[::-1]
+
+
+# -- reading ---------------------------------------------------------------------------------------
+def _floats(text, n: int, what: str, default) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    parts = text.split()
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        values = None
+    if values is None or len(values) != n or not np.isfinite(values).all():
+        raise ValueError(f"{what} must be {n} finite numbers separated by spaces, got "
+                         f"{short_repr(text, 60)}")
+    return values
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """URDF's roll-pitch-yaw (rad) as a rotation matrix (3, 3): ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), \
+        math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _joint(node) -> UrdfJoint:
+    name = node.get("name")
+    if not name:
+        raise ValueError("a <joint> has no name attribute")
+    where = f"joint {_label(name)}"
+    kind = node.get("type")
+    if kind not in JOINT_TYPES:
+        extra = (" (pkmstiff models revolute, continuous, prismatic and fixed joints; write a "
+                 "floating or planar joint as passive or fixed elements)"
+                 if kind in ("floating", "planar") else "")
+        raise ValueError(f"{where}: unknown joint type {_got(kind)}; expected one of "
+                         f"{', '.join(JOINT_TYPES)}{extra}")
+    links = {}
+    for tag in ("parent", "child"):
+        el = node.find(tag)
+        if el is None or not el.get("link"):
+            raise ValueError(f"{where}: needs <{tag} link=\"...\"/>")
+        links[tag] = el.get("link")
+    origin = node.find("origin")
+    xyz = _floats(None if origin is None else origin.get("xyz"), 3, f"{where}: origin xyz", [0] * 3)
+    rpy = _floats(None if origin is None else origin.get("rpy"), 3, f"{where}: origin rpy", [0] * 3)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rpy_matrix(rpy), xyz
+    axis_el = node.find("axis")
+    axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, f"{where}: axis xyz",
+                   [1, 0, 0])
+    norm = float(np.linalg.norm(axis))
+    if kind in MOVABLE and not norm > 0:
+        raise ValueError(f"{where}: the joint axis is the zero vector")
+    limits = None
+    limit = node.find("limit")
+    if kind in ("revolute", "prismatic") and limit is not None:
+        lo = _floats(limit.get("lower"), 1, f"{where}: limit lower", [-np.inf])[0]
+        hi = _floats(limit.get("upper"), 1, f"{where}: limit upper", [np.inf])[0]
+        if not lo <= hi:
+            raise ValueError(f"{where}: limit lower {lo:g} is above upper {hi:g}")
+        limits = (float(lo), float(hi))
+    mimic = node.find("mimic")
+    return UrdfJoint(name, kind, links["parent"], links["child"], T,
+                     axis / norm if norm > 0 else axis, limits,
+                     None if mimic is None else (mimic.get("joint") or "?"))
+
+
+def parse_urdf(text: str, path: str = "<string>") -> UrdfTree:
+    """The kinematic tree of a URDF document ``text``; ValueError with the reason (a joint named)
+    for XML that is not well formed, a joint with bad values or unknown type, a duplicated name,
+    a joint naming an undefined link, or a link with two parent joints."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ValueError(f"not well-formed XML: {exc}") from None
+    if root.tag != "robot":
+        raise ValueError(f"a URDF file's root element is <robot>, got <{root.tag[:40]}>")
+    links = [el.get("name") for el in root.findall("link")]
+    if len(set(links)) != len(links):
+        dup = next(n for n in links if links.count(n) > 1)
+        raise ValueError(f"link {_label(dup)} is defined twice")
+    joints, parent_joint = {}, {}
+    for node in root.findall("joint"):
+        j = _joint(node)
+        if j.name in joints:
+            raise ValueError(f"joint {_label(j.name)} is defined twice")
+        for link in (j.parent, j.child):
+            if link not in links:
+                raise ValueError(f"joint {_label(j.name)} names link {_label(link)}, which the "
+                                 "file does not define")
+        if j.child in parent_joint:
+            raise ValueError(f"link {_label(j.child)} is the child of two joints, "
+                             f"{_label(parent_joint[j.child].name)} and {_label(j.name)} "
+                             "(a URDF is a tree)")
+        joints[j.name], parent_joint[j.child] = j, j
+    return UrdfTree(path, root.get("name") or "", tuple(links), joints, parent_joint)
+
+
+def read_urdf(path) -> UrdfTree:
+    """Read the URDF file ``path`` (bounded, as every file pkmstiff reads); ValueError with the
+    reason, or a RobotFileError naming the file when it cannot be read."""
+    data = read_bytes(path, what="URDF file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 text (byte {exc.start}); a URDF file is an XML text "
+                         "file") from None
+    return parse_urdf(text.lstrip("\ufeff"), str(path))  # a byte-order mark is not XML
+
+
+# -- the element ---------------------------------------------------------------------------------
+def _axis_op(axis: np.ndarray, prismatic: bool):
+    """(pre-rotation (4, 4) or None, elementary axis name) placing a joint about/along the unit
+    ``axis`` (3,) of the current frame: directly about +x, +y or +z, else about the local z of a
+    constant frame ``R`` whose z is ``axis`` (followed by ``R^T`` to rotate back)."""
+    kind = "t" if prismatic else "r"
+    for i, name in enumerate("xyz"):
+        e = np.zeros(3)
+        e[i] = 1.0
+        if np.linalg.norm(axis - e) <= AXIS_EXACT:
+            return None, kind + name
+    # R = [x y z] with z = axis, x the component of a coordinate axis far from it (|cos| < 0.9)
+    # orthogonal to z: orthonormal to round-off for every axis, -z included
+    h = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = h - (h @ axis) * axis
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(axis, x), axis])
+    return T, kind + "z"
+
+
+def _scaled(T: np.ndarray, scale: float) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] *= scale
+    return out
+
+
+def _joint_names(value, tree, where: _Where, what: str) -> list:
+    """``passive``: a list of joint names of ``tree``'s movable joints."""
+    value = [] if value is None else value
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise where.error(f"{what} must be a list of joint names, got {_got(value)}")
+    for v in value:
+        if v not in tree.joints or tree.joints[v].type not in MOVABLE:
+            movable = [n for n, j in tree.joints.items() if j.type in MOVABLE]
+            raise where.error(_unknown_name(v, movable, "movable joint")
+                              + f" of {_label(Path(tree.path).name)}")
+    return value
+
+
+def _joint_values(value, tree, where: _Where, what: str, *, positive: bool) -> dict:
+    """``stiffness`` / ``initial``: {joint name: number} over movable joints of ``tree``."""
+    value = _mapping({} if value is None else value, where, what)
+    movable = [n for n, j in tree.joints.items() if j.type in MOVABLE]
+    out = {}
+    for name, v in value.items():
+        wk = where.at(key=f"{where.key}.{name}")
+        if name not in movable:
+            raise wk.error(_unknown_name(name, movable, "movable joint")
+                           + f" of {_label(Path(tree.path).name)}")
+        out[name] = _number(v, wk, positive=positive, angle=tree.joints[name].type != "prismatic")
+    return out
+
+
+def _resolve(file, where: _Where) -> Path:
+    if not isinstance(file, str) or not file:
+        raise where.error(f"file must be the path of a URDF file (a string), got {_got(file)}")
+    path = Path(file)
+    if not path.is_absolute() and where.file:
+        path = Path(where.file).parent / path
+    return path
+
+
+def _tree(value: dict, where: _Where) -> UrdfTree:
+    wf = where.at(key="urdf.file")
+    if "file" not in value:
+        raise wf.error("urdf element needs file: PATH (relative to the robot file)")
+    path = _resolve(value["file"], wf)
+    try:
+        return read_urdf(path)
+    except RobotFileError as exc:
+        raise wf.error(f"cannot read URDF file {_label(value['file'])}: "
+                       f"{exc.reason.removeprefix('cannot read URDF file: ')}") from None
+    except ValueError as exc:
+        raise wf.error(f"URDF file {_label(value['file'])}: {exc}") from None
+
+
+def urdf_element(builder, value, where: _Where):
+    """Expand ``urdf: {file, base, tip, stiffness, passive, initial, scale}`` into ``builder``:
+    for each joint from link ``base`` to link ``tip``, its origin as a constant transform, then
+    (movable joints) an actuated joint with its ``stiffness``, or a passive joint when listed in
+    ``passive``, about/along its axis, with the ``<limit>`` range as ``limits``. Lengths (origins,
+    prismatic joints and their limits) are multiplied by ``scale`` (default 1: the URDF's metres).
+
+    ``where`` is the element's place (its key ``urdf``); every error names the file, chain,
+    element and key, and the joint or link."""
+    value = _mapping(value, where, "urdf")
+    _known_keys(value, URDF_KEYS, where, "urdf element")
+    tree = _tree(value, where)
+    src = _label(value["file"])
+    for k in ("base", "tip"):
+        link = value.get(k)
+        if not isinstance(link, str) or link not in tree.links:
+            raise where.at(key=f"urdf.{k}").error(_unknown_name(link, tree.links, "link")
+                                                  + f" of {src}")
+    base, tip = value["base"], value["tip"]
+    try:
+        joints = tree.path_joints(base, tip)
+    except ValueError as exc:
+        raise where.at(key="urdf.tip").error(f"URDF file {src}: {exc}") from None
+    scale = _number(value.get("scale", 1.0), where.at(key="urdf.scale"), positive=True)
+    stiffness = _joint_values(value.get("stiffness"), tree, where.at(key="urdf.stiffness"),
+                              "stiffness", positive=True)
+    initial = _joint_values(value.get("initial"), tree, where.at(key="urdf.initial"), "initial",
+                            positive=False)
+    passive = _joint_names(value.get("passive"), tree, where.at(key="urdf.passive"), "passive")
+    both = sorted(set(passive) & set(stiffness))
+    if both:
+        raise where.at(key="urdf.passive").error(
+            f"joint {_label(both[0])} is listed under passive and has a stiffness; a joint is "
+            "either actuated (with its stiffness) or passive")
+    for j in joints:
+        _add_joint(builder, j, scale, stiffness, initial, passive,
+                   where, f"{src} between {_label(base)} and {_label(tip)}")
+
+
+def _add_joint(builder, j: UrdfJoint, scale, stiffness, initial, passive, where, chain_text):
+    builder.fixed(_scaled(j.origin, scale))
+    if j.type == "fixed":
+        return
+    if j.mimic is not None:
+        raise where.at(key="urdf.tip").error(
+            f"joint {_label(j.name)} of {chain_text} mimics joint {_label(j.mimic)} (<mimic>), "
+            "which pkmstiff does not model; end the chain before it")
+    if j.name not in passive and j.name not in stiffness:
+        raise where.at(key="urdf.stiffness").error(
+            f"joint {_label(j.name)} ({j.type}) of {chain_text} has no stiffness: give it under "
+            f"stiffness: {{{j.name}: k}} (force/length or force*length/rad) or list it under "
+            "passive")
+    prismatic = j.type == "prismatic"
+    lim = j.limits
+    if lim is not None and prismatic:
+        lim = (lim[0] * scale, lim[1] * scale)
+    q0 = initial.get(j.name, 0.0)  # in the robot file's units, as the stiffness
+    if lim is not None:
+        q0 = min(max(q0, lim[0]), lim[1])  # a default start outside the range: its nearest end
+    pre, axis = _axis_op(j.axis, prismatic)
+    if pre is not None:
+        builder.fixed(pre)
+    if j.name in passive:
+        builder.passive([axis], initial=[q0], name=j.name, limits=None if lim is None else [lim])
+    else:
+        builder.actuator(axis, stiffness[j.name], initial=q0, name=j.name, limits=lim)
+    if pre is not None:
+        post = np.eye(4)
+        post[:3, :3] = pre[:3, :3].T
+        builder.fixed(post)
+
+
+def element_size(value) -> tuple:
+    """(ops, variables, spring variables) a ``urdf`` element adds at most, from its raw data (the
+    joints named under ``stiffness`` and ``passive``; the file is not read)."""
+    if not isinstance(value, dict):
+        return 0, 0, 0
+    k = value.get("stiffness")
+    p = value.get("passive")
+    n_act = len(k) if isinstance(k, dict) else 0
+    n_pas = len(p) if isinstance(p, list) else 0
+    return n_act + n_pas, 2 * n_act + n_pas, n_act

@@ -1,0 +1,61 @@
+"""``pkmstiff.from_urdf``: a serial arm from a URDF file, the Python twin of a robot file with one
+chain made of one ``urdf`` element (``docs/robot-file.md``, "urdf")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..robot import Robot
+from . import FORMAT, robot_from_dict
+
+
+def from_urdf(path, *, base: str, tip: str, stiffness: dict, passive=(), name: str | None = None,
+              initial: dict | None = None, scale: float = 1.0, chain: str = "arm") -> Robot:
+    """A :class:`Robot` of one chain: the joints of the URDF file ``path`` from link ``base`` to
+    link ``tip``, the tool point at the origin of ``tip``'s frame.
+
+    Parameters
+    ----------
+    path : str or Path
+        The URDF file (only its links and joints are read; meshes never).
+    base, tip : str
+        Link names: the world frame is ``base``'s frame, the tool frame ``tip``'s.
+    stiffness : dict {joint name: float}
+        The actuated joints' stiffness (force*length/rad for revolute and continuous joints,
+        force/length for prismatic ones, in the units of ``scale``: N m/rad and N/m for the
+        URDF's metres). Every movable joint between the links must have one or be ``passive``.
+    passive : sequence of str
+        Movable joints that are passive (free) instead of actuated.
+    name : str, optional
+        The robot's name; default the file name without its extension.
+    initial : dict {joint name: float}, optional
+        Inverse-kinematics starting values (rad, or length); default 0 (clipped to the limits).
+    scale : float
+        Multiplies the URDF's lengths (1: metres, the default; 1000: millimetres).
+    chain : str
+        The chain's name (``posture.actuated(chain)``).
+
+    Returns
+    -------
+    Robot
+        ``units`` ``{length: m, force: N}`` (``mm`` for ``scale=1000``). The joints' limits are
+        the URDF's ``<limit lower upper>``.
+
+    Raises
+    ------
+    RobotFileError
+        Naming the file and the key (``urdf.stiffness``, ``urdf.tip``, ...) and the joint or link:
+        an unreadable or malformed file, an unknown link, no path from ``base`` to ``tip``, a
+        joint without stiffness, an unsupported joint type.
+    """
+    path = Path(path)
+    element = {"file": path.name, "base": base, "tip": tip,
+               "stiffness": dict(stiffness), "passive": list(passive), "scale": scale}
+    if initial:
+        element["initial"] = dict(initial)
+    length = {1.0: "m", 1000.0: "mm"}.get(scale, "m") if isinstance(scale, (int, float)) else "m"
+    if isinstance(scale, (int, float)) and scale > 0 and length == "m" and scale != 1:
+        length = f"{1.0 / scale:g} m"  # a unit of that many metres
+    data = {"format": FORMAT, "name": name or path.stem, "units": {"length": length, "force": "N"},
+            "chains": [{"name": chain, "elements": [{"urdf": element}]}]}
+    return robot_from_dict(data, source=str(path))
