@@ -436,3 +436,30 @@ def test_shipped_ur10_example_equals_pinocchio(pin):
     # Pinocchio is evaluated at pkmstiff's joint values, so only round-off separates the two:
     # ~100 eps times the condition number of the diagonally scaled compliance
     assert err <= eps_tol(cond), (err, cond)
+
+
+def test_parallel_robot_from_one_urdf_tree_equals_the_hand_written_file():
+    # issue 14: the 3-PUU's legs as three branches of one URDF tree (examples/orthoglide_3puu_urdf
+    # .yaml: urdf elements with the robot file's beam springs between them) is the same robot as
+    # examples/orthoglide_3puu.yaml, unloaded and loaded
+    EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+    tree = pkmstiff.load(EXAMPLES / "orthoglide_3puu_urdf.yaml")
+    hand = pkmstiff.load(EXAMPLES / "orthoglide_3puu.yaml")
+    assert [c.name for c in tree.chains] == [c.name for c in hand.chains]
+    assert [c.n_vars for c in tree.chains] == [c.n_vars for c in hand.chains]
+    for q in ([0.0, 0.0, 0.0], [-73.65] * 3, [126.35] * 3, [40.0, -60.0, 90.0]):
+        Pt, Ph = tree.posture(q), hand.posture(q)
+        for xt, xh in zip(Pt.variables, Ph.variables):
+            # the same joint values: IK of the same geometry, the transforms multiplied in
+            # another grouping (rpy origins against elementary rotations): round-off of ~10
+            # 4x4 products at ~600 mm, through a Newton solve of condition ~1e2
+            assert np.abs(xt - xh).max() <= 1e4 * EPS * 600
+        Kt, Kh = tree.stiffness(Pt).stiffness, hand.stiffness(Ph).stiffness
+        # that round-off through eq. 9 (scaled condition ~1e4): measured ~1e-13
+        assert np.abs(Kt - Kh).max() <= 1e6 * EPS * np.abs(Kh).max()
+        lt = tree.loaded(Pt, displacement=[2, 2, 2, 0, 0, 0])
+        lh = hand.loaded(Ph, displacement=[2, 2, 2, 0, 0, 0])
+        # and through the loaded Newton solve and eq. 21 (measured ~1e-12)
+        assert np.abs(lt.wrench - lh.wrench).max() <= 1e7 * EPS * np.abs(lh.wrench).max()
+        assert np.abs(lt.stiffness - lh.stiffness).max() <= 1e7 * EPS * np.abs(lh.stiffness).max()
+        assert lt.stable == lh.stable
