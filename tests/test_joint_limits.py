@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pkmstiff
-from pkmstiff import RobotFileError, UnreachablePoseError
+from pkmstiff import RobotFileError, SingularStiffnessError, UnreachablePoseError
 from pkmstiff.maps import OUT_OF_LIMITS, STATUS, box_grid, load_map, stiffness_map
 from pkmstiff.model import ChainBuilder
 
@@ -225,3 +225,44 @@ def test_report_point_out_of_limits_says_which_joint(limited):
                         "-208.893, outside its limits [-190, -140]")
     pa = PointAnalysis("Q0", np.zeros(3))
     assert _unloaded_at(limited, pa) is not None and pa.error is None
+
+
+# -- robot.stiffness / robot.loaded refuse out-of-limits postures, naming the joint ---------------
+#: (40, 0, 0) moves chain x's carriage from -168.8926 (Q0) to -128.8926 mm, above the file's
+#: upper limit -140 (the message prints 6 digits: -128.893)
+OUT_NAMED = (r"1 of them out of the joint limits \(posture\.out_of_limits; the first, posture "
+             r"index 1: chain 'x' needs joint 'actuator tx' at -128\.893, outside its limits "
+             r"\[-190, -140\]\)")
+
+
+def test_stiffness_and_loaded_name_the_out_of_limits_joint(limited):
+    post = limited.posture([[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]], on_unreachable="mark")
+    assert post.out_of_limits.tolist() == [False, True]
+    with pytest.raises(SingularStiffnessError, match=r"^1 posture\(s\) of the batch are "
+                       r"unreachable \(posture\.reachable is False\), " + OUT_NAMED
+                       + r"; select the reachable ones") as info:
+        limited.stiffness(post)
+    assert info.value.indices.tolist() == [1]
+    for load in ({"wrench": [10.0, 0, 0, 0, 0, 0]}, {"displacement": [0.01, 0, 0, 0, 0, 0]}):
+        with pytest.raises(SingularStiffnessError, match=r"^some postures of the batch are "
+                           r"unreachable, " + OUT_NAMED + r"; select the reachable ones first$") \
+                as info:
+            limited.loaded(post, **load)
+        assert info.value.indices.tolist() == [1]
+    # the postures within the limits are computed as before
+    ok = post.select(post.reachable)
+    assert limited.stiffness(ok).stiffness.shape == (1, 6, 6)
+
+
+def test_unreachable_but_within_limits_keeps_the_message(limited, puu):
+    """A pose the IK cannot reach is no limits matter: the message of a robot without limits."""
+    for robot in (limited, puu):
+        post = robot.posture([[0.0, 0.0, 0.0], [1000.0, 0.0, 0.0]], on_unreachable="mark")
+        assert not post.out_of_limits.any()
+        with pytest.raises(SingularStiffnessError, match=r"^1 posture\(s\) of the batch are "
+                           r"unreachable \(posture\.reachable is False\); select") as info:
+            robot.stiffness(post)
+        assert "limits" not in str(info.value)
+        with pytest.raises(SingularStiffnessError, match=r"^some postures of the batch are "
+                           r"unreachable; select the reachable ones first$"):
+            robot.loaded(post, wrench=[10.0, 0, 0, 0, 0, 0])

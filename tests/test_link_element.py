@@ -355,7 +355,8 @@ def test_segmented_link_converges_to_the_beam_column(factor):
     errors = {}
     for n in (1, 8, 16, 32):
         r = cantilever(n, L, d)
-        res = r.loaded(r.posture([L, 0.0, 0.0]), wrench=[P, V, 0, 0, 0, 0], steps=4)
+        with pkmstiff.backend("numba"):  # 32 segments: the sweep (numpy's dense: cubic)
+            res = r.loaded(r.posture([L, 0.0, 0.0]), wrench=[P, V, 0, 0, 0, 0], steps=4)
         errors[n] = (res.displacement[1] - exact) / exact
         assert res.stable
     # one lumped spring has no P-delta effect at all: the linear cantilever V L^3 / 3EI
@@ -375,10 +376,12 @@ def test_segmented_link_buckles_at_the_euler_load_not_before():
     P_cr = np.pi**2 * EI / (4 * L**2)
     r = cantilever(16, L, d)
     posture = r.posture([L, 0.0, 0.0])
-    below = r.loaded(posture, wrench=[-0.95 * P_cr, 1e-4 * P_cr, 0, 0, 0, 0], steps=10)
+    with pkmstiff.backend("numba"):  # the sweep (numpy's dense solves: cubic in the segments)
+        below = r.loaded(posture, wrench=[-0.95 * P_cr, 1e-4 * P_cr, 0, 0, 0, 0], steps=10)
     assert below.stable
-    # 16 segments overestimate the buckling load by O(1/n^2) ~ 1 % (second order, as above)
-    with pytest.raises(InstabilityError) as info:
+    # 16 segments buckle within O(1/n^2) of the Euler load (second order, as above; 1.001 P_cr
+    # measured by bisection, docs/loaded-mode.md), so within (0.95, 1.1) P_cr
+    with pytest.raises(InstabilityError) as info, pkmstiff.backend("numba"):
         r.loaded(posture, wrench=[-1.1 * P_cr, 1e-4 * P_cr, 0, 0, 0, 0], steps=10)
     assert info.value.load_factor > 0.9  # not before the Euler load (1/1.1 = 0.91 of the load)
 
@@ -440,7 +443,8 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
 
 def test_auto_reports_when_it_cannot_converge():
     auto = linked("auto")
-    with pytest.raises(ConvergenceError, match="did not converge to link_tol = 1e-08") as info:
+    with (pytest.raises(ConvergenceError, match="did not converge to link_tol = 1e-08") as info,
+          pkmstiff.backend("numba")):  # up to 32 segments: the sweep (numpy's dense: cubic)
         auto.loaded(auto.posture(POINTS["Q2"]), displacement=[2, 2, 2, 0, 0, 0], link_tol=1e-8)
     assert "estimated relative errors by segments" in str(info.value)
     assert list(info.value.indices) == [0]
@@ -460,7 +464,8 @@ def test_false_buckling_of_the_lumped_model_names_the_chain_and_auto_removes_it(
     assert f"chain {err.chain!r} is internally unstable" in str(err)
     assert "load factor" in str(err) and "posture index 0" in str(err)
     auto = linked("auto")
-    res = auto.loaded(auto.posture(POINTS["Q0"]), wrench=dual.wrench, steps=4)
+    with pkmstiff.backend("numba"):  # segmented chains: the sweep (numpy's dense: cubic)
+        res = auto.loaded(auto.posture(POINTS["Q0"]), wrench=dual.wrench, steps=4)
     assert res.stable and int(res.discretisation.segments) >= 2
 
 

@@ -78,6 +78,76 @@ def test_plane_plot_masks_invalid_points(plane_maps):
     np.testing.assert_array_equal(np.ma.getmaskarray(data).ravel(), ~m.valid)
 
 
+#: an actuator range for every 3-PUU chain (mm, the file's anchor shares it): the carriages are
+#: at -168.89 at Q0 and follow the platform along their axis, so on z = 0 the points with x or y
+#: outside about [-61, 29] are out of limits, those beyond the workspace unreachable
+PLOT_LIMITS = (-230.0, -140.0)
+
+
+@pytest.fixture(scope="module")
+def limited_plane(tmp_path_factory, puu):
+    """The 3-PUU with PLOT_LIMITS on its actuators, its map on z = 0 (step 30 mm, to the
+    workspace and beyond), and the out-of-limits points the unlimited robot's postures give."""
+    import pkmstiff
+
+    start = "        initial: -168.89"
+    path = tmp_path_factory.mktemp("limits") / "puu_limits.yaml"
+    path.write_text(PUU.read_text().replace(
+        start, f"        limits: [{PLOT_LIMITS[0]}, {PLOT_LIMITS[1]}]\n" + start, 1))
+    ps = plane_grid("z=0", (-330, 330, -330, 330), 23)
+    m = stiffness_map(pkmstiff.load(path), ps)
+    free = puu.posture(ps.points, on_unreachable="mark")
+    q = np.concatenate([free.actuated(c) for c in ("x", "y", "z")], axis=1)
+    expected = free.reachable & ((q < PLOT_LIMITS[0]) | (q > PLOT_LIMITS[1])).any(axis=1)
+    return m, expected
+
+
+def test_plane_plot_draws_out_of_limits_points_apart(limited_plane, plane_maps, tmp_path):
+    m, expected = limited_plane
+    assert expected.any() and m.valid.any() and (~m.reachable & ~expected).any()  # all three
+    np.testing.assert_array_equal(m.out_of_limits, expected)    # what the robot file says
+    fig = plots.plot_plane(m, "c_tran_max", path=tmp_path / "limits.png")
+    assert_sensible_png(tmp_path / "limits.png")
+    ax = fig.axes[0]
+    values, limits = ax.collections[0], ax.collections[1]
+    np.testing.assert_array_equal(np.ma.getmaskarray(values.get_array()).ravel(), ~m.valid)
+    # the second mesh covers exactly the out-of-limits points, in their own colour
+    np.testing.assert_array_equal(~np.ma.getmaskarray(limits.get_array()).ravel(), expected)
+    from matplotlib.colors import to_rgba
+
+    assert limits.cmap(0.5) == to_rgba(plots.OUT_OF_LIMITS_COLOR)
+    handles = ax.get_legend().legend_handles
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[:2] == ["unreachable / undefined", plots.OUT_OF_LIMITS_LABEL]
+    assert handles[1].get_facecolor() == to_rgba(plots.OUT_OF_LIMITS_COLOR)
+    assert handles[0].get_facecolor() != handles[1].get_facecolor()
+    # a robot without limits: no such mesh or legend entry
+    fig = plots.plot_plane(plane_maps[0], "c_tran_max")
+    ax = fig.axes[0]
+    assert plots.OUT_OF_LIMITS_LABEL not in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert sum(type(c).__name__ == "QuadMesh" for c in ax.collections) == 1
+
+
+def test_scatter3d_marks_out_of_limits_points_apart(limited_plane, box_map):
+    m, expected = limited_plane
+    fig = plots.plot_scatter3d(m, "c_tran_max")
+    ax = fig.axes[0]
+    by_label = {c.get_label(): c for c in ax.collections}
+    out = by_label[plots.OUT_OF_LIMITS_LABEL]
+    assert len(out.get_offsets()) == int(expected.sum())
+    from matplotlib.colors import to_rgba
+
+    assert tuple(out.get_facecolor()[0][:3]) == to_rgba(plots.OUT_OF_LIMITS_COLOR)[:3]
+    # the grey dots are the other unreachable points only
+    assert len(by_label["unreachable"].get_offsets()) == int((m.evaluated & ~m.reachable
+                                                              & ~expected).sum())
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["unreachable", plots.OUT_OF_LIMITS_LABEL]
+    # without limits: no such points
+    fig = plots.plot_scatter3d(box_map, "c_tran_max")
+    assert plots.OUT_OF_LIMITS_LABEL not in [c.get_label() for c in fig.axes[0].collections]
+
+
 def test_plane_of_a_box_and_svg(box_map, tmp_path):
     fig = plots.plot_plane(box_map, "k_tran_min", plane="z=60", path=tmp_path / "s.svg")
     text = (tmp_path / "s.svg").read_text()

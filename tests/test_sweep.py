@@ -150,7 +150,8 @@ def test_study_indices_are_the_maps_table():
                 if g in ("unloaded", "wrench") and k not in S.INDICES]
     assert set(S.DEFAULT_INDICES) | set(S.DEFAULT_WRENCH_INDICES) <= set(S.INDICES)
     assert all(S.INDICES[k][2] for k in S.DEFAULT_WRENCH_INDICES)
-    assert S.STATUS == {0: "ok", 1: "not evaluated", 2: "unreachable", 3: "singular"}
+    assert S.STATUS == {0: "ok", 1: "not evaluated", 2: "unreachable", 3: "singular",
+                        6: "out of limits"}
     assert all(maps.STATUS[code] == name for code, name in S.STATUS.items())
     s = study_from_dict(study_dict(robot=str(ROOT / "examples" / "gough_stewart_6ups.yaml"),
                                    variables=[]))
@@ -172,7 +173,11 @@ def test_optional_indices_of_a_map(puu):
         assert m.indices[f"defl_{c}"].tobytes() == m.vectors["deflection"][:, j].tobytes()
     ok = m.valid
     K = m.matrices["stiffness"][ok]
-    assert np.array_equal(m.indices["k_rot_min"][ok], np.linalg.eigvalsh(K[:, 3:, 3:])[:, 0])
+    # numpy's eigvalsh to the bit on the numpy backend; the compiled backend's 3x3 eigen-solver
+    # (taken once the kernels are in use in the process) agrees to a few eps of the block's norm
+    ref = np.linalg.eigvalsh(K[:, 3:, 3:])[:, 0]
+    np.testing.assert_allclose(m.indices["k_rot_min"][ok], ref, rtol=0,
+                               atol=16 * np.finfo(float).eps * np.abs(K[:, 3:, 3:]).max())  # solvers' rounding
     # another eigen-solver (general, not symmetric) on the same 3x3 blocks: the smallest
     # eigenvalue to EPS cond(K_rot) relative (cond ~ 10 here): rtol 1e-12
     np.testing.assert_allclose(m.indices["k_rot_min"][ok],
@@ -360,11 +365,15 @@ def test_result_arrays_are_those_of_stiffness_map_bit_for_bit(study, local, tmp_
             for j, c in enumerate(("tx", "ty", "tz", "rx", "ry", "rz")):   # C w, as maps keeps it
                 col = local.values[v, :, INDICES.index(f"defl_{c}")]
                 assert col.tobytes() == m.vectors["deflection"][:, j].tobytes()
-            # the eigenvalue of c_tran_max is numpy's eigvalsh of C[:3, :3], to the bit
+            # the eigenvalue of c_tran_max is the map's (the same bits, above); it is numpy's
+            # eigvalsh of C[:3, :3] to the bit on the numpy backend, and the compiled backend's
+            # 3x3 eigen-solver's (once the kernels are in use) to a few eps of the block's norm
             ok = m.valid
             C = m.matrices["compliance"][ok]
-            assert np.array_equal(local.values[v, ok, INDICES.index("c_tran_max")],
-                                  np.linalg.eigvalsh(C[:, :3, :3])[:, -1])
+            np.testing.assert_allclose(
+                local.values[v, ok, INDICES.index("c_tran_max")],
+                np.linalg.eigvalsh(C[:, :3, :3])[:, -1], rtol=0,
+                atol=16 * np.finfo(float).eps * np.abs(C[:, :3, :3]).max())  # solvers' rounding
             stats = m.statistics(INDICES)
             for j, name in enumerate(INDICES):
                 assert npz["summary_min"][v, j] == stats[name].min
@@ -583,3 +592,73 @@ def test_cli_example_study_runs(tmp_path):
     out = io.StringIO()
     assert main(["sweep", str(EXAMPLE_STUDY), "--chunk", "125"], out=out) == 0
     assert "9 variant(s)" in out.getvalue()
+
+
+# -- joint limits (issue 14): out-of-limits points have their own status and count ----------------
+#: the actuator range given to every 3-PUU chain (mm; the file's YAML anchor shares the element):
+#: the carriages are at -168.89 at Q0 and follow the platform along their axis, so (40, 0, 0)
+#: puts chain x's at -128.89, above -140 (docs/user-guide.md, "Joint limits")
+LIMITS_LINE = "        limits: [-190, -140]\n"
+#: Q0 within the limits, (40, 0, 0) out of them, (1000, 0, 0) outside the workspace
+LIMIT_POINTS = [[0.0, 0.0, 0.0], [40.0, 0.0, 0.0], [1000.0, 0.0, 0.0]]
+
+
+def limited_robot_file(tmp_path):
+    start = "        initial: -168.89"
+    path = tmp_path / "puu_limits.yaml"
+    path.write_text(ORTHOGLIDE.read_text().replace(start, LIMITS_LINE + start, 1))
+    return path
+
+
+def limited_study(tmp_path, points=LIMIT_POINTS, **changes):
+    return study_from_dict(study_dict(robot=str(limited_robot_file(tmp_path)),
+                                      points={"list": points}, **changes),
+                           source=str(tmp_path / "s.yaml"))
+
+
+def test_out_of_limits_points_are_counted_apart(tmp_path):
+    robot = robot_from_dict(yaml.safe_load(limited_robot_file(tmp_path).read_text()),
+                            str(tmp_path / "puu_limits.yaml"))
+    marked = robot.posture(np.array(LIMIT_POINTS), on_unreachable="mark")
+    # what the robot file says, independently of the sweep: point 1 out of chain x's limits
+    assert marked.out_of_limits.tolist() == [False, True, False]
+    assert marked.reachable.tolist() == [True, False, False]
+    r = run_study(limited_study(tmp_path))
+    assert r.joint_limits
+    assert np.all(r.status == [0, 6, 2])                        # every variant
+    assert np.all(np.isnan(r.values[:, 1:])) and np.all(np.isfinite(r.values[:, 0]))
+    s = r.summary()
+    assert s["n_out_of_limits"].tolist() == [1] * 4 and s["n_unreachable"].tolist() == [1] * 4
+    assert s["n_valid"].tolist() == [1] * 4
+    np.testing.assert_array_equal(s["reachable_fraction"], 1 / 3)  # out of limits: not reachable
+    doc = r.to_json()
+    assert list(doc["variants"][0])[:6] == ["index", "values", "n_evaluated", "n_valid",
+                                            "n_unreachable", "n_out_of_limits"]
+    assert [(v["n_unreachable"], v["n_out_of_limits"], v["n_singular"]) for v in doc["variants"]] \
+        == [(1, 1, 0)] * 4
+    table = r.summary_table()
+    head, first = table.splitlines()[0], table.splitlines()[2]
+    assert "reachable  out of limits   valid" in head
+    assert "33.3%          33.3%   33.3%" in first
+    r.save_csv(tmp_path / "r.csv")
+    with open(tmp_path / "r.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [row["status"] for row in rows[:3]] == ["ok", "out of limits", "unreachable"]
+    assert rows[1]["c_tx"] == ""
+
+
+def test_a_robot_without_limits_keeps_its_outputs(local):
+    assert not local.joint_limits
+    assert local.summary()["n_out_of_limits"].tolist() == [0] * 4
+    assert "n_out_of_limits" not in local.to_json()["variants"][0]
+    assert "out of limits" not in local.summary_table()
+
+
+def test_nothing_within_the_limits_says_so(tmp_path):
+    with pytest.raises(NothingReachableError, match=r"all 8 \(variant, point\) pairs are out of "
+                       r"the joint limits .*against the robot's workspace, joint limits") as info:
+        run_study(limited_study(tmp_path, points=[[40.0, 0.0, 0.0], [-40.0, 0.0, 0.0]]))
+    assert np.all(info.value.result.status == 6)
+    with pytest.raises(NothingReachableError, match=r"pairs are unreachable or out of the joint "
+                       r"limits \("):
+        run_study(limited_study(tmp_path, points=[[40.0, 0.0, 0.0], [1000.0, 0.0, 0.0]]))

@@ -105,7 +105,7 @@ def _actuated_values(robot, actuated):
         raise InputError(f"actuated must have shape (..., {n}): one value per actuated joint, "
                          f"chain after chain ({per}), got shape {q.shape}", argument="actuated")
     batch_shape = q.shape[:-1]
-    q = q.reshape(-1, n)
+    q = q.reshape(int(np.prod(batch_shape, dtype=np.int64)), n)  # (-1, 0) is ambiguous for numpy
     bad = np.flatnonzero(~np.isfinite(q).all(axis=1))
     if bad.size:
         raise InputError(f"actuated row {int(bad[0])} is not finite: {_fmt(q[bad[0]])}; joint "

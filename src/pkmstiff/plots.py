@@ -10,7 +10,8 @@ axes passed as ``ax``, returns the Figure, and saves it when ``path`` is given (
 suffix: ``.png``, ``.svg``, ``.pdf``).
 
 * :func:`plot_plane` -- colour map of an index on a plane, with the workspace boundary (outline of
-  the reachable region), unreachable points grey and singular points marked;
+  the reachable region), unreachable points grey, points out of the joint limits in their own
+  colour (:data:`OUT_OF_LIMITS_COLOR`) and singular points marked;
 * :func:`plot_scatter3d` -- 3D scatter of an index over a box or a point cloud;
 * :func:`plot_ellipsoids` -- translational compliance ellipsoids at chosen points;
 * :func:`plot_compare` -- two maps side by side on one colour scale, with their ratio;
@@ -31,6 +32,21 @@ from .errors import InputError, PkmstiffError
 
 __all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "ellipsoid_surface",
            "draw_robot", "robot_geometry", "ChainDrawing", "JointMark", "require_matplotlib"]
+
+
+#: the colour of points out of the joint limits (``StiffnessMap.out_of_limits``) in plane and 3D
+#: plots: apart from the grey of unreachable points and the red of singular ones
+OUT_OF_LIMITS_COLOR = "#e66101"
+#: the legend label of those points
+OUT_OF_LIMITS_LABEL = "out of joint limits"
+
+
+def _out_of_limits(smap) -> np.ndarray:
+    """(N,) bool: the map's evaluated points out of the joint limits (all False for a map of a
+    robot without limits, whose ``out_of_limits`` is None)."""
+    if smap.out_of_limits is None:
+        return np.zeros(len(smap.points), dtype=bool)
+    return smap.evaluated & np.asarray(smap.out_of_limits, dtype=bool)
 
 
 def require_matplotlib():
@@ -96,6 +112,7 @@ def _plane_of(smap, plane):
 
 
 def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True):
+    from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -104,8 +121,14 @@ def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True
     ax.set_facecolor("#d9d9d9")  # unreachable / undefined points show the background
     mesh = ax.pcolormesh(A, B, values, norm=norm, cmap=cmap, shading="nearest")
     handles = []
-    if not pm.valid_mask(name).all():
+    ool = _out_of_limits(pm)
+    if (~pm.valid_mask(name) & ~ool).any():
         handles.append(Patch(facecolor="#d9d9d9", edgecolor="none", label="unreachable / undefined"))
+    if ool.any():   # their own colour over the background (no index value there to hide)
+        ax.pcolormesh(A, B, np.ma.MaskedArray(np.ones(pm.shape), ~ool.reshape(pm.shape)),
+                      cmap=ListedColormap([OUT_OF_LIMITS_COLOR]), shading="nearest")
+        handles.append(Patch(facecolor=OUT_OF_LIMITS_COLOR, edgecolor="none",
+                             label=OUT_OF_LIMITS_LABEL))
     reach = (pm.evaluated & pm.reachable).reshape(pm.shape)
     if boundary and reach.any() and not reach.all() and min(pm.shape) > 1:
         ax.contour(A, B, reach.astype(float), levels=[0.5], colors="k", linewidths=1.2)
@@ -142,6 +165,10 @@ def plot_plane(smap, index: str = "c_tran_max", *, plane=None, ax=None, log=None
     mark_singular : mark singular points with red crosses.
     path : optional file to save (.png, .svg, .pdf).
 
+    Points out of the joint limits (a map of a robot with ``limits``: ``smap.out_of_limits``)
+    are filled with :data:`OUT_OF_LIMITS_COLOR`, with their own legend entry, apart from the
+    grey of the unreachable points.
+
     Returns
     -------
     matplotlib.figure.Figure
@@ -165,7 +192,8 @@ def plot_scatter3d(smap, index: str = "c_tran_max", *, ax=None, log=None, cmap: 
     ``above`` / ``below`` keep only points whose value is above / below a level (the region
     beyond an iso-surface of the index). At most ``max_points`` points are drawn (an even
     subsample, same every time); ``show_invalid`` adds unreachable and singular points as small
-    grey and red dots.
+    grey and red dots, and points out of the joint limits (a map of a robot with limits) as
+    :data:`OUT_OF_LIMITS_COLOR` triangles.
     """
     max_points = positive_int(max_points, "max_points")
     size = positive_float(size, "size")
@@ -186,15 +214,21 @@ def plot_scatter3d(smap, index: str = "c_tran_max", *, ax=None, log=None, cmap: 
     sc = ax.scatter(p[idx, 0], p[idx, 1], p[idx, 2], c=v[idx], norm=norm, cmap=cmap, s=size,
                     depthshade=False)
     if show_invalid:
-        bad = np.nonzero(smap.evaluated & ~smap.reachable)[0]
+        ool = _out_of_limits(smap)
+        bad = np.nonzero(smap.evaluated & ~smap.reachable & ~ool)[0]
         bad = bad[::max(1, int(np.ceil(len(bad) / max_points)))] if len(bad) else bad
         if len(bad):
             ax.scatter(p[bad, 0], p[bad, 1], p[bad, 2], c="0.75", s=1.0, alpha=0.3,
                        label="unreachable")
+        out = np.nonzero(ool)[0]
+        out = out[::max(1, int(np.ceil(len(out) / max_points)))] if len(out) else out
+        if len(out):
+            ax.scatter(p[out, 0], p[out, 1], p[out, 2], c=OUT_OF_LIMITS_COLOR, marker="^",
+                       s=4.0, alpha=0.6, label=OUT_OF_LIMITS_LABEL)
         sing = np.nonzero(smap.evaluated & smap.reachable & smap.singular)[0]
         if len(sing):
             ax.scatter(p[sing, 0], p[sing, 1], p[sing, 2], c="r", s=6.0, label="singular")
-        if len(bad) or len(sing):
+        if len(bad) or len(out) or len(sing):
             ax.legend(loc="upper left", fontsize="x-small")
     L = smap.units.get("length", "")
     ax.set_xlabel(f"x [{L}]")

@@ -252,6 +252,22 @@ def _raise_out_of_limits(violation, p, r, residual):
     raise err
 
 
+def limits_note(posture) -> str:
+    """The out-of-limits part of a refusal of unreachable postures (``robot.stiffness``,
+    ``robot.loaded``): "" where none of ``posture``'s postures is out of its joint limits (a
+    robot without limits: the message as before), else ``", k of them out of the joint limits
+    (posture.out_of_limits; the first, posture index i: <LimitViolation.describe(i)>)"``."""
+    v = getattr(posture, "limit_violation", None)
+    if v is None:
+        return ""
+    out = np.flatnonzero(np.asarray(v.chain) >= 0)
+    if not out.size:
+        return ""
+    i = int(out[0])
+    return (f", {out.size} of them out of the joint limits (posture.out_of_limits; the first, "
+            f"posture index {i}: {v.describe(i)})")
+
+
 def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, tol=None,
              max_iter=100):
     """Solve one chain's inverse kinematics for N target tool poses (batched Levenberg-Marquardt).

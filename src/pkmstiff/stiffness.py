@@ -29,7 +29,7 @@ from ._numerics import (ACCURACY_TOL, EPS, FAST_PIVOT_TOL, MOBILITY_TOL, RANK_TO
 from .errors import ChainRigidityError, NumericalError, SingularStiffnessError, names_robot_file
 from .kinematics import jacobian
 from .model import frozen_record
-from .posture import SMALL_BATCH, Posture, require_posture
+from .posture import SMALL_BATCH, Posture, limits_note, require_posture
 from .transforms import AXES
 
 __all__ = [
@@ -590,8 +590,9 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     if not np.all(posture.reachable):
         n_bad = int(np.sum(~posture.reachable))
         raise SingularStiffnessError(
-            f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False); select "
-            "the reachable ones before computing stiffness: posture.select(posture.reachable)",
+            f"{n_bad} posture(s) of the batch are unreachable (posture.reachable is False)"
+            f"{limits_note(posture)}; select the reachable ones before computing stiffness: "
+            "posture.select(posture.reachable)",
             indices=np.nonzero(~posture.reachable)[0])
     N = len(posture)
     n_chain = len(robot.chains)

@@ -530,7 +530,14 @@ def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb,
         s = a1 - a0
         for i in range(s):
             _generators(Jops, U, Fw, fop[a0 + i], cf[a0 + i], Pb, Qb, i)
-        # the block: S_bb - P^T M P, and q~ = q - M P
+        # the block: S_bb - P^T M P, and q~ = q - M P; M P once per block, in Wb[:, :6] (free
+        # until the block's solve below; the same sums in the same order as per entry)
+        for m in range(s):
+            for t in range(6):
+                mp = 0.0
+                for r in range(6):
+                    mp += M[t, r] * Pb[r, m]
+                Wb[t, m] = mp
         for i in range(s):
             ki = fop[a0 + i]
             for m in range(i + 1):
@@ -544,18 +551,12 @@ def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb,
                     for t in range(6):
                         v += Pb[t, i] * Qb[t, m]
                 for t in range(6):
-                    mp = 0.0
-                    for r in range(6):
-                        mp += M[t, r] * Pb[r, m]
-                    v -= Pb[t, i] * mp
+                    v -= Pb[t, i] * Wb[t, m]
                 Dm[i, m] = v
                 Dm[m, i] = v
         for i in range(s):
             for t in range(6):
-                mp = 0.0
-                for r in range(6):
-                    mp += M[t, r] * Pb[r, i]
-                Qt[t, i] = Qb[t, i] - mp
+                Qt[t, i] = Qb[t, i] - Wb[t, i]
         # the block's rows of R: S(theta, q) (the later op's P with the earlier op's q) and J^T
         c = 0
         for uu in range(nu):

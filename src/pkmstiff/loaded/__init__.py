@@ -42,7 +42,7 @@ from ..errors import (ConvergenceError, InputError, InstabilityError, NumericalE
                      names_robot_file)
 from ..kinematics import forward, jacobian, load_hessian
 from ..model import RobotModel, frozen_record
-from ..posture import SMALL_BATCH, Posture, _plain_array
+from ..posture import SMALL_BATCH, Posture, _plain_array, limits_note
 from ..transforms import matrix_from_rotvec, rotvec_from_matrix
 from .chain import (MAX_ITER, MAX_STEPS, METHODS, _chain_solve, _k_theta, _relative_tolerance,
                     _rows, _scaled, chain_equilibrium, chain_internal_eigenvalue,
@@ -285,13 +285,15 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
 
 
 def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable, internal=True):
+                 on_unstable, internal=True, unloaded_check=True):
     """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built); for a
     prescribed displacement without ``internal``, ``stable`` is the platform's alone (the chains'
-    internal stability is not computed: the coarse levels of ``segments: auto``)."""
+    internal stability is not computed: the coarse levels of ``segments: auto``). Without
+    ``unloaded_check`` the unloaded model's check (:func:`_check_unloaded`) is left out: the finer
+    levels of ``segments: auto``, whose unloaded model is the first level's, checked."""
     internal = internal or wrench is not None
     lean = _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
-                        on_unstable, internal)
+                        on_unstable, internal, unloaded_check)
     if lean is not None:
         return lean
     from ..posture import require_posture
@@ -306,8 +308,9 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
     max_iter = None if max_iter is None else positive_int(max_iter, "max_iter",
                                                           maximum=MAX_ITER)
     if not np.all(posture.reachable):
-        raise SingularStiffnessError("some postures of the batch are unreachable; select the "
-                                     "reachable ones first", indices=np.nonzero(~posture.reachable)[0])
+        raise SingularStiffnessError(f"some postures of the batch are unreachable"
+                                     f"{limits_note(posture)}; select the reachable ones first",
+                                     indices=np.nonzero(~posture.reachable)[0])
     N = len(posture)
     given = "displacement" if displacement is not None else "wrench"
     load = _flat6(displacement if displacement is not None else wrench, N, given,
@@ -318,7 +321,8 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
     R0 = matrix_from_rotvec(posture.rotation)
     states = [(x.copy(), np.zeros((N, 6))) for x in posture.variables]
     springs = _unloaded_springs(robot, posture)
-    _check_unloaded(robot, posture)
+    if unloaded_check:
+        _check_unloaded(robot, posture)
     if displacement is not None:
         d = load
         for k in range(1, steps + 1):
@@ -377,7 +381,7 @@ _EYE_1 = np.eye(3)[None]  # matrix_from_rotvec of a (+0) zero rotation vector (1
 
 
 def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable, check_internal=True):
+                 on_unstable, check_internal=True, check_unloaded=True):
     """The :class:`LoadedResult` of a prescribed displacement at up to :data:`SMALL_BATCH`
     postures by :func:`solve_loaded`'s steps, cut to what plain arguments need (a Posture of this
     robot, all reachable; a real displacement (6,), (N, 6), (1, 6) or (batch shape, 6); steps=1,
@@ -413,8 +417,8 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
             return None
         X = np.concatenate(variables, axis=1)
     out = np.empty((n + 2, N, 6, 6))    # _check_unloaded: manipulator_stiffness's lean kernel call
-    if _backends.function("robot_stiffness", N * n)(robot, X, out[:n], out[n], out[n + 1]) \
-            is not None:
+    if check_unloaded and _backends.function("robot_stiffness", N * n)(
+            robot, X, out[:n], out[n], out[n + 1]) is not None:
         return None
     d = d if len(d) == N else np.array(np.broadcast_to(d, (N, 6)))
     p, r = p0 + d[:, :3], d[:, 3:]      # p0 + s * d[:, :3] with s = 1.0 (steps=1)

@@ -20,13 +20,14 @@ those variables is the segmented chain's deformed pose.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._numerics import twist_scale
 from ..errors import ConvergenceError
-from ..model import MAX_LINK_SEGMENTS, with_link_segments
+from ..model import MAX_LINK_SEGMENTS, frozen_record, with_link_segments
 from ..transforms import SEGMENT_ORDERS
 from ..posture import Posture
 from .results import ChainEquilibrium, LoadedResult, LoadStep
@@ -169,12 +170,14 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
         try:
             # the first level is only ever compared with: its chains' internal stability, the
             # costliest part of a level (~3/4 of eq. 21's kernel), is left out (its ``stable``
-            # is the platform's; a finer level that is unstable then counts as a change, inf)
+            # is the platform's; a finer level that is unstable then counts as a change, inf);
+            # the finer levels' unloaded model is the first's (exact composition): checked once
             carried = carry_posture(posture, fine_robot)
             if len(rows) != N or not np.array_equal(rows, np.arange(N)):
                 carried = carried.select(rows)
             out = solve(fine_robot, carried,
-                        on_unstable="mark", internal=n > FIRST_LEVEL, **loads(rows), **options)
+                        on_unstable="mark", internal=n > FIRST_LEVEL,
+                        unloaded_check=n == FIRST_LEVEL, **loads(rows), **options)
         except ConvergenceError as exc:
             before = [failures[int(i)] for i in rows if int(i) in failures]
             if before:
@@ -288,18 +291,26 @@ def _assemble(robot, posture, taken) -> LoadedResult:
         rows = [np.asarray(get(res))[j] for res, j in taken]
         return np.array(rows).reshape(shape + np.shape(rows[0]))
 
-    xs = [np.empty((N, chain.n_vars)) for chain in robot.chains]
-    for res in {id(res): res for res, _ in taken}.values():  # each level's postures at once
-        mine = [i for i, (r, _) in enumerate(taken) if r is res]
-        rows = [taken[i][1] for i in mine]
-        for x, y in zip(xs, project_variables(robot.chains, [c.chain for c in res.chains],
-                                              [c.variables[rows] for c in res.chains])):
-            x[mine] = y
+    projected = []  # the user's chains' variables, computed on first access, for all at once
+
+    def variables(c):
+        if not projected:
+            xs = [np.empty((N, chain.n_vars)) for chain in robot.chains]
+            for res in {id(res): res for res, _ in taken}.values():  # a level's postures at once
+                mine = [i for i, (r, _) in enumerate(taken) if r is res]
+                rows = [taken[i][1] for i in mine]
+                for x, y in zip(xs, project_variables(
+                        robot.chains, [e.chain for e in res.chains],
+                        [e.variables[rows] for e in res.chains])):
+                    x[mine] = y
+            projected.extend(xs)
+        return projected[c]
+
     fields = ("wrench", "stiffness", "iterations", "residual")
-    chains = [ChainEquilibrium(chain, x, *(
-        np.array(getattr(first.chains[c], a)) if whole
-        else np.array([getattr(res.chains[c], a)[j] for res, j in taken]) for a in fields))
-        for c, (chain, x) in enumerate(zip(robot.chains, xs))]
+    chains = [frozen_record(_ProjectedEquilibrium, chain=chain, _project=functools.partial(
+        variables, c), **{a: np.array(getattr(first.chains[c], a)) if whole else np.array(
+            [getattr(res.chains[c], a)[j] for res, j in taken]) for a in fields})
+        for c, chain in enumerate(robot.chains)]
     curve = None if first.curve is None else [
         LoadStep(step.load_factor, gather(lambda r, k=k: r.curve[k].wrench.reshape(-1, 6)),
                  gather(lambda r, k=k: r.curve[k].displacement.reshape(-1, 6)),
@@ -316,6 +327,26 @@ def _assemble(robot, posture, taken) -> LoadedResult:
                         gather(flat["min_eigenvalue"]), gather(flat["weakest_direction"]),
                         first.method, tuple(chains), gather(flat["iterations"]),
                         gather(flat["residual"]), curve, shape, first.length_scale, serial)
+
+
+class _ProjectedEquilibrium(ChainEquilibrium):
+    """A :class:`ChainEquilibrium` of the user's chain whose ``variables`` (the segmented links'
+    solution projected onto the chain: :func:`project_variables`) are computed on first access,
+    for every chain of the result at once: most callers read the wrench and the stiffness only
+    (the projection is ~15 % of a one-posture auto solve). The same numbers as computed eagerly;
+    copies and pickles carry the computed array."""
+
+    @functools.cached_property
+    def variables(self) -> np.ndarray:
+        """(N, n_vars) the chain's variables at the equilibrium (see :class:`ChainEquilibrium`)."""
+        out = self.__dict__["_project"]()
+        del self.__dict__["_project"]
+        return out
+
+    def __getstate__(self):
+        state = dict(self.__dict__, variables=self.variables)
+        state.pop("_project", None)
+        return state
 
 
 def project_variables(chains, refined_chains, xs) -> list:

@@ -11,7 +11,8 @@ never looked at or loaded. The URDF conventions (https://wiki.ros.org/urdf/XML/j
 - ``<axis xyz>`` is the joint axis in the child (joint) frame, default ``1 0 0``, normalised;
 - ``revolute`` and ``prismatic`` joints have ``<limit lower upper>`` (rad or metres), ``continuous``
   joints none; ``fixed`` joints are constant transforms; ``floating`` and ``planar`` joints are not
-  supported (an error).
+  supported: an error where the chain between ``base`` and ``tip`` passes one (elsewhere in the
+  tree they are read and left alone, as joints with ``<mimic>``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .._util.checks import short_repr
+from .._util.numbers import FLOAT, MAX_NUMBER_TEXT
 from .._util.yamlio import read_bytes
 from ..errors import RobotFileError
 from .values import _Where, _got, _known_keys, _label, _mapping, _names, _number, _unknown_name
@@ -31,6 +33,8 @@ from .values import _Where, _got, _known_keys, _label, _mapping, _names, _number
 URDF_KEYS = {"file", "base", "tip", "stiffness", "passive", "initial", "scale"}
 MOVABLE = ("revolute", "continuous", "prismatic")
 JOINT_TYPES = MOVABLE + ("fixed",)
+#: read, so that a file with such a joint elsewhere in its tree serves, but refused on a chain
+UNSUPPORTED = ("floating", "planar")
 #: a joint axis within this distance of +x, +y or +z (after normalisation) is placed directly
 #: about/along that axis; any other axis through a constant rotation (round-off of URDF axes
 #: written to 6+ digits is far above this, so a written "0 0 1" is always exact)
@@ -89,11 +93,12 @@ def _floats(text, n: int, what: str, default) -> np.ndarray:
     if text is None:
         return np.array(default, dtype=float)
     parts = text.split()
-    try:
+    # decimal literals only: Python's float() also takes 'nan', 'infinity' and '1_0', which are
+    # no URDF numbers
+    values = None
+    if len(parts) == n and all(len(p) <= MAX_NUMBER_TEXT and FLOAT.match(p) for p in parts):
         values = np.array([float(p) for p in parts])
-    except ValueError:
-        values = None
-    if values is None or len(values) != n or not np.isfinite(values).all():
+    if values is None or not np.isfinite(values).all():
         raise ValueError(f"{what} must be {n} finite numbers separated by spaces, got "
                          f"{short_repr(text, 60)}")
     return values
@@ -109,44 +114,54 @@ def rpy_matrix(rpy) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
-def _joint(node) -> UrdfJoint:
+def _type_error(name: str, kind) -> str:
+    extra = (" (pkmstiff models revolute, continuous, prismatic and fixed joints; write a "
+             "floating or planar joint as passive or fixed elements)"
+             if kind in UNSUPPORTED else "")
+    return (f"joint {_label(name)}: unknown joint type {_got(kind)}; expected one of "
+            f"{', '.join(JOINT_TYPES)}{extra}")
+
+
+def _joint(node, ns: str = "") -> UrdfJoint:
+    """One ``<joint>`` element; ``ns`` the ``{namespace}`` of the document's tags, if any."""
     name = node.get("name")
     if not name:
         raise ValueError("a <joint> has no name attribute")
     where = f"joint {_label(name)}"
     kind = node.get("type")
-    if kind not in JOINT_TYPES:
-        extra = (" (pkmstiff models revolute, continuous, prismatic and fixed joints; write a "
-                 "floating or planar joint as passive or fixed elements)"
-                 if kind in ("floating", "planar") else "")
-        raise ValueError(f"{where}: unknown joint type {_got(kind)}; expected one of "
-                         f"{', '.join(JOINT_TYPES)}{extra}")
+    if kind not in JOINT_TYPES + UNSUPPORTED:
+        raise ValueError(_type_error(name, kind))
     links = {}
     for tag in ("parent", "child"):
-        el = node.find(tag)
+        el = node.find(ns + tag)
         if el is None or not el.get("link"):
             raise ValueError(f"{where}: needs <{tag} link=\"...\"/>")
         links[tag] = el.get("link")
-    origin = node.find("origin")
+    origin = node.find(ns + "origin")
     xyz = _floats(None if origin is None else origin.get("xyz"), 3, f"{where}: origin xyz", [0] * 3)
     rpy = _floats(None if origin is None else origin.get("rpy"), 3, f"{where}: origin rpy", [0] * 3)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = rpy_matrix(rpy), xyz
-    axis_el = node.find("axis")
+    axis_el = node.find(ns + "axis")
     axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, f"{where}: axis xyz",
                    [1, 0, 0])
-    norm = float(np.linalg.norm(axis))
-    if kind in MOVABLE and not norm > 0:
+    # normalised through its largest component, so that neither 1e300 (whose norm overflows)
+    # nor 1e-320 (whose squares underflow) is lost
+    big = float(np.abs(axis).max())
+    if kind in MOVABLE and not big > 0:
         raise ValueError(f"{where}: the joint axis is the zero vector")
+    if big > 0:
+        axis = axis / big
+    norm = float(np.linalg.norm(axis))
     limits = None
-    limit = node.find("limit")
+    limit = node.find(ns + "limit")
     if kind in ("revolute", "prismatic") and limit is not None:
         lo = _floats(limit.get("lower"), 1, f"{where}: limit lower", [-np.inf])[0]
         hi = _floats(limit.get("upper"), 1, f"{where}: limit upper", [np.inf])[0]
         if not lo <= hi:
             raise ValueError(f"{where}: limit lower {lo:g} is above upper {hi:g}")
         limits = (float(lo), float(hi))
-    mimic = node.find("mimic")
+    mimic = node.find(ns + "mimic")
     return UrdfJoint(name, kind, links["parent"], links["child"], T,
                      axis / norm if norm > 0 else axis, limits,
                      None if mimic is None else (mimic.get("joint") or "?"))
@@ -154,25 +169,33 @@ def _joint(node) -> UrdfJoint:
 
 def parse_urdf(text: str, path: str = "<string>") -> UrdfTree:
     """The kinematic tree of a URDF document ``text``; ValueError with the reason (a joint named)
-    for XML that is not well formed, a joint with bad values or unknown type, a duplicated name,
-    a joint naming an undefined link, or a link with two parent joints."""
+    for XML that is not well formed, a link without a name, a joint with bad values or unknown
+    type, a duplicated name, a joint naming an undefined link, a link with two parent joints, or
+    a cycle of joints. Linear in the size of the document."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise ValueError(f"not well-formed XML: {exc}") from None
-    if root.tag != "robot":
+    # a default namespace (<robot xmlns="...">) prefixes every tag with {...}, which URDF
+    # parsers (urdfdom) ignore
+    ns = root.tag[:-len("robot")] if root.tag.startswith("{") and root.tag.endswith("}robot") \
+        else ""
+    if root.tag != ns + "robot":
         raise ValueError(f"a URDF file's root element is <robot>, got <{root.tag[:40]}>")
-    links = [el.get("name") for el in root.findall("link")]
-    if len(set(links)) != len(links):
-        dup = next(n for n in links if links.count(n) > 1)
-        raise ValueError(f"link {_label(dup)} is defined twice")
+    links, seen = [el.get("name") for el in root.findall(ns + "link")], set()
+    for name in links:
+        if not name:
+            raise ValueError(f"a <link> has no name attribute (<link> number {len(seen) + 1})")
+        if name in seen:
+            raise ValueError(f"link {_label(name)} is defined twice")
+        seen.add(name)
     joints, parent_joint = {}, {}
-    for node in root.findall("joint"):
-        j = _joint(node)
+    for node in root.findall(ns + "joint"):
+        j = _joint(node, ns)
         if j.name in joints:
             raise ValueError(f"joint {_label(j.name)} is defined twice")
         for link in (j.parent, j.child):
-            if link not in links:
+            if link not in seen:
                 raise ValueError(f"joint {_label(j.name)} names link {_label(link)}, which the "
                                  "file does not define")
         if j.child in parent_joint:
@@ -180,7 +203,29 @@ def parse_urdf(text: str, path: str = "<string>") -> UrdfTree:
                              f"{_label(parent_joint[j.child].name)} and {_label(j.name)} "
                              "(a URDF is a tree)")
         joints[j.name], parent_joint[j.child] = j, j
+    _check_acyclic(parent_joint)
     return UrdfTree(path, root.get("name") or "", tuple(links), joints, parent_joint)
+
+
+def _check_acyclic(parent_joint: dict):
+    """ValueError naming a joint of a cycle where following the parent links from some link never
+    reaches a root (URDF is a tree; a joint whose parent is its child, or a loop of joints).
+    Linear in the number of links: each is walked up once."""
+    done = set()  # links known to lead up to a root
+    for start in parent_joint:
+        path, on_path, link = [], set(), start
+        while link in parent_joint and link not in done:
+            if link in on_path:
+                cycle = [parent_joint[x].name for x in reversed(path[path.index(link):])]
+                what = (f"joint {_label(cycle[0])} has link {_label(link)} as parent and child"
+                        if len(cycle) == 1 else
+                        f"the joints {_names(cycle)} form a cycle through link {_label(link)}")
+                raise ValueError(f"{what} (a URDF is a tree: a loop cannot be closed in it; "
+                                 "pkmstiff closes loops at the tool point of its chains)")
+            path.append(link)
+            on_path.add(link)
+            link = parent_joint[link].parent
+        done.update(path)
 
 
 def read_urdf(path) -> UrdfTree:
@@ -295,6 +340,11 @@ def urdf_element(builder, value, where: _Where):
         joints = tree.path_joints(base, tip)
     except ValueError as exc:
         raise where.at(key="urdf.tip").error(f"URDF file {src}: {exc}") from None
+    for j in joints:  # before the joints' values, which may name it
+        if j.type in UNSUPPORTED:
+            raise where.at(key="urdf.file").error(
+                f"URDF file {src}, between {_label(base)} and {_label(tip)}: "
+                f"{_type_error(j.name, j.type)}")
     scale = _number(value.get("scale", 1.0), where.at(key="urdf.scale"), positive=True)
     stiffness = _joint_values(value.get("stiffness"), tree, where.at(key="urdf.stiffness"),
                               "stiffness", positive=True)
@@ -312,7 +362,13 @@ def urdf_element(builder, value, where: _Where):
 
 
 def _add_joint(builder, j: UrdfJoint, scale, stiffness, initial, passive, where, chain_text):
-    builder.fixed(_scaled(j.origin, scale))
+    origin = _scaled(j.origin, scale)
+    if not np.isfinite(origin).all():
+        raise where.at(key="urdf.scale").error(
+            f"joint {_label(j.name)} of {chain_text}: its origin xyz "
+            f"{' '.join(f'{x:g}' for x in j.origin[:3, 3])} times scale {scale:g} overflows the "
+            "float range")
+    builder.fixed(origin)
     if j.type == "fixed":
         return
     if j.mimic is not None:

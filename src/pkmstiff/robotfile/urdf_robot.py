@@ -3,8 +3,12 @@ chain made of one ``urdf`` element (``docs/robot-file.md``, "urdf")."""
 
 from __future__ import annotations
 
+import math
+import os
+from collections.abc import Mapping
 from pathlib import Path
 
+from .._util.numbers import scalar
 from ..robot import Robot
 from . import FORMAT, robot_from_dict
 
@@ -48,14 +52,22 @@ def from_urdf(path, *, base: str, tip: str, stiffness: dict, passive=(), name: s
         an unreadable or malformed file, an unknown link, no path from ``base`` to ``tip``, a
         joint without stiffness, an unsupported joint type.
     """
-    path = Path(path)
-    element = {"file": path.name, "base": base, "tip": tip,
-               "stiffness": dict(stiffness), "passive": list(passive), "scale": scale}
-    if initial:
-        element["initial"] = dict(initial)
-    length = {1.0: "m", 1000.0: "mm"}.get(scale, "m") if isinstance(scale, (int, float)) else "m"
-    if isinstance(scale, (int, float)) and scale > 0 and length == "m" and scale != 1:
-        length = f"{1.0 / scale:g} m"  # a unit of that many metres
-    data = {"format": FORMAT, "name": name or path.stem, "units": {"length": length, "force": "N"},
+    # arguments of the wrong kind go to the reader as they are, which names them in a
+    # RobotFileError (as it would in a robot file) rather than failing here with a TypeError
+    is_path = isinstance(path, (str, os.PathLike))
+    path = Path(path) if is_path else path
+    element = {"file": path.name if is_path else path, "base": base, "tip": tip,
+               "stiffness": dict(stiffness) if isinstance(stiffness, Mapping) else stiffness,
+               "passive": list(passive) if isinstance(passive, (list, tuple, set, frozenset))
+               else passive, "scale": scale}
+    if initial is not None:
+        element["initial"] = dict(initial) if isinstance(initial, Mapping) else initial
+    factor = scalar(scale)
+    length = {1.0: "m", 1000.0: "mm"}.get(factor, "m") if factor is not None else "m"
+    if factor is not None and math.isfinite(factor) and factor > 0 and length == "m" \
+            and factor != 1:
+        length = f"{1.0 / factor:g} m"  # a unit of that many metres
+    data = {"format": FORMAT, "name": name or (path.stem if is_path else "urdf"),
+            "units": {"length": length, "force": "N"},
             "chains": [{"name": chain, "elements": [{"urdf": element}]}]}
-    return robot_from_dict(data, source=str(path))
+    return robot_from_dict(data, source=str(path) if is_path else None)

@@ -41,7 +41,7 @@ from __future__ import annotations
 from ..errors import (DaskUnavailableError, ModelError, NothingReachableError,  # noqa: F401
                       ParameterPathError, PkmstiffError, ResourceLimitError, StudyFileError,
                       SweepError, SweepInterrupted, WorkersUnavailableError)
-from ..maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE  # noqa: F401
+from ..maps import NOT_EVALUATED, OK, OUT_OF_LIMITS, SINGULAR, UNREACHABLE  # noqa: F401
 from ..robotdict import format_path, parse_path  # noqa: F401
 from .evaluate import (_ROBOTS, DEFAULT_INDICES, DEFAULT_WRENCH_INDICES, INDICES,  # noqa: F401
                        STATUS, evaluate_points, evaluate_task)

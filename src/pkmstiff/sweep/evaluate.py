@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import maps
 from ..errors import SweepError
-from ..maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
+from ..maps import NOT_EVALUATED, OK, OUT_OF_LIMITS, SINGULAR, UNREACHABLE
 from ..robotfile import robot_from_dict
 from .variants import variant_data
 
@@ -24,8 +24,9 @@ __all__ = ["INDICES", "DEFAULT_INDICES", "DEFAULT_WRENCH_INDICES", "STATUS", "ev
            "evaluate_task"]
 
 #: status codes of ``StudyResult.status``: those of :data:`pkmstiff.maps.STATUS` that an unloaded
-#: evaluation gives
-STATUS = {code: maps.STATUS[code] for code in (OK, NOT_EVALUATED, UNREACHABLE, SINGULAR)}
+#: evaluation gives (6, out of limits, only for a robot with joint limits)
+STATUS = {code: maps.STATUS[code]
+          for code in (OK, NOT_EVALUATED, UNREACHABLE, SINGULAR, OUT_OF_LIMITS)}
 
 #: the indices a study can ask for: the unloaded and linear-deflection indices of
 #: :data:`pkmstiff.maps.INDEX_INFO` (not the loaded ones), in its order;
@@ -62,7 +63,9 @@ def evaluate_points(robot, points, rotation=None, wrench=None, indices=DEFAULT_I
     Returns
     -------
     values : (n, len(indices)) float64, NaN where status is not 0.
-    status : (n,) int8, 0 ok, 2 unreachable (IK found no exact solution), 3 singular stiffness.
+    status : (n,) int8, 0 ok, 2 unreachable (IK found no exact solution), 3 singular stiffness,
+        6 out of limits (IK reached the pose with a joint outside its ``limits``; robots with joint
+        limits only).
 
     Raises :class:`SweepError` for a name not in :data:`INDICES` or a ``defl_*`` index without a
     wrench.

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._util.jsonconv import jsonable
 from ..errors import SweepError
-from ..maps import NOT_EVALUATED, OK, SINGULAR, UNREACHABLE
+from ..maps import NOT_EVALUATED, OK, OUT_OF_LIMITS, SINGULAR, UNREACHABLE
 from .evaluate import STATUS
 from .fields import is_number
 from .study import Study
@@ -32,11 +32,16 @@ class StudyResult:
     values : ndarray (V, P, k) float64
         Index values per variant, point and index (units :attr:`units`); NaN where status != 0.
     status : ndarray (V, P) int8
-        0 ok, 1 not evaluated (interrupted run), 2 unreachable, 3 singular stiffness
-        (:data:`STATUS`, the codes of :mod:`pkmstiff.maps`).
+        0 ok, 1 not evaluated (interrupted run), 2 unreachable, 3 singular stiffness, 6 out of
+        limits (reached with a joint outside its ``limits``) (:data:`STATUS`, the codes of
+        :mod:`pkmstiff.maps`).
     chunk : int, points per task used
     scheduler : str, where it ran (``"in-process"``, ``"local-cluster (N workers)"`` or the address)
     elapsed : float, seconds
+    joint_limits : bool
+        Whether the study's robot has joint limits (or some point came out of limits): then the
+        text table and the JSON summary count the out-of-limits points apart
+        (``n_out_of_limits``); without limits they are as before limits existed.
     """
 
     study: Study
@@ -46,6 +51,7 @@ class StudyResult:
     chunk: int
     scheduler: str
     elapsed: float
+    joint_limits: bool = False
 
     @property
     def indices(self) -> tuple:
@@ -84,7 +90,10 @@ class StudyResult:
 
         Returns a dict of arrays: ``min``, ``mean``, ``max`` (V, k) (NaN for a variant without a valid
         point), ``reachable_fraction``, ``valid_fraction`` (V,) over the evaluated points, and
-        ``n_valid``, ``n_unreachable``, ``n_singular``, ``n_evaluated`` (V,) int."""
+        ``n_valid``, ``n_unreachable``, ``n_out_of_limits``, ``n_singular``, ``n_evaluated`` (V,)
+        int. An out-of-limits point (status 6) is counted in ``n_out_of_limits`` only, not in
+        ``n_unreachable``, and is not reachable (``reachable_fraction`` leaves it out); for a
+        robot without joint limits ``n_out_of_limits`` is 0."""
         valid = self.valid
         n_valid = valid.sum(axis=1)
         evaluated = (self.status != NOT_EVALUATED).sum(axis=1)
@@ -95,41 +104,53 @@ class StudyResult:
                 sel = self.values[i][valid[i]]
                 mn[i], mean[i], mx[i] = sel.min(axis=0), sel.mean(axis=0), sel.max(axis=0)
         n_unreach = (self.status == UNREACHABLE).sum(axis=1)
+        n_limits = (self.status == OUT_OF_LIMITS).sum(axis=1)
         denom = np.maximum(evaluated, 1)
         return {"min": mn, "mean": mean, "max": mx,
-                "reachable_fraction": np.where(evaluated > 0, (evaluated - n_unreach) / denom, np.nan),
+                "reachable_fraction": np.where(evaluated > 0, (evaluated - n_unreach - n_limits)
+                                               / denom, np.nan),
                 "valid_fraction": np.where(evaluated > 0, n_valid / denom, np.nan),
-                "n_valid": n_valid, "n_unreachable": n_unreach,
+                "n_valid": n_valid, "n_unreachable": n_unreach, "n_out_of_limits": n_limits,
                 "n_singular": (self.status == SINGULAR).sum(axis=1), "n_evaluated": evaluated}
 
     def summary_table(self) -> str:
-        """The per-variant summary as a text table (one row per variant and index)."""
+        """The per-variant summary as a text table (one row per variant and index); for a robot
+        with joint limits (:attr:`joint_limits`) a column ``out of limits`` (percent of the
+        evaluated points) after ``reachable``."""
         s = self.summary()
+        # the out-of-limits column: only for a robot with limits (the table is otherwise as before)
+        lim_head, lim_blank = ((f"  {'out of limits':>13}", " " * 15) if self.joint_limits
+                               else ("", ""))
         names = [v.name for v in self.study.variables]
         labels = self.variant_labels()
         w = [max(len(n), *(len(lbl) for lbl in labels[:, j])) for j, n in enumerate(names)]
         iw = max(len("index"), *(len(i) for i in self.indices))
         uw = max(len("unit"), *(len(u) for u in self.units))
         head = (f"{'variant':>7}  " + "  ".join(f"{n:>{w[j]}}" for j, n in enumerate(names))
-                + f"  {'reachable':>9}  {'valid':>6}  {'index':<{iw}}  {'min':>11}  {'mean':>11}  "
-                  f"{'max':>11}  {'unit':<{uw}}")
+                + f"  {'reachable':>9}{lim_head}  {'valid':>6}  {'index':<{iw}}  {'min':>11}  "
+                  f"{'mean':>11}  {'max':>11}  {'unit':<{uw}}")
         lines = [head, "-" * len(head)]
         for i in range(len(self.variants)):
             vals = "  ".join(f"{labels[i, j]:>{w[j]}}" for j in range(len(names)))
-            frac = (f"{100 * s['reachable_fraction'][i]:8.1f}%  {100 * s['valid_fraction'][i]:5.1f}%"
-                    if s["n_evaluated"][i] else f"{'-':>9}  {'-':>6}")
+            n = s["n_evaluated"][i]
+            lim = (f"  {100 * s['n_out_of_limits'][i] / max(n, 1):12.1f}%" if lim_head and n
+                   else lim_head and f"  {'-':>13}")
+            frac = (f"{100 * s['reachable_fraction'][i]:8.1f}%{lim}  "
+                    f"{100 * s['valid_fraction'][i]:5.1f}%" if n else f"{'-':>9}{lim}  {'-':>6}")
             for j, (name, unit) in enumerate(zip(self.indices, self.units)):
                 stats = "  ".join(f"{x:11.4g}" if np.isfinite(x) else f"{'-':>11}"
                                   for x in (s["min"][i, j], s["mean"][i, j], s["max"][i, j]))
                 if j == 0:
                     lines.append(f"{i:>7}  {vals}  {frac}  {name:<{iw}}  {stats}  {unit:<{uw}}")
                 else:
-                    lines.append(f"{'':>7}  {' ' * len(vals)}  {'':>9}  {'':>6}  {name:<{iw}}  "
+                    lines.append(f"{'':>7}  {' ' * len(vals)}  {'':>9}{lim_blank}  {'':>6}  "
+                                 f"{name:<{iw}}  "
                                  f"{stats}  {unit:<{uw}}")
         return "\n".join(lines)
 
     def to_json(self) -> dict:
-        """A JSON-able summary (no per-point values): study, variants, per-variant statistics."""
+        """A JSON-able summary (no per-point values): study, variants, per-variant statistics
+        (``n_out_of_limits`` after ``n_unreachable`` for a robot with joint limits only)."""
         s = self.summary()
 
         def num(x):
@@ -152,6 +173,9 @@ class StudyResult:
                  "n_evaluated": int(s["n_evaluated"][i]),
                  "n_valid": int(s["n_valid"][i]),
                  "n_unreachable": int(s["n_unreachable"][i]),
+                 # a robot with joint limits only: the JSON of one without is as before
+                 **({"n_out_of_limits": int(s["n_out_of_limits"][i])} if self.joint_limits
+                    else {}),
                  "n_singular": int(s["n_singular"][i]),
                  "reachable_fraction": num(s["reachable_fraction"][i]),
                  "valid_fraction": num(s["valid_fraction"][i]),

@@ -21,7 +21,7 @@ import numpy as np
 from .. import _backends
 from ..errors import (ModelError, NothingReachableError, ResourceLimitError, RobotFileError,
                       StudyFileError, SweepError, SweepInterrupted)
-from ..maps import NOT_EVALUATED, OK, SINGULAR
+from ..maps import NOT_EVALUATED, OK, OUT_OF_LIMITS, SINGULAR, UNREACHABLE
 from .cluster import run_dask
 from .evaluate import evaluate_task
 from .memory import check_size
@@ -104,13 +104,15 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
     status = np.full((V, P), NOT_EVALUATED, dtype=np.int8)
     t0 = time.perf_counter()
     where = "in-process"
+    limits = _has_joint_limits(study, variants)
 
     def store(i, out):
         v, sl = tasks[i]
         values[v, sl], status[v, sl] = out
 
     def result():
-        return StudyResult(study, variants, values, status, chunk, where, time.perf_counter() - t0)
+        return StudyResult(study, variants, values, status, chunk, where, time.perf_counter() - t0,
+                           limits or bool(np.any(status == OUT_OF_LIMITS)))
 
     # one backend for the whole run, decided here and passed to every task (in-process threads
     # and Dask's workers alike): the same study gives the same bits wherever its tasks run
@@ -210,6 +212,15 @@ def _n_chains(study, variants) -> int:
         return 1
 
 
+def _has_joint_limits(study, variants) -> bool:
+    """Whether the study's robot (its first variant's) has joint limits: then the summary counts
+    out-of-limits points apart (a variant that adds limits shows by its status-6 points)."""
+    try:
+        return bool(variants) and bool(study.robot(variants[0]).has_joint_limits)
+    except (ModelError, StudyFileError):  # a bad variant: reported by the check or its tasks
+        return False
+
+
 def _run_in_process(tasks, args, store, progress, n_jobs: int = 1) -> None:
     """Evaluate the tasks in this process (no Dask): in order on this thread, or by ``n_jobs``
     threads with at most ``n_jobs + 1`` tasks in flight, stored and reported in task order (a
@@ -249,15 +260,23 @@ def _run_in_process(tasks, args, store, progress, n_jobs: int = 1) -> None:
 
 def _check_reachable(res: StudyResult) -> None:
     """A :class:`NothingReachableError` (holding ``res``) when no (variant, point) pair is
-    reachable with a regular stiffness."""
+    reachable with a regular stiffness (within the joint limits)."""
     status, study = res.status, res.study
     if np.any(status == OK):
         return
-    bad = "unreachable" if not np.any(status == SINGULAR) else "unreachable or singular"
+    limits = bool(np.any(status == OUT_OF_LIMITS))
+    if not limits:   # as before joint limits existed
+        bad = "unreachable" if not np.any(status == SINGULAR) else "unreachable or singular"
+    else:            # each kind that occurs, the out-of-limits pairs named apart
+        kinds = [name for code, name in ((UNREACHABLE, "unreachable"),
+                                         (OUT_OF_LIMITS, "out of the joint limits"),
+                                         (SINGULAR, "singular")) if np.any(status == code)]
+        bad = ", ".join(kinds[:-1]) + (" or " if len(kinds) > 1 else "") + kinds[-1]
     p = study.points[0]
+    against = "workspace, joint limits" if limits else "workspace"
     raise NothingReachableError(
         f"no point of any variant is reachable with a regular stiffness: all {status.size} "
         f"(variant, point) pairs are {bad} (e.g. point ({', '.join(f'{c:g}' for c in p)}) with "
         f"rotation ({', '.join(f'{c:g}' for c in study.rotation[0])})); check the points box or "
-        f"file against the robot's workspace and length unit ({study.units()['length']})",
+        f"file against the robot's {against} and length unit ({study.units()['length']})",
         result=res)
