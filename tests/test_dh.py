@@ -148,7 +148,7 @@ def test_ur10_dh_table_equals_its_urdf(ur10_urdf_exact):
             C.append(robot.stiffness(posture).compliance)
         err, cond = scaled_error(C[1], C[0])
         assert err <= eps_tol(cond), (err, cond)  # round-off of both, times the conditioning
-        assert err <= 1e-10
+        assert err <= 1e-10  # the target (the derived bound above is the strict one)
 
 
 def test_ur10_dh_table_and_the_shipped_urdf_differ_by_its_rounded_pi(robots):
