@@ -61,15 +61,17 @@ def test_op_frames_are_the_forward_kinematics(name):
                              P[:, :-1] + np.einsum("nkij,kj->nki", R[:, :-1], C[1:-1, :3, 3])],
                             axis=1)
         fk = forward(chain, x)
-        scale = robot.length_scale
-        # products of up to ~40 rotations: round-off ~1e-15 relative; 1e-12 bounds it
-        assert np.allclose(Pb, fk.op_origin, rtol=0, atol=1e-12 * scale)
+        # a product of n_ops rotations and constants: a few roundings of a unit entry per step
+        tol = 16 * chain.n_ops * np.finfo(float).eps
+        # positions: that, times the reach (the length scale and the prismatic values, <= 100)
+        reach = max(robot.length_scale, 100.0) * chain.n_ops
+        assert np.allclose(Pb, fk.op_origin, rtol=0, atol=tol * reach)  # rounding x reach
         axes = np.stack([Rb[:, k, :, a % 3] for k, a in enumerate(chain.op_axes)], axis=1)
-        assert np.allclose(axes, fk.op_axis, rtol=0, atol=1e-12)
+        assert np.allclose(axes, fk.op_axis, rtol=0, atol=tol)  # rounding of unit entries
         assert np.allclose(P[:, -1] + np.einsum("nij,j->ni", R[:, -1], C[-1, :3, 3]),
-                           fk.position, rtol=0, atol=1e-12 * scale)
-        assert np.allclose(R[:, -1] @ C[-1, :3, :3], fk.rotation, rtol=0, atol=1e-12)
-        assert np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), rtol=0, atol=1e-12)
+                           fk.position, rtol=0, atol=tol * reach)  # rounding x reach
+        assert np.allclose(R[:, -1] @ C[-1, :3, :3], fk.rotation, rtol=0, atol=tol)  # rounding
+        assert np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), rtol=0, atol=tol)  # rounding
 
 
 # -- the geometry drawn --------------------------------------------------------------------------

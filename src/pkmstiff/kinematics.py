@@ -74,7 +74,13 @@ def forward(chain: Chain, x) -> ChainFrames:
     -------
     ChainFrames
     """
-    x = _as_batch(chain, x)
+    return _walk(chain, _as_batch(chain, x))
+
+
+def _walk(chain: Chain, x: np.ndarray, after=None) -> ChainFrames:
+    """:func:`forward` of the batch ``x`` (N, n_vars); with ``after`` = (R (N, n_ops, 3, 3),
+    p (N, n_ops, 3)) also each op's frame A_k right after the op, before the constant after it
+    (:func:`op_frames`), filled in place."""
     N = x.shape[0]
     s = x @ chain.incidence.T
     C = chain.constants
@@ -96,6 +102,8 @@ def forward(chain: Chain, x) -> ChainFrames:
             Ri, Rj = R[:, :, i].copy(), R[:, :, j]
             R[:, :, i] = c * Ri + sn * Rj
             R[:, :, j] = -sn * Ri + c * Rj
+        if after is not None:
+            after[0][:, k], after[1][:, k] = R, p
         Ck = C[k + 1]
         if not np.array_equal(Ck, identity):
             p = p + R @ Ck[:3, 3]
@@ -124,21 +132,9 @@ def op_frames(chain: Chain, x) -> tuple[np.ndarray, np.ndarray]:
     """
     x = _as_batch(chain, x)
     N = x.shape[0]
-    s = x @ chain.incidence.T
-    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
-    out = np.empty((N, chain.n_ops, 4, 4))
-    for k, a in enumerate(chain.op_axes):
-        T = T @ chain.constants[k]
-        E = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
-        if a < 3:
-            E[:, a, 3] = s[:, k]
-        else:
-            i, j = _ROT_COLUMNS[a]
-            c, sn = np.cos(s[:, k]), np.sin(s[:, k])
-            E[:, i, i], E[:, i, j], E[:, j, i], E[:, j, j] = c, -sn, sn, c
-        T = T @ E
-        out[:, k] = T
-    return out[..., :3, :3], out[..., :3, 3]
+    after = (np.empty((N, chain.n_ops, 3, 3)), np.empty((N, chain.n_ops, 3)))
+    _walk(chain, x, after)  # the forward kinematics' own walk, recording each op's frame
+    return after
 
 
 def op_jacobian(chain: Chain, frames: ChainFrames) -> np.ndarray:
