@@ -273,11 +273,14 @@ def test_overflowing_spring_compliance_names_the_spring():
 
 def test_overflowing_geometry_is_our_error():
     """An offset of 1e308: the tool position and the Jacobian overflow (before: "SVD did not
-    converge" from LAPACK)."""
+    converge" from LAPACK). The reader refuses a length beyond sqrt(float max) itself, naming
+    its key (tests/test_issue14_leftovers.py); the library's own chains get the Jacobian's
+    overflow error."""
     data = example()
     data["chains"][0]["base"]["tz"] = 1e308
-    with pytest.raises(PkmstiffError, match="Jacobian overflows the float range"):
+    with pytest.raises(PkmstiffError, match="too large a length") as info:
         robot_from_dict(data, source="test.yaml")
+    assert (info.value.chain, info.value.key) == ("x", "base.tz")
     # the library's own chains: two offsets of 1e308 in a row make the tool point inf
     far = np.eye(4)
     far[0, 3] = 1e308

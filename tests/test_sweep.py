@@ -392,7 +392,8 @@ def test_result_files_keep_their_keys_and_names(local, tmp_path):
         assert npz.files == ["values", "status", "points", "rotation", "indices", "units",
                              "variables", "paths", "variants", "variant_labels", "wrench",
                              "summary_min", "summary_mean", "summary_max", "reachable_fraction",
-                             "valid_fraction", "study_json", "versions"]
+                             "valid_fraction", "n_evaluated", "n_valid", "n_unreachable",
+                             "n_out_of_limits", "n_singular", "study_json", "versions"]
         assert npz["indices"].tolist() == INDICES
         assert npz["units"].tolist()[:11] == ["mm/N"] * 3 + ["rad/(N mm)"] * 3 + [
             "mm/N", "rad/(N mm)", "N/mm", "N mm/rad", "1"]

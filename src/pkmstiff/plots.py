@@ -39,6 +39,8 @@ __all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "e
 OUT_OF_LIMITS_COLOR = "#e66101"
 #: the legend label of those points
 OUT_OF_LIMITS_LABEL = "out of joint limits"
+#: that colour in words, for captions (the HTML report's)
+OUT_OF_LIMITS_COLOR_NAME = "orange"
 
 
 def _out_of_limits(smap) -> np.ndarray:
@@ -111,8 +113,18 @@ def _plane_of(smap, plane):
                         "plot_scatter3d")
 
 
-def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True):
+def _mark_out_of_limits(ax, A, B, ool):
+    """Fill the grid cells where ``ool`` (A's shape) is True with :data:`OUT_OF_LIMITS_COLOR`, over
+    the background (no index value there to hide); returns the legend handle."""
     from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    ax.pcolormesh(A, B, np.ma.MaskedArray(np.ones(ool.shape), ~ool),
+                  cmap=ListedColormap([OUT_OF_LIMITS_COLOR]), shading="nearest")
+    return Patch(facecolor=OUT_OF_LIMITS_COLOR, edgecolor="none", label=OUT_OF_LIMITS_LABEL)
+
+
+def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -124,11 +136,8 @@ def _draw_plane(ax, pm, name, norm, cmap, boundary, mark_singular, colorbar=True
     ool = _out_of_limits(pm)
     if (~pm.valid_mask(name) & ~ool).any():
         handles.append(Patch(facecolor="#d9d9d9", edgecolor="none", label="unreachable / undefined"))
-    if ool.any():   # their own colour over the background (no index value there to hide)
-        ax.pcolormesh(A, B, np.ma.MaskedArray(np.ones(pm.shape), ~ool.reshape(pm.shape)),
-                      cmap=ListedColormap([OUT_OF_LIMITS_COLOR]), shading="nearest")
-        handles.append(Patch(facecolor=OUT_OF_LIMITS_COLOR, edgecolor="none",
-                             label=OUT_OF_LIMITS_LABEL))
+    if ool.any():
+        handles.append(_mark_out_of_limits(ax, A, B, ool.reshape(pm.shape)))
     reach = (pm.evaluated & pm.reachable).reshape(pm.shape)
     if boundary and reach.any() and not reach.all() and min(pm.shape) > 1:
         ax.contour(A, B, reach.astype(float), levels=[0.5], colors="k", linewidths=1.2)
@@ -382,6 +391,9 @@ def plot_compare(map_a, map_b, index: str = "c_rx", *, plane=None, log=None, cma
     Both panels share the normalization (log scale by default when the values span more than 30x),
     so a difference in level is visible at a glance; the third panel (``ratio=True``) maps the
     pointwise ratio A / B and the title gives its median and range over the points valid in both.
+    Points out of the joint limits (in either map, for a robot with ``limits``) have no ratio: the
+    ratio panel fills them with :data:`OUT_OF_LIMITS_COLOR`, with their own legend entry, as the
+    two maps' panels do.
 
     Parameters
     ----------
@@ -410,12 +422,14 @@ def plot_compare(map_a, map_b, index: str = "c_rx", *, plane=None, log=None, cma
     fig.colorbar(mesh, ax=list(axes[:2]), label=_label(pa, index), shrink=0.9)
     r = index_ratio(pa, pb, index)
     ok = np.isfinite(r)
+    n_ool = int((_out_of_limits(pa) | _out_of_limits(pb)).sum())
+    apart = f"; {n_ool} out of joint limits, not compared" if n_ool else ""
     if ok.any():
         med, lo, hi = float(np.median(r[ok])), float(r[ok].min()), float(r[ok].max())
         text = (f"{index} ratio A/B: median {_times(med)} (range {_times(lo)} to {_times(hi)}, "
-                f"{int(ok.sum())} points)")
+                f"{int(ok.sum())} points{apart})")
     else:
-        text = f"{index}: no point valid in both maps"
+        text = f"{index}: no point valid in both maps{apart}"
     if ratio:
         ax = axes[2]
         A, B = np.meshgrid(pa.axes[0], pa.axes[1], indexing="ij")
@@ -423,6 +437,11 @@ def plot_compare(map_a, map_b, index: str = "c_rx", *, plane=None, log=None, cma
         rnorm = _norm(r[ok], None) if ok.any() else None
         rm = ax.pcolormesh(A, B, np.ma.MaskedArray(r, ~ok).reshape(pa.shape), norm=rnorm,
                            cmap="magma", shading="nearest")
+        # out of the joint limits in either map: never a ratio, their own colour and legend entry
+        ool = (_out_of_limits(pa) | _out_of_limits(pb)).reshape(pa.shape)
+        if ool.any():
+            ax.legend(handles=[_mark_out_of_limits(ax, A, B, ool)], loc="upper center",
+                      bbox_to_anchor=(0.5, -0.13), fontsize="x-small", frameon=False)
         reach = (pa.evaluated & pa.reachable).reshape(pa.shape)
         if reach.any() and not reach.all() and min(pa.shape) > 1:
             ax.contour(A, B, reach.astype(float), levels=[0.5], colors="k", linewidths=1.2)

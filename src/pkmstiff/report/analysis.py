@@ -19,7 +19,8 @@ class PointAnalysis:
     """The report's results at one characteristic point for one robot.
 
     ``compliance`` (6, 6) or None (unreachable or singular); ``loaded_*`` None when the loaded mode
-    was not computed or failed (``loaded_error`` then says why)."""
+    was not computed or failed (``loaded_error`` then says why); ``out_of_limits`` True where the
+    inverse kinematics reached the point with a joint outside its limits (not reachable then)."""
 
     label: str
     position: np.ndarray
@@ -33,6 +34,7 @@ class PointAnalysis:
     loaded_stable: bool | None = None
     loaded_iterations: int | None = None
     loaded_error: str | None = None
+    out_of_limits: bool = False
 
     @property
     def ok(self) -> bool:
@@ -76,9 +78,9 @@ def _unloaded_at(robot, pa: PointAnalysis):
         return None
     pa.reachable = bool(np.all(posture.reachable))
     if not pa.reachable:
-        out = posture.out_of_limits
+        pa.out_of_limits = bool(posture.out_of_limits.any())
         pa.error = (f"out of the joint limits: {posture.limit_violation.describe(0)}"
-                    if out.any() else "unreachable")
+                    if pa.out_of_limits else "unreachable")
         return None
     try:
         res = robot.stiffness(posture)

@@ -14,6 +14,7 @@ import numpy as np
 
 from .._util.optional import require
 from ..errors import PkmstiffError
+from ..plots import OUT_OF_LIMITS_COLOR, OUT_OF_LIMITS_COLOR_NAME, OUT_OF_LIMITS_LABEL
 from .markup import ROT_SCALE, TRAN_SCALE, _e, _units, format_number
 
 __all__ = ["map_extent"]
@@ -79,7 +80,9 @@ def _diagonal_bars_figure(analyses):
                 ax.bar(x - 0.4 + (k + 0.5) * width, vals, width, color=colours[(3 * rid + j) % 6],
                        label=f"{name}{axis}{axis}")
                 k += 1
-        ax.set_xticks(x, labels)
+        ax.set_xticks(x, [_point_label(label, ra_points, two) for label, ra_points
+                          in zip(labels, zip(*(ra.points for ra in analyses)))])
+        _colour_out_of_limits_ticks(ax, zip(*(ra.points for ra in analyses)))
         vals = np.array([p.compliance[sl, sl].diagonal() * scale for ra in analyses
                          for p in ra.points if p.ok]).ravel()
         if len(vals) and vals.min() > 0 and vals.max() / vals.min() > 30:
@@ -91,6 +94,24 @@ def _diagonal_bars_figure(analyses):
     handles, names = axes[0].get_legend_handles_labels()
     fig.legend(handles, names, loc="outside lower center", ncol=len(names), fontsize=8, frameon=False)
     return fig
+
+
+def _point_label(label, point_analyses, two) -> str:
+    """A bar group's tick label: the point's, and below it ``out of joint limits`` (with the robots,
+    A / B, for two) where some robot reaches it only with a joint outside its limits (no bars)."""
+    out = [i for i, p in enumerate(point_analyses) if p.out_of_limits]
+    if not out:
+        return label
+    who = f" ({', '.join('AB'[i] for i in out)})" if two else ""
+    return f"{label}\n{OUT_OF_LIMITS_LABEL}{who}"
+
+
+def _colour_out_of_limits_ticks(ax, per_point) -> None:
+    """The tick labels of the points out of some robot's joint limits in the plots' colour for
+    them (:data:`pkmstiff.plots.OUT_OF_LIMITS_COLOR`)."""
+    for tick, point_analyses in zip(ax.get_xticklabels(), per_point):
+        if any(p.out_of_limits for p in point_analyses):
+            tick.set_color(OUT_OF_LIMITS_COLOR)
 
 
 def map_extent(points, length_scale) -> tuple:
@@ -150,6 +171,11 @@ def _maps_html(analyses, options) -> str:
         return parts[0] + f'<p class="note">Maps not computed: {_e(exc)}</p>'
     for ra, m in zip(analyses, maps):
         ra.maps["plane"] = m
+    if any(m.out_of_limits is not None and (m.evaluated & m.out_of_limits).any() for m in maps):
+        parts[1] = parts[1].replace(
+            "; red crosses", f"; {OUT_OF_LIMITS_COLOR_NAME}: out of the joint limits "
+            "(reached with a joint outside its limits: not valid, no value, "
+            "counted apart below); red crosses")
     parts += _map_figures_html(maps, robots)
     parts.append(_map_stats_html(maps, MAP_STATISTICS))
     # ellipsoids at the characteristic points

@@ -13,10 +13,13 @@ prismatic one moves by ``d + offset + q``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .._numerics import RANK_TOL
 from ..transforms import elementary
-from .values import _Where, _got, _known_keys, _mapping, _number
+from .values import _check_length, _Where, _got, _known_keys, _mapping, _number
 
 DH_KEYS = {"convention", "rows"}
 ROW_KEYS = {"a", "alpha", "d", "theta", "joint", "stiffness", "offset", "limits", "passive",
@@ -24,6 +27,18 @@ ROW_KEYS = {"a", "alpha", "d", "theta", "joint", "stiffness", "offset", "limits"
 CONVENTIONS = ("standard", "modified")
 JOINTS = ("revolute", "prismatic")
 _TX, _TZ, _RX, _RZ = 0, 2, 3, 5
+#: the most variables of a chain (:data:`pkmstiff.robotfile.MAX_CHAIN_VARIABLES`, not imported:
+#: that package imports this module)
+_MAX_COLUMNS = 1000
+#: the largest ratio of a prismatic row's ``initial`` to the table's size (its translations,
+#: at least 1 length unit) that the chain's structure check can judge. The check decides the
+#: rank of the Jacobian of the springs and passive joints, rotations weighed by the robot's
+#: length scale L (at least that size), with the relative tolerance RANK_TOL: a spring's scaled
+#: twists have singular values about 1, an upstream joint's column grows with its lever, about
+#: |initial| / L, and at most sqrt(_MAX_COLUMNS) columns add up in the largest singular value;
+#: so beyond 1 / (RANK_TOL sqrt(_MAX_COLUMNS)) ~ 3.2e7 the springs' directions can fall under
+#: the tolerance and the chain would be called rigid (a ChainRigidityError naming no row)
+MAX_INITIAL_RATIO = 1.0 / (RANK_TOL * math.sqrt(_MAX_COLUMNS))
 
 
 def _row(builder, row, convention: str, i: int, where: _Where):
@@ -37,8 +52,9 @@ def _row(builder, row, convention: str, i: int, where: _Where):
     revolute = joint == "revolute"
 
     def num(key, angle, default=0.0, positive=False):
-        return _number(row.get(key, default), where.at(key=f"{where.key}.{key}"), angle=angle,
-                       positive=positive)
+        w = where.at(key=f"{where.key}.{key}")
+        value = _number(row.get(key, default), w, angle=angle, positive=positive)
+        return value if angle or key == "stiffness" else _check_length(value, w, key)
 
     a, d = num("a", False), num("d", False)
     alpha, theta = num("alpha", True), num("theta", True)
@@ -77,6 +93,7 @@ def _row(builder, row, convention: str, i: int, where: _Where):
                          limits=limits)
     if convention == "standard":
         builder.fixed(elementary(_TX, a) @ elementary(_RX, alpha))
+    return math.hypot(a, d), None if revolute else q0
 
 
 def _limits(value, where: _Where, angle: bool):
@@ -108,8 +125,26 @@ def dh_element(builder, value, where: _Where):
         raise where.at(key="dh.rows").error(f"rows must be a non-empty list of rows "
                                             f"{{a, alpha, d, theta, joint, stiffness}}, got "
                                             f"{_got(rows)}")
+    sizes, initials = [], []
     for i, row in enumerate(rows):
-        _row(builder, row, convention, i, where.at(key=f"dh.rows[{i}]"))
+        size, q0 = _row(builder, row, convention, i, where.at(key=f"dh.rows[{i}]"))
+        sizes.append(size)
+        initials.append(q0)
+    _check_initials(initials, sum(sizes), where)
+
+
+def _check_initials(initials, size: float, where: _Where) -> None:
+    """Refuse a prismatic row whose ``initial`` is more than :data:`MAX_INITIAL_RATIO` times the
+    table's size (``size``, its rows' translations; at least 1 length unit), naming the row."""
+    scale = max(1.0, size)
+    for i, q0 in enumerate(initials):
+        if q0 is not None and abs(q0) > MAX_INITIAL_RATIO * scale:
+            raise where.at(key=f"dh.rows[{i}].initial").error(
+                f"the prismatic joint of dh row {i} starts at initial = {q0:.6g}, "
+                f"{abs(q0) / scale:.3g} times the table's size ({scale:.6g}, its a and d, at "
+                f"least 1 length unit), beyond the {MAX_INITIAL_RATIO:.3g} at which the chain's "
+                "structure check can still tell its springs' directions from round-off (rank "
+                f"tolerance {RANK_TOL:g}): check the value and the length unit")
 
 
 def element_size(value) -> tuple:

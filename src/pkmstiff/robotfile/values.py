@@ -49,6 +49,24 @@ def _kind_of(value) -> str:
     return f"{type(value).__name__} {short_repr(value, 60)}"
 
 
+#: the largest magnitude of a length (a transform's translation, a DH table's a and d): the model
+#: multiplies two lengths (a moment arm by the length scale L that weighs rotations against
+#: translations in the Jacobian, and the translational compliance has length^2 entries), so a
+#: length beyond sqrt(float64 max) ~ 1.34e154 overflows whatever else the file holds
+MAX_LENGTH = math.sqrt(FLOAT_MAX)
+
+
+def _check_length(value: float, where: _Where, what: str) -> float:
+    """``value`` if its magnitude is at most :data:`MAX_LENGTH`, else an error at ``where``
+    naming ``what`` (e.g. ``tx``)."""
+    if abs(value) > MAX_LENGTH:
+        raise where.error(
+            f"{what} = {value:.6g} is too large a length: the model multiplies two lengths (a "
+            "moment arm by the length scale that weighs rotations), so a length's magnitude must "
+            f"be below sqrt(float64 max) = {MAX_LENGTH:.4g}; check the value and the length unit")
+    return value
+
+
 def _out_of_range(text: str, where: _Where) -> RobotFileError:
     return where.error(f"the number {text} is out of the float range (a number's magnitude must be "
                        f"below about {FLOAT_MAX:.3g})")
@@ -242,14 +260,24 @@ def parse_transform(value, where: _Where | None = None, _depth: int = 0) -> np.n
         if problem:
             raise where.error("matrix must be a rigid transform (orthonormal rotation with "
                               f"determinant +1 and last row [0, 0, 0, 1]): {problem}")
+        for i in range(3):
+            _check_length(T[i, 3], _sub(where, "matrix"), f"the matrix's translation [{i}][3]")
         return T
     if op not in AXES:
         raise where.error(f"unknown transform {short_repr(op, 60)}; expected one of "
                           f"{', '.join(AXES)} or matrix")
     a = AXES.index(op)
-    return elementary(a, _number(arg, where, angle=a >= 3))
+    v = _number(arg, where, angle=a >= 3)
+    if a < 3:   # a translation: a length
+        _check_length(v, _sub(where, op), op)
+    return elementary(a, v)
 
 
+
+
+def _sub(where: _Where, name: str) -> _Where:
+    """``where`` one key deeper: ``fixed`` -> ``fixed.tz``, ``fixed[1]`` -> ``fixed[1].tz``."""
+    return where.at(key=f"{where.key}.{name}" if where.key else name)
 
 
 def _axis(value, where: _Where) -> str:

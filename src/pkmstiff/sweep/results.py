@@ -18,7 +18,12 @@ from .fields import is_number
 from .study import Study
 from .variants import label
 
-__all__ = ["StudyResult", "versions"]
+__all__ = ["StudyResult", "versions", "COUNT_KEYS"]
+
+#: the per-variant point counts of :meth:`StudyResult.summary`, written to the ``.npz`` as (V,)
+#: int64 arrays under the same names (an out-of-limits point, status 6, in ``n_out_of_limits``
+#: only: neither valid nor unreachable)
+COUNT_KEYS = ("n_evaluated", "n_valid", "n_unreachable", "n_out_of_limits", "n_singular")
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +191,9 @@ class StudyResult:
         }
 
     def save_npz(self, path) -> None:
-        """Write the results to an ``.npz`` file (no pickled objects; keys in ``docs/sweep.md``)."""
+        """Write the results to an ``.npz`` file (no pickled objects; keys in ``docs/sweep.md``),
+        with the per-variant counts :data:`COUNT_KEYS` (``n_out_of_limits`` 0 for a robot without
+        joint limits)."""
         s = self.summary()
         study = self.study
         arrays = {
@@ -199,6 +206,8 @@ class StudyResult:
             "wrench": np.full(6, np.nan) if study.wrench is None else study.wrench,
             "summary_min": s["min"], "summary_mean": s["mean"], "summary_max": s["max"],
             "reachable_fraction": s["reachable_fraction"], "valid_fraction": s["valid_fraction"],
+            # the per-variant point counts by status (out of limits apart from unreachable)
+            **{key: s[key].astype(np.int64) for key in COUNT_KEYS},
             "study_json": np.array(json.dumps(jsonable(study.to_dict()))),
             "versions": np.array(json.dumps(versions())),
         }
