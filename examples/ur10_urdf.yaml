@@ -14,7 +14,11 @@ description: >
   its tip 50 mm above the base plane, 850 mm in front of the base:
   pkmstiff analyze examples/ur10_urdf.yaml --at 850 160 50 --rotation 0 1.5707963267948966 0
   (joint angles near 0, -60, 100, -130, -90, 0 deg, the elbow-up branch the initial values select).
-units: {length: mm, force: N}
+  The links carry their URDF masses (28.7 kg) and the spindle is a payload of 8 kg (an example
+  value): add --gravity 0 0 -9.81 for the deflection under the robot's own weight (docs/gravity.md).
+units: {length: mm, force: N, mass: kg}
+payload: {m: 8.0, com: [-90.0, 0.0, 0.0]}   # the spindle (an example value, kg; tool frame, mm):
+                                           # with the links' URDF masses, under --gravity
 chains:
   - name: arm
     elements:

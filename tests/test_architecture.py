@@ -25,7 +25,7 @@ LAYERS = (
     ("_numerics",),
     ("transforms",),
     ("model",),
-    ("kinematics",),
+    ("kinematics", "gravity"),  # gravity: the dead loads' generalized forces, beside kinematics
     ("_backends",),
     ("posture", "direct"),  # direct: postures from joint values, beside the IK
     ("stiffness",),

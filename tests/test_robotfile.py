@@ -192,7 +192,7 @@ def test_unknown_top_level_key_suggests_close_name(tmp_path):
     doc = base()
     doc["spring"] = {}
     bad(tmp_path, doc, r"unknown key 'spring' \(did you mean 'springs'\?\) in the robot file; "
-                       r"allowed keys: chains, description, format, materials, name, springs, units",
+                       r"allowed keys: chains, description, format, materials, name, payload, springs, units",
         key="spring")
 
 
@@ -690,7 +690,7 @@ def test_element_with_no_kind(tmp_path):
     doc = base()
     elements(doc).insert(2, {"stiffness": 5.0})
     bad(tmp_path, doc, r"an element needs exactly one of the keys actuator, fixed, spring, spring1, "
-                       r"passive, parallelogram, link, urdf, dh, found none \(unknown keys: stiffness\)", chain="left", element=2)
+                       r"passive, parallelogram, link, urdf, dh, mass, found none \(unknown keys: stiffness\)", chain="left", element=2)
     doc = base()
     elements(doc).append({})
     bad(tmp_path, doc, "found none", chain="left", element=7)

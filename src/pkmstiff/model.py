@@ -30,8 +30,8 @@ from ._util.checks import finite_float, positive_float, short_repr
 from .errors import InputError, ModelError
 from .transforms import AXES, elementary, is_prismatic, segment_spring
 
-__all__ = ["Variable", "SpringBlock", "ElementInfo", "Chain", "ChainBuilder", "RobotModel",
-           "RobotPack", "is_spd_scaled", "with_link_segments", "MAX_LINK_SEGMENTS"]
+__all__ = ["Variable", "SpringBlock", "ElementInfo", "PointMass", "Chain", "ChainBuilder",
+           "RobotModel", "RobotPack", "is_spd_scaled", "with_link_segments", "MAX_LINK_SEGMENTS"]
 
 #: the most segments of one ``link`` element (each adds a 6-dof spring, 6 chain variables)
 MAX_LINK_SEGMENTS = 64
@@ -92,6 +92,22 @@ class ElementInfo:
     limits: tuple = ()
 
 
+@dataclass(frozen=True)
+class PointMass:
+    """A mass a chain carries (a dead load under gravity), lumped at its centre of mass.
+
+    label : str; mass : float (the robot's mass unit, > 0); element : index of the element that
+    defines it. ``after_op`` : the op whose frame A_k (:func:`pkmstiff.kinematics.op_frames`) the
+    mass moves with, -1 for the chain's base (a mass there loads no joint); ``point`` : (3,) its
+    centre of mass in that frame (length unit)."""
+
+    label: str
+    mass: float
+    after_op: int
+    point: tuple
+    element: int
+
+
 @dataclass(frozen=True, eq=False)
 class Chain:
     """A serial kinematic chain with virtual springs, from the base to the tool point.
@@ -111,6 +127,7 @@ class Chain:
     springs : tuple of SpringBlock
     elements : tuple of ElementInfo
     recipe : how the chain was built (for :func:`with_link_segments`)
+    masses : tuple of PointMass (the loads of gravity, :mod:`pkmstiff.gravity`)
     """
 
     name: str
@@ -124,6 +141,7 @@ class Chain:
     #: the builder calls that made the chain, ``(base, ((method, args, kwargs), ...), tool)``, so
     #: that :func:`with_link_segments` can build it again with other numbers of link segments
     recipe: tuple = field(default=(), repr=False)
+    masses: tuple = ()
     actuated: np.ndarray = field(init=False, repr=False)
     passive: np.ndarray = field(init=False, repr=False)
     theta: np.ndarray = field(init=False, repr=False)
@@ -335,6 +353,7 @@ class ChainBuilder:
         self._initial = []
         self._springs = []
         self._elements = []
+        self._masses = []
 
     # -- argument checks (InputError naming the chain, the element and the argument) -------------
     @property
@@ -567,6 +586,29 @@ class ChainBuilder:
         return self._element("spring1", label, (v,))
 
     @_recorded
+    def mass(self, m: float, com=(0.0, 0.0, 0.0), name: str | None = None) -> "ChainBuilder":
+        """A mass ``m`` (the robot's mass unit, > 0) carried by the body the chain has reached,
+        its centre of mass ``com`` (3,) in the current frame (length unit): a dead load under
+        gravity (:func:`pkmstiff.loaded.solve_loaded`'s ``gravity``); no op, no variable."""
+        m = self._number(m, "m", positive=True)
+        try:
+            c = np.array(com, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            c = None
+        if c is None or c.shape != (3,) or not np.isfinite(c).all():
+            raise self._error(f"com must be three finite numbers [x, y, z], got "
+                              f"{short_repr(com)}", "com")
+        label = self._label(name) or f"mass {len(self._masses) + 1}"
+        with np.errstate(all="ignore"):
+            point = self._constants[-1][:3, :3] @ c + self._constants[-1][:3, 3]
+        if not np.isfinite(point).all():
+            raise self._error(f"com {short_repr(com)} overflows the float range once carried "
+                              "into the chain's frame", "com")
+        self._masses.append(PointMass(label, m, len(self._axes) - 1, tuple(point.tolist()),
+                                      len(self._elements)))
+        return self._element("mass", label, ())
+
+    @_recorded
     def coupled(self, ops, initial: float = 0.0, name: str = "passive", role: str = "passive"):
         """One passive variable driving several ops: ``ops`` is a list of (axis, coefficient) or
         constant 4x4 transforms, in order (used by the parallelogram, q3 = -q1)."""
@@ -639,6 +681,7 @@ class ChainBuilder:
             springs=tuple(self._springs),
             elements=tuple(self._elements),
             recipe=(self._base, tuple(self._recipe), tool),
+            masses=tuple(self._masses),
         )
 
 
@@ -678,14 +721,18 @@ class RobotModel:
     ----------
     name : str
     chains : tuple of Chain
-    units : dict, e.g. ``{"length": "mm", "force": "N"}`` (informative)
+    units : dict, e.g. ``{"length": "mm", "force": "N"}`` (informative; ``"mass"`` where given)
     source : str or None, the file it was read from
+    payload : PointMass or None, a mass fixed to the platform (point in the tool frame)
     """
 
     name: str
     chains: tuple
     units: dict = field(default_factory=lambda: {"length": "mm", "force": "N"})
     source: str | None = None
+    #: a mass fixed to the platform (:class:`PointMass`; ``point`` its centre of mass in the tool
+    #: frame), or None: a dead load under gravity (:mod:`pkmstiff.gravity`)
+    payload: PointMass | None = None
 
     def __post_init__(self):
         if not isinstance(self.name, str):
@@ -702,6 +749,9 @@ class RobotModel:
                              argument="chains")
         if not self.chains:
             raise ModelError("a robot needs at least one chain", file=self.source)
+        if self.payload is not None and not isinstance(self.payload, PointMass):
+            raise InputError(f"payload must be a PointMass or None, got "
+                             f"{short_repr(self.payload)}", argument="payload")
         names = [c.name for c in self.chains]
         seen, dup = set(), set()
         for n in names:  # linear in the number of chains

@@ -57,10 +57,12 @@ class Robot(RobotModel):
         """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
         return manipulator_stiffness(self, posture, **_options(manipulator_stiffness, options))
 
-    def loaded(self, posture, *, displacement=None, wrench=None, **options):
-        """Loaded equilibrium and loaded stiffness: see :func:`pkmstiff.loaded.solve_loaded`."""
+    def loaded(self, posture, *, displacement=None, wrench=None, gravity=None, **options):
+        """Loaded equilibrium and loaded stiffness, under a prescribed displacement, an external
+        wrench and/or gravity (the weights of the masses): see
+        :func:`pkmstiff.loaded.solve_loaded`."""
         return solve_loaded(self, posture, displacement=displacement, wrench=wrench,
-                            **_options(solve_loaded, options))
+                            gravity=gravity, **_options(solve_loaded, options))
 
 
 def _options(function, options) -> dict:

@@ -161,11 +161,15 @@ def _lockstep_arrays(chains, L):
 
 
 def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol, max_iter,
-                       min_iter):
+                       min_iter, dead=None):
     """Newton's method for one chain's dual problem by the compiled kernel (each step by the null
     space of J, the full bordered system where J has no 6 good pivots): as
     :func:`pkmstiff._backends.numpy.newton_equilibrium`. Postures whose Newton matrix is exactly
-    singular are redone by the numpy backend (least squares)."""
+    singular are redone by the numpy backend (least squares); so is a chain under dead loads
+    (``dead``: the kernels know no gravity)."""
+    if dead is not None:
+        return reference.newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation,
+                                            tol, max_iter, min_iter, dead)
     x = np.array(x0, dtype=float, order="C")
     W = np.array(W0, dtype=float, order="C")
     N = len(x)
@@ -193,13 +197,15 @@ def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
     return out
 
 
-def loaded_stiffness(chain, sc, x, W, internal=True):
+def loaded_stiffness(chain, sc, x, W, internal=True, dead=None):
     """Loaded stiffness (eq. 21) and internal stability of one chain by the compiled kernel: as
     :func:`pkmstiff._backends.numpy.loaded_stiffness`, except that the internal stability is the
     Cholesky pivot ratio of Z^T (K - H) Z with Z from pivoted Gaussian elimination of J (not
     orthonormal: the same sign, another value); without ``internal`` it is skipped (None, as
     there; K is the same). Postures where a matrix is exactly singular, or J has no 6 good pivots
-    are redone by the numpy backend."""
+    are redone by the numpy backend; so is a chain under dead loads (``dead``)."""
+    if dead is not None:
+        return reference.loaded_stiffness(chain, sc, x, W, internal, dead)
     xc = np.ascontiguousarray(x, dtype=float)
     Wc = np.ascontiguousarray(W, dtype=float)
     N = len(xc)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _numerics as nx
+from ..gravity import generalized_gravity
 from ..kinematics import jacobian_fast, jacobian_t, load_hessian, rotvec_t
 from . import _soa
 
@@ -182,8 +183,9 @@ def solve(M, rhs):
     return z[..., 0] if vector else z
 
 
-def _residuals(chain, sc, x, W, target_p, target_R):
-    """Scaled pose error (N, 6), scaled static residual (N, nf), op Jacobian and J."""
+def _residuals(chain, sc, x, W, target_p, target_R, g=None):
+    """Scaled pose error (N, 6), scaled static residual (N, nf), op Jacobian and J; ``g``
+    (N, n_vars): the dead loads' generalized forces (:mod:`pkmstiff.gravity`), added to J^T W."""
     R, p, J, Jops = jacobian_fast(chain, x)
     e = np.empty((len(x), 6))
     e[:, :3] = target_p - p
@@ -191,15 +193,21 @@ def _residuals(chain, sc, x, W, target_p, target_R):
     e *= sc.D
     Jf = J[:, :, sc.free]
     r = mv(np.swapaxes(Jf, 1, 2), W) - mv(sc.K_free, x[:, sc.free])
+    if g is not None:
+        r = r + g[:, sc.free]
     return e, r * sc.col[sc.free], Jops, J
 
 
-def _tolerances(sc, W, tol):
-    """The pose tolerance (length units) and the static one (N,) (force units)."""
+def _tolerances(sc, W, tol, g=None):
+    """The pose tolerance (length units) and the static one (N,) (force units): relative to the
+    wrench, and to the dead loads' generalized forces ``g`` (N, n_vars, scaled like the static
+    residual) where there are any (under gravity alone a chain's wrench may be near zero)."""
     tol_len = tol * sc.L
     Ws = W / sc.D
-    tol_force = tol * np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol_len)
-    return tol_len, tol_force
+    size = np.maximum(np.abs(Ws).max(axis=1), sc.k_ref * tol_len)
+    if g is not None:
+        size = np.maximum(size, np.abs(g[:, sc.free] * sc.col[sc.free]).max(axis=1))
+    return tol_len, tol * size
 
 
 def _power_of_two(v) -> np.ndarray:
@@ -210,12 +218,15 @@ def _power_of_two(v) -> np.ndarray:
     return np.where(ok, np.ldexp(1.0, e - 1), 1.0)
 
 
-def _newton_step(chain, sc, x, W, e, r, frames, J):
-    """One Newton step on all of (x, W) by the full bordered system (KKT matrix), LU."""
+def _newton_step(chain, sc, x, W, e, r, frames, J, gravity=None):
+    """One Newton step on all of (x, W) by the full bordered system (KKT matrix), LU;
+    ``gravity`` (g, H_g) the dead loads' terms (:func:`_iterate`)."""
     if W.any():
         H = load_hessian(chain, frames, W, sc.free)
     else:  # no load yet (the first step from the unloaded posture): no geometric stiffness
         H = np.zeros((len(x), sc.nf, sc.nf))
+    if gravity is not None:
+        H = H + gravity[1]
     cf = sc.col[sc.free]
     N, nf = len(x), sc.nf
     Jfs = J[:, :, sc.free] * sc.D[:, None] * cf
@@ -235,9 +246,10 @@ def _newton_step(chain, sc, x, W, e, r, frames, J):
     return x, W + dz[:, nf:] * k[:, :, 0] * sc.D
 
 
-def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
+def _fixed_point_step(chain, sc, x, W, e, r, frames, J, gravity=None):
     """One step of the paper's scheme (eq. 14-15): kinematics linearised, statics solved with the
-    Jacobians of the previous iterate."""
+    Jacobians of the previous iterate (and the dead loads' generalized forces ``gravity[0]`` of
+    the previous iterate: theta = K^-1 (J_theta^T W + g_theta), J_q^T W = -g_q)."""
     th, qp = chain.theta, chain.passive
     col = sc.col
     Jts = J[:, :, th] * sc.D[:, None] * col[th]
@@ -252,18 +264,24 @@ def _fixed_point_step(chain, sc, x, W, e, r, frames, J):
     theta_s = x[:, th] / col[th]
     rhs = np.zeros((N, 6 + n))
     rhs[:, :6] = e + mv(Jts, theta_s)
+    g_th = 0.0
+    if gravity is not None:
+        g_th, g_q = gravity[0][:, th] * col[th], gravity[0][:, qp] * col[qp]
+        rhs[:, :6] -= mv(Jts, mv(Cs, g_th))
+        rhs[:, 6:] = -g_q
     z = solve(A, rhs)
     Ws = z[:, :6]
     x = x.copy()
     x[:, qp] += z[:, 6:] * col[qp]
-    x[:, th] = mv(Cs, mv(np.swapaxes(Jts, 1, 2), Ws)) * col[th]
+    x[:, th] = mv(Cs, mv(np.swapaxes(Jts, 1, 2), Ws) + g_th) * col[th]
     return x, Ws * sc.D
 
 
 def _iterate(step, chain, sc_all, x, W, target_position, target_rotation, tol, max_iter,
-             min_iter):
+             min_iter, dead=None):
     """The equilibrium iteration shared by both methods, in place on x (N, n_vars), W (N, 6):
-    each posture until its own pose and static residuals meet the tolerances."""
+    each posture until its own pose and static residuals meet the tolerances; ``dead`` the
+    chain's dead loads (:class:`pkmstiff.gravity.DeadLoad`) or None."""
     N = len(x)
     iterations = np.zeros(N, dtype=int)
     residual = np.full(N, np.inf)
@@ -272,9 +290,13 @@ def _iterate(step, chain, sc_all, x, W, target_position, target_rotation, tol, m
     for it in range(max_iter + 1):
         xa, Wa = x[active], W[active]
         sc = sc_all.subset(active)
+        grav = g = None
+        if dead is not None:
+            g, Hg = generalized_gravity(chain, xa, dead.rows(active))
+            grav = (g, Hg[:, sc.free][:, :, sc.free])
         e, r, frames, J = _residuals(chain, sc, xa, Wa, target_position[active],
-                                     target_rotation[active])
-        tol_len, tol_force = _tolerances(sc, Wa, tol)
+                                     target_rotation[active], g)
+        tol_len, tol_force = _tolerances(sc, Wa, tol, g)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging posture: inf, refused
             pose_res = np.linalg.norm(e, axis=1)                # below as not finite, no warning
             stat_res = np.linalg.norm(r, axis=1)
@@ -288,46 +310,54 @@ def _iterate(step, chain, sc_all, x, W, target_position, target_rotation, tol, m
             break
         active = active[keep]
         x[active], W[active] = step(chain, sc.subset(keep), xa[keep], Wa[keep], e[keep], r[keep],
-                                    frames[keep], J[keep])
+                                    frames[keep], J[keep],
+                                    *(() if grav is None else ((grav[0][keep], grav[1][keep]),)))
     return x, W, iterations, residual, converged
 
 
 def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol, max_iter,
-                       min_iter):
+                       min_iter, dead=None):
     """Newton's method for one chain's dual problem (eq. 11), each step the full bordered system.
 
     sc : the chain's :class:`pkmstiff._numerics.Scaled`; x0 (N, n_vars), W0 (N, 6) the start;
     target_position (N, 3), target_rotation (N, 3, 3); tol, max_iter, min_iter as
-    :func:`pkmstiff.loaded.chain_equilibrium`. Returns x, W, iterations (N,), residual (N,),
-    converged (N,)."""
+    :func:`pkmstiff.loaded.chain_equilibrium`; ``dead`` the chain's dead loads under gravity
+    (:class:`pkmstiff.gravity.DeadLoad`; numpy only). Returns x, W, iterations (N,), residual
+    (N,), converged (N,)."""
     return _iterate(_newton_step, chain, sc, np.array(x0, dtype=float),
                     np.array(W0, dtype=float), target_position, target_rotation, tol, max_iter,
-                    min_iter)
+                    min_iter, dead)
 
 
 def fixed_point_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
-                            max_iter, min_iter):
+                            max_iter, min_iter, dead=None):
     """:func:`newton_equilibrium` by the paper's fixed-point scheme (numpy only)."""
     return _iterate(_fixed_point_step, chain, sc, np.array(x0, dtype=float),
                     np.array(W0, dtype=float), target_position, target_rotation, tol, max_iter,
-                    min_iter)
+                    min_iter, dead)
 
 
 # -- loaded mode: stiffness (eq. 21) and internal stability -------------------------------------
 
-def loaded_terms(chain, x, W):
+def loaded_terms(chain, x, W, dead=None):
     """Geometric Jacobian (N, 6, n_vars) and load Hessian over the free variables
-    (N, n_free, n_free), passive and springs in chain order, at (x, W)."""
+    (N, n_free, n_free), passive and springs in chain order, at (x, W); with ``dead`` (the
+    chain's :class:`pkmstiff.gravity.DeadLoad`) the dead loads' Hessian added."""
     _, _, J, Jops = jacobian_fast(chain, x)
-    return J, load_hessian(chain, Jops, W, nx.free_layout(chain)[0])
+    free = nx.free_layout(chain)[0]
+    H = load_hessian(chain, Jops, W, free)
+    if dead is not None:
+        H = H + generalized_gravity(chain, x, dead, free)[1]
+    return J, H
 
 
-def loaded_stiffness(chain, sc, x, W, internal=True):
+def loaded_stiffness(chain, sc, x, W, internal=True, dead=None):
     """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21), and
     its internal stability (N,) (:func:`internal_stability`; None without ``internal``).
 
-    sc : the chain's :class:`pkmstiff._numerics.Scaled` (its K_theta for these postures)."""
-    J, H = loaded_terms(chain, x, W)
+    sc : the chain's :class:`pkmstiff._numerics.Scaled` (its K_theta for these postures);
+    ``dead`` the chain's dead loads (:class:`pkmstiff.gravity.DeadLoad`) or None."""
+    J, H = loaded_terms(chain, x, W, dead)
     K = eq21_stiffness(chain, sc, J, H)
     return K, (internal_stability(chain, sc, J, H) if internal else None)
 

@@ -94,7 +94,8 @@ def loaded_document(loaded, index: int = 0, compliances=None) -> dict:
     dict
         ``displacement`` (6,), ``wrench`` (6,), ``stiffness`` (6, 6), ``compliance`` (6, 6) or
         None, ``stable``, ``method``, ``iterations``, ``residual``, ``min_eigenvalue``,
-        ``weakest_direction`` (6,), ``chains`` [, ``curve``] [, ``link_segments``].
+        ``weakest_direction`` (6,), ``chains`` [, ``curve``] [, ``gravity`` (3,)]
+        [, ``link_segments``].
     """
     if compliances is None:
         compliances = loaded_compliances(loaded)
@@ -123,6 +124,8 @@ def loaded_document(loaded, index: int = 0, compliances=None) -> dict:
                          "displacement": _flat(s.displacement, (6,))[index],
                          "stable": np.ravel(s.stable)[index]}
                         for s in loaded.curve]
+    if getattr(loaded, "gravity", None) is not None:
+        doc["gravity"] = loaded.gravity
     disc = loaded.discretisation
     if disc is not None:
         doc["link_segments"] = {"segments": disc.segments,

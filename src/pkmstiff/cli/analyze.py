@@ -1,5 +1,5 @@
 """The ``pkmstiff analyze`` command: the Cartesian stiffness and compliance at one platform pose,
-and (with ``--displacement`` or ``--wrench``) the loaded mode there (library: the
+and (with ``--displacement``, ``--wrench`` or ``--gravity``) the loaded mode there (library: the
 :class:`pkmstiff.Robot` methods ``posture``, ``stiffness`` and ``loaded``)."""
 
 from __future__ import annotations
@@ -37,6 +37,10 @@ def register(subparsers) -> None:
                            "vector in rad, applied in the world frame)")
     load.add_argument("--wrench", nargs=6, type=finite, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
                       help="loaded mode, prescribed external wrench at the tool point (world frame)")
+    a.add_argument("--gravity", nargs=3, type=finite, metavar=("GX", "GY", "GZ"),
+                   help="loaded mode under gravity (world frame, force unit per mass unit, e.g. "
+                        "0 0 -9.81 for N and kg): the weights of the robot file's masses and "
+                        "payload, alone or with --wrench or --displacement")
     a.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
                    help="equilibrium solver of the loaded mode (default newton; fixed-point is the "
                         "paper's eq. 14-15 scheme)")
@@ -58,7 +62,7 @@ def run(args, out) -> int:
     posture = _posture(robot, args)
     result = robot.stiffness(posture)
     loaded = None
-    if args.displacement is not None or args.wrench is not None:
+    if args.displacement is not None or args.wrench is not None or args.gravity is not None:
         loaded = _loaded(robot, posture, result, args)
     if args.json:
         dump_json(result.to_dict(loaded=loaded), out)
@@ -100,7 +104,8 @@ def _loaded(robot, posture, result, args):
                                      f"the stiffness has rank {int(result.rank)}")
     steps = args.steps if args.steps is not None else (1 if args.displacement is not None else 5)
     return robot.loaded(posture, displacement=args.displacement, wrench=args.wrench,
-                        steps=steps, method=args.method, link_tol=args.link_tol)
+                        gravity=args.gravity, steps=steps, method=args.method,
+                        link_tol=args.link_tol)
 
 
 # -- text ------------------------------------------------------------------------------------------
@@ -188,6 +193,13 @@ def _print_loaded(robot, result, loaded, out):
           f"rotation ({', '.join(f'{v:.6g}' for v in d[3:])}) rad", file=out)
     print(f"  wrench        F = ({', '.join(f'{v:.6g}' for v in W[:3])}) {F}, "
           f"M = ({', '.join(f'{v:.6g}' for v in W[3:])}) {F} {L}", file=out)
+    if loaded.gravity is not None:
+        from ..gravity import total_mass
+
+        g = ", ".join(f"{v:g}" for v in loaded.gravity)
+        print(f"  gravity       ({g}) {F}/{robot.units.get('mass', 'kg')} on "
+              f"{total_mass(robot):.6g} {robot.units.get('mass', 'kg')} of masses (the wrench "
+              "above is the load besides the weights)", file=out)
     for c in loaded.chains:
         w = c.wrench[0]
         print(f"    chain {c.name}: F = ({', '.join(f'{v:.5g}' for v in w[:3])}), "

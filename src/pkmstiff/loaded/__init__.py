@@ -28,6 +28,7 @@ robot length scale L), so tolerances are in length and force units.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -40,6 +41,7 @@ from .._numerics import STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scal
 from .._util.checks import choice, finite_array, positive_float, positive_int
 from ..errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
+from ..gravity import dead_loads, generalized_gravity
 from ..kinematics import forward, jacobian, load_hessian
 from ..model import RobotModel, frozen_record
 from ..posture import SMALL_BATCH, Posture, _plain_array, limits_note
@@ -137,15 +139,47 @@ def _unloaded_springs(robot, posture):
             for c, x in zip(robot.chains, posture.variables)]
 
 
-def _equilibria(robot, states, p, R, method, tol, max_iter, springs, min_iter=0):
-    """Solve every chain's dual problem at platform poses (p, R), warm-started from states."""
+def _equilibria(robot, states, p, R, method, tol, max_iter, springs, min_iter=0, deads=None):
+    """Solve every chain's dual problem at platform poses (p, R), warm-started from states;
+    ``deads`` the chains' dead loads (:func:`_deads_at`) or None."""
     out = []
     # the options were checked by solve_loaded (tol, max_iter; min_iter 0 or 1 <= max_iter)
     max_iter = (50 if method == "newton" else 500) if max_iter is None else int(max_iter)
-    for chain, (x, W), Kt in zip(robot.chains, states, springs):
+    for i, (chain, (x, W), Kt) in enumerate(zip(robot.chains, states, springs)):
         x, W, it, res, ok = _chain_solve(chain, x, p, R, robot.length_scale, W, method, tol,
-                                         max_iter, Kt, min_iter)
+                                         max_iter, Kt, min_iter, _dead(deads, i))
         out.append((x, W, it, res, ok))
+    return out
+
+
+def _weight(deads, N) -> np.ndarray:
+    """The size (N,) of the chains' weights (force unit): the largest over the masses of a
+    posture; zeros without dead loads."""
+    out = np.zeros(N)
+    for d in deads or ():
+        if d is not None:
+            out = np.maximum(out, np.abs(np.broadcast_to(d.force, (N,) + d.force.shape[1:]))
+                             .max(axis=(1, 2)))
+    return out
+
+
+def _dead(deads, i):
+    """Chain i's dead load (:class:`pkmstiff.gravity.DeadLoad`) or None."""
+    return None if deads is None else deads[i]
+
+
+def _deads_at(deads, idx=None, factor=None):
+    """The chains' dead loads at the postures ``idx`` (None: all), times the load factor
+    ``factor`` (a number or one per posture of ``idx``; None: 1); None without dead loads."""
+    if deads is None:
+        return None
+    out = []
+    for d in deads:
+        if d is not None and idx is not None:
+            d = d.rows(idx)
+        if d is not None and factor is not None:
+            d = d.scaled(factor)
+        out.append(d)
     return out
 
 
@@ -161,17 +195,21 @@ def _raise_unconverged(robot, solved, method, what):
 
 
 def _package(robot, posture, solved, p, R, method, curve, springs, displacement=None,
-             internal=True):
+             internal=True, deads=None):
     """The LoadedResult of the equilibria ``solved`` at platform poses (p, R); ``displacement``
     (N, 6): the prescribed one (else it is computed from the poses). Without ``internal`` the
     chains' internal stability is not computed and ``stable`` is the platform's alone (the
     coarse levels of ``segments: auto``, never a user's result)."""
     L = robot.length_scale
     chains, internal, check_internal = [], [], internal
-    for chain, (x, W, it, res, _), Kt in zip(robot.chains, solved, springs):
+    for i, (chain, (x, W, it, res, _), Kt) in enumerate(zip(robot.chains, solved, springs)):
         sc = _scaled(chain, L, _k_theta(chain, x, Kt))
-        K, lam_internal = _backends.current(len(x)).loaded_stiffness(chain, sc, x, W,
-                                                                      internal=check_internal)
+        if _dead(deads, i) is not None:
+            K, lam_internal = _np_backend.loaded_stiffness(chain, sc, x, W, check_internal,
+                                                           deads[i])
+        else:
+            K, lam_internal = _backends.current(len(x)).loaded_stiffness(
+                chain, sc, x, W, internal=check_internal)
         internal.append(lam_internal)
         chains.append(ChainEquilibrium(chain, x, W, K, it, res))
     K, W = _finite_totals(robot, chains)
@@ -188,7 +226,7 @@ def _package(robot, posture, solved, p, R, method, curve, springs, displacement=
     serial = None
     if _is_serial(robot):
         serial = chain_loaded_compliance(chains[0].chain, chains[0].variables, chains[0].wrench, L,
-                                         springs[0])
+                                         springs[0], dead=_dead(deads, 0))
         serial = serial.reshape(shape + (6, 6))
     it = np.max([c.iterations for c in chains], axis=0)
     res = np.max([c.residual for c in chains], axis=0)
@@ -240,11 +278,12 @@ def _empty_result(robot, posture, method, steps) -> "LoadedResult":
 
 
 @names_robot_file
-def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, method="newton",
-                 tol=1e-10, max_iter=None, on_unstable="raise", link_tol=LINK_TOL):
+def solve_loaded(robot, posture, *, displacement=None, wrench=None, gravity=None, steps=1,
+                 method="newton", tol=1e-10, max_iter=None, on_unstable="raise", link_tol=LINK_TOL):
     """Loaded equilibrium and loaded stiffness K^F at every posture of a batch.
 
-    Exactly one of ``displacement`` (the dual problem, eq. 11) or ``wrench`` (the direct problem).
+    Exactly one of ``displacement`` (the dual problem, eq. 11) or ``wrench`` (the direct problem);
+    with ``gravity`` alone, the wrench is zero (the robot under its own weight).
 
     Parameters
     ----------
@@ -256,6 +295,14 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     wrench : (6,) or (..., 6), optional
         External wrench (force at the tool point, moment; world frame) applied to the platform.
         Both broadcast against the posture's batch shape (or give one row per flat posture).
+    gravity : (3,), optional
+        Gravity acceleration (world frame; force unit per mass unit, e.g. ``[0, 0, -9.81]`` N/kg
+        for masses in kg and forces in N, whatever the length unit): the weights of the chains'
+        masses and of the payload (:mod:`pkmstiff.gravity`) act where they sit, together with
+        the wrench or the displacement; scaled with them by the load or displacement steps. The
+        result's ``wrench`` is then the external wrench on the platform besides the weights
+        (zero for gravity alone). Solved on the numpy backend (the compiled kernels know no
+        dead loads); a zero vector, or a robot without masses, is the solve without gravity.
     steps : int, 1 to :data:`MAX_STEPS`
         Load steps (continuation) for a prescribed wrench, or displacement steps for a prescribed
         displacement (each step warm-starts the next).
@@ -276,24 +323,40 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, steps=1, met
     -------
     LoadedResult
     """
+    if gravity is not None:
+        if displacement is None and wrench is None:
+            wrench = np.zeros(6)
+        extra = {"gravity": gravity}
+    else:
+        extra = {}
     if _auto_links(robot):
-        return _solve_auto_links(robot, posture, link_tol, displacement=displacement,
-                                 wrench=wrench, steps=steps, method=method, tol=tol,
-                                 max_iter=max_iter, on_unstable=on_unstable)
-    return _solve_model(robot, posture, displacement=displacement, wrench=wrench, steps=steps,
-                        method=method, tol=tol, max_iter=max_iter, on_unstable=on_unstable)
+        result = _solve_auto_links(robot, posture, link_tol, displacement=displacement,
+                                   wrench=wrench, steps=steps, method=method, tol=tol,
+                                   max_iter=max_iter, on_unstable=on_unstable, **extra)
+    else:
+        result = _solve_model(robot, posture, displacement=displacement, wrench=wrench,
+                              steps=steps, method=method, tol=tol, max_iter=max_iter,
+                              on_unstable=on_unstable, **extra)
+    if gravity is None:
+        return result
+    return dataclasses.replace(result, gravity=np.array(gravity, dtype=float))
 
 
 def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable, internal=True, unloaded_check=True):
+                 on_unstable, internal=True, unloaded_check=True, gravity=None):
     """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built); for a
     prescribed displacement without ``internal``, ``stable`` is the platform's alone (the chains'
     internal stability is not computed: the coarse levels of ``segments: auto``). Without
     ``unloaded_check`` the unloaded model's check (:func:`_check_unloaded`) is left out: the finer
     levels of ``segments: auto``, whose unloaded model is the first level's, checked."""
     internal = internal or wrench is not None
-    lean = _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_iter,
-                        on_unstable, internal, unloaded_check)
+    deads = None
+    if gravity is not None:
+        deads = dead_loads(robot, gravity)     # checks gravity; None per chain without masses
+        deads = deads if any(d is not None for d in deads) else None
+    lean = None if deads is not None else _small_batch(
+        robot, posture, displacement, wrench, steps, method, tol, max_iter, on_unstable, internal,
+        unloaded_check)
     if lean is not None:
         return lean
     from ..posture import require_posture
@@ -328,15 +391,16 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
         for k in range(1, steps + 1):
             s = k / steps
             p, R = p0 + s * d[:, :3], matrix_from_rotvec(s * d[:, 3:]) @ R0
-            solved = _equilibria(robot, states, p, R, method, tol, max_iter, springs)
+            solved = _equilibria(robot, states, p, R, method, tol, max_iter, springs,
+                                 deads=_deads_at(deads, factor=s))
             _raise_unconverged(robot, solved, method, f"at displacement step {k} of {steps}")
             states = [(x, W) for x, W, *_ in solved]
         # the prescribed displacement as given: (p - p0, log(R R0^T)) would round the translation
         # and wrap a rotation vector longer than pi (10 rad -> -2.566 rad about the same axis)
         return _package(robot, posture, solved, p, R, method, None, springs, displacement=d,
-                        internal=internal)
+                        internal=internal, deads=deads)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
-                         on_unstable, states, p0, R0, springs)
+                         on_unstable, states, p0, R0, springs, deads)
 
 
 def _auto_links(robot) -> bool:
@@ -474,7 +538,7 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
         min_eigenvalue=eig[:, 0].reshape(shape), weakest_direction=direction.reshape(
             shape + (6,)), method=method, chains=tuple(result), iterations=it.reshape(shape),
         residual=res.reshape(shape), curve=None, batch_shape=shape, length_scale=L,
-        serial_compliance=serial, discretisation=None)
+        serial_compliance=serial, discretisation=None, gravity=None)
 
 
 #: halvings of a load increment before the load stepping gives up (per posture)
@@ -483,7 +547,7 @@ _MAX_HALVINGS = 12
 
 
 def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,
-                  springs):
+                  springs, deads=None):
     """The direct problem with load stepping, each posture on its own path: every posture reaches
     each nominal load factor k/steps, through increments that are halved for that posture alone
     when its equilibrium does not converge, so that a posture's result never depends on the others
@@ -507,12 +571,14 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
             lam = np.minimum(done[active] + increment[active], goal)
             target = (lam / total)[:, None] * wrench[active]
             sub, sub_springs = _rows_of(solved, active), _springs_of(springs, active)
+            sub_deads = _deads_at(deads, active, lam / total)
             if _is_serial(robot):
                 trial, tp, tR, ok = _serial_equilibrium(robot, sub, target, method, tol, max_iter,
-                                                        sub_springs)
+                                                        sub_springs, _dead(sub_deads, 0))
             else:
                 trial, tp, tR, ok = _platform_newton(robot, sub, p[active], R[active], target,
-                                                     method, tol, max_iter, D, sub_springs)
+                                                     method, tol, max_iter, D, sub_springs,
+                                                     deads=sub_deads)
             good, bad = active[ok], active[~ok]
             for full, part in zip(solved, trial):
                 for a, b in zip(full, part):
@@ -536,15 +602,19 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
                 increment[bad] //= 2
             between = good[done[good] < goal]    # after a reduced increment: stable so far?
             if between.size and on_unstable == "raise":
+                between_deads = _deads_at(deads, between, done[between] / total)
                 sub = _package(robot, posture.select(between), _rows_of(solved, between),
-                               p[between], R[between], method, None, _springs_of(springs, between))
+                               p[between], R[between], method, None, _springs_of(springs, between),
+                               deads=between_deads)
                 _check_stable(sub, between, k, done[between] / total, curve,
-                              _springs_of(springs, between))
-        result = _package(robot, posture, solved, p, R, method, None, springs)
+                              _springs_of(springs, between), between_deads)
+        step_deads = _deads_at(deads, factor=k / steps)
+        result = _package(robot, posture, solved, p, R, method, None, springs, deads=step_deads)
         curve.append(LoadStep(k / steps, result.wrench.copy(), result.displacement.copy(),
                               result.stable))
         if on_unstable == "raise":
-            _check_stable(result, np.arange(N), k, np.full(N, k / steps), curve, springs)
+            _check_stable(result, np.arange(N), k, np.full(N, k / steps), curve, springs,
+                          step_deads)
     return LoadedResult(result.displacement, result.wrench, result.stiffness, result.stable,
                         result.min_eigenvalue, result.weakest_direction, method, result.chains,
                         result.iterations, result.residual, curve, result.batch_shape, L,
@@ -561,7 +631,7 @@ def _springs_of(springs, idx):
     return [_rows(Kt, idx) for Kt in springs]
 
 
-def _check_stable(result, idx, step, load, curve, springs):
+def _check_stable(result, idx, step, load, curve, springs, deads=None):
     """Raise InstabilityError at the first unstable posture of ``result`` (flat indices idx of the
     batch, load factors ``load``; ``springs`` each chain's per-posture spring stiffness or None),
     naming what failed: the platform's tangent stiffness, or a chain's internal stability."""
@@ -575,10 +645,10 @@ def _check_stable(result, idx, step, load, curve, springs):
 
     where = (f"at load step {step} (load factor {load[j]:.6g}, posture index {int(idx[j])})")
     if eig > 0.0:  # K^F is positive definite: some chain is internally unstable
-        weakest = [(float(chain_internal_eigenvalue(c.chain, c.variables[j:j + 1],
-                                                    c.wrench[j:j + 1], result.length_scale,
-                                                    _rows(Kt, [j]))[0]), c.name)
-                   for c, Kt in zip(result.chains, springs)]
+        weakest = [(float(chain_internal_eigenvalue(
+            c.chain, c.variables[j:j + 1], c.wrench[j:j + 1], result.length_scale,
+            _rows(Kt, [j]), dead=_dead(_deads_at(deads, [j]), i))[0]), c.name)
+            for i, (c, Kt) in enumerate(zip(result.chains, springs))]
         lam, name = min(weakest)
         raise InstabilityError(
             f"the loaded equilibrium is unstable {where}: chain {name!r} is internally unstable "
@@ -597,11 +667,13 @@ def _check_stable(result, idx, step, load, curve, springs):
         curve=curve, indices=np.asarray(idx)[~stable])
 
 
-def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
+def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs, dead=None):
     """Prescribed wrench (N, 6) on a serial robot (one chain, no passive joints): the tool pose is
     free, so the equilibrium is K_theta theta = J_theta(theta)^T W alone, solved for theta by
     Newton (tangent K_theta - H_theta_theta) or by the fixed point theta = K_theta^-1 J_theta^T W,
-    each posture until its own residual is small. Returns (solved, p, R, converged (N,))."""
+    each posture until its own residual is small (with the dead loads ``dead``: K_theta theta =
+    J_theta^T W + g_theta, tangent K_theta - H_theta_theta - dg_theta/dtheta). Returns (solved,
+    p, R, converged (N,))."""
     chain, Kt = robot.chains[0], springs[0]
     sc = _Scaled(chain, robot.length_scale, _k_theta(chain, solved[0][0], Kt))
     th, col = chain.theta, sc.col
@@ -620,6 +692,11 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
         frames, J = jacobian(chain, xa)
         Jt = J[:, :, th] * sc.D[:, None] * col[th]
         r = _mv(np.swapaxes(Jt, 1, 2), Ws[active]) - _mv(Kts[active], xa[:, th] / col[th])
+        if dead is not None:
+            g, Hg = generalized_gravity(chain, xa, dead.rows(active), th)
+            r = r + g * col[th]
+            if it == 0:  # the weights' size joins the wrench's in the tolerance
+                size = np.maximum(size, np.abs(g * col[th]).max(axis=1))
         res = np.abs(r).max(axis=1)
         iterations[active], residual[active] = it, res
         done = np.isfinite(res) & (res <= tol * size[active]) & (it > 0)
@@ -630,16 +707,22 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs):
         active, xa, Jt, r = active[keep], xa[keep], Jt[keep], r[keep]
         if method == "newton":
             H = load_hessian(chain, forward(chain, xa), W[active])[:, th][:, :, th]
+            if dead is not None:
+                H = H + Hg[keep]
             xa[:, th] += _solve(Kts[active] - H * np.outer(col[th], col[th]), r) * col[th]
         else:
-            xa[:, th] = _solve(Kts[active], _mv(np.swapaxes(Jt, 1, 2), Ws[active])) * col[th]
+            rhs = _mv(np.swapaxes(Jt, 1, 2), Ws[active])
+            if dead is not None:
+                rhs = rhs + g[keep] * col[th]
+            xa[:, th] = _solve(Kts[active], rhs) * col[th]
         x[active] = xa
     frames = forward(chain, x)
     return ([(x, W.copy(), iterations, residual, converged)], frames.position, frames.rotation,
             converged)
 
 
-def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30):
+def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30,
+                     deads=None):
     """Newton on the platform pose until the chain wrenches sum to ``target`` (N, 6).
 
     Each posture iterates on its own (its own convergence test), so that a posture's result does
@@ -651,28 +734,36 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
     chain's equilibrium or the pose correction fails, or after ``max_outer`` corrections."""
     L = robot.length_scale
     N = len(p)
+    if deads is not None:
+        # the weights change with the load factor: the chains' equilibria at the poses first
+        solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter,
+                             springs, min_iter=1, deads=deads)
+        ok = np.all([s[4] for s in solved], axis=0)
     xs = [s[0].copy() for s in solved]
     Ws = [s[1].copy() for s in solved]
     its = [s[2].copy() for s in solved]
     res = [s[3].copy() for s in solved]
     p, R = p.copy(), R.copy()
+    weight = _weight(deads, N)      # the weights' size joins the load's in the tests below
     best = {"x": [x.copy() for x in xs], "W": [W.copy() for W in Ws], "p": p.copy(), "R": R.copy()}
     best_err = np.full(N, np.inf)
     resolved = np.zeros(N, dtype=bool)
     converged = np.zeros(N, dtype=bool)
-    active = np.arange(N)
+    active = np.arange(N) if deads is None else np.nonzero(ok)[0]
     for _ in range(max_outer):
         W = sum(Wc[active] for Wc in Ws)
         rs = (target[active] - W) / D
         err = np.abs(rs).max(axis=1)
         size = np.maximum(np.abs(target[active] / D).max(axis=1), np.abs(W / D).max(axis=1))
+        size = np.maximum(size, weight[active])
         done = err <= tol * size
         stalled = ~done & resolved[active] & ~(err < 0.5 * best_err[active])
         # a stalled posture keeps its best iterate only if that is close to the load: a stiff
         # structure under a small load, whose deflection is below the pose resolution (the IK
         # residual of the unloaded posture times the stiffness is a force of the load's size),
         # would otherwise "converge" at its start (a wrench of 0 for a load of 10 N): it fails
-        load = np.abs(target[active] / D).max(axis=1)  # not |W|: that may be the noise itself
+        load = np.maximum(np.abs(target[active] / D).max(axis=1),  # not |W|: that may be the
+                          weight[active])                          # noise itself
         hopeless = stalled & ~(np.minimum(err, best_err[active]) <= STALL_TOL * load)
         if hopeless.any():
             stalled &= ~hopeless
@@ -700,8 +791,9 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
         if not active.size:
             break
         sub_springs = _springs_of(springs, active)
-        K = sum(chain_loaded_stiffness(c, x[active], W[active], L, Kt)
-                for c, x, W, Kt in zip(robot.chains, xs, Ws, sub_springs))
+        sub_deads = _deads_at(deads, active)
+        K = sum(chain_loaded_stiffness(c, x[active], W[active], L, Kt, dead=_dead(sub_deads, i))
+                for i, (c, x, W, Kt) in enumerate(zip(robot.chains, xs, Ws, sub_springs)))
         dts = _solve(K / np.outer(D, D), rs)
         finite = np.isfinite(dts).all(axis=1)
         active, dts = active[finite], dts[finite]
@@ -711,7 +803,8 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
         p[active] = p[active] + dt[:, :3]
         R[active] = matrix_from_rotvec(dt[:, 3:]) @ R[active]
         out = _equilibria(robot, [(x[active], W[active]) for x, W in zip(xs, Ws)], p[active],
-                          R[active], method, tol, max_iter, sub_springs, min_iter=1)
+                          R[active], method, tol, max_iter, sub_springs, min_iter=1,
+                          deads=_deads_at(deads, active))
         for k, o in enumerate(out):
             xs[k][active], Ws[k][active], its[k][active], res[k][active] = o[0], o[1], o[2], o[3]
         active = active[np.all([o[4] for o in out], axis=0)]

@@ -11,6 +11,7 @@ from .._backends.numpy import loaded_terms as _terms, solve as _solve
 from .._numerics import Scaled as _Scaled
 from .._util.checks import choice, positive_float, positive_int
 from ..errors import InputError
+from ..gravity import generalized_gravity
 from ..kinematics import jacobian_fast, load_hessian
 
 METHODS = ("newton", "fixed-point")
@@ -72,27 +73,37 @@ def chain_equilibrium(chain, x0, target_position, target_rotation, length_scale,
 
 
 def _chain_solve(chain, x0, target_position, target_rotation, length_scale, wrench0, method, tol,
-                 max_iter, spring_stiffness, min_iter):
+                 max_iter, spring_stiffness, min_iter, dead=None):
     """:func:`chain_equilibrium` after its argument checks (``max_iter`` an int): the loaded
-    solves call it with arguments :func:`solve_loaded` has checked once."""
+    solves call it with arguments :func:`solve_loaded` has checked once. ``dead``: the chain's
+    dead loads under gravity (:class:`pkmstiff.gravity.DeadLoad`), solved on numpy."""
     x = np.array(x0, dtype=float)
     if spring_stiffness is None and chain.posture_dependent:
         spring_stiffness = chain.spring_matrices(x)[0]
     sc = _scaled(chain, length_scale, spring_stiffness)
     W = np.zeros((len(x), 6)) if wrench0 is None else np.array(wrench0, dtype=float)
+    if dead is not None:
+        solve = (_np_backend.newton_equilibrium if method == "newton"
+                 else _np_backend.fixed_point_equilibrium)
+        return solve(chain, sc, x, W, target_position, target_rotation, tol, max_iter, min_iter,
+                     dead)
     solve = (_backends.current(len(x)).newton_equilibrium if method == "newton"
              else _np_backend.fixed_point_equilibrium)
     return solve(chain, sc, x, W, target_position, target_rotation, tol, max_iter, min_iter)
 
 
 def chain_loaded_stiffness(chain, x, W, length_scale, spring_stiffness=None, *,
-                           terms=None) -> np.ndarray:
+                           terms=None, dead=None) -> np.ndarray:
     """Loaded stiffness K_i^F (N, 6, 6) of one chain at its equilibrium (x, W) by eq. (21).
 
     With W = 0 this is the unloaded stiffness of eq. (9). ``spring_stiffness`` (N, m, m): K_theta to
     use; pass the unloaded posture's for posture-dependent springs (default: evaluated at x).
+    ``dead``: the chain's dead loads (:class:`pkmstiff.gravity.DeadLoad`), whose Hessian joins
+    the load Hessian.
     """
     sc = _scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
+    if dead is not None:
+        return _np_backend.eq21_stiffness(chain, sc, *_terms(chain, x, W, dead))
     if terms is None:
         return _backends.current(len(x)).loaded_stiffness(chain, sc, x, W, internal=False)[0]
     return _np_backend.eq21_stiffness(chain, sc, *terms)
@@ -106,16 +117,21 @@ def _rows(a, idx):
     return a if a.ndim < 3 or len(a) == 1 else a[idx]
 
 
-def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
+def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None, *,
+                            dead=None) -> np.ndarray:
     """Loaded compliance (N, 6, 6) of a chain without passive joints:
-    J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F."""
+    J_theta (K_theta - H_theta_theta)^-1 J_theta^T, computed without inverting K^F (H with the
+    dead loads' Hessian where ``dead`` is given)."""
     if len(chain.passive):
         raise InputError(f"chain {chain.name!r} has passive joints: its stiffness is singular, "
                          "so it has no compliance of its own", argument="chain")
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
     _, _, J, Jops = jacobian_fast(chain, x)
     th, col, D = chain.theta, sc.col, sc.D
-    H = load_hessian(chain, Jops, W)[:, th][:, :, th] * np.outer(col[th], col[th])
+    H = load_hessian(chain, Jops, W)[:, th][:, :, th]
+    if dead is not None:
+        H = H + generalized_gravity(chain, x, dead, th)[1]
+    H = H * np.outer(col[th], col[th])
     Jt = J[:, :, th] * D[:, None] * col[th]
     A = sc.K_theta_s - H
     Cs = Jt @ _solve(A, np.swapaxes(Jt, 1, 2))
@@ -123,7 +139,7 @@ def chain_loaded_compliance(chain, x, W, length_scale, spring_stiffness=None) ->
 
 
 def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *,
-                             terms=None) -> np.ndarray:
+                             terms=None, dead=None) -> np.ndarray:
     """Internal stability of a chain at (x, W): positive where the chain's energy Hessian with its
     tool frame held fixed is positive definite, (N,).
 
@@ -134,16 +150,17 @@ def chain_internal_stability(chain, x, W, length_scale, spring_stiffness=None, *
     condition number), +inf where the chain has no such motions.
     """
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    J, H = terms or _terms(chain, x, W)
+    J, H = terms or _terms(chain, x, W, dead)
     return _np_backend.internal_stability(chain, sc, J, H)
 
 
-def chain_internal_eigenvalue(chain, x, W, length_scale, spring_stiffness=None) -> np.ndarray:
+def chain_internal_eigenvalue(chain, x, W, length_scale, spring_stiffness=None, *,
+                              dead=None) -> np.ndarray:
     """The smallest eigenvalue (N,) of the symmetric part of a chain's energy Hessian with its
     tool frame held fixed, ``Z^T (K - H) Z`` (scaled: force/length; +inf where the chain has no
     such motions): what :func:`chain_internal_stability` tests the sign of, for messages."""
     sc = _Scaled(chain, length_scale, _k_theta(chain, x, spring_stiffness))
-    J, H = _terms(chain, x, W)
+    J, H = _terms(chain, x, W, dead)
     cf = sc.col[sc.free]
     if sc.nf <= 6:
         return np.full(len(J), np.inf)

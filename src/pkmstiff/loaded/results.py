@@ -79,6 +79,8 @@ class LoadedResult:
     residual : (...,) largest final residual over the chains
     curve : list of LoadStep (prescribed wrench) or None (prescribed displacement)
     discretisation : LinkDiscretisation or None: the segments chosen for ``segments: auto`` links
+    gravity : (3,) the gravity acceleration the weights were taken with, or None (no gravity);
+        with gravity, ``wrench`` is the external wrench besides the weights (the payload's too)
     """
 
     displacement: np.ndarray
@@ -98,6 +100,7 @@ class LoadedResult:
     #: for a robot with ``segments: auto`` links, how they were discretised
     #: (:class:`pkmstiff.loaded.segments.LinkDiscretisation`); None otherwise
     discretisation: object = None
+    gravity: np.ndarray | None = None
 
     @property
     def compliance(self) -> np.ndarray:

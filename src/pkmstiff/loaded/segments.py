@@ -80,7 +80,7 @@ def refined(robot, n: int):
     if n not in cache:
         chains = tuple(with_link_segments(c, n) for c in robot.chains)
         cache[n] = type(robot)(name=robot.name, chains=chains, units=robot.units,
-                               source=robot.source)
+                               source=robot.source, payload=robot.payload)
     return cache[n]
 
 

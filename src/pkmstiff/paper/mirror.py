@@ -43,6 +43,13 @@ def _mirror_transform(tr):
     return {_SWAP[key]: -_angle_value(value)}
 
 
+def _mirror_point(com):
+    """A centre of mass [x, y, z] (in its element's frame) of the mirror image: [x, z, y]."""
+    if not isinstance(com, (list, tuple)) or len(com) != 3:
+        raise ModelError(f"mirror: a centre of mass is [x, y, z], got {short_repr(com)}")
+    return [com[0], com[2], com[1]]
+
+
 def _mirror_spring(spring):
     """A spring entry (6x6 matrix, beam or multi-beam) of the mirror image."""
     s = copy.deepcopy(spring)
@@ -75,7 +82,8 @@ def mirror_robot_dict(data: dict) -> dict:
     The reflection maps each chain onto a chain of right-handed frames (``M T M``, M the swap of
     y and z), so the result is an ordinary robot file: translations along y and z swap, rotations
     about y and z swap and change sign, joint axes swap, beam sections turn by ``90 deg - phi``,
-    6x6 matrices transform as twists (``(v, w) -> (M v, -M w)``), parallelogram axes swap. Its
+    6x6 matrices transform as twists (``(v, w) -> (M v, -M w)``), parallelogram axes swap,
+    centres of mass (``mass`` elements, ``payload``) swap y and z. Its
     compliance at ``M p`` is ``D C D^T``, ``D = blockdiag(M, -M)``: for the Orthoglide points
     (x = y = z) the paper's k_tran and k_rot blocks (diagonal and off-diagonal means) are the same,
     the force F is the same and the moment M changes sign. Used to check that the handedness of
@@ -84,6 +92,8 @@ def mirror_robot_dict(data: dict) -> dict:
     out = copy.deepcopy(data)
     out["name"] = f"{data.get('name', 'robot')} (mirror image)"
     out["springs"] = {k: _mirror_spring(v) for k, v in data.get("springs", {}).items()}
+    if isinstance(out.get("payload"), dict) and "com" in out["payload"]:
+        out["payload"]["com"] = _mirror_point(out["payload"]["com"])
     done = {}
     for chain in out["chains"]:
         for key in ("base", "tool"):
@@ -119,6 +129,8 @@ def _mirror_element(e) -> dict:
             ax = [axes] if isinstance(axes, str) else axes
             ini = [-_angle_value(v) if a[0] == "r" else v for a, v in zip(ax, ini)]
             e["initial"] = ini if isinstance(e["initial"], list) else ini[0]
+    if isinstance(e.get("mass"), dict) and "com" in e["mass"]:
+        e["mass"]["com"] = _mirror_point(e["mass"]["com"])
     if "parallelogram" in e:
         e["parallelogram"]["axis"] = _SWAP[e["parallelogram"]["axis"]]
         if "initial" in e:

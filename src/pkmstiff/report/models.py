@@ -79,7 +79,7 @@ def _chains_rows(robot) -> list:
         c = chains[0]
         elements = " &rarr; ".join(
             f"<span title=\"{_e(el.kind)}\">{_e(el.label)}</span>" for el in c.elements
-            if el.kind != "fixed")
+            if el.kind not in ("fixed", "mass"))
         springs = ", ".join(f"{_e(b.name)} ({_e(b.kind)})" for b in c.springs)
         names = ", ".join(_e(ch.name) for ch in chains)
         parts.append(f"<tr><td>{names}</td><td>{elements}</td><td class=\"num\">{len(c.actuated)}"

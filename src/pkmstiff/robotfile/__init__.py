@@ -22,8 +22,9 @@ import numpy as np
 from .._util.checks import short_repr
 from .._util.yamlio import (MAX_ALIAS_EXPANSION, MAX_DEPTH, MAX_FILE_BYTES, read_text, read_yaml)
 from ..errors import RobotFileError
+from ..model import PointMass
 from ..robot import Robot
-from .chains import _chain, _chain_size, _check_structure, _model_bytes
+from .chains import _chain, _chain_size, _check_structure, _model_bytes, point_mass
 from .springs import _materials, _springs
 from .values import _Where, _got, _known_keys, _mapping, _name, parse_transform
 
@@ -39,7 +40,7 @@ MAX_CHAIN_VARIABLES = 1000
 #: the most memory that all chains' dense model matrices may take together (estimated before building)
 MAX_MODEL_BYTES = 2**30
 
-TOP_KEYS = {"format", "name", "description", "units", "materials", "springs", "chains"}
+TOP_KEYS = {"format", "name", "description", "units", "materials", "springs", "chains", "payload"}
 
 
 def _check_sizes(chains_data, source):
@@ -84,10 +85,16 @@ def robot_from_dict(data, source=None) -> Robot:
         raise where.at(key="name").error(f"name must be a string, got {_got(name)}")
     units = data.get("units", {"length": "mm", "force": "N"})
     units = _mapping(units, where.at(key="units"), "units")
-    _known_keys(units, {"length", "force"}, where.at(key="units"), "units")
+    _known_keys(units, {"length", "force", "mass"}, where.at(key="units"), "units")
     if not all(isinstance(v, str) for v in units.values()):
-        raise where.at(key="units").error("units are names like {length: mm, force: N}")
-    units = {"length": units.get("length", "mm"), "force": units.get("force", "N")}
+        raise where.at(key="units").error("units are names like {length: mm, force: N, mass: kg}")
+    # "mass" only where the file gives it, so that files without masses read as before
+    units = {"length": units.get("length", "mm"), "force": units.get("force", "N"),
+             **({"mass": units["mass"]} if "mass" in units else {})}
+    payload = None
+    if data.get("payload") is not None:
+        m, com, label = point_mass(data["payload"], where.at(key="payload"), "payload")
+        payload = PointMass(label or "payload", m, -1, tuple(com.tolist()), -1)
     materials = _materials(data.get("materials", {}) or {}, where)
     springs, links = _springs(data.get("springs", {}) or {}, materials, where)
     chains_data = data.get("chains")
@@ -105,7 +112,7 @@ def robot_from_dict(data, source=None) -> Robot:
                     f"chain names must be unique; chains[{j}] and chains[{i}] are both named "
                     f"{short_repr(chain.name, 60)}")
             chains.append(chain)
-        robot = Robot(name=name, chains=tuple(chains), units=units, source=source)
+        robot = Robot(name=name, chains=tuple(chains), units=units, source=source, payload=payload)
         length_scale = robot.length_scale  # a property over all chains: once, not once per chain
         for chain in chains:
             _check_structure(chain, length_scale, _Where(source, chain=_name(chain.name)))

@@ -15,7 +15,7 @@ from .dh import dh_element
 from .dh import element_size as _dh_size
 from .urdf import element_size as _urdf_size
 from .urdf import urdf_element
-from .values import (_Where, _axis, _got, _kind_of, _known_keys, _mapping, _name, _names, _number,
+from .values import (_Where, _check_length, _axis, _got, _kind_of, _known_keys, _mapping, _name, _names, _number,
                      _reason, _unknown_name, parse_transform)
 
 CHAIN_KEYS = {"name", "base", "elements", "tool"}
@@ -30,12 +30,15 @@ ELEMENT_KINDS = {
     "link": (set(), set()),
     "urdf": (set(), set()),
     "dh": (set(), set()),
+    "mass": (set(), {"name"}),
 }
 #: kind: (elementary ops, variables, spring variables) that an element adds to its chain
 _ELEMENT_SIZE = {"actuator": (1, 2, 1), "fixed": (0, 0, 0), "spring": (6, 6, 6),
-                 "spring1": (1, 1, 1), "parallelogram": (8, 7, 6)}
+                 "spring1": (1, 1, 1), "parallelogram": (8, 7, 6),
+                 "mass": (0, 0, 0)}
 PARALLELOGRAM_KEYS = {"axis", "length", "width", "bar", "free_stiffness"}
 LINK_KEYS = {"spring", "segments"}
+MASS_KEYS = {"m", "com", "name"}
 #: a beam spring's tip is where its beam's length puts it when the translation before the spring
 #: matches that length to this relative tolerance (file values carry about 6 significant digits)
 BEAM_PLACEMENT_RTOL = 1e-6
@@ -49,7 +52,7 @@ def _element_key(data):
     return None
 
 
-def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
+def _element(builder: ChainBuilder, data, springs, where: _Where, links=None, continued=()):
     if not isinstance(data, dict):
         raise where.error(f"an element must be a mapping with one of the keys "
                           f"{', '.join(ELEMENT_KINDS)}, got {_got(data)}")
@@ -76,6 +79,8 @@ def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
         axis = _axis(value, wk)
         k = _number(data["stiffness"], where.at(key="stiffness"), positive=True)
         q0 = _number(data.get("initial", 0.0), where.at(key="initial"), angle=axis[0] == "r")
+        if axis[0] == "t":
+            _check_length(q0, where.at(key="initial"), "initial")
         limits = _limits(data, [axis], where)
         builder.actuator(axis, k, initial=q0, name=name,
                          limits=None if limits is None else limits[0])
@@ -101,13 +106,50 @@ def _element(builder: ChainBuilder, data, springs, where: _Where, links=None):
             raise where.at(key="initial").error(
                 f"initial needs one value per passive axis ({len(axes)}), got {len(init)}")
         q0 = [_number(v, where.at(key="initial"), angle=a[0] == "r") for v, a in zip(init, axes)]
+        for v, a in zip(q0, axes):
+            if a[0] == "t":
+                _check_length(v, where.at(key="initial"), "initial")
         builder.passive(axes, initial=q0, name=name, limits=_limits(data, axes, where))
     elif kind == "parallelogram":
         _parallelogram(builder, value, data, springs, name, where, wk)
+    elif kind == "mass":
+        m, com, label = point_mass(value, wk, "mass")
+        if label is not None and name is not None:
+            raise where.at(key="name").error("give the mass's name once: as name: next to mass:, "
+                                             "or inside the mass mapping, not both")
+        builder.mass(m, com, name=name if name is not None else label)
     elif kind == "urdf":
-        urdf_element(builder, value, wk)
+        urdf_element(builder, value, wk, continued=continued)
     elif kind == "dh":
         dh_element(builder, value, wk)
+
+
+def point_mass(value, where: _Where, what: str) -> tuple:
+    """``{m: MASS, com: [x, y, z], name: NAME}`` (``com`` default ``[0, 0, 0]``, lengths in the
+    file's length unit; ``name`` optional) as ``(m, com (3,), name or None)``; ``where`` is the
+    place of the mapping (key ``mass`` or ``payload``), every error names the key."""
+    value = _mapping(value, where, what)
+    _known_keys(value, MASS_KEYS, where, what)
+    if "m" not in value:
+        raise where.at(key=f"{where.key}.m").error(
+            f"{what} needs m: the mass (> 0, the robot's mass unit, kg by default), e.g. "
+            "{m: 12.5, com: [0, 0, 100]}")
+    wm = where.at(key=f"{where.key}.m")
+    m = _number(value["m"], wm)
+    if not m > 0:
+        raise wm.error(f"a mass must be positive (the robot's mass unit, kg by default), got "
+                       f"{m!r}; leave out a body that carries nothing")
+    com = value.get("com", [0.0, 0.0, 0.0])
+    wc = where.at(key=f"{where.key}.com")
+    if not isinstance(com, list) or len(com) != 3:
+        raise wc.error(f"com must be the centre of mass [x, y, z] (three lengths, in the frame "
+                       f"where the {what} sits), got {_kind_of(com)}")
+    com = np.array([_check_length(_number(v, wc.at(key=f"{wc.key}[{i}]")),
+                                  wc.at(key=f"{wc.key}[{i}]"), "com") for i, v in enumerate(com)])
+    name = value.get("name")
+    if name is not None and not isinstance(name, str):
+        raise where.at(key=f"{where.key}.name").error(f"name must be a string, got {_got(name)}")
+    return m, com, name
 
 
 def _limits(data, axes, where: _Where):
@@ -206,8 +248,10 @@ def _parallelogram(builder, value, data, springs, name, where, wk):
     bar = value["bar"]
     if not isinstance(bar, str) or bar not in springs:
         raise wk.at(key="parallelogram.bar").error(_unknown_name(bar, springs, "spring"))
-    length = _number(value["length"], wk.at(key="parallelogram.length"), positive=True)
-    width = _number(value["width"], wk.at(key="parallelogram.width"), positive=True)
+    length = _check_length(_number(value["length"], wk.at(key="parallelogram.length"),
+                                   positive=True), wk.at(key="parallelogram.length"), "length")
+    width = _check_length(_number(value["width"], wk.at(key="parallelogram.width"), positive=True),
+                          wk.at(key="parallelogram.width"), "width")
     free = value.get("free_stiffness")
     if free is not None:
         free = _number(free, wk.at(key="parallelogram.free_stiffness"), positive=True)
@@ -274,7 +318,7 @@ def _chain(data, springs, where: _Where, links=None):
         wi = w.at(element=i)
         starts.append(len(builder.elements))
         try:
-            _element(builder, element, springs, wi, links)
+            _element(builder, element, springs, wi, links, _later_urdf(elements, i))
         except RobotFileError:
             raise
         except (ValueError, ArithmeticError) as exc:
@@ -295,6 +339,16 @@ def _chain(data, springs, where: _Where, links=None):
     if chain.n_vars == 0:
         raise w.error("chain has no joints or springs: it would be rigid")
     return chain
+
+
+def _later_urdf(elements, i) -> list:
+    """The ``urdf`` mappings of the elements after element ``i`` (raw data): a ``urdf`` element
+    leaves the links that a later one of the same file carries to that one (no mass twice)."""
+    e = elements[i]
+    if not (isinstance(e, dict) and isinstance(e.get("urdf"), dict)):
+        return []
+    return [x["urdf"] for x in elements[i + 1:]
+            if isinstance(x, dict) and isinstance(x.get("urdf"), dict)]
 
 
 def _failing_spring(builder):

@@ -2,9 +2,10 @@
 library's XML parser, and the chain between two of its links expanded into
 :class:`~pkmstiff.model.ChainBuilder` calls.
 
-Only the kinematics is read (``<link name>``, ``<joint>`` with its ``<parent>``, ``<child>``,
-``<origin>``, ``<axis>``, ``<limit>`` and ``<mimic>``); meshes, inertias and everything else are
-never looked at or loaded. The URDF conventions (https://wiki.ros.org/urdf/XML/joint):
+Only the kinematics and the masses are read (``<link name>`` with its ``<inertial>``'s ``<mass
+value>`` and ``<origin xyz>``, ``<joint>`` with its ``<parent>``, ``<child>``, ``<origin>``,
+``<axis>``, ``<limit>`` and ``<mimic>``); meshes, inertia tensors and everything else are never
+looked at or loaded. The URDF conventions (https://wiki.ros.org/urdf/XML/joint):
 
 - a joint's ``<origin xyz rpy>`` is the child link's frame in the parent link's frame at joint
   value 0, ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes); missing values are 0;
@@ -12,14 +13,21 @@ never looked at or loaded. The URDF conventions (https://wiki.ros.org/urdf/XML/j
 - ``revolute`` and ``prismatic`` joints have ``<limit lower upper>`` (rad or metres), ``continuous``
   joints none; ``fixed`` joints are constant transforms; ``floating`` and ``planar`` joints are not
   supported: an error where the chain between ``base`` and ``tip`` passes one (elsewhere in the
-  tree they are read and left alone, as joints with ``<mimic>``).
+  tree they are read and left alone, as joints with ``<mimic>``);
+- a link's ``<inertial><origin xyz>`` is its centre of mass in the link frame (metres; the
+  ``rpy`` turns only the inertia tensor's axes), ``<mass value>`` its mass (kg).
+
+The masses an element carries (:func:`carried_masses`): every link after ``base`` on the path,
+the side branches hanging off those links (descendants not on the path, at joint value 0: a
+gripper's fingers, sensor links) and everything below ``tip``; ``base`` and what hangs only off it
+load no joint of the chain and are left out.
 """
 
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +36,10 @@ from .._util.checks import short_repr
 from .._util.numbers import FLOAT, MAX_NUMBER_TEXT
 from .._util.yamlio import read_bytes
 from ..errors import RobotFileError
-from .values import _Where, _got, _known_keys, _label, _mapping, _names, _number, _unknown_name
+from .values import (MAX_LENGTH, _Where, _got, _known_keys, _label, _mapping, _names, _number,
+                     _unknown_name)
 
-URDF_KEYS = {"file", "base", "tip", "stiffness", "passive", "initial", "scale"}
+URDF_KEYS = {"file", "base", "tip", "stiffness", "passive", "initial", "scale", "masses"}
 MOVABLE = ("revolute", "continuous", "prismatic")
 JOINT_TYPES = MOVABLE + ("fixed",)
 #: read, so that a file with such a joint elsewhere in its tree serves, but refused on a chain
@@ -69,6 +78,34 @@ class UrdfTree:
     links: tuple
     joints: dict  # name -> UrdfJoint
     parent_joint: dict  # child link name -> UrdfJoint
+    #: link name -> (``<mass value>`` text or None where the ``<inertial>`` has no ``<mass>``,
+    #: ``<origin xyz>`` text or None), for the links with an ``<inertial>``; read by
+    #: :meth:`inertial` only where a chain carries the link (a file read for its kinematics alone
+    #: is not refused for its inertias)
+    inertials: dict = field(default_factory=dict)
+
+    def inertial(self, link: str):
+        """``(mass (kg), centre of mass (3,) in the link frame, metres)`` of ``link``, or None
+        where it has no ``<inertial>`` or a zero mass; ValueError naming the link for values that
+        are not finite numbers, a negative mass or an ``<inertial>`` without ``<mass>``."""
+        if link not in self.inertials:
+            return None
+        mass, xyz = self.inertials[link]
+        where = f"link {_label(link)}: <inertial>"
+        if mass is None:
+            raise ValueError(f"{where} needs <mass value=\"...\"/> (kg)")
+        m = float(_floats(mass, 1, f"{where} mass value", [0.0])[0])
+        if m < 0:
+            raise ValueError(f"{where} mass value must not be negative, got {m:g}")
+        com = _floats(xyz, 3, f"{where} origin xyz", [0.0] * 3)
+        return None if m == 0 else (m, com)
+
+    def children(self) -> dict:
+        """link name -> the joints whose parent it is (file order)."""
+        out = {}
+        for j in self.joints.values():
+            out.setdefault(j.parent, []).append(j)
+        return out
 
     def path_joints(self, base: str, tip: str) -> list:
         """The joints from link ``base`` down to link ``tip`` (base side first); ValueError with
@@ -182,13 +219,19 @@ def parse_urdf(text: str, path: str = "<string>") -> UrdfTree:
         else ""
     if root.tag != ns + "robot":
         raise ValueError(f"a URDF file's root element is <robot>, got <{root.tag[:40]}>")
-    links, seen = [el.get("name") for el in root.findall(ns + "link")], set()
-    for name in links:
+    link_nodes = root.findall(ns + "link")
+    links, seen, inertials = [el.get("name") for el in link_nodes], set(), {}
+    for name, node in zip(links, link_nodes):
         if not name:
             raise ValueError(f"a <link> has no name attribute (<link> number {len(seen) + 1})")
         if name in seen:
             raise ValueError(f"link {_label(name)} is defined twice")
         seen.add(name)
+        inertial = node.find(ns + "inertial")
+        if inertial is not None:
+            mass, origin = inertial.find(ns + "mass"), inertial.find(ns + "origin")
+            inertials[name] = (None if mass is None else (mass.get("value") or ""),
+                               None if origin is None else origin.get("xyz"))
     joints, parent_joint = {}, {}
     for node in root.findall(ns + "joint"):
         j = _joint(node, ns)
@@ -204,7 +247,7 @@ def parse_urdf(text: str, path: str = "<string>") -> UrdfTree:
                              "(a URDF is a tree)")
         joints[j.name], parent_joint[j.child] = j, j
     _check_acyclic(parent_joint)
-    return UrdfTree(path, root.get("name") or "", tuple(links), joints, parent_joint)
+    return UrdfTree(path, root.get("name") or "", tuple(links), joints, parent_joint, inertials)
 
 
 def _check_acyclic(parent_joint: dict):
@@ -317,12 +360,19 @@ def _tree(value: dict, where: _Where) -> UrdfTree:
         raise wf.error(f"URDF file {_label(value['file'])}: {exc}") from None
 
 
-def urdf_element(builder, value, where: _Where):
-    """Expand ``urdf: {file, base, tip, stiffness, passive, initial, scale}`` into ``builder``:
-    for each joint from link ``base`` to link ``tip``, its origin as a constant transform, then
-    (movable joints) an actuated joint with its ``stiffness``, or a passive joint when listed in
-    ``passive``, about/along its axis, with the ``<limit>`` range as ``limits``. Lengths (origins,
-    prismatic joints and their limits) are multiplied by ``scale`` (default 1: the URDF's metres).
+def urdf_element(builder, value, where: _Where, continued=()):
+    """Expand ``urdf: {file, base, tip, stiffness, passive, initial, scale, masses}`` into
+    ``builder``: for each joint from link ``base`` to link ``tip``, its origin as a constant
+    transform, then (movable joints) an actuated joint with its ``stiffness``, or a passive joint
+    when listed in ``passive``, about/along its axis, with the ``<limit>`` range as ``limits``;
+    then, unless ``masses`` is false, the masses its child link carries (:func:`carried_masses`)
+    as ``mass`` elements in that link's frame. Lengths (origins, prismatic joints and their
+    limits, centres of mass) are multiplied by ``scale`` (default 1: the URDF's metres); masses
+    stay in kg.
+
+    ``continued`` : the raw ``urdf`` mappings of the chain's later elements; the links that one of
+    the same file starting below this element's path carries are left to it (each mass counted
+    once where a chain is several ``urdf`` elements of one tree).
 
     ``where`` is the element's place (its key ``urdf``); every error names the file, chain,
     element and key, and the joint or link."""
@@ -356,18 +406,98 @@ def urdf_element(builder, value, where: _Where):
         raise where.at(key="urdf.passive").error(
             f"joint {_label(both[0])} is listed under passive and has a stiffness; a joint is "
             "either actuated (with its stiffness) or passive")
+    masses = value.get("masses", True)
+    if not isinstance(masses, bool):
+        raise where.at(key="urdf.masses").error(
+            f"masses must be true (the links' <inertial> masses, the default) or false, got "
+            f"{_got(masses)}")
+    carried = {}
+    if masses:
+        exclude = _continued_links(tree, value, joints, continued, where)
+        try:
+            carried = carried_masses(tree, base, joints, exclude)
+        except ValueError as exc:
+            raise where.at(key="urdf.file").error(f"URDF file {src}: {exc}") from None
     for j in joints:
         _add_joint(builder, j, scale, stiffness, initial, passive,
                    where, f"{src} between {_label(base)} and {_label(tip)}")
+        for label, m, com in carried.get(j.child, ()):
+            c = com * scale
+            if not np.abs(c).max() <= MAX_LENGTH:
+                raise where.at(key="urdf.scale").error(
+                    f"link {_label(label)} of {src}: its centre of mass times scale {scale:g} "
+                    f"is beyond the largest length the model can square ({MAX_LENGTH:.4g})")
+            builder.mass(m, c, name=label)
+
+
+def carried_masses(tree: UrdfTree, base: str, joints, exclude=()) -> dict:
+    """The masses that the chain of ``joints`` (from link ``base``, :meth:`UrdfTree.path_joints`)
+    carries, per link of the path: ``{link: [(label, mass (kg), centre of mass (3,) in that
+    link's frame, metres), ...]}``. A path link carries its own ``<inertial>`` and those of its
+    side branches (the descendants not on the path, through their joints' origins at joint value
+    0); the last one (the tip) all its descendants. Subtrees rooted at a link of ``exclude`` are
+    left out; so are links without ``<inertial>`` or of zero mass. Linear in the tree's size."""
+    path = [j.child for j in joints]
+    on_path = set(path) | {base}
+    children = tree.children()
+    out = {}
+    for link in path:
+        items, stack = [], [(link, np.eye(4))]
+        while stack:  # depth first, children in file order
+            here, T = stack.pop()
+            inertial = tree.inertial(here)
+            if inertial is not None:
+                items.append((here, inertial[0], T[:3, :3] @ inertial[1] + T[:3, 3]))
+            for j in reversed(children.get(here, ())):
+                if j.child not in on_path and j.child not in exclude:
+                    stack.append((j.child, T @ j.origin))
+        out[link] = items
+    return out
+
+
+def _continued_links(tree: UrdfTree, value: dict, joints, continued, where: _Where) -> set:
+    """The first path links of the later ``urdf`` elements (raw mappings ``continued``) of the
+    same file whose ``base`` this element carries (the tip, or a link below a path link): their
+    subtrees are theirs. Malformed later elements are skipped here (their own reading reports
+    them)."""
+    path = {j.child for j in joints}
+    out = set()
+    try:
+        mine = _resolve(value["file"], where).resolve()
+    except (RobotFileError, OSError, RuntimeError):
+        return out
+    same = {}  # file text -> whether it is this element's file
+    for later in continued:
+        lb, lt, file = later.get("base"), later.get("tip"), later.get("file")
+        if not (isinstance(lb, str) and isinstance(lt, str) and isinstance(file, str)
+                and lb in tree.links and lt in tree.links):
+            continue
+        link = lb  # is lb on this element's path or below one of its links?
+        while link not in path and link in tree.parent_joint:
+            link = tree.parent_joint[link].parent
+        if link not in path:
+            continue
+        if file not in same:
+            try:
+                same[file] = _resolve(file, where).resolve() == mine
+            except (RobotFileError, OSError, RuntimeError):
+                same[file] = False
+        try:
+            lj = tree.path_joints(lb, lt) if same[file] else []
+        except ValueError:
+            continue
+        if lj:
+            out.add(lj[0].child)
+    return out
 
 
 def _add_joint(builder, j: UrdfJoint, scale, stiffness, initial, passive, where, chain_text):
     origin = _scaled(j.origin, scale)
-    if not np.isfinite(origin).all():
+    if not np.abs(origin[:3, 3]).max() <= MAX_LENGTH:   # NaN, inf, or a square that overflows
         raise where.at(key="urdf.scale").error(
             f"joint {_label(j.name)} of {chain_text}: its origin xyz "
-            f"{' '.join(f'{x:g}' for x in j.origin[:3, 3])} times scale {scale:g} overflows the "
-            "float range")
+            f"{' '.join(f'{x:g}' for x in j.origin[:3, 3])} times scale {scale:g} is beyond "
+            f"the largest length the model can square (sqrt(float64 max) = {MAX_LENGTH:.4g})")
     builder.fixed(origin)
     if j.type == "fixed":
         return

@@ -14,14 +14,15 @@ from . import FORMAT, robot_from_dict
 
 
 def from_urdf(path, *, base: str, tip: str, stiffness: dict, passive=(), name: str | None = None,
-              initial: dict | None = None, scale: float = 1.0, chain: str = "arm") -> Robot:
+              initial: dict | None = None, scale: float = 1.0, chain: str = "arm",
+              masses: bool = True) -> Robot:
     """A :class:`Robot` of one chain: the joints of the URDF file ``path`` from link ``base`` to
     link ``tip``, the tool point at the origin of ``tip``'s frame.
 
     Parameters
     ----------
     path : str or Path
-        The URDF file (only its links and joints are read; meshes never).
+        The URDF file (only its links, their masses and its joints are read; meshes never).
     base, tip : str
         Link names: the world frame is ``base``'s frame, the tool frame ``tip``'s.
     stiffness : dict {joint name: float}
@@ -38,6 +39,11 @@ def from_urdf(path, *, base: str, tip: str, stiffness: dict, passive=(), name: s
         Multiplies the URDF's lengths (1: metres, the default; 1000: millimetres).
     chain : str
         The chain's name (``posture.actuated(chain)``).
+    masses : bool
+        Whether the chain carries the links' ``<inertial>`` masses (kg; centres of mass in the
+        links' frames, lengths times ``scale``): the links after ``base`` on the path, the side
+        branches off them (a gripper's fingers, at joint value 0) and everything below ``tip``
+        (dead loads under gravity, :mod:`pkmstiff.gravity`). Default True.
 
     Returns
     -------
@@ -59,7 +65,7 @@ def from_urdf(path, *, base: str, tip: str, stiffness: dict, passive=(), name: s
     element = {"file": path.name if is_path else path, "base": base, "tip": tip,
                "stiffness": dict(stiffness) if isinstance(stiffness, Mapping) else stiffness,
                "passive": list(passive) if isinstance(passive, (list, tuple, set, frozenset))
-               else passive, "scale": scale}
+               else passive, "scale": scale, "masses": masses}
     if initial is not None:
         element["initial"] = dict(initial) if isinstance(initial, Mapping) else initial
     factor = scalar(scale)
