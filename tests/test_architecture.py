@@ -30,6 +30,7 @@ LAYERS = (
     ("posture", "direct"),  # direct: postures from joint values, beside the IK
     ("stiffness",),
     ("loaded",),
+    ("compensation",),
     ("robot",),
     ("links",),
     ("robotfile",),

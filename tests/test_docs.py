@@ -106,7 +106,7 @@ SKIP_PYTHON = [
 SLOW = {"docs/fea.md", "docs/sweep.md", "docs/validation.md"}
 #: optional dependencies (the test extra) that a document's examples need
 REQUIRES = {"docs/fea.md": ["skfem", "gmsh"], "docs/maps.md": ["matplotlib"],
-            "docs/report.md": ["matplotlib"], "docs/identification.md": ["matplotlib"],
+            "docs/report.md": ["matplotlib"], "docs/gravity.md": ["matplotlib"], "docs/identification.md": ["matplotlib"],
             "docs/sweep.md": ["dask.distributed"]}
 
 

@@ -31,7 +31,7 @@ from ._util.optional import require
 from .errors import InputError, PkmstiffError
 
 __all__ = ["plot_plane", "plot_scatter3d", "plot_ellipsoids", "plot_compare", "ellipsoid_surface",
-           "draw_robot", "robot_geometry", "ChainDrawing", "JointMark", "require_matplotlib"]
+           "plot_compensation", "draw_robot", "robot_geometry", "ChainDrawing", "JointMark", "require_matplotlib"]
 
 
 #: the colour of points out of the joint limits (``StiffnessMap.out_of_limits``) in plane and 3D
@@ -514,6 +514,47 @@ class ChainDrawing:
     base: np.ndarray
     joints: tuple
     strokes: np.ndarray
+
+
+def plot_compensation(result, *, path=None, dpi: int = 120, title: str | None = None):
+    """The deflection along a path before and after compensation
+    (:class:`pkmstiff.compensation.CompensationResult`): the translational deflection |dp| of the
+    uncompensated targets and the residual |dp| at the compensated inputs (length unit, log scale)
+    over the row index, with the rotational ones (rad) in a second panel; rows that were not
+    compensated (:attr:`~pkmstiff.compensation.CompensationResult.status` not 0) are marked.
+
+    Returns the matplotlib Figure (saved to ``path`` if given: .png, .svg or .pdf)."""
+    from .compensation import STATUS
+
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.5, 5.2), layout="constrained")
+    ax, ax2 = fig.subplots(2, 1, sharex=True)
+    rows = np.arange(len(result.status))
+    ok = result.status == 0
+    for a, part, unit in ((ax, slice(0, 3), "length unit"), (ax2, slice(3, 6), "rad")):
+        before = np.linalg.norm(result.deflection[:, part], axis=1)
+        after = np.linalg.norm(result.residual[:, part], axis=1)
+        a.semilogy(rows, np.where(before > 0, before, np.nan), color="#b2182b", lw=1.4,
+                   label="before (uncompensated)", gid="before")
+        a.semilogy(rows[ok], np.where(after[ok] > 0, after[ok], np.nan), color="#2166ac", lw=1.4,
+                   label="after compensation", gid="after")
+        shown = before[before > 0]
+        top = float(shown.max()) if shown.size else 1.0   # flagged rows: marked at the top
+        for code in (1, 2, 3):
+            bad = rows[result.status == code]
+            if bad.size:
+                a.plot(bad, np.full(bad.size, top), "x", ms=6, label=STATUS[code],
+                       gid=f"status {code}")
+        a.set_ylabel(f"|{'translation' if unit != 'rad' else 'rotation'}| [{unit}]")
+        a.grid(True, which="both", alpha=0.3)
+    ax2.set_xlabel("path row")
+    ax.legend(fontsize=8, loc="best")
+    n = int(ok.sum())
+    ax.set_title(title or f"deflection along the path: {n} of {len(rows)} rows compensated "
+                 f"(tolerance {result.tol:g} of the deflection)", fontsize=9)
+    return _finish(fig, path, dpi)
 
 
 def robot_geometry(robot, posture, index: int = 0) -> tuple:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass
 
+from .compensation import compensate
 from .direct import solve_direct
 from .errors import InputError
 from .loaded import solve_loaded
@@ -63,6 +64,12 @@ class Robot(RobotModel):
         :func:`pkmstiff.loaded.solve_loaded`."""
         return solve_loaded(self, posture, displacement=displacement, wrench=wrench,
                             gravity=gravity, **_options(solve_loaded, options))
+
+    def compensate(self, position, rotation=None, *, wrench=None, gravity=None, **options):
+        """The actuator inputs whose loaded equilibrium (under ``wrench`` and/or ``gravity``) puts
+        the tool at the target poses: see :func:`pkmstiff.compensation.compensate`."""
+        return compensate(self, position, rotation, wrench=wrench, gravity=gravity,
+                          **_options(compensate, options))
 
 
 def _options(function, options) -> dict:

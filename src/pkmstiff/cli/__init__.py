@@ -2,7 +2,7 @@
 
 One module per command (:mod:`.analyze`, :mod:`.draw`, :mod:`.map`, :mod:`.fea` for ``link-fea``,
 :mod:`.identify` for ``identify`` and ``fit-actuator``, :mod:`.sweep`, :mod:`.report`,
-:mod:`.paper`, :mod:`.compile`), each with a ``register(subparsers)`` that adds its subcommand and a function that
+:mod:`.paper`, :mod:`.compile`, :mod:`.compensate`), each with a ``register(subparsers)`` that adds its subcommand and a function that
 runs it; what they share is in :mod:`._common`. A command imports its heavy modules only when it
 runs, so that ``pkmstiff --help`` stays fast.
 
@@ -20,7 +20,7 @@ import warnings
 
 from .. import __version__
 from ..errors import ConvergenceError, NumericalError, PkmstiffError, PkmstiffWarning
-from . import analyze, draw, fea, identify, paper, report, sweep
+from . import analyze, compensate, draw, fea, identify, paper, report, sweep
 from . import compile as compile_command
 from . import map as map_command
 from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
@@ -29,7 +29,8 @@ from ._common import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK,
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
 #: the commands' modules, in the order of ``pkmstiff --help``
-_COMMANDS = (analyze, draw, fea, identify, map_command, sweep, report, paper, compile_command)
+_COMMANDS = (analyze, draw, compensate, fea, identify, map_command, sweep, report, paper,
+             compile_command)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

@@ -26,10 +26,12 @@ from .._util.yamlio import read_yaml
 from ..errors import InputError, PkmstiffError, ResourceLimitError
 
 __all__ = ["PointSet", "box_grid", "plane_grid", "parse_plane", "load_points", "as_point_set",
-           "MAX_POINTS"]
+           "load_trajectory", "MAX_POINTS", "WRENCH_COLUMNS"]
 
 _AXES = "xyz"
 _ROTATION_NAMES = ("rx", "ry", "rz")
+#: a trajectory's optional columns of a wrench per row (force, moment at the tool; world frame)
+WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,6 +319,37 @@ def load_points(path, *, labels: bool = False, error=None, max_bytes: int | None
     return PointSet(np.ascontiguousarray(pts), (len(pts),), "points",
                     rotation=None if rot is None else np.ascontiguousarray(rot),
                     labels=texts if labels else None)
+
+
+def load_trajectory(path, *, error=None):
+    """Target poses along a path and, optionally, a wrench per row: a points file
+    (:func:`load_points`) whose text table may also have the header columns ``fx fy fz mx my mz``
+    (all six or none; force unit, and force times length for the moments).
+
+    Returns
+    -------
+    (PointSet, wrench (N, 6) or None)
+    """
+    path = Path(path)
+    points = load_points(path, error=error)
+    fail = _error_factory(error)
+    if path.suffix.lower() == ".npy" or path.suffix.lower() in _YAML_SUFFIXES:
+        return points, None
+    data, names, _ = _text_table(path, fail, False)
+    if names is None:
+        return points, None
+    some = [n for n in WRENCH_COLUMNS if n in names]
+    if not some:
+        return points, None
+    if len(some) < len(WRENCH_COLUMNS):
+        raise fail(f"{path}: the header names {', '.join(some)} but not all of "
+                   f"{', '.join(WRENCH_COLUMNS)}: a wrench per row needs all six columns")
+    wrench = np.asarray(data, dtype=float)[:, [names.index(n) for n in WRENCH_COLUMNS]]
+    if not np.isfinite(wrench).all():
+        row = int(np.flatnonzero(~np.isfinite(wrench).all(axis=1))[0])
+        raise fail(f"{path}: the wrench columns must be finite numbers; NaN or inf at row {row} "
+                   "(0-based, in file order)", rows=[row])
+    return points, np.ascontiguousarray(wrench)
 
 
 def _error_factory(error):
