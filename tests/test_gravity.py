@@ -399,3 +399,25 @@ def test_to_dict_carries_the_gravity():
     doc = robot.loaded(posture, gravity=G).to_dict()
     assert doc["gravity"] == G.tolist()
     assert "gravity" not in robot.loaded(posture, wrench=np.ones(6)).to_dict()
+
+
+def test_a_map_under_gravity_is_the_loaded_solve_at_each_point():
+    from pkmstiff.maps import stiffness_map
+
+    robot = orthoglide_with_masses(PointMass("payload", 4.0, -1, (5.0, -3.0, 40.0), -1))
+    pts = np.array([[0.0, 0.0, 0.0], [30.0, -20.0, 10.0], [-40.0, 25.0, 35.0]])
+    g = 10 * G
+    smap = stiffness_map(robot, pts, loaded=True, loaded_options={"gravity": g})
+    direct = robot.loaded(robot.posture(pts), gravity=g, steps=5)   # the map's 5 load steps
+    np.testing.assert_allclose(smap.vectors["loaded_displacement"], direct.displacement,
+                               rtol=0, atol=1e-12 * 1e3)   # the same solves: round-off only
+    with pytest.raises(InputError, match="needs a wrench, or gravity"):
+        stiffness_map(robot, pts, loaded=True)
+
+
+def test_map_command_takes_gravity_with_loaded_only(tmp_path, capsys):
+    from pkmstiff.cli import main
+
+    status = main(["map", "examples/orthoglide_3puu.yaml", "--n", "2", "--gravity", "0", "0",
+                   "-9.81", "--no-progress"])
+    assert status == 2 and "add --loaded" in capsys.readouterr().err

@@ -69,7 +69,10 @@ def register(subparsers) -> None:
     ev.add_argument("--wrench", nargs=6, type=finite, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
                     help="external wrench at the tool point (world frame): linear deflection C w")
     ev.add_argument("--loaded", action="store_true",
-                    help="also the loaded equilibrium under --wrench (slower)")
+                    help="also the loaded equilibrium under --wrench and/or --gravity (slower)")
+    ev.add_argument("--gravity", nargs=3, type=finite, metavar=("GX", "GY", "GZ"),
+                    help="with --loaded: gravity (world frame, force unit per mass unit, e.g. 0 0 "
+                         "-9.81) on the robot file's masses and payload")
     ev.add_argument("--steps", type=positive_int, default=5, metavar="N",
                     help="load steps of --loaded (default 5)")
     ev.add_argument("--method", choices=("newton", "fixed-point"), default="newton",
@@ -145,8 +148,10 @@ def _check_arguments(args, n_maps) -> list:
     the ``-o`` paths of the maps (``[None, None]`` without -o)."""
     from ..errors import InputError
 
-    if args.loaded and args.wrench is None:
-        raise InputError("--loaded needs --wrench FX FY FZ MX MY MZ")
+    if args.loaded and args.wrench is None and args.gravity is None:
+        raise InputError("--loaded needs --wrench FX FY FZ MX MY MZ and/or --gravity GX GY GZ")
+    if args.gravity is not None and not args.loaded:
+        raise InputError("--gravity acts in the loaded mode: add --loaded")
     if args.output is not None and not args.output.lower().endswith(".npz"):
         raise InputError(f"-o/--output writes a .npz file; got {args.output!r} (use --csv for CSV)")
     if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
@@ -187,7 +192,8 @@ def _map_options(args, extra) -> dict:
                 "all": MATRICES if args.loaded else ("compliance", "stiffness")}[args.store]
     options = dict(rotation=args.rotation, wrench=args.wrench, loaded=args.loaded,
                    matrices=matrices, dtype="float32" if args.float32 else "float64",
-                   loaded_options={"steps": args.steps, "method": args.method},
+                   loaded_options={"steps": args.steps, "method": args.method,
+                                   **({} if args.gravity is None else {"gravity": args.gravity})},
                    extra_indices=extra)
     if args.chunk is not None:
         options["chunk"] = args.chunk

@@ -86,7 +86,7 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         (starting values per chain, (n_vars,) each: the same for every point).
     loaded_options : dict, optional
         Passed to :func:`pkmstiff.loaded.solve_loaded` (``steps`` (default 5), ``method``, ``tol``,
-        ``max_iter``).
+        ``max_iter``, ``gravity``: the weights of the robot's masses, with the wrench or alone).
     on_interrupt : ``"return"`` (default) or ``"raise"``
         On KeyboardInterrupt (Ctrl-C, or raised by ``progress``): return the partial map (the chunk in
         progress and all later points marked not evaluated, ``interrupted`` True), or re-raise it
@@ -218,8 +218,9 @@ def _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_int
         if wrench.shape != (6,):
             raise InputError("wrench must be 6 finite numbers (FX FY FZ MX MY MZ)",
                              argument="wrench")
-    if loaded and wrench is None:
-        raise InputError("the loaded mode needs a wrench", argument="loaded")
+    if loaded and wrench is None and (loaded_options or {}).get("gravity") is None:
+        raise InputError("the loaded mode needs a wrench, or gravity in loaded_options",
+                         argument="loaded")
     extra = _check_extra_indices(extra_indices, wrench)
     chunk = positive_int(chunk, "chunk")
     keep = tuple(dict.fromkeys(matrices or ()))
