@@ -115,6 +115,18 @@ def png_size(data: bytes):
 
 
 # -- reports built once per module ----------------------------------------------------------------
+@pytest.fixture(scope="module", autouse=True)
+def _one_backend():
+    """The report and the library values it is checked against on one backend (numpy): the
+    dispatcher moves to the compiled kernels once the numpy time reaches their compilation's,
+    which may fall between building a report and the test's own call (the two backends agree to
+    ~1e-12 relative, above the repr round trip these tests compare at)."""
+    from pkmstiff import _backends
+
+    with _backends.backend("numpy"):
+        yield
+
+
 @pytest.fixture(scope="module")
 def reports(tmp_path_factory):
     d = tmp_path_factory.mktemp("reports")
@@ -153,11 +165,12 @@ def test_points_from_the_workspace_when_the_defaults_are_unreachable():
     reach = robot.posture(defaults, on_unreachable="mark").reachable
     assert not reach.all() or robot.stiffness(robot.posture(defaults)).singular.any()
     pts = characteristic_points([robot])
-    assert len(pts) == 3 and [label for label, _ in pts] == ["Q0", "Q1", "Q2"]
+    # the home pose and one point along each of x, y, z (the 6-UPS translates along all three)
+    assert [label for label, _ in pts] == ["Q0", "Q1", "Q2", "Q3"]
     P = np.array([p for _, p in pts])
     posture = robot.posture(P)  # raises if one is unreachable
     assert not robot.stiffness(posture).singular.any()
-    assert len({tuple(p) for p in P}) == 3
+    assert len({tuple(p) for p in P}) == 4
 
 
 @pytest.mark.parametrize("which", ["one", "two"])
@@ -298,7 +311,11 @@ def test_cli_installed_script(tmp_path):
     res = subprocess.run([exe, "report", str(PUU), "-o", str(out), "--no-maps", "--no-loaded"],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert out.stat().st_size > 1000 and res.stderr == ""
+    # stderr: only the note on how the default points were chosen
+    assert out.stat().st_size > 1000
+    assert res.stderr == ("pkmstiff: note: characteristic points: the paper's Orthoglide points "
+                          "Q0-Q2 (the robot is translational with its home point at Q0 and "
+                          "reaches them), rotation 0\n"), res.stderr
 
 
 @pytest.mark.parametrize("args, message", [

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import finite
+from ._common import angle, finite, note
 
 __all__ = ["register", "run"]
 
@@ -20,15 +20,28 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", default="report.html", help="HTML file to write (default report.html)")
     p.add_argument("--point", nargs=3, type=finite, action="append", metavar=("X", "Y", "Z"),
                    help="a characteristic point (tool point position, length unit of the file); "
-                        "repeat for several, labelled Q0, Q1, ... (default: the Orthoglide's "
-                        "Q0 = 0, Q1 = -73.65, Q2 = 126.35 on x = y = z when reachable, else points "
-                        "found in the workspace)")
+                        "repeat for several, labelled Q0, Q1, ... (default from the robot: the "
+                        "Orthoglide's Q0 = 0, Q1 = -73.65, Q2 = 126.35 on x = y = z for a "
+                        "translational robot whose home point is Q0, else the home pose and "
+                        "points along x, y, z in the usable workspace around it)")
     p.add_argument("--points", metavar="FILE",
                    help="characteristic points from a text file: one point per line, 'X Y Z' or "
                         "'LABEL X Y Z' (commas or spaces; # starts a comment)")
+    p.add_argument("--rotation", nargs=3, type=angle, default=None, metavar=("RX", "RY", "RZ"),
+                   help="platform orientation at every point, a rotation vector in rad or e.g. "
+                        "90deg (default: the first robot's home orientation, 0 for the Orthoglides)")
     p.add_argument("--displacement", nargs=6, type=finite, metavar=("DX", "DY", "DZ", "RX", "RY", "RZ"),
-                   default=[0.5, 0.5, 0.5, 0.0, 0.0, 0.0],
-                   help="prescribed platform displacement of the loaded mode (default 0.5 0.5 0.5 0 0 0)")
+                   default=None,
+                   help="prescribed platform displacement of the loaded mode (default 0.5 0.5 0.5 "
+                        "0 0 0 without --wrench or --gravity; with --gravity: under the weights)")
+    p.add_argument("--wrench", nargs=6, type=finite, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
+                   default=None,
+                   help="loaded mode under this external wrench at the tool point (world frame), "
+                        "e.g. a machining force: the deflection, the loaded compliance, stability")
+    p.add_argument("--gravity", nargs=3, type=finite, metavar=("GX", "GY", "GZ"), default=None,
+                   help="loaded mode under gravity (world frame, force unit per mass unit, e.g. "
+                        "0 0 -9.81 for N and kg): the weights of the robot's masses and payload, "
+                        "alone (the robot's own weight), with --wrench or with --displacement")
     p.add_argument("--no-loaded", action="store_true", help="leave the loaded mode out")
     p.add_argument("--no-maps", action="store_true", help="leave the workspace maps out (faster)")
     p.add_argument("--map-n", type=int, default=31, metavar="N",
@@ -75,13 +88,43 @@ def _characteristic_points(args):
     return points
 
 
+def _load(args) -> dict:
+    """The loaded mode's keyword arguments of :func:`pkmstiff.report.write_report` (refusing the
+    combinations that mean nothing with an InputError: one line, exit status 2)."""
+    from ..errors import InputError
+    from ..report.loads import DEFAULT
+
+    given = [name for name, v in (("--displacement", args.displacement), ("--wrench", args.wrench),
+                                  ("--gravity", args.gravity)) if v is not None]
+    if args.no_loaded:
+        if given:
+            raise InputError(f"--no-loaded leaves the loaded mode out: it takes no {given[0]}",
+                             argument="no_loaded")
+        return {"displacement": None}
+    if args.displacement is not None and args.wrench is not None:
+        raise InputError("--displacement and --wrench exclude each other (the one is the other's "
+                         "result); --gravity goes with either", argument="wrench")
+    return {"displacement": DEFAULT if args.displacement is None else args.displacement,
+            "wrench": args.wrench, "gravity": args.gravity}
+
+
 def run(args, out) -> int:
-    """Run ``pkmstiff report``: write the HTML report and name it on ``out``; exit status 0."""
+    """Run ``pkmstiff report``: write the HTML report and name it on ``out``; exit status 0. How
+    the default characteristic points were chosen (and the candidates dropped) goes to stderr as
+    notes."""
     from ..errors import PkmstiffError
+    from ..gravity import total_mass
     from ..report import write_report
+    from ..report.loads import load_case
+    from ..report.page import _digits, check_output
+    from ..report.points import _load_robot, choose_points
 
     if args.map_n < 3:
         raise PkmstiffError(f"--map-n must be at least 3, got {args.map_n}")
+    load = _load(args)
+    load_case(**load)                   # refuse a bad load, digits or output before any work
+    _digits(args.digits)
+    check_output(args.output)
     points = _characteristic_points(args)
     robots = [args.robot] + ([args.robot2] if args.robot2 else [])
     if not args.no_maps:  # refuse maps that cannot fit before any work (the report would skip them)
@@ -91,9 +134,17 @@ def run(args, out) -> int:
                            "use a smaller --map-n, or --no-maps")
         check_map_resources(args.map_n ** 2, what="the report's maps (--map-n)",
                             matrices=("compliance",), copies=len(robots), points_allocated=False)
-    path = write_report(args.output, robots, points=points,
-                        displacement=None if args.no_loaded else args.displacement,
-                        maps=not args.no_maps, map_n=args.map_n, digits=args.digits, title=args.title)
+    robots = [_load_robot(r) for r in robots]
+    choice = choose_points(robots, points, args.rotation)
+    if choice.rule != "given":
+        for line in choice.messages():
+            note(line)
+    if args.gravity is not None:
+        for r in robots:
+            if total_mass(r) == 0:
+                note(f"{r.name} has no masses: --gravity has no effect on it")
+    path = write_report(args.output, robots, points=choice, **load, maps=not args.no_maps,
+                        map_n=args.map_n, digits=args.digits, title=args.title)
     size = path.stat().st_size
     print(f"wrote {path} ({size / 1024:.0f} kB)", file=out)
     return 0

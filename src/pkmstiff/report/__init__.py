@@ -17,18 +17,24 @@ no external fonts. It contains
    first point and compliance ellipsoids (from :mod:`pkmstiff.maps` and :mod:`pkmstiff.plots`),
    and, for two robots, comparison figures.
 
-Characteristic points (:func:`characteristic_points`): by default the Orthoglide's Q0 = (0, 0, 0),
-Q1 = (-73.65, -73.65, -73.65) and Q2 = (126.35, 126.35, 126.35) (length unit of the file) when every
-robot reaches them at a non-singular posture; otherwise points found in the workspace: Q0 at the
-origin or the robot's home point (forward kinematics of the elements' ``initial`` values), Q1 and
-Q2 half-way to the workspace border along the diagonal -(1, 1, 1) and +(1, 1, 1) from Q0.
+The loaded mode (:mod:`.loads`) is a prescribed displacement (default (0.5, 0.5, 0.5, 0, 0, 0)),
+with or without gravity, or the direct problem under a wrench and/or gravity (the deflection).
+
+Characteristic points (:func:`choose_points`): given, or the Orthoglide's Q0 = (0, 0, 0),
+Q1 = (-73.65, -73.65, -73.65) and Q2 = (126.35, 126.35, 126.35) (length unit of the file) for a
+robot of its kind (translational, home point at Q0, reaching them); otherwise points of the
+workspace around the home pose (:mod:`.workspace`: the direct kinematics of the actuated joints'
+``initial`` values): Q0 there and one point along each world axis the platform moves along,
+half-way to the border of the usable region; the page says how and why candidates were dropped.
 
 Every number comes from the library (:meth:`Robot.stiffness`, :meth:`Robot.loaded`); the HTML cells
 carry the unrounded value in a ``data-value`` attribute (and a tooltip).
 
 The package, one job a module:
 
-* :mod:`.points` - the characteristic points (:data:`ORTHOGLIDE_POINTS`, :func:`characteristic_points`);
+* :mod:`.points` - the characteristic points (:data:`ORTHOGLIDE_POINTS`, :func:`choose_points`);
+* :mod:`.workspace` - the default points from the robot's workspace (:func:`.workspace.home_pose`);
+* :mod:`.loads` - the loaded mode's load (:class:`LoadCase`) and its statement in the page;
 * :mod:`.analysis` - the numbers at the points (:func:`analyze_points`);
 * :mod:`.markup` - numbers as printed (:func:`format_number`, the paper's scalings), HTML primitives
   and the style sheet;
@@ -43,7 +49,9 @@ from .analysis import PointAnalysis, RobotAnalysis, analyze_points
 from .figures import map_extent
 from .markup import format_number
 from .page import build_report, write_report
-from .points import DEFAULT_DISPLACEMENT, ORTHOGLIDE_POINTS, characteristic_points
+from .loads import LoadCase
+from .points import (DEFAULT_DISPLACEMENT, ORTHOGLIDE_POINTS, PointChoice, characteristic_points,
+                     choose_points)
 
 # module attributes of the former report.py, kept importable from here
 from .markup import CSS, ROT_SCALE, ROUNDOFF, TRAN_SCALE  # noqa: F401, E402
@@ -55,6 +63,9 @@ __all__ = [
     "PointAnalysis",
     "RobotAnalysis",
     "characteristic_points",
+    "choose_points",
+    "PointChoice",
+    "LoadCase",
     "analyze_points",
     "build_report",
     "write_report",

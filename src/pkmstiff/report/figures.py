@@ -158,15 +158,17 @@ def _maps_html(analyses, options) -> str:
     n = options.get("map_n", 31)
     plane = f"z={z0!r}"
     L = _units(robots[0])[0]
+    rot = _e(_rotation_text(analyses[0].rotation))
     parts = [f"<h3>Workspace maps on the plane z = {z0:g} {_e(L)}</h3>",
              f'<p class="muted">{n} &times; {n} grid, x {extent[0]:.4g} to {extent[1]:.4g}, '
-             f"y {extent[2]:.4g} to {extent[3]:.4g} {_e(L)}, platform rotation 0. Grey: unreachable "
+             f"y {extent[2]:.4g} to {extent[3]:.4g} {_e(L)}, platform {rot}. Grey: unreachable "
              "(the black line is the workspace boundary); red crosses: singular postures. "
              "<code>c_tran_max</code>: largest deflection per unit force (largest eigenvalue of "
              "k<sub>tran</sub>); <code>c_rot_max</code>: largest rotation per unit moment.</p>"]
     try:
         grid = plane_grid(plane, extent, n)
-        maps = [stiffness_map(r, grid, matrices=("compliance",)) for r in robots]
+        maps = [stiffness_map(r, grid, rotation=analyses[0].rotation, matrices=("compliance",))
+                for r in robots]
     except PkmstiffError as exc:
         return parts[0] + f'<p class="note">Maps not computed: {_e(exc)}</p>'
     for ra, m in zip(analyses, maps):
@@ -182,6 +184,12 @@ def _maps_html(analyses, options) -> str:
     parts.append("<h3>Compliance ellipsoids at the characteristic points</h3>")
     parts.extend(_ellipsoids_html(analyses))
     return "\n".join(parts)
+
+
+def _rotation_text(rot) -> str:
+    """A platform orientation as the page words it: ``rotation 0`` or ``rotation (..) rad``."""
+    return ("rotation 0" if not np.any(rot)
+            else f"rotation ({', '.join(f'{v:.6g}' for v in rot)}) rad")
 
 
 def _map_figures_html(maps, robots) -> list:
@@ -242,7 +250,7 @@ def _ellipsoids_html(analyses) -> list:
         try:
             for ax, (i, ra, P) in zip(axes, drawn):
                 tag = f"{'AB'[i]}: " if len(analyses) == 2 else ""
-                plot_ellipsoids(ra.robot, P, scale=scale, ax=ax,
+                plot_ellipsoids(ra.robot, P, rotation=ra.rotation, scale=scale, ax=ax,
                                 title=f"{tag}{ra.robot.name}\ntranslational compliance ellipsoids")
             lims = [np.array([ax.get_xlim3d(), ax.get_ylim3d(), ax.get_zlim3d()]) for ax in axes]
             lo = np.min([lim[:, 0] for lim in lims], axis=0)

@@ -1,5 +1,6 @@
-"""The report's characteristic points: the Orthoglide's Q0, Q1, Q2, given points, or points found
-in the workspace of the robots.
+"""The report's characteristic points: given points, the Orthoglide's Q0, Q1, Q2 for a robot of its
+kind, or points found in the workspace of the robots (:mod:`.workspace`), and how they were chosen
+(:class:`PointChoice`).
 
 :data:`ORTHOGLIDE_POINTS` and :data:`DEFAULT_DISPLACEMENT` are the paper's (section 5, Tables 1-3);
 :mod:`pkmstiff.paper` reads them from here (as ``POINTS`` and ``DISPLACEMENT``)."""
@@ -7,15 +8,18 @@ in the workspace of the robots.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from .._util.checks import finite_array, short_repr
-from ..errors import InputError, PkmstiffError
+from ..errors import InputError
 from ..kinematics import forward
 from ..robotfile import load
+from .workspace import REASONS, home_pose, point_status, workspace_points
 
-__all__ = ["ORTHOGLIDE_POINTS", "DEFAULT_DISPLACEMENT", "home_point", "characteristic_points"]
+__all__ = ["ORTHOGLIDE_POINTS", "DEFAULT_DISPLACEMENT", "PointChoice", "home_point",
+           "characteristic_points", "choose_points"]
 
 #: the paper's characteristic points of the Orthoglide (section 5, Tables 1-3), length unit mm
 ORTHOGLIDE_POINTS = (("Q0", (0.0, 0.0, 0.0)),
@@ -32,51 +36,106 @@ def _load_robot(robot):
     return robot
 
 
-def _point_ok(robot, position) -> bool:
-    """True if ``robot`` reaches ``position`` (rotation 0) at a non-singular posture."""
-    try:
-        posture = robot.posture(np.asarray(position, dtype=float), on_unreachable="mark")
-        if not bool(np.all(posture.reachable)):
-            return False
-        return not bool(np.any(robot.stiffness(posture).singular))
-    except PkmstiffError:
-        return False
-
-
-def _points_ok(robot, positions) -> np.ndarray:
-    """Vectorised :func:`_point_ok` over (n, 3) positions (falls back to one by one on errors)."""
-    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
-    try:
-        posture = robot.posture(positions, on_unreachable="mark")
-        ok = np.array(posture.reachable, dtype=bool)
-        if ok.any():
-            sub = robot.posture(positions[ok])
-            ok[ok] = ~np.asarray(robot.stiffness(sub).singular, dtype=bool)
-        return ok
-    except PkmstiffError:
-        return np.array([_point_ok(robot, p) for p in positions], dtype=bool)
-
-
 def home_point(robot) -> np.ndarray:
     """The tool point of the elements' ``initial`` values (mean over the chains' forward kinematics)."""
     return np.mean([forward(c, c.initial).position[0] for c in robot.chains], axis=0)
 
 
+@dataclass(frozen=True, eq=False)
+class PointChoice:
+    """The report's characteristic points and how they were chosen.
+
+    ``points`` [(label, (3,) position)] (length unit, world frame); ``rotation`` (3,) the platform
+    orientation of every point (rotation vector, rad, world frame); ``rule`` ``"given"``,
+    ``"paper"`` (the Orthoglide's Q0-Q2) or ``"workspace"``; ``summary`` one sentence saying how
+    the points were chosen; ``notes`` how each point was placed; ``dropped`` the candidates left
+    out and why (unreachable, out of the joint limits, singular, ill-conditioned, not a motion)."""
+
+    points: list
+    rotation: np.ndarray
+    rule: str
+    summary: str
+    notes: tuple = ()
+    dropped: tuple = ()
+
+    def messages(self) -> list:
+        """The choice as lines of text: the summary, how each point was placed, then each
+        dropped candidate."""
+        return [self.summary] + list(self.notes) + [f"dropped: {d}" for d in self.dropped]
+
+
 def characteristic_points(robots, points=None) -> list:
-    """The report's points: a list of (label, (3,) position).
+    """The report's points: a list of (label, (3,) position); see :func:`choose_points`."""
+    return choose_points(robots, points).points
+
+
+def choose_points(robots, points=None, rotation=None) -> PointChoice:
+    """The report's characteristic points, with the orientation and the reasons (PointChoice).
 
     ``points`` given (an (n, 3) array, or a list of positions or (label, position) pairs): those,
-    labelled Q0, Q1, ... unless labelled. Otherwise the Orthoglide's Q0, Q1, Q2 when every robot of
-    ``robots`` reaches them at a non-singular posture, else points found in the workspace (see
-    :mod:`pkmstiff.report`) that every robot reaches."""
+    labelled Q0, Q1, ... unless labelled. Otherwise, from the robots themselves:
+
+    * the paper's Orthoglide points :data:`ORTHOGLIDE_POINTS` when every robot is of the
+      Orthoglide's kind, a translational robot (the mechanism fixes the platform's orientation
+      and leaves the three translations) whose home point is the paper's Q0 (within 0.01 length
+      scales of the origin), and reaches Q0, Q1 and Q2 within its joint limits at non-singular
+      postures: the points the paper defines on that workspace;
+    * else points of the usable region around the first robot's home pose
+      (:func:`pkmstiff.report.workspace.workspace_points`): Q0 at the home point, one point along
+      each world axis the platform moves along.
+
+    The home pose is the direct (or forward) kinematics of the actuated joints' ``initial``
+    values (:func:`pkmstiff.report.workspace.home_pose`); its orientation, round-off entries set
+    to 0, is every point's unless ``rotation`` (3,) is given (for the Orthoglides: 0)."""
     robots = [_load_robot(r) for r in (robots if isinstance(robots, (list, tuple)) else [robots])]
+    home = home_pose(robots[0])
+    rot = home.rotation if rotation is None else _rotation(rotation)
+    unit = robots[0].units.get("length", "mm")
+    rot_text = "rotation 0" if not rot.any() else f"rotation ({', '.join(f'{v:.6g}' for v in rot)}) rad"
     if points is not None:
-        return _given_points(points)
-    defaults = [(label, np.array(p)) for label, p in ORTHOGLIDE_POINTS]
-    P = np.array([p for _, p in defaults])
-    if all(_points_ok(r, P).all() for r in robots):
-        return defaults
-    return _workspace_points(robots)
+        pts = _given_points(points)
+        return PointChoice(pts, rot, "given", f"characteristic points given ({len(pts)}), {rot_text}")
+    homes = [home] + [home_pose(r) for r in robots[1:]]
+    paper = [(label, np.array(p)) for label, p in ORTHOGLIDE_POINTS]
+    why_not = _why_not_paper(robots, homes, paper, rot)
+    if why_not is None:
+        return PointChoice(paper, rot, "paper",
+                           "characteristic points: the paper's Orthoglide points Q0-Q2 (the robot "
+                           "is translational with its home point at Q0 and reaches them), "
+                           f"{rot_text}")
+    pts, notes, dropped = workspace_points(robots, home, unit)
+    summary = (f"characteristic points from the workspace around the home pose, {rot_text} (not "
+               f"the paper's Orthoglide points: {why_not})")
+    return PointChoice(pts, rot, "workspace", summary, tuple(notes), tuple(dropped))
+
+
+def _why_not_paper(robots, homes, paper, rotation):
+    """None when the paper's points suit every robot (see :func:`choose_points`), else why not."""
+    for r, h in zip(robots, homes):
+        if not h.translational:
+            return f"{r.name} is not a translational robot"
+        if np.linalg.norm(h.position) > 0.01 * r.length_scale:
+            return f"the home point of {r.name} is not the paper's Q0 = (0, 0, 0)"
+    P = np.array([p for _, p in paper])
+    for r in robots:
+        code, _, detail = point_status(r, P, rotation)
+        for (label, _), c, d in zip(paper, code, detail):
+            if c != 0:
+                return (f"{label} is {REASONS[int(c)]}" + (f" ({d})" if d else "")
+                        + (f" for {r.name}" if len(robots) > 1 else ""))
+    return None
+
+
+def _rotation(value) -> np.ndarray:
+    """A platform orientation as a (3,) rotation vector of finite numbers."""
+    try:
+        r = finite_array(value, "rotation", last=(3,))
+    except InputError:
+        r = None
+    if r is None or r.shape != (3,):
+        raise InputError("the rotation must be three finite numbers (a rotation vector in rad)",
+                         argument="rotation")
+    return r
 
 
 def _given_points(points) -> list:
@@ -105,58 +164,3 @@ def _given_points(points) -> list:
         raise InputError(f"point labels must be unique; repeated: {', '.join(dup)}",
                          argument="points")
     return out
-
-
-def _ok_for_all(robots, P) -> np.ndarray:
-    """(n,) True where every robot of ``robots`` reaches the (n, 3) points ``P`` non-singularly."""
-    P = np.atleast_2d(P)
-    ok = np.ones(len(P), dtype=bool)
-    for r in robots:
-        ok &= _points_ok(r, P)
-    return ok
-
-
-def _workspace_points(robots) -> list:
-    """Q0 (:func:`_workspace_center`) and, when found, Q1 and Q2 half-way to the workspace border
-    along -(1, 1, 1) and +(1, 1, 1) from Q0 (:func:`_diagonal_point`)."""
-    center = _workspace_center(robots)
-    out = [("Q0", center)]
-    for label, sign in (("Q1", -1.0), ("Q2", 1.0)):
-        q = _diagonal_point(robots, center, sign)
-        if q is not None:
-            out.append((label, q))
-    return out
-
-
-def _workspace_center(robots) -> np.ndarray:
-    """Q0: the origin or the first robot's home point if every robot reaches it, else the nearest
-    such point of a grid of +-0.3 length scales around the home point (rounded to 0.01)."""
-    first = robots[0]
-    candidates = [np.zeros(3), home_point(first)]
-    center = next((c for c in candidates if _ok_for_all(robots, c)[0]), None)
-    if center is None:  # search around the home point, nearest first
-        h, L = candidates[1], first.length_scale
-        g = np.linspace(-0.3, 0.3, 7) * L
-        grid = h + np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-        grid = grid[np.argsort(np.linalg.norm(grid - h, axis=1))]
-        ok = _ok_for_all(robots, grid)
-        if not ok.any():
-            raise PkmstiffError(
-                "found no reachable non-singular point near the robot's home point "
-                f"({', '.join(f'{v:.4g}' for v in h)}); give the points with --point X Y Z")
-        center = grid[np.argmax(ok)]
-    return np.round(center, 2) + 0.0  # (no -0)
-
-
-def _diagonal_point(robots, center, sign):
-    """The point half-way from ``center`` to the workspace border along ``sign * (1, 1, 1)``
-    (searched in 40 steps up to the largest length scale; rounded to 0.01), or None."""
-    L = max(r.length_scale for r in robots)
-    t = np.linspace(0.0, 1.0, 41)[1:] * L
-    d = sign * np.ones(3) / np.sqrt(3.0)
-    ok = _ok_for_all(robots, center + t[:, None] * d)
-    n_ok = len(ok) if ok.all() else int(np.argmin(ok))
-    if n_ok == 0:
-        return None
-    q = np.round(center + 0.5 * t[n_ok - 1] * d, 2) + 0.0
-    return q if _ok_for_all(robots, q)[0] else None

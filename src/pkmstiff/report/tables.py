@@ -33,9 +33,8 @@ def _compliance_table_html(ra: RobotAnalysis, rid, digits) -> str:
               (f"k<sub>rot</sub> &middot; 10<sup>7</sup> [rad/({_e(F)}&middot;{_e(L)})]", "rot",
                slice(3, 6), ROT_SCALE))
     modes = [("unloaded", "Unloaded mode")]
-    if ra.displacement is not None:
-        d = ", ".join(f"{v:g}" for v in ra.displacement)
-        modes.append(("loaded", f"Loaded mode, &Delta;t = ({_e(d)})"))
+    if ra.load is not None:
+        modes.append(("loaded", f"Loaded mode, {ra.load.title()}"))
     n = len(pts) + 1
     for mode, title in modes:
         rows.append(f'<tr class="mode"><th colspan="{n}">{title}</th></tr>')
@@ -50,7 +49,7 @@ def _compliance_table_html(ra: RobotAnalysis, rid, digits) -> str:
                         C[b, b], scale, digits, robot=rid, point=p.label, mode=mode, block=key)
                         + "</td>")
             rows.append(f"<tr><th>{name}</th>{''.join(cells)}</tr>")
-    if ra.displacement is not None:
+    if ra.load is not None:
         rows.append(_loading_change_row(ra, rid))
     rows.append("</table>")
     return "\n".join(rows)
@@ -78,15 +77,16 @@ def _loading_change_row(ra: RobotAnalysis, rid) -> str:
 
 
 def _wrench_table_html(analyses, digits) -> str:
-    """The loaded mode's wrenches (F, M) of every robot at every point (the paper's Table 3)."""
+    """The loaded mode's wrenches (F, M) of every robot at every point (the paper's Table 3) for a
+    prescribed displacement; under gravity the external wrench besides the weights."""
     ra0 = analyses[0]
     L, F = _units(ra0.robot)
-    d = ", ".join(f"{v:g}" for v in ra0.displacement)
     head = "".join(f"<th>Point {_e(p.label)}<br><span class=\"muted\">"
                    f"{_e(_position_text(p.position, L))}</span></th>" for p in ra0.points)
+    besides = (", the external wrench besides the weights" if ra0.load.gravity is not None else "")
     rows = [f'<table class="grid wrenches"><caption class="muted" style="caption-side:top;'
-            f'text-align:left">Wrenches of the loaded mode (&Delta;t = ({_e(d)})), world frame '
-            f"at the tool point</caption><tr><th>Manipulator</th>{head}</tr>"]
+            f'text-align:left">Wrenches of the loaded mode ({ra0.load.title()}){besides}, world '
+            f"frame at the tool point</caption><tr><th>Manipulator</th>{head}</tr>"]
     wd = max(digits + 1, 4)
     for rid, ra in enumerate(analyses):
         Lr, Fr = _units(ra.robot)
@@ -105,6 +105,39 @@ def _wrench_table_html(analyses, digits) -> str:
     return "\n".join(rows)
 
 
+def _deflection_table_html(analyses, digits) -> str:
+    """The direct problem's deflections of every robot at every point: the platform's
+    translation dp and rotation (rotation vector) at the loaded equilibrium from the unloaded
+    pose, and |dp|, world frame at the tool point."""
+    ra0 = analyses[0]
+    L, F = _units(ra0.robot)
+    head = "".join(f"<th>Point {_e(p.label)}<br><span class=\"muted\">"
+                   f"{_e(_position_text(p.position, L))}</span></th>" for p in ra0.points)
+    rows = [f'<table class="grid deflections"><caption class="muted" style="caption-side:top;'
+            f'text-align:left">Deflection under the load ({ra0.load.title()}): the platform\'s '
+            "translation d and rotation &phi; (rotation vector) from the unloaded pose, world "
+            f"frame at the tool point</caption><tr><th>Manipulator</th>{head}</tr>"]
+    wd = max(digits + 1, 4)
+    for rid, ra in enumerate(analyses):
+        Lr, _ = _units(ra.robot)
+        cells = []
+        for p in ra.points:
+            if p.loaded_displacement is None:
+                cells.append(f"<td>{_cell_message(p, True)}</td>")
+                continue
+            t = p.loaded_displacement
+            cells.append(
+                f"<td>d = {_vector_html(t[:3], wd, robot=rid, point=p.label, quantity='d')} "
+                f"{_e(Lr)}<br>&phi; = "
+                f"{_vector_html(t[3:], wd, robot=rid, point=p.label, quantity='phi')} rad<br>"
+                f"|d| = <span data-value=\"{float(np.linalg.norm(t[:3]))!r}\" data-robot=\"{rid}\" "
+                f"data-point=\"{_e(p.label)}\" data-quantity=\"|d|\">"
+                f"{format_number(np.linalg.norm(t[:3]), wd)}</span> {_e(Lr)}</td>")
+        rows.append(f"<tr><th>{_e(ra.robot.name)}</th>{''.join(cells)}</tr>")
+    rows.append("</table>")
+    return "\n".join(rows)
+
+
 def _ratio_table_html(a: RobotAnalysis, b: RobotAnalysis, digits) -> str:
     """Compliance ratios robot A / robot B (diagonal means of the blocks) at every point."""
     L, F = _units(a.robot)
@@ -117,7 +150,7 @@ def _ratio_table_html(a: RobotAnalysis, b: RobotAnalysis, digits) -> str:
         for mode in ("unloaded", "loaded"):
             Ca = pa.compliance if mode == "unloaded" else pa.loaded_compliance
             Cb = pb.compliance if mode == "unloaded" else pb.loaded_compliance
-            if mode == "loaded" and a.displacement is None:
+            if mode == "loaded" and a.load is None:
                 continue
             if Ca is None or Cb is None:
                 rows.append(f"<tr><td>{_e(pa.label)}</td><td>{mode}</td>"
