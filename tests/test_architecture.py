@@ -27,7 +27,8 @@ LAYERS = (
     ("model",),
     ("kinematics", "gravity"),  # gravity: the dead loads' generalized forces, beside kinematics
     ("_backends",),
-    ("posture", "direct"),  # direct: postures from joint values, beside the IK
+    ("posture", "direct", "preload"),  # direct: postures from joint values; preload: the
+                                       # assembled equilibrium of preloaded springs
     ("stiffness",),
     ("loaded",),
     ("compensation",),

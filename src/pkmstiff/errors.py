@@ -18,6 +18,7 @@ __all__ = [
     "PkmstiffWarning",
     "RobotFileWarning",
     "ChainRigidityError",
+    "PreloadError",
     "ConvergenceError",
     "UnreachablePoseError",
     "SingularStiffnessError",
@@ -166,6 +167,12 @@ class ChainRigidityError(ModelError):
     def __init__(self, message: str, *, missing=None, **where):
         self.missing = missing
         super().__init__(message, **where)
+
+
+class PreloadError(ModelError):
+    """Preloads (``preload:`` of springs and actuators) that cannot be in equilibrium together at
+    the asked pose: no state of self-stress of the structure carries them (two opposed legs pulled
+    with different forces)."""
 
 
 class ConvergenceError(PkmstiffError, RuntimeError):

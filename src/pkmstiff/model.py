@@ -72,6 +72,12 @@ class SpringBlock:
     #: values (N,) -> stiffness (N, k, k); ``stiffness`` then holds its value at the initial value.
     depends_on: int | None = None
     stiffness_fn: object = None
+    #: the generalized force (k,) the spring carries at assembly, K theta_0 (the force along or
+    #: moment about an actuator's or 1-dof spring's axis; the wrench Fx Fy Fz Mx My Mz of a 6-dof
+    #: spring in its local frame): positive theta_0 is a deflection of the distal side along the
+    #: spring's + axes, so a positive force is tension, pulling the distal side back toward the
+    #: base (:mod:`pkmstiff.preload`); None for none
+    preload: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -409,6 +415,19 @@ class ChainBuilder:
                                   f"upper bound {hi:g}", "limits")
         return tuple((float(lo), float(hi)) for lo, hi in a)
 
+    def _preload(self, preload, k):
+        """``preload`` as k finite floats (a number for k = 1), or None: none (or all zero)."""
+        if preload is None:
+            return None
+        try:
+            a = np.array(preload, dtype=float).reshape(-1)
+        except (TypeError, ValueError, OverflowError):
+            a = None
+        if a is None or a.shape != (k,) or not np.isfinite(a).all():
+            want = "a finite number" if k == 1 else "six finite numbers [Fx, Fy, Fz, Mx, My, Mz]"
+            raise self._error(f"preload must be {want}, got {short_repr(preload)}", "preload")
+        return a if a.any() else None
+
     def _label(self, name, argument="name"):
         if name is not None and not isinstance(name, str):
             raise self._error(f"{argument} must be a string or None, got {short_repr(name)}",
@@ -456,9 +475,11 @@ class ChainBuilder:
 
     @_recorded
     def actuator(self, axis: str, stiffness: float, initial: float = 0.0, name: str | None = None,
-                 limits=None):
+                 limits=None, preload=None):
         """Actuated joint along/about ``axis`` with its 1-dof virtual spring (N/length or N length/rad);
-        ``limits`` its joint range ``(lower, upper)`` (length unit or rad), None for none."""
+        ``limits`` its joint range ``(lower, upper)`` (length unit or rad), None for none;
+        ``preload`` the force (moment) it carries at assembly, positive in tension (pulling the
+        distal side toward the base), None for none (:mod:`pkmstiff.preload`)."""
         a = self._axis(axis)
         limits = self._limits(limits, 1)
         stiffness = self._number(stiffness, "stiffness", positive=True)
@@ -468,7 +489,8 @@ class ChainBuilder:
         th = self._new_var("spring", f"{label} spring", is_prismatic(a))
         self._op(a, {q: 1.0, th: 1.0})
         self._springs.append(SpringBlock(label, "actuator", (self._theta_of(th),),
-                                         np.array([[stiffness]]), len(self._elements)))
+                                         np.array([[stiffness]]), len(self._elements),
+                                         preload=self._preload(preload, 1)))
         return self._element("actuator", label, (q, th), limits=limits)
 
     @_recorded
@@ -495,8 +517,10 @@ class ChainBuilder:
         return self._element("passive", name or "passive " + "".join(axes), made, limits=limits)
 
     @_recorded
-    def spring(self, name: str, stiffness) -> "ChainBuilder":
-        """6-dof virtual spring V_s = Tx Ty Tz Rx Ry Rz with a 6x6 SPD stiffness in its local frame."""
+    def spring(self, name: str, stiffness, preload=None) -> "ChainBuilder":
+        """6-dof virtual spring V_s = Tx Ty Tz Rx Ry Rz with a 6x6 SPD stiffness in its local frame;
+        ``preload`` the wrench (Fx Fy Fz Mx My Mz, local frame) it carries at assembly, with the
+        sign of :meth:`actuator`'s (``K theta_0``), None for none."""
         if not isinstance(name, str) or not name:
             raise self._error(f"a spring name must be a non-empty string, got {short_repr(name)}",
                               "name")
@@ -509,10 +533,10 @@ class ChainBuilder:
             raise self._error(f"spring {name!r}: stiffness must be a 6x6 matrix of finite numbers, "
                               f"got {'shape ' + str(K.shape) if K.shape != (6, 6) else 'NaN/inf'}",
                               "stiffness")
-        made = self._spring6(name, "spring", K)
+        made = self._spring6(name, "spring", K, preload=self._preload(preload, 6))
         return self._element("spring", name, made)
 
-    def _spring6(self, name, kind, K, order=(0, 1, 2, 3, 4, 5)) -> list:
+    def _spring6(self, name, kind, K, order=(0, 1, 2, 3, 4, 5), preload=None) -> list:
         """The six ops and variables of a 6-dof spring ``name`` with stiffness ``K`` (6, 6),
         ``Tx Ty Tz Rx Ry Rz``; ``order`` the axes of its ops and variables in the chain (a
         permutation of 0..5; the spring's theta and ``K`` keep the ``Tx .. Rz`` order)."""
@@ -524,7 +548,7 @@ class ChainBuilder:
         made = [made[a] for a in range(6)]
         theta = tuple(self._theta_of(v) for v in made)
         self._springs.append(SpringBlock(name, kind, theta, np.array(K, dtype=float),
-                                         len(self._elements)))
+                                         len(self._elements), preload=preload))
         return made
 
     @_recorded
@@ -574,15 +598,17 @@ class ChainBuilder:
         return self._element("link", name, made, segments=n, auto=auto)
 
     @_recorded
-    def spring1(self, axis: str, stiffness: float, name: str | None = None) -> "ChainBuilder":
-        """1-dof virtual spring along/about one local axis."""
+    def spring1(self, axis: str, stiffness: float, name: str | None = None,
+                preload=None) -> "ChainBuilder":
+        """1-dof virtual spring along/about one local axis; ``preload`` as :meth:`actuator`'s."""
         a = self._axis(axis)
         stiffness = self._number(stiffness, "stiffness", positive=True)
         label = self._label(name) or f"spring1 {axis}"
         v = self._new_var("spring", label, is_prismatic(a))
         self._op(a, {v: 1.0})
         self._springs.append(SpringBlock(label, "spring1", (self._theta_of(v),),
-                                         np.array([[stiffness]]), len(self._elements)))
+                                         np.array([[stiffness]]), len(self._elements),
+                                         preload=self._preload(preload, 1)))
         return self._element("spring1", label, (v,))
 
     @_recorded
@@ -772,6 +798,12 @@ class RobotModel:
         """Values the backends derive from :attr:`kernel_pack` (the robot's spring factors), filled
         on first use, like :attr:`Chain.kernel_cache`; the robot itself never changes."""
         return {}
+
+    @functools.cached_property
+    def has_preloads(self) -> bool:
+        """True if some spring of some chain has a preload (:attr:`SpringBlock.preload`): its
+        postures are then assembled equilibria (:mod:`pkmstiff.preload`)."""
+        return any(b.preload is not None for c in self.chains for b in c.springs)
 
     @functools.cached_property
     def has_joint_limits(self) -> bool:

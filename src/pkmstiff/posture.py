@@ -58,6 +58,11 @@ class Posture:
     limit_violation : LimitViolation or None
         The first joint outside its limits at each posture (chain order), None where no chain
         has limits; see :attr:`out_of_limits`.
+    internal : tuple of ndarray (N, 6) per chain, or None
+        For an assembled equilibrium with internal forces (preloaded springs, an elastic
+        assembly: :mod:`pkmstiff.preload`): the wrench (force at the tool point, moment; world
+        frame) the platform applies to each chain, summing to zero; ``variables`` then hold the
+        springs' deflections theta_0. None for the rigid model (springs zero, no internal force).
     """
 
     robot: object
@@ -69,6 +74,7 @@ class Posture:
     reachable: np.ndarray
     batch_shape: tuple = ()
     limit_violation: "LimitViolation | None" = None
+    internal: tuple | None = None
     # the single-posture path's robot-level variables (1, n_vars total), of which ``variables``
     # are views (column blocks), so that the stiffness need not pack them again; None otherwise
     # (not an argument: a Posture built or replaced by hand never has it)
@@ -111,7 +117,8 @@ class Posture:
         v = self.limit_violation
         return Posture(self.robot, self.position[idx], self.rotation[idx],
                        tuple(v[idx] for v in self.variables), self.residual[idx], self.iterations,
-                       self.reachable[idx], (len(idx),), None if v is None else v.select(idx))
+                       self.reachable[idx], (len(idx),), None if v is None else v.select(idx),
+                       None if self.internal is None else tuple(w[idx] for w in self.internal))
 
     def actuated(self, chain) -> np.ndarray:
         """Actuated coordinates of one chain (by name or index), shape batch_shape + (n_actuated,)."""

@@ -15,8 +15,10 @@ from .compensation import compensate
 from .direct import solve_direct
 from .errors import InputError
 from .loaded import solve_loaded
+from .loaded.assembly import elastic_assembly
 from .model import RobotModel
 from .posture import solve_posture
+from .preload import assemble
 from .stiffness import manipulator_stiffness
 
 __all__ = ["Robot"]
@@ -43,16 +45,35 @@ class Robot(RobotModel):
         """The posture at a platform pose (inverse kinematics: see
         :func:`pkmstiff.posture.solve_posture`) or, with ``actuated=q`` (..., n_actuated), at
         actuated joint values (forward kinematics of a serial robot, direct kinematics of a
-        parallel one: see :func:`pkmstiff.direct.solve_direct`)."""
+        parallel one: see :func:`pkmstiff.direct.solve_direct`). A robot with preloaded springs
+        gets the assembled equilibrium at the pose (:func:`pkmstiff.preload.assemble`; option
+        ``on_unstable``: ``"raise"`` (default) or ``"mark"``). With joint values, a parallel
+        robot whose chains do not close rigidly (an overconstrained robot not exactly to size) is
+        assembled elastically (:func:`pkmstiff.loaded.assembly.elastic_assembly`; option
+        ``assembly``: ``"auto"`` (default: where the rigid model does not close), ``"rigid"``
+        (never: the direct kinematics' error) or ``"elastic"`` (always))."""
+        on_unstable = options.pop("on_unstable", "raise")
         if actuated is None:
             if position is None:
                 raise InputError("posture() needs a platform pose (position, rotation) or the "
                                  "actuated joint values (actuated=q)", argument="position")
-            return solve_posture(self, position, rotation, **_options(solve_posture, options))
+            posture = solve_posture(self, position, rotation, **_options(solve_posture, options))
+            return assemble(self, posture, on_unstable=on_unstable) if self.has_preloads \
+                else posture
         if position is not None or rotation is not None:
             raise InputError("give either a platform pose (position, rotation) or the actuated "
                              "joint values (actuated=q), not both", argument="actuated")
-        return solve_direct(self, actuated, **_options(solve_direct, options))
+        assembly = options.pop("assembly", "auto")
+        if assembly not in ("auto", "rigid", "elastic"):
+            raise InputError(f"assembly must be 'auto', 'rigid' or 'elastic', got {assembly!r}",
+                             argument="assembly")
+        if assembly == "rigid" or len(self.chains) == 1:
+            return solve_direct(self, actuated, **_options(solve_direct, options))
+        rigid = solve_direct(self, actuated, **_options(solve_direct,
+                                                        {**options, "on_unreachable": "mark"}))
+        return _assembled(self, rigid, assembly, on_unstable,
+                          lambda: solve_direct(self, actuated, **_options(solve_direct, options)),
+                          options.get("on_unreachable", "raise"))
 
     def stiffness(self, posture, **options):
         """Unloaded Cartesian stiffness: see :func:`pkmstiff.stiffness.manipulator_stiffness`."""
@@ -70,6 +91,39 @@ class Robot(RobotModel):
         the tool at the target poses: see :func:`pkmstiff.compensation.compensate`."""
         return compensate(self, position, rotation, wrench=wrench, gravity=gravity,
                           **_options(compensate, options))
+
+
+def _assembled(robot, rigid, assembly, on_unstable, raise_rigid, on_unreachable):
+    """The postures of ``rigid`` (the direct kinematics, rows that do not close marked) with the
+    rows whose chains miss by less than ASSEMBLY_TOL assembled elastically (``assembly``
+    ``"auto"``: only those; ``"elastic"``: every closing row too, which then gets no internal
+    force); other unreachable rows raise the direct kinematics' error (``raise_rigid``) unless
+    ``on_unreachable`` is ``"mark"``."""
+    import numpy as np
+
+    from .loaded.assembly import ASSEMBLY_TOL
+
+    gap = np.max(rigid.residual, axis=1)
+    near = ~rigid.reachable & ~rigid.out_of_limits & (gap <= ASSEMBLY_TOL * robot.length_scale)
+    if on_unreachable == "raise" and (~rigid.reachable & ~near).any():
+        raise_rigid()
+    rows = np.flatnonzero(near | (rigid.reachable if assembly == "elastic" else False))
+    if not rows.size:
+        return rigid
+    part = elastic_assembly(robot, rigid.select(rows), on_unstable=on_unstable)
+    position, rotation = rigid.position.copy(), rigid.rotation.copy()
+    position[rows], rotation[rows] = part.position, part.rotation
+    variables = [v.copy() for v in rigid.variables]
+    internal = [np.zeros((len(rigid), 6)) for _ in robot.chains]
+    for v, w, pv, pw in zip(variables, internal, part.variables, part.internal):
+        v[rows], w[rows] = pv, pw
+    reachable = rigid.reachable.copy()
+    reachable[rows] = True
+    import dataclasses
+
+    return dataclasses.replace(rigid, position=position, rotation=rotation,
+                               variables=tuple(variables), reachable=reachable,
+                               internal=tuple(internal))
 
 
 def _options(function, options) -> dict:

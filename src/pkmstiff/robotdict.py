@@ -46,7 +46,8 @@ import re
 from ._util.checks import short_repr
 from .errors import ModelError, ParameterPathError
 
-__all__ = ["parse_path", "format_path", "lookup", "assign", "locate", "canonical"]
+__all__ = ["parse_path", "format_path", "lookup", "assign", "locate", "canonical",
+           "perturb_geometry"]
 
 _INDEX = re.compile(r"-?\d+")
 _PLAIN_KEY = re.compile(r"[^.\[\]\s'\"]+")
@@ -253,3 +254,58 @@ def canonical(data, tokens, *, error=None) -> tuple:
         out.append(key)
         node = container[key]
     return tuple(out)
+
+
+# -- geometric errors for tolerance studies ----------------------------------------------------------
+
+def perturb_geometry(data: dict, *, translation=0.0, rotation=0.0, seed=None, given=None) -> dict:
+    """A copy of a parsed robot file (``data``, from :func:`pkmstiff.robotfile.read_robot_dict`)
+    whose ``fixed`` transforms are off by small errors, for tolerance studies: each ``fixed``
+    element of each chain is followed by the transform ``[{tx: dx}, {ty: dy}, {tz: dz}, {rx: a},
+    {ry: b}, {rz: c}]`` (in the frame it leads to), with
+
+    - ``given``: ``{(chain index, element index): [dx, dy, dz, a, b, c]}`` (length unit, rad) for
+      the elements named, and for every other ``fixed`` element
+    - random errors, uniform in +-``translation`` (length unit) and +-``rotation`` (rad) on each
+      axis, drawn from ``numpy.random.default_rng(seed)`` in chain and element order (the same
+      seed, the same robot).
+
+    Chains that share their element list by a YAML alias (``*chain``) get their own copies, each
+    with its own errors (real parts are not off by the same amounts). The result loads with
+    :func:`pkmstiff.robotfile.robot_from_dict`; with prescribed actuator values an
+    overconstrained robot built from it is assembled elastically (``robot.posture(actuated=q)``).
+    In a sweep, one robot per seed: ``[robot_from_dict(perturb_geometry(data, translation=0.01,
+    seed=s)) for s in range(100)]``.
+    """
+    import copy
+
+    import numpy as np
+
+    out = copy.deepcopy(data)
+    rng = np.random.default_rng(seed)
+    given = dict(given or {})
+    tol = np.array([float(translation)] * 3 + [float(rotation)] * 3)
+    if not np.isfinite(tol).all() or (tol < 0).any():
+        raise ModelError(f"perturb_geometry: translation and rotation are tolerances >= 0, got "
+                         f"{translation!r}, {rotation!r}")
+    for i, chain in enumerate(out.get("chains") or []):
+        elements = copy.deepcopy(chain.get("elements") or [])    # an alias gets its own copy
+        for j, element in enumerate(elements):
+            if not isinstance(element, dict) or "fixed" not in element:
+                continue
+            if (i, j) in given:
+                err = np.asarray(given.pop((i, j)), dtype=float)
+                if err.shape != (6,) or not np.isfinite(err).all():
+                    raise ModelError(f"perturb_geometry: the error of chains[{i}].elements[{j}] "
+                                     "must be six finite numbers [dx, dy, dz, rx, ry, rz]")
+            else:
+                err = rng.uniform(-1.0, 1.0, 6) * tol
+            fixed = element["fixed"]
+            parts = fixed if isinstance(fixed, list) else [fixed]
+            element["fixed"] = list(parts) + [{a: float(v)} for a, v in
+                                              zip(("tx", "ty", "tz", "rx", "ry", "rz"), err)]
+        chain["elements"] = elements
+    if given:
+        (i, j), _ = next(iter(given.items()))
+        raise ModelError(f"perturb_geometry: chains[{i}].elements[{j}] is no fixed element")
+    return out

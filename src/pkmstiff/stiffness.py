@@ -576,6 +576,8 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
     the robust bordered solve (:func:`chain_stiffness`, SVD of J_q) and its rank decided from the
     chains' constraint wrenches. An empty batch gives empty results of the batch's shape.
     """
+    if getattr(posture, "internal", None) is not None:
+        return _preloaded(robot, posture)
     lean = _small_batch(robot, posture, check, chunk)
     if lean is not None:
         return lean
@@ -628,6 +630,51 @@ def manipulator_stiffness(robot, posture, *, check: bool = True, chunk: int = 40
         _compliance=compliance.reshape(shape + (6, 6)),
         posture=posture,
     )
+
+
+def _preloaded(robot, posture) -> StiffnessResult:
+    """The stiffness of assembled postures with internal forces (preloads, an elastic assembly:
+    :mod:`pkmstiff.preload`): the tangent stiffness, eq. (21) of each chain at its deflected
+    variables and internal wrench, summed (not eq. 9: the internal forces' geometric stiffness
+    counts). Rank and free twists from the eigenvalues of its scaled symmetric part (a direction
+    of no stiffness is one whose eigenvalue is within RANK_TOL of the largest); an unstable
+    state (a negative eigenvalue) is not singular but has a compliance that is not positive."""
+    require_posture(robot, posture)
+    if not np.all(posture.reachable):
+        raise SingularStiffnessError(
+            f"{int(np.sum(~posture.reachable))} posture(s) of the batch are unreachable"
+            f"{limits_note(posture)}; select the reachable ones before computing stiffness",
+            indices=np.nonzero(~posture.reachable)[0])
+    N, L = len(posture), robot.length_scale
+    tangents = _chain_tangents(robot, posture)
+    K = sum(tangents)
+    D = _twist_scale(L)
+    Ks = K / np.outer(D, D)
+    eig, vec = np.linalg.eigh(0.5 * (Ks + np.swapaxes(Ks, 1, 2)))
+    small = np.abs(eig) <= RANK_TOL * np.abs(eig).max(axis=1, keepdims=True)
+    rank = 6 - small.sum(axis=1)
+    singular = rank < 6
+    unconstrained = {int(n): _directions(vec[n][:, small[n]].T, D) for n in np.nonzero(singular)[0]}
+    compliance = np.zeros((N, 6, 6))
+    ok = ~singular
+    if ok.any():
+        compliance[ok] = np.linalg.inv(Ks[ok]) / np.outer(D, D)
+    chains = tuple(ChainStiffness(c.name, K_i, np.full(N, len(c.passive)), None)
+                   for c, K_i in zip(robot.chains, tangents))
+    shape = posture.batch_shape
+    return StiffnessResult(stiffness=K.reshape(shape + (6, 6)), rank=rank.reshape(shape),
+                           singular=singular.reshape(shape), unconstrained=unconstrained,
+                           chains=chains, batch_shape=shape,
+                           _compliance=compliance.reshape(shape + (6, 6)), posture=posture)
+
+
+def _chain_tangents(robot, posture) -> list:
+    """Each chain's tangent stiffness (N, 6, 6) at an assembled posture (eq. 21)."""
+    from ._numerics import Scaled
+
+    return [_backends.numpy.loaded_stiffness(c, Scaled(c, robot.length_scale),
+                                             posture.variables[i], posture.internal[i], False)[0]
+            for i, c in enumerate(robot.chains)]
 
 
 def _small_batch(robot, posture, check, chunk):

@@ -51,8 +51,9 @@ def analysis_document(robot, posture, result, index: int = 0, loaded=None,
     -------
     dict
         ``robot``, ``units``, ``pose``, ``stiffness`` (6, 6), ``compliance`` (6, 6) or None,
-        ``rank``, ``unconstrained`` (k, 6), ``chains`` [, ``loaded``]: lists, Python numbers and
-        None only (non-finite numbers as None).
+        ``rank``, ``unconstrained`` (k, 6), ``chains`` (with ``internal_wrench`` (6,) and
+        ``springs`` (their deflections theta_0) for a preloaded posture) [, ``loaded``]: lists,
+        Python numbers and None only (non-finite numbers as None).
     """
     singular = bool(np.ravel(result.singular)[index])
     doc = jsonable({
@@ -71,6 +72,11 @@ def analysis_document(robot, posture, result, index: int = 0, loaded=None,
             for chain, x, cs in zip(robot.chains, posture.variables, result.chains)
         ],
     })
+    internal = getattr(posture, "internal", None)
+    if internal is not None:                  # an assembled (preloaded) state: its forces
+        for entry, chain, x, w in zip(doc["chains"], robot.chains, posture.variables, internal):
+            entry["internal_wrench"] = jsonable(w[index])
+            entry["springs"] = jsonable(x[index, chain.theta])
     if loaded is not None:
         doc["loaded"] = loaded_document(loaded, index, compliances)
     return doc

@@ -116,10 +116,15 @@ def _print_analysis(robot, posture, result, out):
     print(f"{robot.name}", file=out)
     print(f"pose: position ({', '.join(f'{v:g}' for v in p)}) {L}, "
           f"rotation ({', '.join(f'{v:g}' for v in r)}) rad", file=out)
-    for chain in robot.chains:
+    for i, chain in enumerate(robot.chains):
         act = ", ".join(f"{v:.6g}" for v in posture.actuated(chain.name))
         pas = ", ".join(f"{v:.6g}" for v in posture.passive(chain.name))
         print(f"  chain {chain.name}: actuated [{act}]  passive [{pas}]", file=out)
+        if posture.internal is not None:       # an assembled state: the chain's internal wrench
+            w = posture.internal[i][0]
+            print(f"    internal wrench (preload): F = ({', '.join(f'{v:.6g}' for v in w[:3])}) "
+                  f"{robot.units['force']}, M = ({', '.join(f'{v:.6g}' for v in w[3:])}) "
+                  f"{robot.units['force']} {robot.units['length']}", file=out)
     print(f"\nCartesian stiffness K (rows Fx Fy Fz Mx My Mz; columns tx ty tz rx ry rz)\n"
           f"  units {F}/{L} (force/translation), {F}/rad and {F} (coupling), {F} {L}/rad (moment/rotation)", file=out)
     for line in matrix_lines(result.stiffness):

@@ -343,8 +343,10 @@ def solve_loaded(robot, posture, *, displacement=None, wrench=None, gravity=None
 
 
 def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, max_iter,
-                 on_unstable, internal=True, unloaded_check=True, gravity=None):
-    """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built); for a
+                 on_unstable, internal=True, unloaded_check=True, gravity=None, resolve=False):
+    """:func:`solve_loaded` of the robot's chains as they are (``auto`` links as built); with
+    ``resolve`` the chains' equilibria are solved at the start before the platform's (an
+    elastic assembly: chains that do not close, :mod:`pkmstiff.loaded.assembly`); for a
     prescribed displacement without ``internal``, ``stable`` is the platform's alone (the chains'
     internal stability is not computed: the coarse levels of ``segments: auto``). Without
     ``unloaded_check`` the unloaded model's check (:func:`_check_unloaded`) is left out: the finer
@@ -354,7 +356,7 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
     if gravity is not None:
         deads = dead_loads(robot, gravity)     # checks gravity; None per chain without masses
         deads = deads if any(d is not None for d in deads) else None
-    lean = None if deads is not None else _small_batch(
+    lean = None if deads is not None or resolve else _small_batch(
         robot, posture, displacement, wrench, steps, method, tol, max_iter, on_unstable, internal,
         unloaded_check)
     if lean is not None:
@@ -382,7 +384,9 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
         return _empty_result(robot, posture, method, steps if wrench is not None else None)
     p0 = posture.position
     R0 = matrix_from_rotvec(posture.rotation)
-    states = [(x.copy(), np.zeros((N, 6))) for x in posture.variables]
+    assembled = getattr(posture, "internal", None)     # an assembled (preloaded) state: its
+    states = [(x.copy(), np.zeros((N, 6)) if assembled is None else np.array(assembled[i]))
+              for i, x in enumerate(posture.variables)]   # chain wrenches are the start
     springs = _unloaded_springs(robot, posture)
     if unloaded_check:
         _check_unloaded(robot, posture)
@@ -400,7 +404,7 @@ def _solve_model(robot, posture, *, displacement, wrench, steps, method, tol, ma
         return _package(robot, posture, solved, p, R, method, None, springs, displacement=d,
                         internal=internal, deads=deads)
     return _solve_wrench(robot, posture, load, steps, method, tol, max_iter,
-                         on_unstable, states, p0, R0, springs, deads)
+                         on_unstable, states, p0, R0, springs, deads, resolve)
 
 
 def _auto_links(robot) -> bool:
@@ -454,6 +458,7 @@ def _small_batch(robot, posture, displacement, wrench, steps, method, tol, max_i
     unstable result go to the general path, which computes the same numbers by the same backend
     functions (chosen in the same order) and raises its errors (tests/test_loaded_single.py)."""
     if (wrench is not None or type(posture) is not Posture or posture.robot is not robot
+            or posture.internal is not None
             or not isinstance(robot, RobotModel) or type(steps) is not int or steps != 1
             or type(method) is not str or method != "newton" or type(tol) is not float
             or not _EPS <= tol <= 0.1 or type(on_unstable) is not str
@@ -547,7 +552,7 @@ _MAX_HALVINGS = 12
 
 
 def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unstable, states, p0, R0,
-                  springs, deads=None):
+                  springs, deads=None, resolve=False):
     """The direct problem with load stepping, each posture on its own path: every posture reaches
     each nominal load factor k/steps, through increments that are halved for that posture alone
     when its equilibrium does not converge, so that a posture's result never depends on the others
@@ -578,7 +583,7 @@ def _solve_wrench(robot, posture, wrench, steps, method, tol, max_iter, on_unsta
             else:
                 trial, tp, tR, ok = _platform_newton(robot, sub, p[active], R[active], target,
                                                      method, tol, max_iter, D, sub_springs,
-                                                     deads=sub_deads)
+                                                     deads=sub_deads, resolve=resolve)
             good, bad = active[ok], active[~ok]
             for full, part in zip(solved, trial):
                 for a, b in zip(full, part):
@@ -722,7 +727,7 @@ def _serial_equilibrium(robot, solved, wrench, method, tol, max_iter, springs, d
 
 
 def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, springs, max_outer=30,
-                     deads=None):
+                     deads=None, resolve=False):
     """Newton on the platform pose until the chain wrenches sum to ``target`` (N, 6).
 
     Each posture iterates on its own (its own convergence test), so that a posture's result does
@@ -734,8 +739,9 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
     chain's equilibrium or the pose correction fails, or after ``max_outer`` corrections."""
     L = robot.length_scale
     N = len(p)
-    if deads is not None:
-        # the weights change with the load factor: the chains' equilibria at the poses first
+    if deads is not None or resolve:
+        # the weights change with the load factor (or the chains do not close yet: an elastic
+        # assembly): the chains' equilibria at the poses first
         solved = _equilibria(robot, [(s[0], s[1]) for s in solved], p, R, method, tol, max_iter,
                              springs, min_iter=1, deads=deads)
         ok = np.all([s[4] for s in solved], axis=0)
@@ -749,13 +755,16 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
     best_err = np.full(N, np.inf)
     resolved = np.zeros(N, dtype=bool)
     converged = np.zeros(N, dtype=bool)
-    active = np.arange(N) if deads is None else np.nonzero(ok)[0]
+    active = np.arange(N) if deads is None and not resolve else np.nonzero(ok)[0]
     for _ in range(max_outer):
         W = sum(Wc[active] for Wc in Ws)
         rs = (target[active] - W) / D
         err = np.abs(rs).max(axis=1)
         size = np.maximum(np.abs(target[active] / D).max(axis=1), np.abs(W / D).max(axis=1))
         size = np.maximum(size, weight[active])
+        if resolve:   # an assembly: the chains' own (internal) wrenches set the force scale
+            size = np.maximum(size, np.max([np.abs(Wc[active] / D).max(axis=1) for Wc in Ws],
+                                           axis=0))
         done = err <= tol * size
         stalled = ~done & resolved[active] & ~(err < 0.5 * best_err[active])
         # a stalled posture keeps its best iterate only if that is close to the load: a stiff
@@ -764,6 +773,8 @@ def _platform_newton(robot, solved, p, R, target, method, tol, max_iter, D, spri
         # would otherwise "converge" at its start (a wrench of 0 for a load of 10 N): it fails
         load = np.maximum(np.abs(target[active] / D).max(axis=1),  # not |W|: that may be the
                           weight[active])                          # noise itself
+        if resolve:
+            load = np.maximum(load, size)
         hopeless = stalled & ~(np.minimum(err, best_err[active]) <= STALL_TOL * load)
         if hopeless.any():
             stalled &= ~hopeless

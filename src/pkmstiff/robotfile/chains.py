@@ -21,10 +21,10 @@ from .values import (_Where, _check_length, _axis, _got, _kind_of, _known_keys, 
 CHAIN_KEYS = {"name", "base", "elements", "tool"}
 ELEMENT_KINDS = {
     # kind: (required modifiers, optional modifiers)
-    "actuator": ({"stiffness"}, {"initial", "name", "limits"}),
+    "actuator": ({"stiffness"}, {"initial", "name", "limits", "preload"}),
     "fixed": (set(), set()),
-    "spring": (set(), set()),
-    "spring1": ({"stiffness"}, {"name"}),
+    "spring": (set(), {"preload"}),
+    "spring1": ({"stiffness"}, {"name", "preload"}),
     "passive": (set(), {"initial", "name", "limits"}),
     "parallelogram": (set(), {"initial", "name"}),
     "link": (set(), set()),
@@ -83,16 +83,17 @@ def _element(builder: ChainBuilder, data, springs, where: _Where, links=None, co
             _check_length(q0, where.at(key="initial"), "initial")
         limits = _limits(data, [axis], where)
         builder.actuator(axis, k, initial=q0, name=name,
-                         limits=None if limits is None else limits[0])
+                         limits=None if limits is None else limits[0],
+                         preload=_preload(data, 1, where))
     elif kind == "spring1":
         axis = _axis(value, wk)
         builder.spring1(axis, _number(data["stiffness"], where.at(key="stiffness"), positive=True),
-                        name=name)
+                        name=name, preload=_preload(data, 1, where))
     elif kind == "spring":
         if not isinstance(value, str) or value not in springs:
             raise wk.error(_unknown_name(value, springs, "spring"))
         _check_beam_placement(builder, value, (links or {}).get(value), wk)
-        builder.spring(value, springs[value])
+        builder.spring(value, springs[value], preload=_preload(data, 6, where))
     elif kind == "link":
         _link(builder, value, springs, links or {}, wk)
     elif kind == "passive":
@@ -150,6 +151,21 @@ def point_mass(value, where: _Where, what: str) -> tuple:
     if name is not None and not isinstance(name, str):
         raise where.at(key=f"{where.key}.name").error(f"name must be a string, got {_got(name)}")
     return m, com, name
+
+
+def _preload(data, k, where: _Where):
+    """The ``preload`` key of an actuator or spring1 (a force or moment: one number) or of a
+    spring (six: Fx Fy Fz Mx My Mz in its local frame), in the file's force (and force times
+    length) unit; None where absent."""
+    if "preload" not in data:
+        return None
+    value, w = data["preload"], where.at(key="preload")
+    if k == 1:
+        return _number(value, w)
+    if not isinstance(value, list) or len(value) != 6:
+        raise w.error(f"a spring's preload is the wrench it carries at assembly, six numbers "
+                      f"[Fx, Fy, Fz, Mx, My, Mz] in its local frame, got {_kind_of(value)}")
+    return [_number(v, w.at(key=f"preload[{i}]")) for i, v in enumerate(value)]
 
 
 def _limits(data, axes, where: _Where):
