@@ -33,7 +33,7 @@ from .loaded import solve_loaded
 from .posture import solve_posture
 from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
-__all__ = ["CompensationResult", "compensate", "STATUS"]
+__all__ = ["CompensationResult", "compensate", "motion_projector", "STATUS"]
 
 #: status codes of :attr:`CompensationResult.status`
 STATUS = {0: "compensated", 1: "unreachable", 2: "unstable", 3: "not converged"}
@@ -105,7 +105,7 @@ def _pose_error(p_target, R_target, p, R) -> np.ndarray:
                           axis=1)
 
 
-def _motion_projector(robot, posture) -> np.ndarray:
+def motion_projector(robot, posture) -> np.ndarray:
     """Projectors (N, 6, 6), in twists scaled by the twist scale D (rotations times L), onto the
     platform motions the actuators can command at each posture: the twists orthogonal to every
     chain's constraint wrenches (the wrenches w with J_i^T w = 0 over its actuated and passive
@@ -238,7 +238,7 @@ def compensate(robot, position, rotation=None, *, wrench=None, gravity=None, tol
     L = robot.length_scale
 
     nominal = solve_posture(robot, pt, rt, on_unreachable="mark")
-    state = _State(pt, Rt, nominal, _motion_projector(robot, nominal), L)
+    state = _State(pt, Rt, nominal, motion_projector(robot, nominal), L)
     chunk = N if progress is None else CHUNK
     for first in range(0, N, chunk):
         rows = np.arange(first, min(N, first + chunk))

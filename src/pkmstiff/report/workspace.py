@@ -76,7 +76,7 @@ def home_pose(robot) -> Home:
     (direct kinematics of a parallel robot, forward kinematics of a serial one), with the motions
     of the platform there; when that fails, the mean tool point of the chains' own forward
     kinematics at their ``initial`` values, rotation 0."""
-    from ..compensation import _motion_projector
+    from ..compensation import motion_projector
 
     try:
         posture = robot.posture(actuated=_actuated_initial(robot))
@@ -89,7 +89,7 @@ def home_pose(robot) -> Home:
     motions, translational = None, False
     if posture is not None:
         try:
-            motions = _motion_projector(robot, posture)[0]
+            motions = motion_projector(robot, posture)[0]
             translational = bool(np.abs(motions - np.diag([1.0, 1, 1, 0, 0, 0])).max() < 1e-6)
         except (PkmstiffError, np.linalg.LinAlgError):
             motions = None
