@@ -24,6 +24,7 @@ LAYERS = (
     ("_util",),
     ("_numerics",),
     ("transforms",),
+    ("robotpack",),  # the robot-level kernels' arguments, built by model.RobotModel.kernel_pack
     ("model",),
     ("kinematics", "gravity"),  # gravity: the dead loads' generalized forces, beside kinematics
     ("_backends",),

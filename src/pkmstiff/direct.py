@@ -127,7 +127,7 @@ def _start(robot, q, initial):
     for c, chain in enumerate(robot.chains):
         xc = np.empty((N, chain.n_vars))
         xc[:] = chain.initial if initial is None else initial.variables[c]
-        xc[:, chain.theta] = 0.0
+        xc[:, chain.theta] = chain.preload_deflection
         k = len(chain.actuated)
         xc[:, chain.actuated] = q[:, col:col + k]
         col += k

@@ -301,7 +301,7 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
     x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
                   dtype=float)
-    x0[:, chain.theta] = 0.0
+    x0[:, chain.theta] = chain.preload_deflection
     x, residual, iterations = _backends.current(N).inverse_kinematics(
         chain, x0, position, rotation_matrix, L, tol, max_iter)
     return _wrap_angles(chain, x), residual, iterations
@@ -610,7 +610,7 @@ def _with_marked_rows(chain, given, rows, x, res, N):
     from x, res, the marked (not finite) ones at the starting values with residual inf."""
     full = np.empty((N, chain.n_vars))
     full[:] = chain.initial if given is None else given       # (n_vars,) or (N, n_vars)
-    full[:, chain.theta] = 0.0
+    full[:, chain.theta] = chain.preload_deflection
     full[rows] = x
     res_full = np.full(N, np.inf)
     res_full[rows] = res

@@ -35,7 +35,7 @@ from .errors import InputError, InstabilityError, NumericalError, PreloadError
 from .kinematics import jacobian
 
 __all__ = ["assemble", "preload_vectors", "MAX_ITER", "check_stability",
-           "tangent_stiffness"]
+           "tangent_stiffness", "uncommanded_twists"]
 
 #: fixed-point steps of statics and kinematics at most (each a few small solves per posture)
 MAX_ITER = 50
@@ -62,46 +62,144 @@ def _free_compliance(chain, Jts, col):
     return out
 
 
-def _self_stress(robot, xs, L):
+def _self_stress(robot, xs, L, gaps=None, U=None):
     """The chain wrenches (n_chains, N, 6) of the assembled state at the configurations ``xs``,
-    and the largest relative residual of the preload conditions (N,)."""
+    and the largest relative residuals (N,) of the statics (the preload conditions) and of the
+    compatibility of the deformations.
+
+    Unknowns: the wrenches W_i and the motions that take up the free springs' deformations
+    C_i W_i: the passive joints, the actuators' settings (every actuator is set where its chain,
+    deformed, reaches the pose) and the platform's twist t in the directions its actuators do
+    not command (:func:`uncommanded_twists`: the pose is held where the actuators hold it, and
+    settles elsewhere). A preloaded spring that is no actuator keeps its deflection K^-1 p and
+    moves nothing. The equations: the statics (sum_i W_i = 0, J_q^T W_i = 0,
+    J_theta,b^T W_i = p_b) and the compatibility C_i W_i = t + J_q dq_i + J_a da_i (to first
+    order about ``xs``, Newton's step: at a configuration already deflected by theta_f (the free
+    springs) and missing the platform by the twists ``gaps`` (per chain (N, 6), what takes its
+    tool to the platform), C_i W_i = t + J_q dq_i + J_a da_i + J_f theta_f + gap_i, t in the
+    span of ``U`` (N, 6, 6) (default: at ``xs``); Menabrea's
+    least complementary energy of the free springs where every preload is an actuator's).
+    Returns the wrenches, the platform twists t (N, 6) (length and rad, world frame) and the
+    relative residuals of the statics and the compatibility."""
     D = twist_scale(L)
     n, N = len(robot.chains), len(xs[0])
-    blocks, rows, rhs, C = [], [], [], np.zeros((N, 6 * n, 6 * n))
+    statics, rhs, motions = [], [], []
+    C = np.zeros((N, 6 * n, 6 * n))
+    side = np.zeros((N, 6 * n))                               # the compatibility's right side
     for i, chain in enumerate(robot.chains):
         col = variable_scale(chain, L)
         _, J = jacobian(chain, xs[i])
         Js = J * D[None, :, None] * col[None, None, :]       # scaled: twist_s per variable_s
         C[:, 6 * i:6 * i + 6, 6 * i:6 * i + 6] = _free_compliance(chain, Js[:, :, chain.theta],
                                                                    col)
-        for q in chain.passive:                               # J_q^T W_i = 0
-            blocks.append((i, Js[:, :, q]))
+        free = _free_thetas(chain)
+        side[:, 6 * i:6 * i + 6] = np.einsum("nij,nj->ni", J[:, :, free], xs[i][:, free]) * D
+        if gaps is not None:
+            side[:, 6 * i:6 * i + 6] += gaps[i] * D
+        for q in chain.passive:                               # J_q^T W_i = 0; free motion
+            statics.append((i, Js[:, :, q]))
             rhs.append(np.zeros(N))
+            motions.append((i, Js[:, :, q]))
+        for a in chain.actuated:                              # an actuator's setting: free
+            motions.append((i, Js[:, :, a]))
         for _, idx, p in preload_vectors(chain):              # J_theta,b^T W_i = p_b
             for k, v in enumerate(chain.theta[idx]):
-                blocks.append((i, Js[:, :, v]))
+                statics.append((i, Js[:, :, v]))
                 rhs.append(np.full(N, p[k] * col[v]))
-    m = 6 + len(blocks)
-    A = np.zeros((N, m, 6 * n))
-    for i in range(n):                                        # sum_i W_i = 0
-        A[:, :6, 6 * i:6 * i + 6] = np.eye(6)
-    for r, (i, row) in enumerate(blocks):
-        A[:, 6 + r, 6 * i:6 * i + 6] = row
-    b = np.zeros((N, m))
+    if U is None:                                             # (N, 6, 6): columns, some zero
+        U = uncommanded_twists(robot, xs, L)
+    ms, mm = 6 + len(statics), 6 + len(motions)
+    S = np.zeros((N, ms, 6 * n))
+    M = np.zeros((N, 6 * n, mm))
+    for i in range(n):                                        # sum_i W_i = 0; the common twist
+        S[:, :6, 6 * i:6 * i + 6] = np.eye(6)
+        M[:, 6 * i:6 * i + 6, :6] = U
+    for r, (i, row) in enumerate(statics):
+        S[:, 6 + r, 6 * i:6 * i + 6] = row
+    for r, (i, column) in enumerate(motions):
+        M[:, 6 * i:6 * i + 6, 6 + r] = column
+    b = np.zeros((N, ms))
     b[:, 6:] = np.stack(rhs, axis=1) if rhs else 0.0
-    # least complementary energy subject to the statics: the KKT system, by its pseudo-inverse
-    # (the energy is only semi-definite: directions no free spring feels are left at least norm)
-    M = np.zeros((N, 6 * n + m, 6 * n + m))
-    M[:, :6 * n, :6 * n] = C
-    M[:, :6 * n, 6 * n:] = np.swapaxes(A, 1, 2)
-    M[:, 6 * n:, :6 * n] = A
-    z = np.einsum("nij,nj->ni", np.linalg.pinv(M, rcond=1e-13), np.concatenate(
-        [np.zeros((N, 6 * n)), b], axis=1))
-    Ws = z[:, :6 * n]
-    size = np.maximum(np.abs(b).max(axis=1), 1e-300)
-    residual = np.abs(np.einsum("nij,nj->ni", A, Ws) - b).max(axis=1) / size
+    Ws, twist = np.empty((N, 6 * n)), np.empty((N, 6))
+    residual, misfit = np.empty(N), np.empty(N)
+    for k in range(N):
+        Ws[k], m, residual[k], misfit[k] = _statics_then_fit(S[k], b[k], C[k], M[k], side[k])
+        twist[k] = U[k] @ m[:6]
     W = Ws.reshape(N, n, 6) * D                               # unscaled: (force, moment)
-    return np.swapaxes(W, 0, 1), residual
+    return np.swapaxes(W, 0, 1), twist / D, residual, misfit
+
+
+def _subspace(A, rank_tol=1e-9):
+    """An orthonormal basis (6, r) of the column space of A (6, k)."""
+    if A.shape[1] == 0:
+        return np.zeros((6, 0))
+    u, sv, _ = np.linalg.svd(A, full_matrices=False)
+    return u[:, :int(np.sum(sv > rank_tol * max(sv[0], 1e-300)))]
+
+
+def _intersection(bases):
+    """An orthonormal basis (6, r) of the intersection of the spans of ``bases`` (each (6, k))."""
+    complements = [np.linalg.svd(B, full_matrices=True)[0][:, B.shape[1]:] if B.shape[1]
+                   else np.eye(6) for B in bases]
+    stacked = np.concatenate(complements, axis=1)
+    if stacked.shape[1] == 0:
+        return np.eye(6)
+    u, sv, _ = np.linalg.svd(stacked, full_matrices=True)
+    return u[:, int(np.sum(sv > 1e-9 * max(sv[0], 1e-300))):]
+
+
+def uncommanded_twists(robot, xs, L):
+    """(N, 6, 6): per posture, columns spanning the platform twists (scaled by
+    :func:`~pkmstiff._numerics.twist_scale`) that the actuators do not command, zero columns
+    padding: the complement of (the mobility with the actuators free) minus (the mobility with
+    them locked). A 3-PUU's actuators command the three translations: its rotations settle."""
+    D = twist_scale(L)
+    N = len(xs[0])
+    out = np.zeros((N, 6, 6))
+    for k in range(N):
+        free, locked = [], []
+        for i, chain in enumerate(robot.chains):
+            col = variable_scale(chain, L)
+            _, J = jacobian(chain, xs[i][k:k + 1])
+            Js = J[0] * D[:, None] * col[None, :]
+            free.append(_subspace(Js[:, chain.ik_unknowns]))
+            locked.append(_subspace(Js[:, chain.passive]))
+        F, Lk = _intersection(free), _intersection(locked)
+        commanded = _subspace(F - Lk @ (Lk.T @ F))
+        rest = np.linalg.svd(commanded, full_matrices=True)[0][:, commanded.shape[1]:] \
+            if commanded.shape[1] else np.eye(6)
+        out[k, :, :rest.shape[1]] = rest
+    return out
+
+
+def _free_thetas(chain) -> np.ndarray:
+    """Variable indices of the chain's free springs (neither an actuator's nor preloaded)."""
+    out = [chain.theta[np.array(b.theta)] for b in chain.springs
+           if b.kind != "actuator" and b.preload is None]
+    return np.concatenate(out).astype(int) if out else np.zeros(0, dtype=int)
+
+
+def _statics_then_fit(S, b, C, M, r):
+    """One posture's wrenches (6 n,): the statics S W = b solved (any solution: W_p + Z y, Z the
+    null space of S, the states of self-stress), then the compatibility C W = M m + r fitted by
+    least squares over (y, m) (least norm where it leaves them free). Returns the wrenches and
+    the relative residuals of the statics and of the compatibility."""
+    U, sv, Vt = np.linalg.svd(S)
+    rank = int(np.sum(sv > 1e-12 * max(sv[0], 1e-300))) if sv.size else 0
+    W = Vt[:rank].T @ ((U[:, :rank].T @ b) / sv[:rank])
+    residual = np.abs(S @ W - b).max() / max(np.abs(b).max(), 1e-300)
+    Z = Vt[rank:].T
+    if Z.shape[1]:
+        G = np.concatenate([C @ Z, -M], axis=1)
+        z, *_ = np.linalg.lstsq(G, r - C @ W, rcond=1e-13)
+        W = W + Z @ z[:Z.shape[1]]
+        m = z[Z.shape[1]:]
+    else:
+        m, *_ = np.linalg.lstsq(M, C @ W - r, rcond=1e-13)
+    deformation = C @ W
+    size = max(np.abs(deformation).max(), np.abs(r).max())
+    misfit = np.abs(deformation - M @ m - r).max() / size if size > 0 else 0.0
+    return W, m, residual, misfit
 
 
 def _deflections(chain, x, W):
@@ -131,19 +229,22 @@ def assemble(robot, posture, *, tol=1e-12, on_unstable="raise"):
     xs = [np.array(v[rows], dtype=float) for v in posture.variables]
     N = len(rows)
     internal = [np.zeros((len(posture), 6)) for _ in robot.chains]
+    position, rotation = np.array(posture.position), np.array(posture.rotation)
     if N:
-        from .transforms import matrix_from_rotvec
+        from .transforms import matrix_from_rotvec, rotvec_from_matrix
 
         p, R = posture.position[rows], matrix_from_rotvec(posture.rotation[rows])
-        W = _fixed_point(robot, xs, p, R, L, tol, rows)
+        W, p, R = _fixed_point(robot, xs, p, R, L, tol, rows)
         for i in range(len(robot.chains)):
             internal[i][rows] = W[i]
+        position[rows], rotation[rows] = p, rotvec_from_matrix(R)
     variables = []
     for i, v in enumerate(posture.variables):
         full = np.array(v, dtype=float)
         full[rows] = xs[i]
         variables.append(full)
-    out = dataclasses.replace(posture, variables=tuple(variables), internal=tuple(internal))
+    out = dataclasses.replace(posture, position=position, rotation=rotation,
+                              variables=tuple(variables), internal=tuple(internal))
     if N and on_unstable == "raise":
         stable, lam, direction, chain = check_stability(robot, out.select(rows))
         if not stable.all():
@@ -162,48 +263,77 @@ def assemble(robot, posture, *, tol=1e-12, on_unstable="raise"):
 
 
 def _fixed_point(robot, xs, p, R, L, tol, rows):
-    """Statics and kinematics iterated in place on ``xs`` (per chain (N, n_vars)) until neither
-    the wrenches nor the configurations change; returns the wrenches (n_chains, N, 6)."""
-    W_prev = None
+    """Statics and kinematics iterated in place on ``xs`` (per chain (N, n_vars)): Newton steps
+    of the compatibility (:func:`_self_stress` at the current configurations and their gaps to
+    the platform), each followed by every chain's inverse kinematics with its springs deflected,
+    until the wrenches, the configurations and the pose no longer change and every chain closes.
+    Returns the wrenches (n_chains, N, 6) and the settled pose (positions (N, 3), rotation
+    matrices (N, 3, 3)): the asked one where the actuators hold it, moved elsewhere."""
+    from .kinematics import forward, pose_error
+    from .transforms import matrix_from_rotvec
+
+    W_prev, gaps = None, None
+    U = uncommanded_twists(robot, xs, L)     # of the rigid configurations: held as they were
     for _ in range(MAX_ITER):
-        W, residual = _self_stress(robot, xs, L)
+        W, twist, residual, misfit = _self_stress(robot, xs, L, gaps, U)
         bad = ~(residual <= 1e-8)
         if bad.any():
             raise PreloadError(_incompatible(robot, residual, rows, bad))
-        moved = 0.0
+        bad = ~(misfit <= 1e-8)
+        if bad.any():
+            raise PreloadError(_unfitting(robot, misfit, rows, bad))
+        p = p + twist[:, :3]
+        R = matrix_from_rotvec(twist[:, 3:]) @ R
+        moved = max(float(np.abs(twist[:, :3]).max()), float(np.abs(twist[:, 3:]).max()) * L)
+        gaps, res = [], np.zeros(len(p))
         for i, chain in enumerate(robot.chains):
             x = xs[i].copy()
             x[:, chain.theta] = _deflections(chain, x, W[i])
-            x, res, _ = _np_backend.inverse_kinematics(chain, x, p, R, L, 1e-12 * L, 100)
-            if not np.all(res <= 1e-10 * L):
-                k = int(np.nonzero(~(res <= 1e-10 * L))[0][0])
-                raise NumericalError(
-                    f"chain {chain.name!r} does not close at the pose with its preloaded springs "
-                    f"deflected (posture index {int(rows[k])}, residual {res[k]:.3g}): the "
-                    "preloads deflect it beyond its reach", indices=rows[[k]], chain=chain.name)
+            x, _, _ = _np_backend.inverse_kinematics(chain, x, p, R, L, 1e-12 * L, 100)
+            gap = pose_error(forward(chain, x), p, R)
+            gaps.append(gap)
+            res = np.maximum(res, np.abs(gap[:, :3]).max(axis=1) +
+                             L * np.abs(gap[:, 3:]).max(axis=1))
             scale = variable_scale(chain, L)
             moved = max(moved, float(np.abs((x - xs[i]) / scale).max()))
             xs[i] = x
-        if W_prev is not None:
+        closed = bool(np.all(res <= 1e-10 * L))
+        if W_prev is not None and closed:
             change = np.abs(W - W_prev).max() / max(np.abs(W).max(), 1e-300)
             if change <= tol and moved <= tol * L:
-                return W
+                return W, p, R
         W_prev = W
+    k = int(np.argmax(res))
     raise NumericalError(f"the preloaded state did not converge in {MAX_ITER} steps of statics "
-                         "and kinematics (preloads too large for the structure?)",
+                         f"and kinematics (posture index {int(rows[k])}: the chains miss the "
+                         f"platform by {res[k]:.3g}; preloads too large for the structure?)",
                          indices=np.asarray(rows))
 
 
-def _incompatible(robot, residual, rows, bad) -> str:
-    named = "; ".join(f"chain {c.name!r}: " + ", ".join(
+def _named_preloads(robot) -> str:
+    return "preloads: " + "; ".join(f"chain {c.name!r}: " + ", ".join(
         f"{b.name} {np.round(b.preload, 6).tolist()}" for b in c.springs if b.preload is not None)
         for c in robot.chains if any(b.preload is not None for b in c.springs))
+
+
+def _incompatible(robot, residual, rows, bad) -> str:
+    named = _named_preloads(robot)
     k = int(np.nonzero(bad)[0][0])
     return (f"the preloads cannot be in equilibrium together at the asked pose (posture index "
             f"{int(rows[k])}): no set of internal forces with the platform in equilibrium and the "
-            f"passive joints free carries them (residual {residual[k]:.3g} relative); preloads: "
-            f"{named}. Opposed members must carry equal forces (e.g. two legs in line: the same "
-            "tension)")
+            f"passive joints free carries them (residual {residual[k]:.3g} relative); {named}. "
+            "Opposed members must carry equal forces (e.g. two legs in line: the same tension)")
+
+
+def _unfitting(robot, misfit, rows, bad) -> str:
+    k = int(np.nonzero(bad)[0][0])
+    return (f"the preloaded springs cannot be assembled at the asked pose (posture index "
+            f"{int(rows[k])}): the deformations their preloads cause do not fit together with "
+            f"the passive joints free, the actuators set to the pose and the platform free where "
+            f"they do not hold it (misfit {misfit[k]:.3g} relative); {_named_preloads(robot)}. A "
+            "spring preloaded where no actuator, passive joint or free platform motion takes up "
+            "its deformation cannot carry a prescribed preload: preload an actuator or a member "
+            "in a loop that one closes")
 
 
 def tangent_stiffness(robot, posture, internal=True):
