@@ -111,37 +111,10 @@ def motion_projector(robot, posture) -> np.ndarray:
     chain's constraint wrenches (the wrenches w with J_i^T w = 0 over its actuated and passive
     joints). The identity for a robot of six degrees of freedom; the translations for a 3-PUU,
     whose orientation the mechanism fixes (a rotation of its deflection cannot be compensated)."""
-    from .kinematics import jacobian
+    from .kinematics import mobility_projector
 
-    D = twist_scale(robot.length_scale)
-    N = len(posture)
-    walls = []
-    for i, chain in enumerate(robot.chains):
-        joints = np.concatenate([chain.actuated, chain.passive]).astype(int)
-        _, J = jacobian(chain, posture.variables[i])
-        Js = J[:, :, joints] * D[:, None]
-        norms = np.linalg.norm(Js, axis=1, keepdims=True)
-        Js = Js / np.where(norms > 0, norms, 1.0)
-        U, sv, _ = np.linalg.svd(Js, full_matrices=True)
-        rank = (sv > _RANK_TOL * np.maximum(sv[:, :1], 1e-300)).sum(axis=1)
-        for n in range(N):
-            walls.append((n, U[n][:, rank[n]:]))           # the chain's constraint wrenches
-    P = np.empty((N, 6, 6))
-    for n in range(N):
-        W = np.concatenate([w for m, w in walls if m == n], axis=1)
-        if W.shape[1] == 0:
-            P[n] = np.eye(6)
-            continue
-        Uw, sw, _ = np.linalg.svd(W, full_matrices=True)
-        r = int((sw > _RANK_TOL * max(sw[0], 1e-300)).sum())
-        M = Uw[:, r:]                                      # twists orthogonal to all of them
-        P[n] = M @ M.T
-    return P
-
-
-#: relative singular value below which a direction counts as missing (the Jacobians' entries are
-#: O(1) once scaled: a rank decision at 1e-9 is ~1e7 times their round-off)
-_RANK_TOL = 1e-9
+    return mobility_projector(robot.chains, posture.variables, robot.length_scale,
+                              lambda c: np.concatenate([c.actuated, c.passive]))
 
 
 def _project(P, e, L) -> np.ndarray:

@@ -13,14 +13,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._numerics import ROTVEC_NEAR_PI, ROTVEC_SMALL
+from ._numerics import ROTVEC_NEAR_PI, ROTVEC_SMALL, twist_scale
 from .errors import InputError
 from .transforms import rotvec_from_matrix
 
 if TYPE_CHECKING:  # annotations only
     from .model import Chain
 
-__all__ = ["ChainFrames", "forward", "op_frames", "op_jacobian", "jacobian", "pose_error"]
+__all__ = ["ChainFrames", "forward", "op_frames", "op_jacobian", "jacobian", "pose_error",
+           "mobility_projector"]
 
 # For rotation about local axis a (3, 4, 5): the two other columns (i, j) with
 # R E = [.., c R_i + s R_j, .., -s R_i + c R_j, ..].
@@ -371,3 +372,40 @@ def _constant_plan(Ck):
         if len(_PLANS) < 100000:
             _PLANS[key] = plan
     return plan
+
+
+#: relative singular value below which a twist direction counts as missing from a chain's motions
+#: (the Jacobians' columns are normalised: a rank decision at 1e-9 is ~1e7 times their round-off)
+MOBILITY_RANK_TOL = 1e-9
+
+
+def mobility_projector(chains, variables, length_scale, joints) -> np.ndarray:
+    """Orthogonal projectors (N, 6, 6) onto the platform twists that every chain allows with the
+    joints ``joints(chain)`` (variable indices) free and the rest held, in twists scaled by
+    :func:`~pkmstiff._numerics.twist_scale` (rotations times the length scale): the twists
+    orthogonal to every chain's constraint wrenches (the w with J^T w = 0 over those joints), at
+    the configurations ``variables`` (per chain (N, n_vars)). With the actuated and passive
+    joints: the motions the actuators command (the identity for a 6-dof robot, the translations
+    for a 3-PUU); with the passive joints alone: the mechanism left with the actuators locked."""
+    D = twist_scale(length_scale)
+    N = len(variables[0])
+    walls = [[] for _ in range(N)]
+    for chain, x in zip(chains, variables):
+        _, J = jacobian(chain, x)
+        Js = J[:, :, np.asarray(joints(chain), dtype=int)] * D[:, None]
+        norms = np.linalg.norm(Js, axis=1, keepdims=True)
+        U, sv, _ = np.linalg.svd(Js / np.where(norms > 0, norms, 1.0), full_matrices=True)
+        rank = (sv > MOBILITY_RANK_TOL * np.maximum(sv[:, :1], 1e-300)).sum(axis=1) \
+            if sv.shape[1] else np.zeros(N, dtype=int)
+        for n in range(N):
+            walls[n].append(U[n][:, rank[n]:])           # the chain's constraint wrenches
+    P = np.empty((N, 6, 6))
+    for n in range(N):
+        W = np.concatenate(walls[n], axis=1)
+        if W.shape[1] == 0:
+            P[n] = np.eye(6)
+            continue
+        Uw, sw, _ = np.linalg.svd(W, full_matrices=True)
+        M = Uw[:, int((sw > MOBILITY_RANK_TOL * max(sw[0], 1e-300)).sum()):]
+        P[n] = M @ M.T
+    return P

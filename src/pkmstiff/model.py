@@ -28,7 +28,7 @@ import numpy as np
 
 from ._util.checks import finite_float, positive_float, short_repr
 from .errors import InputError, ModelError
-from .robotpack import PACK_COLUMNS, RobotPack  # noqa: F401  (re-exported: model.RobotPack)
+from .robotpack import RobotPack
 from .transforms import AXES, elementary, is_prismatic, segment_spring
 
 __all__ = ["Variable", "SpringBlock", "ElementInfo", "PointMass", "Chain", "ChainBuilder",

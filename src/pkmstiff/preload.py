@@ -129,47 +129,18 @@ def _self_stress(robot, xs, L, gaps=None, U=None):
     return np.swapaxes(W, 0, 1), twist / D, residual, misfit
 
 
-def _subspace(A, rank_tol=1e-9):
-    """An orthonormal basis (6, r) of the column space of A (6, k)."""
-    if A.shape[1] == 0:
-        return np.zeros((6, 0))
-    u, sv, _ = np.linalg.svd(A, full_matrices=False)
-    return u[:, :int(np.sum(sv > rank_tol * max(sv[0], 1e-300)))]
-
-
-def _intersection(bases):
-    """An orthonormal basis (6, r) of the intersection of the spans of ``bases`` (each (6, k))."""
-    complements = [np.linalg.svd(B, full_matrices=True)[0][:, B.shape[1]:] if B.shape[1]
-                   else np.eye(6) for B in bases]
-    stacked = np.concatenate(complements, axis=1)
-    if stacked.shape[1] == 0:
-        return np.eye(6)
-    u, sv, _ = np.linalg.svd(stacked, full_matrices=True)
-    return u[:, int(np.sum(sv > 1e-9 * max(sv[0], 1e-300))):]
-
-
 def uncommanded_twists(robot, xs, L):
-    """(N, 6, 6): per posture, columns spanning the platform twists (scaled by
+    """(N, 6, 6): per posture, orthonormal columns spanning the platform twists (scaled by
     :func:`~pkmstiff._numerics.twist_scale`) that the actuators do not command, zero columns
     padding: the complement of (the mobility with the actuators free) minus (the mobility with
-    them locked). A 3-PUU's actuators command the three translations: its rotations settle."""
-    D = twist_scale(L)
-    N = len(xs[0])
-    out = np.zeros((N, 6, 6))
-    for k in range(N):
-        free, locked = [], []
-        for i, chain in enumerate(robot.chains):
-            col = variable_scale(chain, L)
-            _, J = jacobian(chain, xs[i][k:k + 1])
-            Js = J[0] * D[:, None] * col[None, :]
-            free.append(_subspace(Js[:, chain.ik_unknowns]))
-            locked.append(_subspace(Js[:, chain.passive]))
-        F, Lk = _intersection(free), _intersection(locked)
-        commanded = _subspace(F - Lk @ (Lk.T @ F))
-        rest = np.linalg.svd(commanded, full_matrices=True)[0][:, commanded.shape[1]:] \
-            if commanded.shape[1] else np.eye(6)
-        out[k, :, :rest.shape[1]] = rest
-    return out
+    them locked), :func:`~pkmstiff.kinematics.mobility_projector`. A 3-PUU's actuators command
+    the three translations: its rotations settle."""
+    from .kinematics import mobility_projector
+
+    free = mobility_projector(robot.chains, xs, L, lambda c: c.ik_unknowns)
+    locked = mobility_projector(robot.chains, xs, L, lambda c: c.passive)
+    lam, vec = np.linalg.eigh(np.eye(6) - (free - locked))   # a projector: eigenvalues 0 or 1
+    return np.where(lam[:, None, :] > 0.5, vec, 0.0)
 
 
 def _free_thetas(chain) -> np.ndarray:

@@ -14,7 +14,7 @@ computed by the batched path (tests/test_single_posture.py checks it on every ex
 The variables of N postures are one array X (N, n_vars total), chain c's in the columns
 ``offsets[c, VARS]:offsets[c + 1, VARS]``.
 
-Layout of the two arrays (:func:`pack` builds them from :class:`pkmstiff.model.RobotPack`):
+Layout of the two arrays (:func:`pack` builds them from :class:`pkmstiff.robotpack.RobotPack`):
 ``I`` (int64): I[0] the number of chains, I[1:2 + NI] the bounds of the NI integer sections,
 I[2 + NI:3 + NI + NF] the bounds of the NF float sections in ``F`` (float64); the sections are
 named by the ``I_*`` and ``F_*`` constants below. ``offsets`` (n_chain + 1, N_COLUMNS) holds the
@@ -45,14 +45,14 @@ NI = 11
 F_CONSTS, F_TCOEF, F_COL, F_D, F_LC = range(5)
 NF = 5
 # columns of the offsets: ops, constants (n_ops + 1 per chain), incidence triplets, variables,
-# springs, passive joints, IK unknowns (as model.PACK_COLUMNS), then the spring factor's nonzeros
+# springs, passive joints, IK unknowns (as robotpack.PACK_COLUMNS), then the spring factor's nonzeros
 # (li, lj) and its entries (m x m per chain, flat)
 OPS, CONSTS, TERMS, VARS, THETA, PASSIVE, UNKNOWN, NONZERO, FACTOR = range(9)
 N_COLUMNS = 9
 
 
 def pack(robot_pack, factor):
-    """(I, F) of a robot from its :class:`pkmstiff.model.RobotPack` and its chains' spring
+    """(I, F) of a robot from its :class:`pkmstiff.robotpack.RobotPack` and its chains' spring
     factors ``factor`` (a list of (Lc (m, m), li, lj) per chain, as the numba backend's
     ``_spring_factor`` makes them, or None: then the stiffness kernel must not be called)."""
     (offsets, axes, consts, moves, top, tvar, tcoef, theta, passive, unknown, col,

@@ -15,7 +15,7 @@ import numba  # noqa: F401  (an ImportError here tells the dispatcher that numba
 import numpy as np
 
 from .. import _numerics as nx
-from ..model import RobotPack
+from ..robotpack import RobotPack
 from . import _nb_eigen as nbe
 from . import _nb_kernels as nb
 from . import _nb_loaded as nbk

@@ -475,7 +475,7 @@ def robot_stiffness(robot, X, K_chain, K, C):
     robot-level form of :func:`stiffness_chunk` (the same results, bit for bit).
 
     X : (N, n_vars total) the chains' variables side by side
-    (:attr:`pkmstiff.model.RobotPack.var_slices`); writes the chain stiffnesses K_chain
+    (:attr:`pkmstiff.robotpack.RobotPack.var_slices`); writes the chain stiffnesses K_chain
     (n_chain, N, 6, 6), their sum K and its inverse C (N, 6, 6), unscaled and exactly symmetric.
     Returns None where every posture took the fast path, else the postures (N,) bool that need
     the robust path."""
