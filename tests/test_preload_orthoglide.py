@@ -143,3 +143,54 @@ def test_a_pretensioned_cable_moves_the_buckling_load_by_its_tension(T):
     # tension stiffens the platform sideways, corrections of relative order kc / kx (0.3 %):
     # twice that, plus the bisection's resolution
     np.testing.assert_allclose(F1 - F0, T, rtol=0, atol=2 * abs(T) * kc / kx + d0 + d1)
+
+
+# -- maps of preloaded robots -----------------------------------------------------------------------
+
+def test_a_map_of_a_preloaded_robot_evaluates_the_preloaded_states():
+    """The map assembles the preloaded state at each point (its own IK, then the preloads), so its
+    stiffness and loaded response are those of robot.posture / robot.stiffness / robot.loaded."""
+    from pkmstiff.maps import stiffness_map
+
+    robot = pkmstiff.load(CABLE)
+    g = np.array([-20.0, 25.0])
+    pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    w = [-500.0, 100.0, 0.0, 0.0, 0.0, 0.0]
+    m = stiffness_map(robot, pts, wrench=w, loaded=True, workers=1)
+    assert m.counts()["ok"] == len(pts)
+    for k in (0, 5):
+        posture = robot.posture(pts[k])
+        K = robot.stiffness(posture).stiffness
+        # the same computation at the same postures, the IK started elsewhere (continuation):
+        # the IK's 1e-10 L closure moves K by ~1e-10 relative (its sensitivity to the posture)
+        np.testing.assert_allclose(m.matrices["stiffness"][k], K, rtol=0,
+                                   atol=1e-8 * np.abs(K).max())
+        d = robot.loaded(posture, wrench=w).displacement
+        np.testing.assert_allclose(m.vectors["loaded_displacement"][k], d, rtol=0,
+                                   atol=1e-8 * np.abs(d).max())
+    # without the cable's preload the legs carry nothing and the stiffness differs
+    plain = stiffness_map(_with_tension(0.0), pts[:1], workers=1)
+    assert not np.allclose(plain.matrices["stiffness"][0], m.matrices["stiffness"][0],
+                           rtol=1e-6)
+
+
+def test_a_map_counts_buckled_preloaded_states_as_singular():
+    """A string pretensioned in compression (T < 0) buckles sideways everywhere: the map marks its
+    points singular, with no indices, rather than reporting an indefinite stiffness."""
+    from pkmstiff import ChainBuilder, Robot
+    from pkmstiff.maps import stiffness_map
+
+    def leg(name, x, flip):
+        base = np.eye(4)
+        base[0, 3] = x
+        if flip:
+            base[:2, :2] = [[-1.0, 0.0], [0.0, -1.0]]
+        return (ChainBuilder(name, base=base).passive(["rz", "ry"])
+                .actuator("tx", 1e4, initial=500.0, preload=-100.0)
+                .passive(["rx", "ry", "rz"]).build())
+
+    robot = Robot(name="compressed string", chains=(leg("left", -500.0, False),
+                                                    leg("right", 500.0, True)))
+    m = stiffness_map(robot, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], workers=1)
+    assert m.counts()["singular"] == 2 and m.counts()["ok"] == 0
+    assert np.isnan(m.indices["c_tx"]).all()

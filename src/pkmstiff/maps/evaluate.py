@@ -75,6 +75,9 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
         pad = np.repeat(np.arange(n), 2) if n == 1 else np.arange(n)
         posture = solve_posture(robot, pts[pad], rot[pad], rotation_form="rotvec",
                                 on_unreachable="mark", **ik_options)
+    unstable = None
+    if robot.has_preloads:
+        posture, unstable = _assembled(robot, posture)
     reachable = np.array(posture.reachable[:n], dtype=bool)
     names, vectors = index_names(wrench, loaded, extra)
     r = _blank_chunk(reachable, keep, names, vectors)
@@ -87,10 +90,48 @@ def _evaluate_chunk(robot, pts, rot, wrench, loaded, ik_options, loaded_options,
         return r
     sub = posture.select(ok)
     st = manipulator_stiffness(robot, sub, chunk=len(sub))
-    reg = _put_unloaded(r, ok, st, keep, names, wrench)
+    reg = _put_unloaded(r, ok, st, keep, names, wrench,
+                        None if unstable is None else unstable[ok])
     if loaded:
         _put_loaded(r, robot, posture, reg, wrench, loaded_options, keep)
     return r
+
+
+def _assembled(robot, posture):
+    """The preloaded states (:func:`pkmstiff.preload.assemble`) at a chunk's reachable postures,
+    and where they are unstable ((n,) bool: a buckled preloaded state, which the map counts as
+    singular). A posture whose state does not converge (a NumericalError) is marked unreachable;
+    preloads that cannot balance anywhere (a PreloadError) stop the map with their message."""
+    import dataclasses
+
+    from ..errors import NumericalError
+    from ..preload import assemble, check_stability
+
+    try:
+        out = assemble(robot, posture, on_unstable="mark")
+    except NumericalError:                  # row by row: mark the postures that do not converge
+        rows = np.nonzero(posture.reachable)[0]
+        variables = [np.array(v, dtype=float) for v in posture.variables]
+        internal = [np.zeros((len(posture), 6)) for _ in robot.chains]
+        reachable = np.array(posture.reachable, dtype=bool)
+        position, rotation = np.array(posture.position), np.array(posture.rotation)
+        for k in rows:
+            try:
+                one = assemble(robot, posture.select([k]), on_unstable="mark")
+            except NumericalError:
+                reachable[k] = False
+                continue
+            for i in range(len(robot.chains)):
+                variables[i][k], internal[i][k] = one.variables[i][0], one.internal[i][0]
+            position[k], rotation[k] = one.position[0], one.rotation[0]
+        out = dataclasses.replace(posture, position=position, rotation=rotation,
+                                  variables=tuple(variables), internal=tuple(internal),
+                                  reachable=reachable)
+    unstable = np.zeros(len(out), dtype=bool)
+    rows = np.nonzero(out.reachable)[0]
+    if len(rows):
+        unstable[rows] = ~check_stability(robot, out.select(rows))[0]
+    return out, unstable
 
 
 def _blank_chunk(reachable, keep, names, vectors) -> dict:
@@ -109,14 +150,17 @@ def _blank_chunk(reachable, keep, names, vectors) -> dict:
     return r
 
 
-def _put_unloaded(r, ok, st, keep, names, wrench):
+def _put_unloaded(r, ok, st, keep, names, wrench, unstable=None):
     """Fill ``r`` at the reachable points ``ok`` from their StiffnessResult ``st``: singular mask,
     rank, the kept unloaded matrices, the unloaded indices and, with a wrench, the deflection.
+    ``unstable`` (len(ok),) bool: unstable preloaded states, counted singular.
     Returns the regular (reachable and not singular) points, flat chunk indices."""
     m = len(ok)
     K = st.stiffness[:m]
     C = st.compliance_masked().filled(np.nan)[:m]
     singular = np.asarray(st.singular[:m], dtype=bool)
+    if unstable is not None:
+        singular = singular | unstable
     r["singular"][ok] = singular
     r["rank"][ok] = st.rank[:m]
     if "stiffness" in keep:
