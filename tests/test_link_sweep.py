@@ -191,3 +191,32 @@ def test_sweep_equals_the_dense_solves_on_random_long_chains(case):
     assert np.abs(Ks - Kd).max() <= 1e3 * cond * EPS * np.abs(Kd).max()
     if abs(stab_dense[0]) > 1e-9:  # away from the stability limit the sign is decided
         assert (stab_fast[0] > 0) == (stab_dense[0] > 0)
+
+
+def test_the_bunch_kaufman_inertia_counts_the_negative_eigenvalues():
+    """_ldl_inertia (the sweep's test of its bordered Schur complement) against matrices of
+    known spectrum, Q diag(lam) Q^T with |lam| >= 0.1 (so that round-off, ~1e-15 of the largest,
+    cannot move an eigenvalue across zero), and saddle-point matrices [[A, B^T], [B, 0]], whose
+    inertia is that of A on the null space of B plus m positive and m negative."""
+    from pkmstiff._backends._nb_sweep import _ldl_inertia
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(1, 17))
+        lam = rng.uniform(0.1, 10.0, n) * rng.choice([-1.0, 1.0], n)
+        Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+        T = (Q * lam) @ Q.T
+        neg, ratio = _ldl_inertia(np.array(T), n)
+        assert neg == int((lam < 0).sum())
+        assert 0.0 < ratio <= 1.0
+    for _ in range(100):
+        na, m = int(rng.integers(2, 11)), int(rng.integers(1, 7))
+        m = min(m, na)
+        B = np.linalg.qr(rng.normal(size=(na, m)))[0].T * rng.uniform(0.5, 2.0)  # rank m, cond 1
+        Z = np.linalg.svd(B)[2][m:].T                     # null space of B (na, na - m)
+        mu = rng.uniform(0.1, 10.0, na - m) * rng.choice([-1.0, 1.0], na - m)
+        A = Z @ np.diag(mu) @ Z.T + B.T @ rng.normal(size=(m, m)) @ B   # Z^T A Z = diag(mu)
+        A = 0.5 * (A + A.T)
+        M = np.block([[A, B.T], [B, np.zeros((m, m))]])
+        neg, _ = _ldl_inertia(np.array(M), na + m)
+        assert neg == int((mu < 0).sum()) + m

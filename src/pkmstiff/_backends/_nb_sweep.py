@@ -460,38 +460,76 @@ def _ldl_solve(Dm, d, sv, s, B, ncol):
             B[i, j] *= sv[i]
 
 
+#: Bunch and Kaufman's pivoting threshold, (1 + sqrt(17)) / 8: it bounds the growth of the
+#: entries of the symmetric indefinite LDL^T (Golub and Van Loan, 4.4.4)
+_BK_ALPHA = (1.0 + np.sqrt(17.0)) / 8.0
+
+
 @_loop
-def _jacobi_negatives(T, n):
-    """The number of negative eigenvalues of the symmetric T[:n, :n] (destroyed; cyclic Jacobi)
-    and the smallest |eigenvalue| over the largest; (-1, 0) where it does not converge."""
-    for sweep_ in range(60):
-        off, scale = 0.0, 0.0
-        for i in range(n):
-            scale += T[i, i] * T[i, i]
-            for j in range(i + 1, n):
-                off += T[i, j] * T[i, j]
-        if off <= 1e-30 * (scale + off):
-            neg, lo, hi = 0, np.inf, 0.0
-            for i in range(n):
-                if T[i, i] < 0.0:
-                    neg += 1
-                lo, hi = min(lo, abs(T[i, i])), max(hi, abs(T[i, i]))
-            return neg, (lo / hi if hi > 0.0 else 0.0)
-        for p in range(n):
-            for r in range(p + 1, n):
-                if T[p, r] == 0.0:
-                    continue
-                theta = (T[r, r] - T[p, p]) / (2.0 * T[p, r])
-                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(n):
-                    a, b = T[k, p], T[k, r]
-                    T[k, p], T[k, r] = c * a - s * b, s * a + c * b
-                for k in range(n):
-                    a, b = T[p, k], T[r, k]
-                    T[p, k], T[r, k] = c * a - s * b, s * a + c * b
-    return -1, 0.0
+def _swap_symmetric(T, n, i, j):
+    """Rows and columns i and j of the symmetric T[:n, :n] exchanged, in place."""
+    for k in range(n):
+        T[i, k], T[j, k] = T[j, k], T[i, k]
+    for k in range(n):
+        T[k, i], T[k, j] = T[k, j], T[k, i]
+
+
+@_loop
+def _ldl_inertia(T, n):
+    """The number of negative eigenvalues of the symmetric T[:n, :n] (destroyed) by its
+    symmetric indefinite factorization P T P^T = L D L^T with Bunch and Kaufman's partial
+    pivoting (1 x 1 and 2 x 2 pivots; Sylvester: D has T's inertia), and the smallest |eigenvalue|
+    of D's blocks over the largest; (-1, 0) where a pivot is exactly zero (T singular)."""
+    neg, lo, hi = 0, np.inf, 0.0
+    k = 0
+    while k < n:
+        colmax, r = 0.0, k
+        for i in range(k + 1, n):
+            if abs(T[i, k]) > colmax:
+                colmax, r = abs(T[i, k]), i
+        akk = abs(T[k, k])
+        size = 1
+        if akk < _BK_ALPHA * colmax:
+            rowmax = 0.0
+            for j in range(k, n):
+                if j != r:
+                    rowmax = max(rowmax, abs(T[r, j]))
+            if akk * rowmax >= _BK_ALPHA * colmax * colmax:
+                pass
+            elif abs(T[r, r]) >= _BK_ALPHA * rowmax:
+                _swap_symmetric(T, n, k, r)
+            else:
+                _swap_symmetric(T, n, k + 1, r)
+                size = 2
+        if size == 1:
+            d = T[k, k]
+            if d == 0.0:
+                return -1, 0.0
+            if d < 0.0:
+                neg += 1
+            lo, hi = min(lo, abs(d)), max(hi, abs(d))
+            for i in range(k + 1, n):
+                f = T[i, k] / d
+                for j in range(k + 1, n):
+                    T[i, j] -= f * T[k, j]
+            k += 1
+            continue
+        a, b, c = T[k, k], T[k + 1, k], T[k + 1, k + 1]
+        det = a * c - b * b
+        if det == 0.0:
+            return -1, 0.0
+        half, root = 0.5 * (a + c), np.sqrt(0.25 * (a - c) * (a - c) + b * b)
+        for lam in (half - root, half + root):
+            if lam < 0.0:
+                neg += 1
+            lo, hi = min(lo, abs(lam)), max(hi, abs(lam))
+        for i in range(k + 2, n):   # the trailing block less [T_ik T_ik+1] E^-1 [T_kj; T_k+1j]
+            u = (c * T[i, k] - b * T[i, k + 1]) / det
+            v = (a * T[i, k + 1] - b * T[i, k]) / det
+            for j in range(k + 2, n):
+                T[i, j] -= u * T[k, j] + v * T[k + 1, j]
+        k += 2
+    return neg, (lo / hi if hi > 0.0 else 0.0)
 
 
 @_loop
@@ -643,7 +681,7 @@ def sweep_internal_stability(Jops, U, Fw, fop, ustart, upass, cf, D, Ksn, M, Pb,
             v = 0.5 * (T[i, j] + T[j, i])
             T[i, j] = v
             T[j, i] = v
-    neg_T, ratio = _jacobi_negatives(T, nr)
+    neg_T, ratio = _ldl_inertia(T, nr)
     if neg_T < 0:
         return False, np.nan
     unstable = negatives + neg_T - 6
