@@ -186,6 +186,40 @@ def test_mutated_robot_files_give_our_error_or_a_valid_result(case):
     _run_bounded(lambda: _analyse(doc, pose))
 
 
+#: preloaded examples and poses inside their workspaces
+PRELOAD_CASES = {
+    "orthoglide_3puu_cable.yaml": ([0.0, 0.0, 0.0], [10.0, -20.0, 15.0]),
+    "pretensioned_string.yaml": ([0.0, 0.0, 0.0], [0.0, 5.0, -3.0]),
+}
+
+
+@st.composite
+def mutated_preloads(draw):
+    """A preloaded example whose preloads (and maybe one more number) are scaled or replaced by
+    extreme values."""
+    name = draw(st.sampled_from(sorted(PRELOAD_CASES)))
+    doc = copy.deepcopy(read_robot_dict(EXAMPLES / name))
+    preloads = [path for path, v in _leaves(doc) if path and path[-1] == "preload"]
+    for path in preloads:
+        if draw(st.booleans()):
+            value = dict(_leaves(doc))[path]
+            _set(doc, path, draw(st.one_of(EXTREME, FACTORS.map(lambda f: f * value))))
+    if draw(st.booleans()):
+        numbers = [lv for lv in _leaves(doc) if lv[0] and isinstance(lv[1], (int, float))
+                   and not isinstance(lv[1], bool)]
+        path, value = numbers[draw(st.integers(0, len(numbers) - 1))]
+        _set(doc, path, value * draw(FACTORS))
+    return name, doc, PRELOAD_CASES[name][draw(st.integers(0, 1))]
+
+
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(mutated_preloads())
+def test_mutated_preloads_give_our_error_or_a_valid_result(case):
+    name, doc, pose = case
+    _run_bounded(lambda: _analyse(doc, pose))
+
+
 # -- the command line ------------------------------------------------------------------------------
 NUMBER_TOKENS = st.sampled_from(["0", "1", "-1", "10", "0.5", "-1e3", "1e308", "1e-320", "nan",
                                  "inf", "-inf", "x", "", "1e999", "3" * 400])

@@ -29,6 +29,7 @@ import dataclasses
 
 import numpy as np
 
+from . import _backends
 from ._backends import numpy as _np_backend
 from ._numerics import Scaled, twist_scale, variable_scale
 from .errors import InputError, InstabilityError, NumericalError, PreloadError
@@ -79,7 +80,8 @@ def _self_stress(robot, xs, L, gaps=None, U=None):
     tool to the platform), C_i W_i = t + J_q dq_i + J_a da_i + J_f theta_f + gap_i, t in the
     span of ``U`` (N, 6, 6) (default: at ``xs``); Menabrea's
     least complementary energy of the free springs where every preload is an actuator's).
-    Returns the wrenches, the platform twists t (N, 6) (length and rad, world frame) and the
+    Returns the wrenches, the platform twists t (N, 6) (length and rad, world frame), the
+    passive and actuated joints' steps (per chain (N, n_vars), zero for the springs) and the
     relative residuals of the statics and the compatibility."""
     D = twist_scale(L)
     n, N = len(robot.chains), len(xs[0])
@@ -99,9 +101,9 @@ def _self_stress(robot, xs, L, gaps=None, U=None):
         for q in chain.passive:                               # J_q^T W_i = 0; free motion
             statics.append((i, Js[:, :, q]))
             rhs.append(np.zeros(N))
-            motions.append((i, Js[:, :, q]))
+            motions.append((i, q, Js[:, :, q], col[q]))
         for a in chain.actuated:                              # an actuator's setting: free
-            motions.append((i, Js[:, :, a]))
+            motions.append((i, a, Js[:, :, a], col[a]))
         for _, idx, p in preload_vectors(chain):              # J_theta,b^T W_i = p_b
             for k, v in enumerate(chain.theta[idx]):
                 statics.append((i, Js[:, :, v]))
@@ -116,17 +118,20 @@ def _self_stress(robot, xs, L, gaps=None, U=None):
         M[:, 6 * i:6 * i + 6, :6] = U
     for r, (i, row) in enumerate(statics):
         S[:, 6 + r, 6 * i:6 * i + 6] = row
-    for r, (i, column) in enumerate(motions):
+    for r, (i, _, column, _) in enumerate(motions):
         M[:, 6 * i:6 * i + 6, 6 + r] = column
     b = np.zeros((N, ms))
     b[:, 6:] = np.stack(rhs, axis=1) if rhs else 0.0
     Ws, twist = np.empty((N, 6 * n)), np.empty((N, 6))
+    steps = [np.zeros((N, c.n_vars)) for c in robot.chains]   # the joints' Newton steps
     residual, misfit = np.empty(N), np.empty(N)
     for k in range(N):
         Ws[k], m, residual[k], misfit[k] = _statics_then_fit(S[k], b[k], C[k], M[k], side[k])
         twist[k] = U[k] @ m[:6]
+        for r, (i, v, _, scale) in enumerate(motions):
+            steps[i][k, v] = -m[6 + r] * scale                 # C W = ... - J_u du: du = -m
     W = Ws.reshape(N, n, 6) * D                               # unscaled: (force, moment)
-    return np.swapaxes(W, 0, 1), twist / D, residual, misfit
+    return np.swapaxes(W, 0, 1), twist / D, steps, residual, misfit
 
 
 def uncommanded_twists(robot, xs, L):
@@ -217,7 +222,8 @@ def assemble(robot, posture, *, tol=1e-12, on_unstable="raise"):
     out = dataclasses.replace(posture, position=position, rotation=rotation,
                               variables=tuple(variables), internal=tuple(internal))
     if N and on_unstable == "raise":
-        stable, lam, direction, chain = check_stability(robot, out.select(rows))
+        stable, lam, direction, chain = _finite_or_raise(
+            lambda: check_stability(robot, out.select(rows)), rows)
         if not stable.all():
             j = int(np.nonzero(~stable)[0][0])
             what = (f"chain {chain[j]!r} buckles inside (its energy Hessian with the tool held "
@@ -234,19 +240,24 @@ def assemble(robot, posture, *, tol=1e-12, on_unstable="raise"):
 
 
 def _fixed_point(robot, xs, p, R, L, tol, rows):
-    """Statics and kinematics iterated in place on ``xs`` (per chain (N, n_vars)): Newton steps
-    of the compatibility (:func:`_self_stress` at the current configurations and their gaps to
-    the platform), each followed by every chain's inverse kinematics with its springs deflected,
-    until the wrenches, the configurations and the pose no longer change and every chain closes.
-    Returns the wrenches (n_chains, N, 6) and the settled pose (positions (N, 3), rotation
-    matrices (N, 3, 3)): the asked one where the actuators hold it, moved elsewhere."""
+    """Newton's method on ``xs`` (per chain (N, n_vars), in place) and the pose: each step solves
+    the statics and the linearised compatibility at the current configurations and their gaps to
+    the platform (:func:`_self_stress`), moves the joints and the platform by its result, sets
+    the springs to the new wrenches' deflections and measures the new gaps by forward kinematics
+    (where the gaps grew in a step, each chain is closed by inverse
+    kinematics instead); until the wrenches and the configurations no longer change and every
+    chain closes (the load Hessian is left out of the step: the convergence is linear, at the
+    ratio of the internal forces' geometric stiffness to the springs'). Returns the wrenches (n_chains, N, 6) and the
+    settled pose (positions (N, 3), rotation matrices (N, 3, 3)): the asked one where the
+    actuators hold it, moved elsewhere."""
     from .kinematics import forward, pose_error
     from .transforms import matrix_from_rotvec
 
-    W_prev, gaps = None, None
-    U = uncommanded_twists(robot, xs, L)     # of the rigid configurations: held as they were
+    W_prev, gaps, worst, slow = None, None, None, False
+    U = _finite_or_raise(lambda: uncommanded_twists(robot, xs, L), rows)
     for _ in range(MAX_ITER):
-        W, twist, residual, misfit = _self_stress(robot, xs, L, gaps, U)
+        W, twist, steps, residual, misfit = _finite_or_raise(
+            lambda: _self_stress(robot, xs, L, gaps, U), rows)
         bad = ~(residual <= 1e-8)
         if bad.any():
             raise PreloadError(_incompatible(robot, residual, rows, bad))
@@ -258,10 +269,21 @@ def _fixed_point(robot, xs, p, R, L, tol, rows):
         moved = max(float(np.abs(twist[:, :3]).max()), float(np.abs(twist[:, 3:]).max()) * L)
         gaps, res = [], np.zeros(len(p))
         for i, chain in enumerate(robot.chains):
-            x = xs[i].copy()
-            x[:, chain.theta] = _deflections(chain, x, W[i])
-            x, _, _ = _np_backend.inverse_kinematics(chain, x, p, R, L, 1e-12 * L, 100)
-            gap = pose_error(forward(chain, x), p, R)
+            with np.errstate(all="ignore"):
+                x = xs[i] + steps[i]
+                x[:, chain.theta] = _deflections(chain, x, W[i])
+                if slow and np.isfinite(x).all():   # the steps stopped closing: close by IK
+                    x, _, _ = _backends.function("inverse_kinematics", len(x))(
+                        chain, x, p, R, L, 1e-12 * L, 100)
+            gap = None
+            if np.isfinite(x).all():
+                gap = _finite_or_raise(lambda: pose_error(forward(chain, x), p, R), rows)
+            if gap is None:
+                k = int(np.nonzero(~np.isfinite(x).all(axis=1))[0][0])
+                raise NumericalError(
+                    f"chain {chain.name!r}: the preloaded springs' deflections leave the float "
+                    f"range at posture index {int(rows[k])} (preloads far too large for the "
+                    "springs' stiffness?)", indices=rows[[k]], chain=chain.name)
             gaps.append(gap)
             res = np.maximum(res, np.abs(gap[:, :3]).max(axis=1) +
                              L * np.abs(gap[:, 3:]).max(axis=1))
@@ -269,6 +291,8 @@ def _fixed_point(robot, xs, p, R, L, tol, rows):
             moved = max(moved, float(np.abs((x - xs[i]) / scale).max()))
             xs[i] = x
         closed = bool(np.all(res <= 1e-10 * L))
+        slow = worst is not None and float(res.max()) > worst
+        worst = float(res.max())
         if W_prev is not None and closed:
             change = np.abs(W - W_prev).max() / max(np.abs(W).max(), 1e-300)
             if change <= tol and moved <= tol * L:
@@ -279,6 +303,27 @@ def _fixed_point(robot, xs, p, R, L, tol, rows):
                          f"and kinematics (posture index {int(rows[k])}: the chains miss the "
                          f"platform by {res[k]:.3g}; preloads too large for the structure?)",
                          indices=np.asarray(rows))
+
+
+def _finite_or_raise(compute, rows):
+    """``compute()``, or a NumericalError where its linear algebra meets numbers out of the float
+    range (an SVD that does not converge, results not finite)."""
+    try:
+        with np.errstate(all="ignore"):
+            out = compute()
+    except np.linalg.LinAlgError as exc:
+        out, why = None, str(exc)
+    else:
+        flat = []
+        for a in (out if isinstance(out, tuple) else (out,)):
+            flat.extend(a if isinstance(a, list) else [a])
+        parts = [a for a in flat if np.asarray(a).dtype.kind == "f"]
+        why = None if all(np.isfinite(a).all() for a in parts) else "values not finite"
+    if why is not None:
+        raise NumericalError(f"the preloaded state could not be computed ({why}): the preloads or "
+                             "the springs' stiffnesses are out of the range the float numbers "
+                             "can solve", indices=np.asarray(rows))
+    return out
 
 
 def _named_preloads(robot) -> str:
