@@ -17,8 +17,7 @@ import numpy as np
 from .. import maps
 from ..errors import SweepError
 from ..maps import NOT_EVALUATED, OK, OUT_OF_LIMITS, SINGULAR, UNREACHABLE
-from ..robotfile import robot_from_dict
-from .variants import variant_data
+from .variants import variant_robot
 
 __all__ = ["INDICES", "DEFAULT_INDICES", "DEFAULT_WRENCH_INDICES", "STATUS", "evaluate_points",
            "evaluate_task"]
@@ -124,7 +123,7 @@ def _variant_robot(robot_data, robot_source, assignments):
     with _ROBOTS_LOCK:
         robot = _ROBOTS.get(key)
     if robot is None:
-        robot = robot_from_dict(variant_data(robot_data, assignments), robot_source)
+        robot = variant_robot(robot_data, robot_source, assignments)
         with _ROBOTS_LOCK:
             robot = _ROBOTS.setdefault(key, robot)   # another thread's build wins, if first
             while len(_ROBOTS) > _ROBOT_CACHE_SIZE:

@@ -19,19 +19,22 @@ import numpy as np
 from .. import maps
 from .._util.yamlio import read_yaml
 from ..errors import StudyFileError
-from ..robotfile import robot_from_dict
 from .evaluate import DEFAULT_INDICES, DEFAULT_WRENCH_INDICES, INDICES
 from .fields import known_keys, number, numberish, vector
 from .memory import check_memory
 from .points import read_points
-from .variants import DesignVariable, check_path, variant_data
+from .variants import (TOLERANCES, DesignVariable, check_path, tolerance_tokens, variant_data,
+                       variant_robot)
 
 __all__ = ["FORMAT", "TOP_KEYS", "VARIABLE_KEYS", "COMBINE", "Study", "study_from_dict",
            "load_study"]
 
 FORMAT = "pkmstiff-study/1"
 TOP_KEYS = {"format", "name", "description", "robot", "variables", "combine", "points",
-            "rotation", "wrench", "indices", "chunk"}
+            "rotation", "wrench", "indices", "chunk", "tolerances"}
+TOLERANCE_KEYS = {"translation", "rotation", "seeds"}
+#: the most seeds of a tolerance study (each one a robot per design variant)
+MAX_SEEDS = 100000
 VARIABLE_KEYS = {"name", "path", "values"}
 COMBINE = ("product", "zip")
 
@@ -48,7 +51,11 @@ class Study:
     robot_source : str
         Path of the base robot file (for error messages and its own relative paths).
     variables : tuple of DesignVariable
-    combine : ``"product"`` (full factorial, first variable slowest) or ``"zip"``
+        The design variables, and last, for a tolerance study (``tolerances``), the variable
+        ``seed``: each design variant is evaluated once per seed, with the geometric errors
+        drawn from it (:func:`pkmstiff.robotdict.perturb_geometry`).
+    combine : ``"product"`` (full factorial, first variable slowest) or ``"zip"``; the seeds
+        always vary fastest, over every design variant
     points : ndarray (P, 3)
         Tool points, world frame, robot length unit.
     rotation : ndarray (P, 3)
@@ -80,33 +87,42 @@ class Study:
     def n_points(self) -> int:
         return len(self.points)
 
+    def _design_and_seeds(self):
+        seeds = [v for v in self.variables if v.tokens and v.tokens[0][0] == TOLERANCES]
+        return [v for v in self.variables if v not in seeds], seeds
+
     def variants(self) -> list:
-        """The variants in order: a list of tuples, one value per variable."""
-        values = [v.values for v in self.variables]
-        if not values:
-            return [()]
-        if self.combine == "zip":
-            return list(zip(*values))
-        return list(itertools.product(*values))
+        """The variants in order: a list of tuples, one value per variable (the seed last, varying
+        fastest, in a tolerance study)."""
+        design, seeds = self._design_and_seeds()
+        values = [v.values for v in design]
+        base = [()] if not values else (list(zip(*values)) if self.combine == "zip"
+                                        else list(itertools.product(*values)))
+        if not seeds:
+            return base
+        return [b + (s,) for b in base for s in seeds[0].values]
 
     @property
     def n_variants(self) -> int:
-        if not self.variables:
-            return 1
-        if self.combine == "zip":
-            return min(len(v.values) for v in self.variables)
-        return math.prod(len(v.values) for v in self.variables)
+        design, seeds = self._design_and_seeds()
+        n = 1 if not design else (min(len(v.values) for v in design) if self.combine == "zip"
+                                  else math.prod(len(v.values) for v in design))
+        return n * (len(seeds[0].values) if seeds else 1)
+
+    def _assignments(self, variant):
+        return ([(var.tokens, value) for var, value in zip(self.variables, variant)],
+                [{"file": self.source, "key": f"variables ({var.name})"}
+                 for var in self.variables])
 
     def robot_dict(self, variant) -> dict:
         """A deep copy of the base robot file's contents with ``variant`` (one value per variable)
-        applied. YAML aliases stay shared in the copy."""
-        assignments = [(var.tokens, value) for var, value in zip(self.variables, variant)]
-        wheres = [{"file": self.source, "key": f"variables ({var.name})"} for var in self.variables]
-        return variant_data(self.robot_data, assignments, wheres)
+        applied (and, in a tolerance study, the seed's geometric errors). YAML aliases stay shared
+        in the copy, except where the errors give each chain its own."""
+        return variant_data(self.robot_data, *self._assignments(variant))
 
     def robot(self, variant):
         """The :class:`~pkmstiff.robot.Robot` of one variant."""
-        return robot_from_dict(self.robot_dict(variant), self.robot_source)
+        return variant_robot(self.robot_data, self.robot_source, *self._assignments(variant))
 
     def units(self) -> dict:
         """Units of the base robot file, e.g. ``{"length": "mm", "force": "N"}``."""
@@ -154,6 +170,12 @@ def study_from_dict(data, source=None, *, base_dir=None) -> Study:
         raise StudyFileError(f"name must be a string, got {name!r}", file=file, key="name")
     variables = _read_variables(data.get("variables", []), robot_data, file)
     combine = _read_combine(data.get("combine", "product"), variables, file)
+    if data.get("tolerances") is not None:
+        seeds = _read_tolerances(data["tolerances"], file)
+        if any(v.name == seeds.name for v in variables):
+            raise StudyFileError(f"a design variable is named {seeds.name!r}, the name of the "
+                                 "tolerance study's seeds; rename it", file=file, key="variables")
+        variables.append(seeds)
     points, rotations = _read_poses(data, base, file)
     wrench = None
     if data.get("wrench") is not None:
@@ -167,6 +189,37 @@ def study_from_dict(data, source=None, *, base_dir=None) -> Study:
                  wrench=wrench, indices=tuple(indices), chunk=chunk,
                  source=None if source is None else str(source),
                  description=data.get("description"))
+
+
+def _read_tolerances(raw, file) -> DesignVariable:
+    """The ``tolerances`` mapping as the seed variable (:func:`tolerance_tokens`)."""
+    key = "tolerances"
+    if not isinstance(raw, dict):
+        raise StudyFileError(f"tolerances must be a mapping with translation, rotation and "
+                             f"seeds, got {raw!r}", file=file, key=key)
+    known_keys(raw, TOLERANCE_KEYS, file, key, "tolerances")
+    t = number(raw.get("translation", 0.0), file, f"{key}.translation")
+    r = number(raw.get("rotation", 0.0), file, f"{key}.rotation")
+    if t < 0 or r < 0 or (t == 0 and r == 0):
+        raise StudyFileError(f"tolerances: translation and rotation are tolerances >= 0, not "
+                             f"both zero; got {t!r} and {r!r}", file=file, key=key)
+    if "seeds" not in raw:
+        raise StudyFileError("tolerances needs seeds: a number N (seeds 0 .. N-1) or a list of "
+                             "seeds", file=file, key=f"{key}.seeds")
+    spec = raw["seeds"]
+    if isinstance(spec, list):
+        seeds = [number(s, file, f"{key}.seeds", integer=True) for s in spec]
+        if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+            raise StudyFileError("tolerances.seeds: a non-empty list of distinct integers >= 0",
+                                 file=file, key=f"{key}.seeds")
+    else:
+        n = number(spec, file, f"{key}.seeds", positive=True, integer=True)
+        if n > MAX_SEEDS:
+            raise StudyFileError(f"tolerances.seeds: at most {MAX_SEEDS}, got {n}", file=file,
+                                 key=f"{key}.seeds")
+        seeds = list(range(int(n)))
+    return DesignVariable(name="seed", paths=(key,), values=tuple(int(s) for s in seeds),
+                          tokens=tolerance_tokens(t, r))
 
 
 def _check_format(data, file) -> None:

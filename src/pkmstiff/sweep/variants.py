@@ -18,7 +18,19 @@ from ..errors import ParameterPathError
 from ..robotdict import assign, format_path, locate, parse_path
 from .fields import is_number
 
-__all__ = ["DesignVariable", "set_parameter", "check_path", "variant_data", "label"]
+__all__ = ["DesignVariable", "set_parameter", "check_path", "variant_data", "label",
+           "TOLERANCES", "tolerance_tokens", "variant_robot"]
+
+#: the first token of the study's ``tolerances`` variable (its values are the seeds): not a
+#: parameter path, but the geometric errors :func:`variant_data` applies last
+TOLERANCES = "<tolerances>"
+
+
+def tolerance_tokens(translation: float, rotation: float) -> tuple:
+    """The ``tokens`` of the study's seed variable: errors uniform in +-``translation`` (length
+    unit) and +-``rotation`` (rad) on every ``fixed`` transform
+    (:func:`pkmstiff.robotdict.perturb_geometry`), drawn from the seed."""
+    return ((TOLERANCES, float(translation), float(rotation)),)
 
 
 @dataclass(frozen=True)
@@ -75,11 +87,37 @@ def variant_data(robot_data, assignments, wheres=None) -> dict:
     with the base or with each other. ``wheres`` (one ``{file, key}`` dict per assignment) locate a
     failing path in the study."""
     data = copy.deepcopy(robot_data)
+    tolerances = None
     for i, (paths, value) in enumerate(assignments):
         where = None if wheres is None else wheres[i]
         for tokens in paths:
+            if tokens and tokens[0] == TOLERANCES:
+                tolerances = (tokens[1], tokens[2], int(value))
+                continue
             set_parameter(data, tokens, copy.deepcopy(value), where=where)
+    if tolerances is not None:   # after the design values: the same errors for every design
+        from ..robotdict import perturb_geometry
+
+        t, r, seed = tolerances
+        data = perturb_geometry(data, translation=t, rotation=r, seed=seed)
     return data
+
+
+def variant_robot(robot_data, robot_source, assignments, wheres=None):
+    """The robot of one variant (:func:`variant_data`, then the robot reader). A variant with
+    geometric errors does not warn that its beam springs now sit a tolerance away from their
+    beams' ends (expected: the springs keep the nominal beams' stiffness)."""
+    import warnings
+
+    from ..errors import RobotFileWarning
+    from ..robotfile import robot_from_dict
+
+    data = variant_data(robot_data, assignments, wheres)
+    with warnings.catch_warnings():
+        if any(tokens and tokens[0] == TOLERANCES for paths, _ in assignments for tokens in paths):
+            warnings.filterwarnings("ignore", message=r".* is a beam of length",
+                                    category=RobotFileWarning)
+        return robot_from_dict(data, robot_source)
 
 
 def label(v) -> str:
