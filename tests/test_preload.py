@@ -361,3 +361,22 @@ def test_the_loaded_mode_starts_from_the_preloaded_state(d):
     expected = [0.0, 2 * tension * d / length, 0.0]
     # the equilibrium to its tolerance (1e-10 of the wrench), the closed form exact
     np.testing.assert_allclose(res.wrench[:3], expected, rtol=0, atol=1e-8 * tension)
+
+
+def test_preloads_whose_deformations_cannot_fit_are_an_error():
+    """Two elastic bars in line between fixed bases, each with a preloaded 1-dof spring and no
+    joint: their forces balance (statics), but the free springs' deformations under them would
+    move the platform, which changes the preloaded springs' deflections: no state carries the
+    prescribed preloads (the PreloadError of the misfit, naming them)."""
+    L, k, P = 500.0, 1e4, 100.0
+    K = np.diag([1e4, 1e3, 1e3, 1e8, 1e8, 1e8])
+
+    def bar(name, base, tool):
+        return (ChainBuilder(name, base=base).spring1("tx", stiffness=k, preload=P)
+                .fixed(T([L - P / k, 0, 0])).spring("s", K).build(tool=tool))
+
+    robot = Robot(name="two preloaded bars",
+                  chains=(bar("a", T([-L, 0, 0]), None), bar("b", T([L, 0, 0], [0, 0, np.pi]),
+                                                            T(rv=[0, 0, np.pi]))))
+    with pytest.raises(PreloadError, match="do not fit together.*spring1 tx"):
+        robot.posture([0.0, 0.0, 0.0])

@@ -158,8 +158,8 @@ def _free_thetas(chain) -> np.ndarray:
 def _statics_then_fit(S, b, C, M, r):
     """One posture's wrenches (6 n,): the statics S W = b solved (any solution: W_p + Z y, Z the
     null space of S, the states of self-stress), then the compatibility C W = M m + r fitted by
-    least squares over (y, m) (least norm where it leaves them free). Returns the wrenches and
-    the relative residuals of the statics and of the compatibility."""
+    least squares over (y, m) (least norm where it leaves them free). Returns the wrenches, the
+    motions m and the relative residuals of the statics and of the compatibility."""
     U, sv, Vt = np.linalg.svd(S)
     rank = int(np.sum(sv > 1e-12 * max(sv[0], 1e-300))) if sv.size else 0
     W = Vt[:rank].T @ ((U[:, :rank].T @ b) / sv[:rank])
@@ -244,10 +244,10 @@ def _fixed_point(robot, xs, p, R, L, tol, rows):
     the statics and the linearised compatibility at the current configurations and their gaps to
     the platform (:func:`_self_stress`), moves the joints and the platform by its result, sets
     the springs to the new wrenches' deflections and measures the new gaps by forward kinematics
-    (where the gaps grew in a step, each chain is closed by inverse
-    kinematics instead); until the wrenches and the configurations no longer change and every
-    chain closes (the load Hessian is left out of the step: the convergence is linear, at the
-    ratio of the internal forces' geometric stiffness to the springs'). Returns the wrenches (n_chains, N, 6) and the
+    (where the gaps grew in a step, each chain is closed by inverse kinematics instead); until
+    the wrenches and the configurations no longer change and every chain closes (the load
+    Hessian is left out of the step: the convergence is linear, at the ratio of the internal
+    forces' geometric stiffness to the springs'). Returns the wrenches (n_chains, N, 6) and the
     settled pose (positions (N, 3), rotation matrices (N, 3, 3)): the asked one where the
     actuators hold it, moved elsewhere."""
     from .kinematics import forward, pose_error
