@@ -76,66 +76,64 @@ def _loading_change_row(ra: RobotAnalysis, rid) -> str:
     return f"<tr><th>Loaded vs unloaded</th>{''.join(cells)}</tr>"
 
 
+def _per_point_table(analyses, css, caption, cell) -> str:
+    """A table of every robot (rows) at every point (columns, headed by the first robot's
+    points): ``cell(robot index, analysis, point)`` gives each cell's HTML (a ``<td>``)."""
+    L, _ = _units(analyses[0].robot)
+    head = "".join(f"<th>Point {_e(p.label)}<br><span class=\"muted\">"
+                   f"{_e(_position_text(p.position, L))}</span></th>" for p in analyses[0].points)
+    rows = [f'<table class="grid {css}"><caption class="muted" style="caption-side:top;'
+            f'text-align:left">{caption}</caption><tr><th>Manipulator</th>{head}</tr>']
+    for rid, ra in enumerate(analyses):
+        cells = "".join(cell(rid, ra, p) for p in ra.points)
+        rows.append(f"<tr><th>{_e(ra.robot.name)}</th>{cells}</tr>")
+    rows.append("</table>")
+    return "\n".join(rows)
+
+
 def _wrench_table_html(analyses, digits) -> str:
     """The loaded mode's wrenches (F, M) of every robot at every point (the paper's Table 3) for a
     prescribed displacement; under gravity the external wrench besides the weights."""
     ra0 = analyses[0]
-    L, F = _units(ra0.robot)
-    head = "".join(f"<th>Point {_e(p.label)}<br><span class=\"muted\">"
-                   f"{_e(_position_text(p.position, L))}</span></th>" for p in ra0.points)
     besides = (", the external wrench besides the weights" if ra0.load.gravity is not None else "")
-    rows = [f'<table class="grid wrenches"><caption class="muted" style="caption-side:top;'
-            f'text-align:left">Wrenches of the loaded mode ({ra0.load.title()}){besides}, world '
-            f"frame at the tool point</caption><tr><th>Manipulator</th>{head}</tr>"]
     wd = max(digits + 1, 4)
-    for rid, ra in enumerate(analyses):
+
+    def cell(rid, ra, p):
+        if p.loaded_wrench is None:
+            return f"<td>{_cell_message(p, True)}</td>"
         Lr, Fr = _units(ra.robot)
-        cells = []
-        for p in ra.points:
-            if p.loaded_wrench is None:
-                cells.append(f"<td>{_cell_message(p, True)}</td>")
-                continue
-            w = p.loaded_wrench
-            cells.append(
-                f"<td>F = {_vector_html(w[:3], wd, robot=rid, point=p.label, quantity='F')} {_e(Fr)}"
-                f"<br>M = {_vector_html(w[3:], wd, robot=rid, point=p.label, quantity='M')} "
+        w = p.loaded_wrench
+        return (f"<td>F = {_vector_html(w[:3], wd, robot=rid, point=p.label, quantity='F')} "
+                f"{_e(Fr)}<br>M = "
+                f"{_vector_html(w[3:], wd, robot=rid, point=p.label, quantity='M')} "
                 f"{_e(Fr)}&middot;{_e(Lr)}</td>")
-        rows.append(f"<tr><th>{_e(ra.robot.name)}</th>{''.join(cells)}</tr>")
-    rows.append("</table>")
-    return "\n".join(rows)
+
+    return _per_point_table(analyses, "wrenches", f"Wrenches of the loaded mode "
+                            f"({ra0.load.title()}){besides}, world frame at the tool point", cell)
 
 
 def _deflection_table_html(analyses, digits) -> str:
     """The direct problem's deflections of every robot at every point: the platform's
     translation dp and rotation (rotation vector) at the loaded equilibrium from the unloaded
     pose, and |dp|, world frame at the tool point."""
-    ra0 = analyses[0]
-    L, F = _units(ra0.robot)
-    head = "".join(f"<th>Point {_e(p.label)}<br><span class=\"muted\">"
-                   f"{_e(_position_text(p.position, L))}</span></th>" for p in ra0.points)
-    rows = [f'<table class="grid deflections"><caption class="muted" style="caption-side:top;'
-            f'text-align:left">Deflection under the load ({ra0.load.title()}): the platform\'s '
-            "translation d and rotation &phi; (rotation vector) from the unloaded pose, world "
-            f"frame at the tool point</caption><tr><th>Manipulator</th>{head}</tr>"]
     wd = max(digits + 1, 4)
-    for rid, ra in enumerate(analyses):
+
+    def cell(rid, ra, p):
+        if p.loaded_displacement is None:
+            return f"<td>{_cell_message(p, True)}</td>"
         Lr, _ = _units(ra.robot)
-        cells = []
-        for p in ra.points:
-            if p.loaded_displacement is None:
-                cells.append(f"<td>{_cell_message(p, True)}</td>")
-                continue
-            t = p.loaded_displacement
-            cells.append(
-                f"<td>d = {_vector_html(t[:3], wd, robot=rid, point=p.label, quantity='d')} "
+        t = p.loaded_displacement
+        return (f"<td>d = {_vector_html(t[:3], wd, robot=rid, point=p.label, quantity='d')} "
                 f"{_e(Lr)}<br>&phi; = "
                 f"{_vector_html(t[3:], wd, robot=rid, point=p.label, quantity='phi')} rad<br>"
                 f"|d| = <span data-value=\"{float(np.linalg.norm(t[:3]))!r}\" data-robot=\"{rid}\" "
                 f"data-point=\"{_e(p.label)}\" data-quantity=\"|d|\">"
                 f"{format_number(np.linalg.norm(t[:3]), wd)}</span> {_e(Lr)}</td>")
-        rows.append(f"<tr><th>{_e(ra.robot.name)}</th>{''.join(cells)}</tr>")
-    rows.append("</table>")
-    return "\n".join(rows)
+
+    return _per_point_table(analyses, "deflections", f"Deflection under the load "
+                            f"({analyses[0].load.title()}): the platform's translation d and "
+                            "rotation &phi; (rotation vector) from the unloaded pose, world frame "
+                            "at the tool point", cell)
 
 
 def _ratio_table_html(a: RobotAnalysis, b: RobotAnalysis, digits) -> str:
