@@ -316,6 +316,33 @@ def test_a_3puu_leg_too_long_assembles_without_internal_force():
     assert assembled.internal is None                # rigid: the chains close
     shift = assembled.position[0] - po.position[0]
     assert 0.09 < np.linalg.norm(shift) < 0.11        # the platform moved by about the error
+    # independently: the pose where every chain of the longer robot closes with its actuator
+    # at q and its springs at rest (zero energy), by scipy's least squares over the platform
+    # pose and the passive joints on the forward kinematics alone
+    from scipy.optimize import least_squares
+
+    chains, L = longer.chains, longer.length_scale
+    npass = [len(c.passive) for c in chains]
+
+    def misses(z):
+        p, R = z[:3], Rotation.from_rotvec(z[3:6] / L).as_matrix()
+        out, off, a = [], 6, 0
+        for c, k in zip(chains, npass):
+            x = np.zeros(c.n_vars)
+            x[c.actuated] = q[a:a + len(c.actuated)]
+            x[c.passive] = z[off:off + k]
+            a, off = a + len(c.actuated), off + k
+            f = forward(c, x[None])
+            out.append(p - f.position[0])
+            out.append(L * Rotation.from_matrix(R @ f.rotation[0].T).as_rotvec())
+        return np.concatenate(out)
+
+    z0 = np.concatenate([po.position[0], np.zeros(3)] + [
+        np.asarray(po.passive(c.name), dtype=float).ravel() for c in nominal.chains])
+    best = least_squares(misses, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert np.abs(best.fun).max() < 1e-9 * L          # the rigid chains close: zero energy
+    # both solve the same closure to ~1e-10 L: the poses agree to that (0.07 um here)
+    np.testing.assert_allclose(assembled.position[0], best.x[:3], rtol=0, atol=1e-9 * L)
 
 
 def test_perturbed_geometry_is_reproducible_and_per_chain():
