@@ -18,6 +18,7 @@ from pkmstiff.kinematics import forward, jacobian, pose_error
 from pkmstiff.robotfile import read_robot_dict, robot_from_dict
 
 CABLE = "examples/orthoglide_3puu_cable.yaml"
+JOINTS = "examples/orthoglide_3puu_preloaded_joints.yaml"
 EPS = np.finfo(float).eps
 
 
@@ -89,16 +90,12 @@ def test_the_cable_preloaded_state_is_an_equilibrium_with_the_position_held():
 
 
 def test_passive_joints_preloaded_by_torques_keep_the_cyclic_symmetry():
-    """The foot U joint's second axis of every leg carried by a constant torque (an actuator of
-    stiffness 1e6 N mm/rad preloaded by 2e4 N mm: a torque motor or a constant-torque spring):
-    the platform turns about (1, 1, 1), the robot's axis of cyclic symmetry at Q0, and the legs
-    carry the same wrenches up to the cyclic permutation x -> y -> z."""
-    data = read_robot_dict("examples/orthoglide_3puu.yaml")
-    for c in data["chains"]:
-        els = copy.deepcopy(c["elements"])
-        els[4:5] = [{"passive": "ry"}, {"actuator": "rz", "stiffness": 1e6, "preload": 2e4}]
-        c["elements"] = els
-    robot = _robot(data, "examples/orthoglide_3puu.yaml")
+    """examples/orthoglide_3puu_preloaded_joints.yaml: the foot U joint's second axis of every leg
+    carried by a constant torque (an actuator of stiffness 1e6 N mm/rad preloaded by 2e4 N mm: a
+    torque motor or a constant-torque spring): the platform turns about (1, 1, 1), the robot's
+    axis of cyclic symmetry at Q0, and the legs carry the same wrenches up to the cyclic
+    permutation x -> y -> z."""
+    robot = pkmstiff.load(JOINTS)
     posture = robot.posture([0.0, 0.0, 0.0])
     r = posture.rotation[0]
     assert np.abs(r).max() > 1e-4
@@ -111,6 +108,21 @@ def test_passive_joints_preloaded_by_torques_keep_the_cyclic_symmetry():
     np.testing.assert_allclose(Wz, Wy[cyc], rtol=0, atol=1e-9 * size)
     preloads = {(i, int(c.actuated[1])): 2e4 for i, c in enumerate(robot.chains)}
     _assert_equilibrium(robot, posture, preloads)
+
+
+def test_torque_preloaded_joints_lower_the_buckling_load():
+    """The torques pre-bend the legs (an imperfect column): the -x load at which the loaded
+    equilibrium stops being stable falls, for either sign of the torque, below the same robot's
+    without preload (docs/preload.md: 16,183 -> 15,927 and 15,514 N)."""
+    data = read_robot_dict(JOINTS)
+    loads = {}
+    for M in (0.0, 2e4, -2e4):
+        d = copy.deepcopy(data)
+        d["chains"][0]["elements"][5]["preload"] = M      # the alias: every chain's joint
+        robot = _robot(d, JOINTS)
+        loads[M], step = _critical_load(robot, robot.posture([0.0, 0.0, 0.0]), steps=10)
+    # the drops (250 and 670 N) against the bisection's resolution (14,000 / 2^10 = 14 N)
+    assert loads[2e4] < loads[0.0] - 4 * step and loads[-2e4] < loads[0.0] - 4 * step
 
 
 def _critical_load(robot, posture, lo=1.0e4, hi=2.4e4, steps=14):
