@@ -84,7 +84,7 @@ def test_orthoglide_path_translations_compensated_rotations_kept():
     # a translational robot commands the three translations only
     for P in result.commandable[:3]:
         # an orthogonal projector from an SVD of scaled Jacobians (cond <~ 1e3): ~1e3 eps = 2e-13
-        np.testing.assert_allclose(P, np.diag([1, 1, 1, 0, 0, 0]), atol=1e-9)
+        np.testing.assert_allclose(P, np.diag([1, 1, 1, 0, 0, 0]), atol=1e-9)  # 1e3 eps x 5e3
     error = reached_error(robot, result, w, None)
     before = np.linalg.norm(result.deflection[:, :3], axis=1)
     assert before.min() > 0.05
@@ -103,7 +103,7 @@ def test_unreachable_unstable_and_unconverged_targets_are_flagged_not_dropped():
     assert np.isfinite(result.actuated).all()                 # never NaN, even where flagged
     assert "unreachable" in result.message(1)
     # one step cannot reach 1e-12 of the deflection (each step gains ~the deflection / L = 1e-4)
-    tight = robot.compensate(targets[[0, 2]], wrench=w, tol=1e-12, max_iter=1)
+    tight = robot.compensate(targets[[0, 2]], wrench=w, tol=1e-12, max_iter=1)  # unreachable
     assert tight.status.tolist() == [3, 3] and STATUS[3] == "not converged"
     # an inverted pendulum stiffer than nothing but softer than m g L: upright it is unstable
     m, L = 10.0, 500.0
@@ -128,8 +128,8 @@ def test_results_do_not_depend_on_the_chunks():
     # the same solves of the same postures (batched LAPACK per matrix): to round-off; angles of
     # ~3 rad to ~100 eps (7e-14 rad), deflections of ~10 mm from solves of condition <~1e4:
     # ~1e4 eps x 10 mm = 2e-11 mm (50x margin)
-    np.testing.assert_allclose(chunked.actuated, whole.actuated, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(chunked.deflection, whole.deflection, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(chunked.actuated, whole.actuated, rtol=0, atol=1e-12)  # 100 eps
+    np.testing.assert_allclose(chunked.deflection, whole.deflection, rtol=0, atol=1e-9)  # cond
     # and row 40 alone is row 40 of the path
     one = robot.compensate(points.points[40], points.rotation[40], wrench=wrench[40], gravity=G)
     np.testing.assert_allclose(one.deflection[0], whole.deflection[40], rtol=0, atol=1e-9)  # ditto
