@@ -29,7 +29,7 @@ from pkmstiff.links import sections as sec
 from pkmstiff.links.beams import beam_compliance
 from pkmstiff.links.multibeam import BeamSegment, multibeam_compliance
 from pkmstiff.links.straight import BeamPiece, StraightLink, carry_along_x
-from pkmstiff.loaded.segments import carry_posture
+from pkmstiff.loaded.segments import FIRST_LEVEL, FIRST_LEVEL_TOL, carry_posture
 from pkmstiff.model import ChainBuilder, with_link_segments
 from pkmstiff.robot import Robot
 from pkmstiff.transforms import SEGMENT_ORDERS, segment_spring
@@ -413,7 +413,9 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
         m = int(disc.compared_with[i])
         assert m in (n // 2, n // 4, n // 8)
         half = linked(m)
-        coarse = half.loaded(carry_posture(one, half), displacement=loads[i])
+        # (the first level is solved to FIRST_LEVEL_TOL link_tol: it is only compared with)
+        tol = FIRST_LEVEL_TOL * disc.tolerance if m == FIRST_LEVEL else 1e-10
+        coarse = half.loaded(carry_posture(one, half), displacement=loads[i], tol=tol)
         D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
         w1, w0 = res.wrench[i] / D, coarse.wrench[0] / D
         dw = np.linalg.norm(w1 - w0) / np.linalg.norm(w1)

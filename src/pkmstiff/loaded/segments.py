@@ -30,6 +30,7 @@ from ..errors import ConvergenceError
 from ..model import MAX_LINK_SEGMENTS, frozen_record, with_link_segments
 from ..transforms import SEGMENT_ORDERS
 from ..posture import Posture
+from .chain import _relative_tolerance
 from .results import ChainEquilibrium, LoadedResult, LoadStep
 
 __all__ = ["LinkDiscretisation", "has_auto_links", "refined", "carry_posture", "result_change",
@@ -43,6 +44,12 @@ FIRST_LEVEL = 2
 #: the most segments auto reaches: each segment adds a 6-dof spring (6 chain variables); 32
 #: segments of two links make ~390 (linear time on numba, the sweep; cubic on numpy)
 MAX_AUTO_SEGMENTS = min(32, MAX_LINK_SEGMENTS)
+#: the first level's equilibrium tolerance, relative to ``link_tol`` (when the caller's ``tol``
+#: is tighter): that level is only compared with, and its error enters a finer level's estimate
+#: over (n/m)^2 - 1 >= 3, so a Newton error of 1e-3 link_tol (times the chain's conditioning,
+#: the same for both levels) moves an estimate by ~3e-4 of the tolerance it is tested against,
+#: while Newton stops one iteration earlier (2 instead of 3 for most postures)
+FIRST_LEVEL_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,8 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
     error = np.full(N, np.inf)
     compare = "wrench" if given == "wrench" else "displacement"
     history = []
+    tol = _relative_tolerance(options["tol"])    # (the InputError of a bad one, as the solve's)
+    first_tol = FIRST_LEVEL_TOL * link_tol
 
     def loads(rows):
         return {"displacement": None, "wrench": None, given: load[rows]}
@@ -175,9 +184,12 @@ def solve_auto(robot, posture, link_tol, solve, *, given, load, on_unstable, opt
             carried = carry_posture(posture, fine_robot)
             if len(rows) != N or not np.array_equal(rows, np.arange(N)):
                 carried = carried.select(rows)
+            level_options = options
+            if n == FIRST_LEVEL and first_tol > tol:
+                level_options = dict(options, tol=first_tol)
             out = solve(fine_robot, carried,
                         on_unstable="mark", internal=n > FIRST_LEVEL,
-                        unloaded_check=n == FIRST_LEVEL, **loads(rows), **options)
+                        unloaded_check=n == FIRST_LEVEL, **loads(rows), **level_options)
         except ConvergenceError as exc:
             before = [failures[int(i)] for i in rows if int(i) in failures]
             if before:
