@@ -207,10 +207,15 @@ def test_the_public_path_takes_the_lockstep_kernel_and_keeps_its_bits(name, monk
     with _backends.backend("numba"):
         monkeypatch.setattr(nbi, "lockstep_inverse_kinematics", spy)
         new = robot.posture(points, on_unreachable="mark")
-        assert calls == [len(points)] * len(robot.chains)
+        # every posture of every chain, in one call or in pieces on threads (_util.parallel)
+        assert sum(calls) == len(points) * len(robot.chains)
+        from pkmstiff._util import parallel
+
+        assert len(calls) == len(robot.chains) * len(parallel.pieces(len(points)))
         monkeypatch.setattr(nbi, "MIN_BATCH", 10 ** 9)
+        n_calls = len(calls)
         old = robot.posture(points, on_unreachable="mark")
-        assert len(calls) == len(robot.chains)
+        assert len(calls) == n_calls
     assert new.reachable.any() and not new.reachable.all()
     assert same_bits(new.reachable, old.reachable)
     assert same_bits(np.asarray(new.iterations), np.asarray(old.iterations))

@@ -33,6 +33,7 @@ from .errors import (
     UnreachablePoseError,
 )
 from ._backends import backend, get_backend, set_backend
+from ._util.parallel import get_workers, set_workers, workers
 from .model import Chain, ChainBuilder
 from .robot import Robot
 from .robotfile import load, robot_from_dict
@@ -151,5 +152,8 @@ __all__ = [
     "set_backend",
     "get_backend",
     "backend",
+    "set_workers",
+    "get_workers",
+    "workers",
     "compile_kernels",
 ]

@@ -15,6 +15,7 @@ import numba  # noqa: F401  (an ImportError here tells the dispatcher that numba
 import numpy as np
 
 from .. import _numerics as nx
+from .._util import parallel
 from ..robotpack import RobotPack
 from . import _nb_eigen as nbe
 from . import _nb_kernels as nb
@@ -28,6 +29,11 @@ from . import numpy as reference
 __all__ = ["chain_stiffness", "stiffness_chunk", "newton_equilibrium", "loaded_stiffness",
            "inverse_kinematics", "robot_inverse_kinematics", "robot_stiffness", "eigh_3x3",
            "op_trig"]
+
+
+#: the fewest postures of a loaded kernel's piece on a thread of its own (a posture's Newton
+#: solve or eq. 21 costs 5-30 us a chain: fewer rows than the unloaded kernels' pieces pay)
+_LOADED_PIECE = 64
 
 
 def op_trig(chain, x, skip_zero=True):
@@ -118,12 +124,18 @@ def stiffness_chunk(chains, xs, length_scale, K_chain, start, K, C):
         X = np.concatenate([np.asarray(x, dtype=float) for x in xs], axis=1)
         S = np.empty((n_ops, n))
         if nbl.lockstep_op_values(I, F, X, S):  # else a value is not finite: per chain
-            CS, SN = np.empty((n_ops, n)), np.empty((n_ops, n))
-            for k in np.flatnonzero(S.any(axis=1)):   # the kernel skips zero values
-                np.cos(S[k], out=CS[k])
-                np.sin(S[k], out=SN[k])
             slow = np.empty(n, dtype=bool)
-            nbl.lockstep_stiffness(I, F, X, CS, SN, K_chain, int(start), K, C, slow)
+            ops = np.flatnonzero(S.any(axis=1))       # the kernel skips zero values
+
+            def piece(a, b):   # the trigonometry of the piece's postures, then their kernel
+                CS, SN = np.empty((n_ops, b - a)), np.empty((n_ops, b - a))
+                for k in ops:
+                    np.cos(S[k, a:b], out=CS[k])
+                    np.sin(S[k, a:b], out=SN[k])
+                nbl.lockstep_stiffness(I, F, X[a:b], CS, SN, K_chain, int(start) + a, K[a:b],
+                                       C[a:b], slow[a:b])
+
+            parallel.run_pieces(piece, parallel.pieces(n))
             return slow
     sl = slice(start, start + n)
     slow = np.zeros(n, dtype=bool)
@@ -178,13 +190,17 @@ def newton_equilibrium(chain, sc, x0, W0, target_position, target_rotation, tol,
     targets = (np.ascontiguousarray(target_position, dtype=float),
                np.ascontiguousarray(target_rotation, dtype=float))
     units = _sweep_units(chain)
-    if units is not None:  # long chains (links in segments): the sweep, linear in the springs
-        nbs.sweep_newton_equilibrium(*_chain_args(chain, sc, "newton"), *units, x, W, *targets,
-                                     float(tol), int(max_iter), int(min_iter), it, res, conv,
-                                     singular)
-    else:
-        nb.newton_equilibrium(*_chain_args(chain, sc, "newton"), x, W, *targets, float(tol),
-                              int(max_iter), int(min_iter), it, res, conv, singular)
+    # long chains (links in segments): the sweep, linear in the springs
+    kernel = nb.newton_equilibrium if units is None else nbs.sweep_newton_equilibrium
+    extra = () if units is None else units
+
+    def piece(a, b):
+        rows = slice(a, b)
+        kernel(*_chain_args(chain, sc.subset(rows), "newton"), *extra, x[rows], W[rows],
+               targets[0][rows], targets[1][rows], float(tol), int(max_iter), int(min_iter),
+               it[rows], res[rows], conv[rows], singular[rows])
+
+    parallel.run_pieces(piece, parallel.pieces(N, _LOADED_PIECE))
     out = (x, W, it if it.dtype == int else it.astype(int), res, conv)
     redo = singular.nonzero()[0]
     if len(redo):
@@ -212,15 +228,20 @@ def loaded_stiffness(chain, sc, x, W, internal=True, dead=None):
     internal = bool(internal)
     K, stability, fail = np.empty((N, 6, 6)), np.empty(N), np.empty(N, dtype=bool)
     units = _sweep_units(chain)
-    if units is not None:  # long chains: K and the internal stability in linear time
-        pack = chain.kernel_pack
-        free, _, _, _, fop = nbk.chain_layout(chain)
-        nbs.sweep_loaded_stiffness(*pack, free, fop, sc.col, sc.D,
-                                   nbk.spring_arrays(chain, sc)[3], *units, xc, Wc, internal, K,
-                                   stability, fail)
-    else:
-        nb.loaded_stiffness(*_chain_args(chain, sc, "stiffness"), xc, Wc, int(internal), K,
-                            stability, fail)
+
+    def piece(a, b):
+        rows = slice(a, b)
+        part = sc.subset(rows)
+        if units is not None:  # long chains: K and the internal stability in linear time
+            free, _, _, _, fop = nbk.chain_layout(chain)
+            nbs.sweep_loaded_stiffness(*chain.kernel_pack, free, fop, part.col, part.D,
+                                       nbk.spring_arrays(chain, part)[3], *units, xc[rows],
+                                       Wc[rows], internal, K[rows], stability[rows], fail[rows])
+        else:
+            nb.loaded_stiffness(*_chain_args(chain, part, "stiffness"), xc[rows], Wc[rows],
+                                int(internal), K[rows], stability[rows], fail[rows])
+
+    parallel.run_pieces(piece, parallel.pieces(N, _LOADED_PIECE))
     redo = fail.nonzero()[0]
     if len(redo):
         K_redo, stability_redo = reference.loaded_stiffness(
@@ -275,9 +296,15 @@ def inverse_kinematics(chain, x0, position, rotation_matrix, length_scale, tol, 
     # differ from the scalar calls in the last bit, and by the lane of a posture
     if N >= nbi.MIN_BATCH and not numba.config.USING_SVML:
         kernel = nbi.lockstep_inverse_kinematics
-    kernel(*chain.kernel_pack, chain.ik_unknowns.astype(np.int64), nx.variable_scale(chain, L),
-           nx.twist_scale(L), x, np.ascontiguousarray(position, dtype=float),
-           np.ascontiguousarray(rotation_matrix, dtype=float), float(tol), int(max_iter), cost, it)
+    args = (*chain.kernel_pack, chain.ik_unknowns.astype(np.int64), nx.variable_scale(chain, L),
+            nx.twist_scale(L))
+    P = np.ascontiguousarray(position, dtype=float)
+    R = np.ascontiguousarray(rotation_matrix, dtype=float)
+
+    def piece(a, b):
+        kernel(*args, x[a:b], P[a:b], R[a:b], float(tol), int(max_iter), cost[a:b], it[a:b])
+
+    parallel.run_pieces(piece, parallel.pieces(N))
     return x, np.sqrt(cost), int(it.max(initial=0))
 
 

@@ -211,7 +211,7 @@ def _resource_check(args, options, robots):
     from .._util.checks import format_bytes
     from ..errors import ResourceLimitError
     from ..maps import DEFAULT_CHUNK, check_map_resources, map_resources
-    from ..maps.run import default_workers
+    from .._util.parallel import get_workers
 
     n_maps = len(robots)
     heaviest = max(robots, key=lambda r: sum(c.n_vars for c in r.chains))
@@ -224,7 +224,7 @@ def _resource_check(args, options, robots):
                   wrench=args.wrench is not None, loaded=args.loaded, matrices=matrices,
                   dtype=options["dtype"], per_point_rotation=per_point_rotation,
                   extra_indices=extra, points_allocated=allocated, copies=n_maps,
-                  workers=options.get("workers") or default_workers())
+                  workers=options.get("workers") or get_workers())
         check_map_resources(n, out=args.output, what=what, **kw)
         if args.csv is not None:
             size = _csv_bytes(n, n_maps, args.wrench, args.loaded, matrices, extra,

@@ -13,7 +13,6 @@ it, so any number of workers gives the same bits.
 from __future__ import annotations
 
 import collections
-import os
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -23,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import _backends
+from .._util import parallel
 from .._util.checks import finite_array, positive_int, short_repr
+from .._util.parallel import default_workers
 from .._util.progress import ProgressBar
 from ..errors import InputError, ResourceLimitError
 from .continuation import Layout, line_length, solve_chunk
@@ -41,12 +42,6 @@ __all__ = ["stiffness_map", "default_workers"]
 PARALLEL_MIN_POINTS = 4096
 
 
-def default_workers() -> int:
-    """The cores this process may run on (its CPU affinity mask; else ``os.cpu_count()``)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
@@ -108,8 +103,9 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
         wrench, the components ``defl_tx`` ... ``defl_rz`` of the vector ``deflection``. Kept
         after the other indices of their group, in :data:`INDEX_INFO` order.
     workers : int, optional
-        Threads evaluating chunks at once; default every core this process may use
-        (:func:`default_workers`). Results are the same bits for any number; memory grows to
+        Threads evaluating chunks at once; default :func:`pkmstiff.get_workers` (every core this
+        process may use, unless :func:`pkmstiff.set_workers` or ``PKMSTIFF_WORKERS`` say
+        otherwise). Each chunk's kernels run on its own thread. Results are the same bits for any number; memory grows to
         ``workers + 1`` chunks' working sets. Maps of fewer than :data:`PARALLEL_MIN_POINTS`
         points run on one thread.
     continuation : bool
@@ -245,7 +241,7 @@ def _check_options(wrench, loaded, extra_indices, chunk, matrices, dtype, on_int
         if out.suffix.lower() != ".npz":
             raise InputError(f"out must be a .npz path (load_map reads .npz by its suffix), "
                              f"got {str(out)!r}", argument="out")
-    workers = default_workers() if workers is None else positive_int(workers, "workers")
+    workers = parallel.get_workers() if workers is None else positive_int(workers, "workers")
     if not isinstance(continuation, (bool, np.bool_)):
         raise InputError(f"continuation must be True or False, got {short_repr(continuation)}",
                          argument="continuation")
@@ -360,7 +356,9 @@ def _evaluate_all(robot, ps, rot_all, per_point_rotation, opts: _Options, masks:
     pending = collections.deque()
 
     def task(s):
-        return _chunk(robot, layout, points, rot_all, n_line, check, grid, opts, s)
+        # the map's threads are its parallelism: each chunk's kernels on its own thread
+        with parallel.limited(1):
+            return _chunk(robot, layout, points, rot_all, n_line, check, grid, opts, s)
 
     def submit():
         s = next(slices, None)

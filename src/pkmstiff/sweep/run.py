@@ -73,7 +73,7 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
         connecting, waiting for workers), e.g. :func:`pkmstiff._util.progress.status`.
     n_jobs : int, optional
         In-process runs: tasks evaluated at once, by threads of this process (the kernels release
-        the GIL); default every core it may use (:func:`pkmstiff.maps.run.default_workers`). The
+        the GIL); default :func:`pkmstiff.get_workers` (every core it may use, unless set). The
         results do not depend on it; tasks finish and ``progress`` is called in task order.
         Not with ``scheduler`` or ``workers`` (Dask's workers are the parallelism there).
 
@@ -192,9 +192,9 @@ def _check_jobs(n_jobs, scheduler, workers) -> int:
     """The threads of an in-process run: ``n_jobs`` checked (a :class:`SweepError`), default every
     core this process may use."""
     if n_jobs is None:
-        from ..maps.run import default_workers
+        from .._util.parallel import get_workers
 
-        return default_workers()
+        return get_workers()
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
         raise SweepError(f"n_jobs must be a positive integer, got {n_jobs!r}")
     if scheduler is not None or workers is not None:

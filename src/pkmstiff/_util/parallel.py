@@ -1,0 +1,151 @@
+"""Every core for large batches: the compiled kernels' posture loops split into contiguous pieces
+that run on threads at once (leaf module).
+
+The numba kernels release the GIL and compute each posture on its own (their results do not
+depend on the batch, bit for bit), so a batch of N postures can be cut into pieces of rows, each
+piece's kernel call made on its own thread, writing its own rows of the outputs: the results are
+those of one call, whatever the number of threads. :func:`pieces` says how a batch is cut (one
+piece -- no threads -- for small batches, inside a thread of the pool and where the caller asked
+for one worker), :func:`run_pieces` runs a function of a row range over them: the first piece on
+the calling thread, the others on a pool kept for the process.
+
+The number of threads is, in order: the innermost :func:`limited` block of this thread (maps and
+sweeps, which run their chunks on threads of their own, evaluate each chunk with one), else
+:func:`set_workers`'s choice, else the environment variable ``PKMSTIFF_WORKERS``, else every
+core the process may run on (:func:`default_workers`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+from ..errors import InputError
+
+__all__ = ["default_workers", "set_workers", "get_workers", "workers", "limited", "pieces",
+           "run_pieces", "MIN_PIECE"]
+
+#: the fewest postures of a piece: a kernel call on fewer costs less than handing it to a thread
+#: (~20-50 us with the wake-up; a posture's unloaded stiffness is ~1.5 us, its IK ~1 us a chain)
+MIN_PIECE = 512
+
+_requested = None           # set_workers' choice (None: the environment's or every core)
+_local = threading.local()  # .limit: the innermost limited() of this thread; .in_pool: a worker
+_pool = None
+_pool_size = 0
+_pool_lock = threading.Lock()
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its CPU affinity mask; else ``os.cpu_count()``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _count(n, what) -> int:
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"{what} must be a positive int (a number of threads), got {n!r}",
+                         argument="workers")
+    return n
+
+
+def set_workers(n: int | None) -> None:
+    """Threads of the kernels' large batches for the rest of the session (``None``: back to
+    ``PKMSTIFF_WORKERS`` or every core). Results do not depend on it."""
+    global _requested
+    _requested = None if n is None else _count(n, "set_workers(n)")
+
+
+def get_workers() -> int:
+    """The threads a large batch of this thread uses now (module docstring)."""
+    limit = getattr(_local, "limit", None)
+    if limit is not None:
+        return limit
+    if _requested is not None:
+        return _requested
+    raw = os.environ.get("PKMSTIFF_WORKERS", "").strip()
+    if raw:
+        try:
+            value = int(raw)
+        except ValueError:
+            value = 0
+        return _count(value if value >= 1 else raw, "PKMSTIFF_WORKERS")
+    return default_workers()
+
+
+@contextlib.contextmanager
+def workers(n: int):
+    """Context manager: the kernels' large batches on ``n`` threads inside the block (this
+    thread), then the previous choice back."""
+    with limited(_count(n, "workers(n)")):
+        yield
+
+
+@contextlib.contextmanager
+def limited(n: int):
+    """This thread's batches on at most ``n`` threads inside the block (nested blocks: the
+    innermost)."""
+    previous = getattr(_local, "limit", None)
+    _local.limit = n
+    try:
+        yield
+    finally:
+        _local.limit = previous
+
+
+def pieces(n_rows: int, min_piece: int = MIN_PIECE) -> list:
+    """[(start, stop), ...]: ``n_rows`` rows in contiguous pieces of nearly equal size, at most
+    :func:`get_workers` of them and none under ``min_piece`` rows; one piece inside a thread of
+    the pool (no nesting)."""
+    count = 1
+    if not getattr(_local, "in_pool", False):
+        count = max(1, min(get_workers(), n_rows // max(1, min_piece)))
+    bounds = [n_rows * i // count for i in range(count + 1)]
+    return [(bounds[i], bounds[i + 1]) for i in range(count)]
+
+
+def _mark_pool_thread():
+    _local.in_pool = True
+
+
+def _executor(size: int) -> ThreadPoolExecutor:
+    """The process's pool, with at least ``size`` threads (created on first use, grown by
+    replacing it; its threads never split their own work)."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < size:
+            old = _pool
+            _pool = ThreadPoolExecutor(size, thread_name_prefix="pkmstiff-kernel",
+                                       initializer=_mark_pool_thread)
+            _pool_size = size
+            if old is not None:
+                old.shutdown(wait=False)
+        return _pool
+
+
+def run_pieces(fn, parts) -> None:
+    """``fn(start, stop)`` for every piece of ``parts`` (:func:`pieces`): the first on this
+    thread, the others on the pool, all finished before it returns. An exception of a piece is
+    raised after every piece has ended (the lowest piece's first), as one call would have raised
+    it."""
+    if len(parts) == 1:
+        fn(*parts[0])
+        return
+    pool = _executor(len(parts) - 1)
+    futures = [pool.submit(fn, *p) for p in parts[1:]]
+    errors = []
+    try:
+        fn(*parts[0])
+    except BaseException as exc:  # noqa: BLE001 - re-raised below, once the others are done
+        errors.append(exc)
+    for f in futures:
+        try:
+            f.result()
+        except BaseException as exc:  # noqa: BLE001 - as above
+            errors.append(exc)
+    if errors:
+        raise errors[0]
