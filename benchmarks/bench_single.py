@@ -1,7 +1,8 @@
 """Benchmark: pkmstiff against the peer loop (benchmarks/peer_pinocchio.py), in one run.
 
-Measures on one core (run with OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1), medians of repeated
-runs, for the 3-PUU Orthoglide:
+Measures on one core (run with OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1; the numba batches also
+on every core, pkmstiff.get_workers() threads), medians of repeated runs, for the 3-PUU
+Orthoglide:
   * the peer loop (closed-form IK, Pinocchio Jacobians, numpy eq. 9) per posture;
   * one posture, ``robot.stiffness(robot.posture(p))``, called once per point in a Python loop
     (and the loaded mode of one posture, ``robot.loaded(posture, displacement=...)``);
@@ -98,14 +99,22 @@ def main():
             rows.append(("one posture: loaded Newton + eq. 21 (posture given)", name,
                          median_per(lambda: [robot.loaded(one, displacement=dt)
                                              for _ in range(n_loaded)], n_loaded, args.repeat)))
-            rows.append((f"batch of {len(grid):,}: IK + stiffness", name,
-                         median_per(lambda: robot.stiffness(robot.posture(grid)), len(grid),
-                                    args.repeat)))
-            rows.append((f"batch of {len(grid):,}: unloaded stiffness alone", name,
-                         median_per(lambda: robot.stiffness(posture), len(grid), args.repeat)))
-            rows.append((f"batch of {len(grid_loaded):,}: loaded Newton + eq. 21", name,
-                         median_per(lambda: robot.loaded(loaded_posture, displacement=dt),
-                                    len(grid_loaded), args.repeat)))
+            # the kernels' batches on one thread, then on every core (pkmstiff.get_workers();
+            # the numpy backend has one thread)
+            cores = pkmstiff.get_workers()
+            for threads in ([1, cores] if name == "numba" and cores > 1 else [1]):
+                label = name if name != "numba" else f"numba, {threads} thread(s)"
+                with pkmstiff.workers(threads):
+                    rows.append((f"batch of {len(grid):,}: IK + stiffness", label,
+                                 median_per(lambda: robot.stiffness(robot.posture(grid)),
+                                            len(grid), args.repeat)))
+                    rows.append((f"batch of {len(grid):,}: unloaded stiffness alone", label,
+                                 median_per(lambda: robot.stiffness(posture), len(grid),
+                                            args.repeat)))
+                    rows.append((f"batch of {len(grid_loaded):,}: loaded Newton + eq. 21",
+                                 label, median_per(lambda: robot.loaded(loaded_posture,
+                                                                        displacement=dt),
+                                                   len(grid_loaded), args.repeat)))
             st = robot.stiffness(posture)
             C, K = st.compliance, st.stiffness
             with _backends.pinned(name):   # as a map pins its backend

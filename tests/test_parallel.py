@@ -100,7 +100,7 @@ def test_results_do_not_depend_on_the_number_of_threads(example):
     segmented links) of batches large enough to be cut, on 1, 2 and 3 threads: the same bits."""
     robot = pkmstiff.load(EXAMPLES / example)
     grid = _grid(11)                                       # 1,331 postures: 2 pieces of >= 512
-    grid_loaded = _grid(5)                                 # 125 postures: 2 pieces of >= 64
+    grid_loaded = _grid(6)                                 # 216 postures: pieces of >= 64
     load = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
     runs = {}
     with pkmstiff.backend("numba"):
@@ -137,6 +137,9 @@ def test_a_batch_is_cut_but_a_map_chunk_is_not(monkeypatch):
     with pkmstiff.backend("numba"):
         robot.stiffness(robot.posture(grid))
         assert max(calls) == 2
+        calls.clear()
+        robot.loaded(robot.posture(_grid(6)), displacement=[0.5, 0.5, 0.5, 0, 0, 0])
+        assert max(calls) == 2                     # the Newton solves and eq. 21, 216 postures
         calls.clear()
         stiffness_map(robot, grid, workers=1, continuation=False)
         assert calls and max(calls) == 1

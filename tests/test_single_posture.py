@@ -194,6 +194,19 @@ def test_the_lean_chain_results_are_plain_chain_stiffness(puu):
     from pkmstiff.stiffness import ChainStiffness
 
     result = puu.stiffness(puu.posture([5.0, -3.0, 2.0]))
+    from pkmstiff.posture import Posture
+    from pkmstiff.stiffness import StiffnessResult   # the results themselves: every field, frozen
+
+    posture = result.posture
+    assert type(posture) is Posture
+    assert [f.name for f in dataclasses.fields(posture)] == list(vars(posture))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        posture.reachable = None
+
+    assert type(result) is StiffnessResult
+    assert [f.name for f in dataclasses.fields(result)] == list(vars(result))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        result.rank = None
     for cs in result.chains:
         assert type(cs) is ChainStiffness
         made = ChainStiffness(cs.name, cs.stiffness, cs.passive_rank, None)

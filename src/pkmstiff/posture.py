@@ -16,7 +16,7 @@ import numpy as np
 from . import _backends
 from ._util.checks import choice, positive_float, positive_int, short_repr
 from .errors import InputError, UnreachablePoseError
-from .model import RobotModel
+from .model import RobotModel, frozen_record
 from .kinematics import forward, pose_error
 from .transforms import is_rotation, matrix_from_rotvec, rotvec_from_matrix
 
@@ -691,11 +691,11 @@ def _small_batch(robot, position, rotation, initial, tol, max_iter, on_unreachab
         if on_unreachable == "raise" and out.any():
             return None  # the general path raises the UnreachablePoseError, with the same numbers
         reachable &= ~out
-    posture = Posture(robot, p, r, variables, residual, iterations, reachable,
-                      tuple(position.shape[:-1]), violation)
-    if N == 1:
-        object.__setattr__(posture, "_packed", X)
-    return posture
+    # every field of Posture (tests/test_single_posture.py), without the frozen dataclass's init
+    return frozen_record(Posture, robot=robot, position=p, rotation=r, variables=variables,
+                         residual=residual, iterations=iterations, reachable=reachable,
+                         batch_shape=tuple(position.shape[:-1]), limit_violation=violation,
+                         internal=None, _packed=X if N == 1 else None)
 
 
 def _plain_array(value):

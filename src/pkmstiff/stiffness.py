@@ -712,7 +712,8 @@ def _small_batch(robot, posture, check, chunk):
     rank[...] = 6
     passive_rank = np.empty((n, N), dtype=int)
     passive_rank[:] = robot.kernel_pack.n_passive[:, None]
-    return StiffnessResult(
+    return frozen_record(   # every field of StiffnessResult (tests/test_single_posture.py)
+        StiffnessResult,
         stiffness=K.reshape(shape + (6, 6)),
         rank=rank,
         singular=np.zeros(shape, dtype=bool),
