@@ -143,3 +143,23 @@ def test_a_batch_is_cut_but_a_map_chunk_is_not(monkeypatch):
         calls.clear()
         stiffness_map(robot, grid, workers=1, continuation=False)
         assert calls and max(calls) == 1
+
+
+def test_a_forked_child_gets_a_pool_of_its_own():
+    """A process forked after the pool was made inherits the pool object, not its threads: its
+    batches must still run (not wait forever on threads that do not exist)."""
+    import multiprocessing
+
+    pkmstiff.set_workers(2)
+    parallel.run_pieces(lambda a, b: None, parallel.pieces(4096))     # the parent's pool
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        result = pool.apply_async(_child_batch).get(timeout=60)
+    assert result == [(0, 2048), (2048, 4096)]
+
+
+def _child_batch():
+    pkmstiff.set_workers(2)
+    done = []
+    parallel.run_pieces(lambda a, b: done.append((a, b)), parallel.pieces(4096))
+    return sorted(done)

@@ -35,6 +35,7 @@ _requested = None           # set_workers' choice (None: the environment's or ev
 _local = threading.local()  # .limit: the innermost limited() of this thread; .in_pool: a worker
 _pool = None
 _pool_size = 0
+_pool_pid = None            # the process that made the pool (a forked child makes its own)
 _pool_lock = threading.Lock()
 
 
@@ -114,14 +115,16 @@ def _mark_pool_thread():
 
 def _executor(size: int) -> ThreadPoolExecutor:
     """The process's pool, with at least ``size`` threads (created on first use, grown by
-    replacing it; its threads never split their own work)."""
-    global _pool, _pool_size
+    replacing it; its threads never split their own work). A child process made by ``fork``
+    inherits the pool object but not its threads: it makes a pool of its own."""
+    global _pool, _pool_size, _pool_pid
     with _pool_lock:
-        if _pool is None or _pool_size < size:
-            old = _pool
+        forked = _pool_pid != os.getpid()
+        if _pool is None or _pool_size < size or forked:
+            old = None if forked else _pool
             _pool = ThreadPoolExecutor(size, thread_name_prefix="pkmstiff-kernel",
                                        initializer=_mark_pool_thread)
-            _pool_size = size
+            _pool_size, _pool_pid = size, os.getpid()
             if old is not None:
                 old.shutdown(wait=False)
         return _pool
