@@ -173,16 +173,29 @@ def _mode() -> str:
         return name
     name = _requested
     if name is None:
-        raw = os.environ.get("PKMSTIFF_BACKEND")
+        raw = _environment_value()
         if raw == _env_read[0]:
             return _env_read[1]
-        name = (raw or "auto").strip().lower() or "auto"
+        name = (os.environ.get("PKMSTIFF_BACKEND") or "auto").strip().lower() or "auto"
         _check(name, "PKMSTIFF_BACKEND")
         _env_read[:] = [raw, name]
     return name
 
 
 _env_read = [None, "auto"]  # the last PKMSTIFF_BACKEND value read (None: unset) and its meaning
+# os.environ's own store and its key for PKMSTIFF_BACKEND (CPython's os._Environ): read at every
+# call (the variable may change while the process runs), and os.environ.get costs ~1 us, a few
+# per cent of a single posture's call; where the store is not there, os.environ.get
+_ENV_STORE = getattr(os.environ, "_data", None)
+_ENV_KEY = (os.environ.encodekey("PKMSTIFF_BACKEND")
+            if _ENV_STORE is not None and hasattr(os.environ, "encodekey") else None)
+
+
+def _environment_value():
+    """PKMSTIFF_BACKEND as os.environ holds it (encoded; None: unset)."""
+    if _ENV_KEY is None:
+        return os.environ.get("PKMSTIFF_BACKEND")
+    return _ENV_STORE.get(_ENV_KEY)
 
 
 def get_backend() -> str:
@@ -234,7 +247,7 @@ def function(name, size=None):
     mode = _mode()
     if mode == "numpy":
         return getattr(_module("numpy"), name)
-    if mode == "numba" and name in _ready:
+    if name in _ready and (mode == "numba" or _pin != "numpy"):    # _choose's fast path
         return getattr(_module("numba"), name)
     return getattr(_choose(name, size, mode), name)
 
