@@ -120,8 +120,10 @@ def test_torque_preloaded_joints_lower_the_buckling_load():
         d = copy.deepcopy(data)
         d["chains"][0]["elements"][5]["preload"] = M      # the alias: every chain's joint
         robot = _robot(d, JOINTS)
-        loads[M], step = _critical_load(robot, robot.posture([0.0, 0.0, 0.0]), steps=10)
-    # the drops (250 and 670 N) against the bisection's resolution (14,000 / 2^10 = 14 N)
+        loads[M], step = _critical_load(robot, robot.posture([0.0, 0.0, 0.0]), lo=1.4e4,
+                                        hi=1.8e4, steps=7)
+    # the drops (250 and 670 N) against the bisection's resolution (4,000 / 2^7 = 31 N; the
+    # bracket holds the three loads, 15,514-16,183 N, and is checked by _critical_load)
     assert loads[2e4] < loads[0.0] - 4 * step and loads[-2e4] < loads[0.0] - 4 * step
 
 
