@@ -103,7 +103,7 @@ def pieces(n_rows: int, min_piece: int = MIN_PIECE) -> list:
     :func:`get_workers` of them and none under ``min_piece`` rows; one piece inside a thread of
     the pool (no nesting)."""
     count = 1
-    if not getattr(_local, "in_pool", False):
+    if n_rows >= 2 * min_piece and not getattr(_local, "in_pool", False):   # (small: at once)
         count = max(1, min(get_workers(), n_rows // max(1, min_piece)))
     bounds = [n_rows * i // count for i in range(count + 1)]
     return [(bounds[i], bounds[i + 1]) for i in range(count)]
