@@ -100,7 +100,7 @@ def test_results_do_not_depend_on_the_number_of_threads(example):
     segmented links) of batches large enough to be cut, on 1, 2 and 3 threads: the same bits."""
     robot = pkmstiff.load(EXAMPLES / example)
     grid = _grid(11)                                       # 1,331 postures: 2 pieces of >= 512
-    grid_loaded = _grid(6)                                 # 216 postures: pieces of >= 64
+    grid_loaded = _grid(7)                # 343 postures: kernel pieces >= 64, eigh pieces >= 128
     load = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
     runs = {}
     with pkmstiff.backend("numba"):
@@ -118,6 +118,8 @@ def test_results_do_not_depend_on_the_number_of_threads(example):
         assert np.array_equal(base[2].wrench, loaded.wrench)
         assert np.array_equal(base[2].stiffness, loaded.stiffness)
         assert np.array_equal(base[2].stable, loaded.stable)
+        assert np.array_equal(base[2].min_eigenvalue, loaded.min_eigenvalue)     # LAPACK's,
+        assert np.array_equal(base[2].weakest_direction, loaded.weakest_direction)  # in pieces
 
 
 def test_a_batch_is_cut_but_a_map_chunk_is_not(monkeypatch):

@@ -38,6 +38,7 @@ from .. import _backends
 from .._backends import numpy as _np_backend
 from .._backends.numpy import mv as _mv, solve as _solve
 from .._numerics import STALL_TOL, Scaled as _Scaled, twist_scale as _twist_scale
+from .._util import parallel
 from .._util.checks import choice, finite_array, positive_float, positive_int
 from ..errors import (ConvergenceError, InputError, InstabilityError, NumericalError, SingularStiffnessError,
                      names_robot_file)
@@ -118,14 +119,30 @@ def _finite_totals(robot, chains):
 
 
 def _stability(K, L):
-    """Smallest eigenvalue of the symmetric part of the scaled K and its unit twist direction."""
+    """Smallest eigenvalue of the symmetric part of the scaled K and its unit twist direction.
+    LAPACK (numpy's eigh, which releases the GIL) on every core for a large batch: each matrix
+    is decomposed on its own, so the pieces' results are one call's."""
     D = _twist_scale(L)
     Ks = K / np.outer(D, D)
-    eig, vec = np.linalg.eigh(0.5 * (Ks + np.swapaxes(Ks, 1, 2)))
+    S = 0.5 * (Ks + np.swapaxes(Ks, 1, 2))
+    parts = parallel.pieces(len(S), _EIGH_PIECE)
+    if len(parts) == 1:
+        eig, vec = np.linalg.eigh(S)
+    else:
+        eig, vec = np.empty(S.shape[:2]), np.empty(S.shape)
+
+        def piece(a, b):
+            eig[a:b], vec[a:b] = np.linalg.eigh(S[a:b])
+
+        parallel.run_pieces(piece, parts)
     direction = vec[:, :, 0] / D
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     stable = eig[:, 0] > 0.0
     return stable, eig[:, 0], direction
+
+
+#: the fewest matrices of a piece of :func:`_stability` on a thread of its own (~5 us each)
+_EIGH_PIECE = 128
 
 
 def _is_serial(robot) -> bool:
