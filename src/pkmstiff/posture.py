@@ -299,18 +299,27 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     L = positive_float(length_scale, "length_scale")
     tol = _ik_tolerance(tol, L)
     max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
-    x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
-                  dtype=float)
-    x0[:, chain.theta] = chain.preload_deflection
+    start = np.array(chain.initial if initial is None else initial, dtype=float)
+    start[..., chain.theta] = chain.preload_deflection
+    x0 = np.array(np.broadcast_to(start, (N, chain.n_vars)))
     x, residual, iterations = _backends.current(N).inverse_kinematics(
         chain, x0, position, rotation_matrix, L, tol, max_iter)
-    return _wrap_angles(chain, x), residual, iterations
+    return _wrap_angles(chain, x, start), residual, iterations
 
 
-def _wrap_angles(chain, x):
-    """Revolute variables of x (N, n_vars) wrapped to (-pi, pi], in place."""
+def _wrap_angles(chain, x, start):
+    """Revolute variables of x (N, n_vars) wrapped to (-pi, pi], in place: those the IK solves
+    for, and the others (kept at their values in ``start``, (n_vars,) or (N, n_vars)) where not
+    all +0 (the springs, mostly: on +0 the wrap gives +0, bit for bit, so these are skipped)."""
     revolute = ~chain.var_prismatic
-    x[:, revolute] = np.mod(x[:, revolute] + np.pi, 2 * np.pi) - np.pi
+    cols = revolute.copy()
+    others = np.flatnonzero(revolute)
+    others = others[~np.isin(others, chain.ik_unknowns)]
+    if len(others):
+        block = start[..., others].reshape(-1, len(others))
+        cols[others[~np.any((block != 0.0) | np.signbit(block), axis=0)]] = False
+    if cols.any():
+        x[:, cols] = np.mod(x[:, cols] + np.pi, 2 * np.pi) - np.pi
     return x
 
 
