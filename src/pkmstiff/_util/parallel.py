@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
 
 from ..errors import InputError
 
@@ -113,10 +112,12 @@ def _mark_pool_thread():
     _local.in_pool = True
 
 
-def _executor(size: int) -> ThreadPoolExecutor:
+def _executor(size: int):
     """The process's pool, with at least ``size`` threads (created on first use, grown by
     replacing it; its threads never split their own work). A child process made by ``fork``
     inherits the pool object but not its threads: it makes a pool of its own."""
+    from concurrent.futures import ThreadPoolExecutor   # (not at import: ~6 ms of it)
+
     global _pool, _pool_size, _pool_pid
     with _pool_lock:
         forked = _pool_pid != os.getpid()
