@@ -34,16 +34,18 @@ def _grid(n):
 
 def test_pieces_cover_the_rows_in_order_and_respect_the_limits():
     pkmstiff.set_workers(3)
-    parts = parallel.pieces(10_000)
-    assert len(parts) == 3 and parts[0][0] == 0 and parts[-1][1] == 10_000
+    parts = parallel.pieces(100_000)
+    assert len(parts) == 3 * parallel.PIECES_PER_WORKER       # shared out as threads finish
+    assert parts[0][0] == 0 and parts[-1][1] == 100_000
     assert all(a[1] == b[0] for a, b in zip(parts, parts[1:]))      # contiguous, in order
     assert max(b - a for a, b in parts) - min(b - a for a, b in parts) <= 1
     assert len(parallel.pieces(2 * parallel.MIN_PIECE - 1)) == 1    # no piece under MIN_PIECE
-    assert len(parallel.pieces(100, min_piece=10)) == 3
+    assert len(parallel.pieces(35, min_piece=10)) == 3          # none under min_piece
+    assert len(parallel.pieces(2 * parallel.MIN_PIECE)) == 2
     with parallel.limited(1):
         assert parallel.pieces(10_000) == [(0, 10_000)]
         with pkmstiff.workers(2):                                     # the innermost block
-            assert len(parallel.pieces(10_000)) == 2
+            assert len(parallel.pieces(100_000)) == 2 * parallel.PIECES_PER_WORKER
         assert pkmstiff.get_workers() == 1
     assert pkmstiff.get_workers() == 3
     assert parallel.pieces(0) == [(0, 0)]
@@ -53,12 +55,16 @@ def test_run_pieces_uses_other_threads_and_raises_the_first_pieces_error():
     pkmstiff.set_workers(2)
     seen = {}
 
-    def record(a, b):
-        seen[(a, b)] = threading.get_ident()
+    barrier = threading.Barrier(2, timeout=30)
 
-    parallel.run_pieces(record, parallel.pieces(4096))
-    assert len(seen) == 2 and len(set(seen.values())) == 2          # two threads did the work
-    assert seen[(0, 2048)] == threading.get_ident()                 # the first on this one
+    def record_both(a, b):   # the first two pieces wait for each other: two threads at once
+        seen[(a, b)] = threading.get_ident()
+        if a < 2048:
+            barrier.wait()
+
+    parallel.run_pieces(record_both, [(0, 1024), (1024, 2048), (2048, 4096)])
+    assert len(seen) == 3 and len(set(seen.values())) == 2          # two threads did the work
+    assert threading.get_ident() in seen.values()                   # this one among them
 
     def fail(a, b):
         raise ValueError(f"piece {a}")
@@ -66,11 +72,19 @@ def test_run_pieces_uses_other_threads_and_raises_the_first_pieces_error():
     with pytest.raises(ValueError, match="piece 0"):
         parallel.run_pieces(fail, [(0, 1), (1, 2), (2, 3)])
 
-    def nested(a, b):   # a pool thread never splits its own work (no nesting, no deadlock)
-        seen[("inner", a)] = parallel.pieces(10_000)
+    # a pool thread never splits its own work (no nesting, no deadlock)
+    parts = [(0, 1), (1, 2)]
+    barrier2 = threading.Barrier(2, timeout=30)
 
-    parallel.run_pieces(nested, parallel.pieces(4096))
-    assert seen[("inner", 2048)] == [(0, 10_000)]
+    def nested_both(a, b):
+        barrier2.wait()                   # one piece on a thread of the pool, for sure
+        seen[("inner", a, threading.get_ident())] = parallel.pieces(100_000)
+
+    parallel.run_pieces(nested_both, parts)
+    inner = {k[2]: v for k, v in seen.items() if k[0] == "inner"}
+    assert len(inner) == 2
+    assert inner.pop(threading.get_ident()) != [(0, 100_000)]      # this thread may cut
+    assert list(inner.values()) == [[(0, 100_000)]]                 # a pool thread may not
 
 
 def test_the_number_of_workers_is_checked(monkeypatch):
@@ -138,10 +152,10 @@ def test_a_batch_is_cut_but_a_map_chunk_is_not(monkeypatch):
     pkmstiff.set_workers(2)
     with pkmstiff.backend("numba"):
         robot.stiffness(robot.posture(grid))
-        assert max(calls) == 2
+        assert max(calls) > 1
         calls.clear()
         robot.loaded(robot.posture(_grid(6)), displacement=[0.5, 0.5, 0.5, 0, 0, 0])
-        assert max(calls) == 2                     # the Newton solves and eq. 21, 216 postures
+        assert max(calls) > 1                      # the Newton solves and eq. 21, 216 postures
         calls.clear()
         stiffness_map(robot, grid, workers=1, continuation=False)
         assert calls and max(calls) == 1
@@ -157,7 +171,7 @@ def test_a_forked_child_gets_a_pool_of_its_own():
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(1) as pool:
         result = pool.apply_async(_child_batch).get(timeout=60)
-    assert result == [(0, 2048), (2048, 4096)]
+    assert result == parallel.pieces(4096) and len(result) > 1
 
 
 def _child_batch():

@@ -24,8 +24,10 @@ import threading
 from ..errors import InputError
 
 __all__ = ["default_workers", "set_workers", "get_workers", "workers", "limited", "pieces",
-           "run_pieces", "MIN_PIECE"]
+           "run_pieces", "MIN_PIECE", "PIECES_PER_WORKER"]
 
+#: pieces per thread of a large batch (:func:`pieces`): the threads share them out as they finish
+PIECES_PER_WORKER = 4
 #: the fewest postures of a piece: a kernel call on fewer costs less than handing it to a thread
 #: (~20-50 us with the wake-up; a posture's unloaded stiffness is ~1.5 us, its IK ~1 us a chain)
 MIN_PIECE = 512
@@ -98,12 +100,16 @@ def limited(n: int):
 
 
 def pieces(n_rows: int, min_piece: int = MIN_PIECE) -> list:
-    """[(start, stop), ...]: ``n_rows`` rows in contiguous pieces of nearly equal size, at most
-    :func:`get_workers` of them and none under ``min_piece`` rows; one piece inside a thread of
+    """[(start, stop), ...]: ``n_rows`` rows in contiguous pieces of nearly equal size, none under
+    ``min_piece`` rows and at most :data:`PIECES_PER_WORKER` per thread of :func:`get_workers`
+    (more pieces than threads: :func:`run_pieces` hands them out as threads become free, so a
+    slow piece or a slow core does not leave the others waiting); one piece inside a thread of
     the pool (no nesting)."""
     count = 1
     if n_rows >= 2 * min_piece and not getattr(_local, "in_pool", False):   # (small: at once)
-        count = max(1, min(get_workers(), n_rows // max(1, min_piece)))
+        workers = get_workers()
+        if workers > 1:
+            count = max(1, min(PIECES_PER_WORKER * workers, n_rows // max(1, min_piece)))
     bounds = [n_rows * i // count for i in range(count + 1)]
     return [(bounds[i], bounds[i + 1]) for i in range(count)]
 
@@ -132,24 +138,32 @@ def _executor(size: int):
 
 
 def run_pieces(fn, parts) -> None:
-    """``fn(start, stop)`` for every piece of ``parts`` (:func:`pieces`): the first on this
-    thread, the others on the pool, all finished before it returns. An exception of a piece is
-    raised after every piece has ended (the lowest piece's first), as one call would have raised
-    it."""
+    """``fn(start, stop)`` for every piece of ``parts`` (:func:`pieces`), by this thread and up to
+    :func:`get_workers` - 1 threads of the pool, each taking the next piece not yet taken; all
+    finished before it returns. An exception of a piece is raised after every piece has ended
+    (the lowest piece's first), as one call would have raised it."""
     if len(parts) == 1:
         fn(*parts[0])
         return
-    pool = _executor(len(parts) - 1)
-    futures = [pool.submit(fn, *p) for p in parts[1:]]
-    errors = []
-    try:
-        fn(*parts[0])
-    except BaseException as exc:  # noqa: BLE001 - re-raised below, once the others are done
-        errors.append(exc)
+    helpers = min(len(parts), get_workers()) - 1
+    taken = iter(range(len(parts)))      # next() of a range iterator is atomic under the GIL
+    errors = {}
+
+    def drain():
+        for i in taken:
+            if errors and not all(isinstance(e, Exception) for e in errors.values()):
+                return                    # an interrupt: no further pieces
+            try:
+                fn(*parts[i])
+            except BaseException as exc:  # noqa: BLE001 - re-raised below, once all are done
+                errors[i] = exc
+
+    futures = []
+    if helpers > 0:
+        pool = _executor(helpers)
+        futures = [pool.submit(drain) for _ in range(helpers)]
+    drain()
     for f in futures:
-        try:
-            f.result()
-        except BaseException as exc:  # noqa: BLE001 - as above
-            errors.append(exc)
+        f.result()                        # drain() itself never raises
     if errors:
-        raise errors[0]
+        raise errors[min(errors)]
