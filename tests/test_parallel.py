@@ -108,10 +108,12 @@ def _solve_everything(robot, grid, grid_loaded, load):
     return posture, K, loaded
 
 
-@pytest.mark.parametrize("example", ["orthoglide_3puu.yaml", "orthoglide_3puu_links.yaml"])
+@pytest.mark.parametrize("example", ["orthoglide_3puu.yaml", "orthoglide_3puu_links.yaml",
+                                     "orthoglide_3prpar.yaml"])
 def test_results_do_not_depend_on_the_number_of_threads(example):
     """IK, unloaded stiffness and the loaded mode (dense Newton; the sweep kernels of the
-    segmented links) of batches large enough to be cut, on 1, 2 and 3 threads: the same bits."""
+    segmented links; the 3-PRPaR's posture-dependent parallelogram springs, cut with the
+    postures) of batches large enough to be cut, on 1, 2 and 3 threads: the same bits."""
     robot = pkmstiff.load(EXAMPLES / example)
     grid = _grid(11)                                       # 1,331 postures: 2 pieces of >= 512
     grid_loaded = _grid(7)                # 343 postures: kernel pieces >= 64, eigh pieces >= 128
