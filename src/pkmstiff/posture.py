@@ -299,9 +299,14 @@ def chain_ik(chain, position, rotation_matrix, *, length_scale, initial=None, to
     L = positive_float(length_scale, "length_scale")
     tol = _ik_tolerance(tol, L)
     max_iter = positive_int(max_iter, "max_iter", maximum=MAX_ITER)
-    start = np.array(chain.initial if initial is None else initial, dtype=float)
-    start[..., chain.theta] = chain.preload_deflection
-    x0 = np.array(np.broadcast_to(start, (N, chain.n_vars)))
+    x0 = np.array(np.broadcast_to(chain.initial if initial is None else initial, (N, chain.n_vars)),
+                  dtype=float)
+    x0[:, chain.theta] = chain.preload_deflection
+    if initial is None:   # every row starts alike: the start's one row says which columns move
+        start = np.array(chain.initial, dtype=float)
+        start[chain.theta] = chain.preload_deflection
+    else:
+        start = x0.copy()
     x, residual, iterations = _backends.current(N).inverse_kinematics(
         chain, x0, position, rotation_matrix, L, tol, max_iter)
     return _wrap_angles(chain, x, start), residual, iterations

@@ -5,6 +5,11 @@ Each function has the signature and the contract of its twin in :mod:`pkmstiff._
 (the reference); the postures a kernel cannot do (an exactly singular matrix, a basis without
 good pivots) are handed to that twin directly, never by switching the global backend. The chain's
 kernel arguments come from :attr:`pkmstiff.model.Chain.kernel_pack`, built with the chain.
+
+The batched kernels' posture loops of a large batch are cut into contiguous pieces of rows run
+on threads at once (:mod:`pkmstiff._util.parallel`; every kernel computes each posture on its
+own, so the results are one call's); the decisions made for a whole chunk (the lockstep kernel's
+finiteness test, the robust path's postures) are taken before or after the pieces, as before.
 """
 
 from __future__ import annotations
