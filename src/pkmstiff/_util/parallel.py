@@ -6,8 +6,10 @@ depend on the batch, bit for bit), so a batch of N postures can be cut into piec
 piece's kernel call made on its own thread, writing its own rows of the outputs: the results are
 those of one call, whatever the number of threads. :func:`pieces` says how a batch is cut (one
 piece -- no threads -- for small batches, inside a thread of the pool and where the caller asked
-for one worker), :func:`run_pieces` runs a function of a row range over them: the first piece on
-the calling thread, the others on a pool kept for the process.
+for one worker; else up to :data:`PIECES_PER_WORKER` a thread), :func:`run_pieces` runs a
+function of a row range over them: the calling thread and threads of a pool kept for the
+process each take the next piece not yet taken, so that a slow piece or a busy core does not
+leave the others idle.
 
 The number of threads is, in order: the innermost :func:`limited` block of this thread (maps and
 sweeps, which run their chunks on threads of their own, evaluate each chunk with one), else
@@ -49,6 +51,7 @@ def default_workers() -> int:
 
 
 def _count(n, what) -> int:
+    """``n`` if it is a positive int (a number of threads), else an InputError naming ``what``."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InputError(f"{what} must be a positive int (a number of threads), got {n!r}",
                          argument="workers")
