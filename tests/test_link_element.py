@@ -414,7 +414,7 @@ def test_auto_segments_meet_their_tolerance_and_equal_the_fixed_number():
         assert m in (n // 2, n // 4, n // 8)
         half = linked(m)
         # (the first level is solved to FIRST_LEVEL_TOL link_tol: it is only compared with)
-        tol = FIRST_LEVEL_TOL * disc.tolerance if m == FIRST_LEVEL else 1e-10
+        tol = FIRST_LEVEL_TOL * disc.tolerance if m == FIRST_LEVEL else 1e-10  # solve default
         coarse = half.loaded(carry_posture(one, half), displacement=loads[i], tol=tol)
         D = twist_scale(auto.length_scale)  # moments weighed by the length scale, (f, m / L)
         w1, w0 = res.wrench[i] / D, coarse.wrench[0] / D
