@@ -192,7 +192,7 @@ def test_serial_gravity_deflection_tends_to_j_k_inverse_g_with_stiff_joints():
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     assert np.all((ratios > 7) & (ratios < 14)), ratios     # first order in 1/scale: ~10
     lin, deflection, theta, d = linear_and_loaded(1e7)
-    assert np.abs(theta - lin).max() <= 1e-8 * np.abs(lin).max()
+    assert np.abs(theta - lin).max() <= 1e-8 * np.abs(lin).max()   # 2nd order in ~1e-9 rad
     # the tool deflection is a difference of positions ~1e3 mm: round-off ~1e3 eps = 2e-13 mm
     # absolute, next to a deflection ~1e-6 mm
     np.testing.assert_allclose(d, deflection, rtol=0,
@@ -211,7 +211,7 @@ def test_serial_loaded_stiffness_under_gravity_is_the_derivative_of_the_wrench(p
     # L ~ 1e3 mm: 1e-14) plus the solves' tolerance 1e-10 relative over 2h: ~1e-7 of K
     assert np.abs(K - K_fd).max() <= 1e-6 * np.abs(K).max()
     np.testing.assert_allclose(result.compliance, np.linalg.inv(K), rtol=0,
-                               atol=1e-8 * np.abs(result.compliance).max())
+                               atol=1e-8 * np.abs(result.compliance).max())  # cond(K) 6e5 x eps
 
 
 def test_wrench_and_gravity_together_and_the_two_problems_agree():
@@ -249,7 +249,7 @@ def test_inverted_pendulum_stiffness_is_k_minus_m_g_l(k_over_mgl):
     # closed form: the rotation about y only through the joint, the x translation L times it plus
     # the base's tx spring; the springs' scaled stiffnesses span ~1e7 (1e6 N/mm against
     # k_eff / L^2 ~ 0.1): the compliance to ~1e7 eps ~ 2e-9 relative
-    np.testing.assert_allclose(C[4, 4], 1.0 / k_eff, rtol=1e-8)
+    np.testing.assert_allclose(C[4, 4], 1.0 / k_eff, rtol=1e-8)        # ~1e7 eps (above)
     np.testing.assert_allclose(C[0, 0], L**2 / k_eff + 1e-6, rtol=1e-8)
     assert bool(result.stable)
 
