@@ -123,7 +123,7 @@ def policy(monkeypatch):
     monkeypatch.setattr(_backends, "_kernels", kernels)
     monkeypatch.setattr(_backends, "_in_disk_cache", lambda d: state.get(d.key) == "cached")
     for attr, value in [("_ready", set()), ("_absent", {}), ("_announced", set()),
-                        ("_spent", 0.0), ("_spent_by", {}), ("_pin", None),
+                        ("_spent", 0.0), ("_spent_by", {}), ("_pin", None), ("_pin_blocks", 0),
                         ("_requested", None), ("_COMPILE_S", {})]:
         monkeypatch.setattr(_backends, attr, value)
     monkeypatch.delenv("PKMSTIFF_BACKEND", raising=False)
@@ -316,3 +316,30 @@ def test_compile_command_reaches_every_kernel():
     report = json.loads(out)
     assert report["not_reached"] == [] and report["seconds"] > 0
     assert (err == "") == (report["compiled"] == [])        # a compilation is announced
+
+
+def test_workload_blocks_of_several_threads_end_in_any_order(policy):
+    """A sweep's maps open workload blocks on several threads at once and end them in any order:
+    the decision holds while any is open and is gone with the last (each block restoring the
+    state it found left the process pinned, here to numpy, after an in-process sweep)."""
+    import threading
+
+    entered, leave_a, a_left = threading.Event(), threading.Event(), threading.Event()
+
+    def block_a():
+        with _backends.workload(10, ("inverse_kinematics",)):
+            entered.set()
+            leave_a.wait(30)
+        a_left.set()
+
+    with _backends.backend("numpy"):
+        thread = threading.Thread(target=block_a)
+        thread.start()
+        assert entered.wait(30)
+        with _backends.workload(10, ("inverse_kinematics",)) as choice:   # B, opened after A
+            assert choice == "numpy" and _backends._pin == "numpy"
+            leave_a.set()
+            assert a_left.wait(30)
+            assert _backends._pin == "numpy"                              # B still open
+        thread.join(30)
+    assert _backends._pin is None and _backends._pin_blocks == 0

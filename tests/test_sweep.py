@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
+import pkmstiff
 from pkmstiff import PkmstiffError, UnreachablePoseError, robot_from_dict
 from pkmstiff import maps
 from pkmstiff import sweep as S
@@ -71,6 +72,17 @@ def study_dict(**changes) -> dict:
     }
     d.update(changes)
     return d
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_backend():
+    """The module's runs compare bits across runs, chunkings and schedulers: all on one backend
+    (under the automatic choice a later run of a process may take the other one, whose bits
+    differ by round-off; user guide, "The automatic choice")."""
+    from pkmstiff import _backends
+
+    with _backends.backend("numba" if _backends._numba_available() else "numpy"):
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -350,9 +362,12 @@ def test_in_process_values_equal_direct_library_calls(study, local):
 def test_result_arrays_are_those_of_stiffness_map_bit_for_bit(study, local, tmp_path):
     """Every result array of the study (values, status, the summary statistics, the .npz) is what
     maps.stiffness_map gives for each variant's robot at the study's points."""
+    from pkmstiff import _backends
+
     local.save_npz(tmp_path / "r.npz")
     expected = np.full_like(local.values, np.nan)
-    with np.load(tmp_path / "r.npz") as npz:
+    assert local.backend in ("numba", "numpy")
+    with np.load(tmp_path / "r.npz") as npz, _backends.pinned(local.backend):   # the run's
         for v, variant in enumerate(local.variants):
             m = maps.stiffness_map(study.robot(variant), study.points, rotation=study.rotation,
                                    wrench=study.wrench, matrices=("compliance",),
@@ -471,9 +486,13 @@ def test_string_valued_variable_and_new_optional_key():
 
 
 def test_repeated_runs_and_chunks(study, local):
-    again = run_study(study)
+    # on the backend the first run used (the automatic choice may pick the other one later in
+    # a process: its bits differ by round-off; user guide, "The automatic choice")
+    with pkmstiff.backend(local.backend):
+        again = run_study(study)
+        other = run_study(study, chunk=len(POINTS))
+    assert again.backend == local.backend
     assert again.values.tobytes() == local.values.tobytes()
-    other = run_study(study, chunk=len(POINTS))
     assert np.array_equal(other.status, local.status)
     # batch-size independent by design (identical in practice); 1e-9 would allow the IK stopping
     # at another iterate (1e-10 L, ~ 1e-9 relative in the indices) were it not

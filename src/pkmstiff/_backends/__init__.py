@@ -119,6 +119,7 @@ _announced = set()   # kernels whose compilation has been announced
 _spent = 0.0         # estimated numpy seconds of the automatic choice's calls run on numpy
 _spent_by = {}       # function -> the same, of that function's calls run for want of kernels
 _pin = None          # the backend a workload() block decided, or None
+_pin_blocks = 0      # workload() blocks open, in all threads (the last one to end clears _pin)
 _kernel_index = {}   # function -> {kernel name: dispatcher} (see _kernels)
 _modules = {}        # "numpy" / "numba" -> the backend module
 _local = threading.local()  # .name: this thread's pinned() backend, if any
@@ -487,15 +488,21 @@ def workload(size, functions):
     kernels ready costs (module docs); every call inside the block, whatever its own size, then
     runs on that backend (a kernel the block needs and did not name is still announced before it
     compiles). Yields ``"numba"`` or ``"numpy"``. Nested blocks keep the outer decision; the
-    decision holds for every thread while the block runs."""
-    global _pin
-    choice = decide(size, functions)
-    previous = _pin
-    _pin = choice
+    decision holds for every thread while the block runs, and ends with the last block open in
+    any thread (blocks of several threads -- a sweep's maps -- may end in any order)."""
+    global _pin, _pin_blocks
+    with _lock:
+        choice = decide(size, functions)   # the open blocks' decision, where there are some
+        if _pin_blocks == 0:
+            _pin = choice
+        _pin_blocks += 1
     try:
         yield choice
     finally:
-        _pin = previous
+        with _lock:
+            _pin_blocks -= 1
+            if _pin_blocks == 0:
+                _pin = None
 
 
 @contextlib.contextmanager

@@ -47,6 +47,10 @@ class StudyResult:
         Whether the study's robot has joint limits (or some point came out of limits): then the
         text table and the JSON summary count the out-of-limits points apart
         (``n_out_of_limits``); without limits they are as before limits existed.
+    backend : str or None
+        The compute backend every task ran on (``"numba"`` or ``"numpy"``, decided once for the
+        run): maps of the same robots at the same points on that backend
+        (``pkmstiff.backend(...)``) give the same bits.
     """
 
     study: Study
@@ -57,6 +61,7 @@ class StudyResult:
     scheduler: str
     elapsed: float
     joint_limits: bool = False
+    backend: str | None = None
 
     @property
     def indices(self) -> tuple:

@@ -112,7 +112,7 @@ def run_study(study, *, scheduler=None, workers=None, chunk=None, progress=None,
 
     def result():
         return StudyResult(study, variants, values, status, chunk, where, time.perf_counter() - t0,
-                           limits or bool(np.any(status == OUT_OF_LIMITS)))
+                           limits or bool(np.any(status == OUT_OF_LIMITS)), backend)
 
     # one backend for the whole run, decided here and passed to every task (in-process threads
     # and Dask's workers alike): the same study gives the same bits wherever its tasks run
