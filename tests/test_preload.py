@@ -339,10 +339,10 @@ def test_a_3puu_leg_too_long_assembles_without_internal_force():
 
     z0 = np.concatenate([po.position[0], np.zeros(3)] + [
         np.asarray(po.passive(c.name), dtype=float).ravel() for c in nominal.chains])
-    best = least_squares(misses, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    best = least_squares(misses, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15)  # as far as it goes
     assert np.abs(best.fun).max() < 1e-9 * L          # the rigid chains close: zero energy
     # both solve the same closure to ~1e-10 L: the poses agree to that (0.07 um here)
-    np.testing.assert_allclose(assembled.position[0], best.x[:3], rtol=0, atol=1e-9 * L)
+    np.testing.assert_allclose(assembled.position[0], best.x[:3], rtol=0, atol=1e-9 * L)  # 10x IK
 
 
 def test_perturbed_geometry_is_reproducible_and_per_chain():

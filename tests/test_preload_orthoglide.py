@@ -44,7 +44,7 @@ def _assert_equilibrium(robot, posture, preloads):
     # the fixed point stops at a relative change of 1e-12 of the wrenches and 1e-12 L of the
     # configurations; the statics are solved by SVD to ~1e3 eps of the wrenches (the scaled
     # statics' condition is below 1e3 here): 1e-9 relative bounds both with a margin of 100
-    tol = 1e-9 * size
+    tol = 1e-9 * size                     # 100x the bounds above
     np.testing.assert_allclose(np.sum(W, axis=0), 0.0, atol=tol)
     from pkmstiff.transforms import matrix_from_rotvec
 
@@ -53,7 +53,7 @@ def _assert_equilibrium(robot, posture, preloads):
         x = posture.variables[i]
         gap = pose_error(forward(chain, x), posture.position, R)[0]
         # the chains close to the IK tolerance (1e-10 L, rotations weighed by L)
-        assert np.abs(gap[:3]).max() <= 1e-9 * L and np.abs(gap[3:]).max() <= 1e-9
+        assert np.abs(gap[:3]).max() <= 1e-9 * L and np.abs(gap[3:]).max() <= 1e-9  # 10x IK
         _, J = jacobian(chain, x)
         g = J[0].T @ W[i]                                   # generalized forces (n_vars,)
         np.testing.assert_allclose(g[chain.passive], 0.0, atol=tol * L)
@@ -82,7 +82,7 @@ def test_the_cable_preloaded_state_is_an_equilibrium_with_the_position_held():
     L = robot.length_scale
     # the actuators command the translations: the position is the asked one (to the round-off
     # of the subspaces, ~1e-9 of the twist, ~1e-11 mm), the rotations settle
-    np.testing.assert_allclose(posture.position[0], asked, rtol=0, atol=1e-9 * L)
+    np.testing.assert_allclose(posture.position[0], asked, rtol=0, atol=1e-9 * L)  # ~1e-9 twist
     assert np.abs(posture.rotation[0]).max() > 1e-4        # the legs' moments turn it
     _assert_equilibrium(robot, posture, _cable_preload(robot, 2000.0))
     # the cable carries its tension along its line: |F| = T
