@@ -178,10 +178,10 @@ def test_a_map_of_a_preloaded_robot_evaluates_the_preloaded_states():
         # the same computation at the same postures, the IK started elsewhere (continuation):
         # the IK's 1e-10 L closure moves K by ~1e-10 relative (its sensitivity to the posture)
         np.testing.assert_allclose(m.matrices["stiffness"][k], K, rtol=0,
-                                   atol=1e-8 * np.abs(K).max())
+                                   atol=1e-8 * np.abs(K).max())     # 100x the IK's 1e-10
         d = robot.loaded(posture, wrench=w).displacement
         np.testing.assert_allclose(m.vectors["loaded_displacement"][k], d, rtol=0,
-                                   atol=1e-8 * np.abs(d).max())
+                                   atol=1e-8 * np.abs(d).max())     # 100x the IK's 1e-10
     # without the cable's preload the legs carry nothing and the stiffness differs
     plain = stiffness_map(_with_tension(0.0), pts[:1], workers=1)
     assert not np.allclose(plain.matrices["stiffness"][0], m.matrices["stiffness"][0],

@@ -65,9 +65,10 @@ def test_a_tolerance_study_equals_perturbed_robots_built_by_hand():
             C = _by_hand(ORTHOGLIDE, leg_d, seed, 0.05, 0.0, point)
             # the same library calls on the same numbers, the map's IK started elsewhere
             # (continuation): the IK's 1e-10 L closure moves C by ~1e-10 relative
-            np.testing.assert_allclose(result.values[v, k, :3], np.diag(C)[:3], rtol=1e-8)
+            np.testing.assert_allclose(result.values[v, k, :3], np.diag(C)[:3],
+                                       rtol=1e-8)                  # 100x the IK's 1e-10
     # the errors differ between seeds (the compliance moves), and not with the design variable
-    assert not np.allclose(result.values[0, 1], result.values[1, 1], rtol=1e-9)
+    assert not np.allclose(result.values[0, 1], result.values[1, 1], rtol=1e-9)  # 0.05 mm errs
 
 
 def test_a_seed_gives_every_design_variant_the_same_errors():
@@ -90,7 +91,8 @@ def test_rotation_tolerances_of_a_six_dof_robot():
     assert (result.status == 0).all()
     for v, (seed,) in enumerate(s.variants()):
         C = _by_hand(HEXAPOD, None, seed, 0.02, 1e-3, [0.0, 0.0, 700.0])
-        np.testing.assert_allclose(result.values[v, 0, :3], np.diag(C)[:3], rtol=1e-8)
+        np.testing.assert_allclose(result.values[v, 0, :3], np.diag(C)[:3],
+                                   rtol=1e-8)                      # 100x the IK's 1e-10
 
 
 @pytest.mark.parametrize("tolerances,key", [

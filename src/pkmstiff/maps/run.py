@@ -42,8 +42,6 @@ __all__ = ["stiffness_map", "default_workers"]
 PARALLEL_MIN_POINTS = 4096
 
 
-
-
 def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
                   chunk: int = DEFAULT_CHUNK, progress=None, matrices=("compliance", "stiffness"),
                   dtype="float64", ik_options=None, loaded_options=None,
@@ -105,9 +103,9 @@ def stiffness_map(robot, points, *, rotation=None, wrench=None, loaded=False,
     workers : int, optional
         Threads evaluating chunks at once; default :func:`pkmstiff.get_workers` (every core this
         process may use, unless :func:`pkmstiff.set_workers` or ``PKMSTIFF_WORKERS`` say
-        otherwise). Each chunk's kernels run on its own thread. Results are the same bits for any number; memory grows to
-        ``workers + 1`` chunks' working sets. Maps of fewer than :data:`PARALLEL_MIN_POINTS`
-        points run on one thread.
+        otherwise). Each chunk's kernels run on its own thread. Results are the same bits for
+        any number; memory grows to ``workers + 1`` chunks' working sets. Maps of fewer than
+        :data:`PARALLEL_MIN_POINTS` points run on one thread.
     continuation : bool
         Solve the inverse kinematics by grid continuation (default): along each line of the point
         set (the fastest grid axis; a list of points is one line) every fourth point is solved
